@@ -1,0 +1,73 @@
+"""Online Hilbert map on the Intel log: stream the training scans one at a time, score as in bench_core.
+
+The held-out-scan protocol of ``bench_core.py`` (10 % of the scans held out in blocks of 40, ROC
+AUC on their hit and free points). The batch map is :class:`HilbertMap`'s default fit on all the
+training points; the online map is a :class:`BayesianHilbertMap` fed the training scans in log
+order, one :meth:`~BayesianHilbertMap.update_scan` each, timed per scan (labelling included).
+
+    python experiments/bench_online.py [--out DIR]
+
+Writes ``DIR/result.json`` (default ``runs/bench_online``).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from common import output_dir, write_json
+from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
+from torchsgfp.maps.bayesian import BayesianHilbertMap
+from torchsgfp.maps.evaluation import roc_auc, scan_block_split
+
+
+def stream(scans, seed: int, **options) -> tuple[BayesianHilbertMap, list[float]]:
+    """Feed ``scans`` one scan at a time into a new map; returns it and the seconds per scan."""
+    m = BayesianHilbertMap(**options)
+    gen = torch.Generator().manual_seed(seed)
+    seconds = []
+    for s in torch.unique(scans.scan).tolist():
+        keep = scans.scan == s
+        t0 = time.perf_counter()
+        m.update_scan(scans.origin[keep][0], scans.angle[keep], scans.range[keep], scans.max_range, gen)
+        seconds.append(time.perf_counter() - t0)
+    return m, seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    out = output_dir(args.out, "bench_online")
+    gen = torch.Generator().manual_seed(args.seed)
+    scans = read_carmen(intel_log())
+    train, test = scan_block_split(scans, 0.1, 40, gen)
+    test_points, test_labels = training_points(test, generator=gen)
+    points, labels = training_points(train, generator=gen)
+    t0 = time.perf_counter()
+    batch = HilbertMap().fit(points, labels, generator=torch.Generator().manual_seed(args.seed))
+    batch_s = time.perf_counter() - t0
+    online, seconds = stream(train, args.seed)
+    with torch.no_grad():
+        auc_batch = roc_auc(batch(test_points), test_labels)
+        auc_online = roc_auc(online(test_points), test_labels)
+    beams = torch.unique(train.scan, return_counts=True)[1]
+    result = {
+        "torch": torch.__version__, "threads": torch.get_num_threads(),
+        "train_scans": len(seconds), "beams_per_scan": int(beams.max()), "test_points": len(test_points),
+        "auc_batch": auc_batch, "auc_online": auc_online, "auc_gap": auc_batch - auc_online,
+        "batch_fit_s": batch_s, "online_total_s": sum(seconds),
+        "per_scan_ms": {"median": 1e3 * statistics.median(seconds),
+                        "p95": 1e3 * sorted(seconds)[int(0.95 * len(seconds))], "max": 1e3 * max(seconds)},
+        "features": online.hilbert.features.num_features,
+    }
+    print(f"AUC batch {auc_batch:.4f}, online {auc_online:.4f} (gap {auc_batch - auc_online:+.4f}); "
+          f"per scan median {result['per_scan_ms']['median']:.2f} ms, p95 {result['per_scan_ms']['p95']:.2f} ms")
+    write_json(f"{out}/result.json", result)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,139 @@
+"""Maps that learn while the robot drives: one laser scan at a time.
+
+Three pieces, each small:
+
+- :func:`scan_points`: one scan (origin, beam angles, ranges, max range) -> labelled points, with
+  the same labelling as a whole log (:func:`~torchsgfp.maps.carmen.training_points`).
+- :func:`grow_grid`: enlarge a sparse feature grid so that it covers new data, keeping every
+  existing weight on its centre (the grid's origin only moves by whole cells).
+- :func:`newton_steps`: a few steps of diagonally preconditioned Newton (majorise-minimise) on
+  new labelled points, starting from the current weights and pulled towards them by a Gaussian
+  prior of given precision. Cost and memory are linear in the new points; nothing of past scans
+  is kept but the weights and their precision.
+
+:class:`~torchsgfp.maps.bayesian.BayesianHilbertMap` puts them together into an online map.
+"""
+from __future__ import annotations
+
+import torch
+
+from ..errors import InvalidInputError
+from ..features import SparseRBFFeatures
+from .base import check_points
+from .carmen import LaserScans, training_points
+
+
+def scan_points(origin: torch.Tensor, angles: torch.Tensor, ranges: torch.Tensor, max_range: float,
+                free_spacing: float = 0.4, generator: torch.Generator | None = None, **labelling
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Label one laser scan: end points occupied (1), points along each beam free (0).
+
+    Args:
+        origin: sensor position ``(2,)``, metres.
+        angles: world direction of each beam ``(R,)``, radians.
+        ranges: readings ``(R,)``, metres; readings at or beyond ``max_range`` (or not above 0)
+            are no-returns: free space along the beam, no end point.
+        max_range: the sensor's no-return reading, metres.
+        free_spacing, generator, labelling: as :func:`~torchsgfp.maps.carmen.training_points`
+            (``hit_margin``, ``max_free_range``).
+
+    Returns:
+        points ``(N, 2)`` metres and labels ``(N,)`` in {0, 1}, float64.
+
+    Raises:
+        InvalidInputError: naming the argument that is malformed.
+    """
+    check_points(origin, 2, "origin")
+    if origin.ndim != 1:
+        raise InvalidInputError(f"origin must have shape (2,), got {tuple(origin.shape)}")
+    for name, value in (("angles", angles), ("ranges", ranges)):
+        if not isinstance(value, torch.Tensor) or value.ndim != 1 or not value.is_floating_point():
+            raise InvalidInputError(f"{name} must be a 1-D floating tensor, got "
+                                    f"{getattr(value, 'shape', type(value).__name__)}")
+        if not torch.isfinite(value).all():
+            raise InvalidInputError(f"{name} contains NaN or inf")
+    if angles.shape != ranges.shape:
+        raise InvalidInputError(f"angles {tuple(angles.shape)} and ranges {tuple(ranges.shape)} differ in shape")
+    if not (isinstance(max_range, (int, float)) and max_range > 0):
+        raise InvalidInputError(f"max_range must be > 0, got {max_range!r}")
+    r = ranges.double().cpu()
+    scans = LaserScans(origin.double().cpu().expand(len(r), 2), angles.double().cpu(), r,
+                       (r < max_range) & (r > 0), torch.zeros(len(r), dtype=torch.long), float(max_range))
+    return training_points(scans, free_spacing, generator=generator, **labelling)
+
+
+def grow_grid(features: SparseRBFFeatures, lower: torch.Tensor, upper: torch.Tensor,
+              margin: float) -> tuple[SparseRBFFeatures, torch.Tensor | None]:
+    """A grid of the same spacing covering ``features``' grid and ``[lower, upper]`` (``(d,)`` m).
+
+    When the box already lies inside, returns ``(features, None)``. Otherwise the grid grows by at
+    least ``margin`` metres on each side that needs to (so growth is rare), and the second value
+    is ``where (M_old,)``: the flat index in the new grid of every old centre, for carrying
+    per-centre tensors over (:func:`regrid`).
+    """
+    s = features.spacing
+    origin, shape = features.origin, features.shape
+    top = origin + (shape - 1).to(origin) * s
+    lower, upper = lower.to(origin), upper.to(origin)
+    if bool((lower >= origin).all() and (upper <= top).all()):
+        return features, None
+    below = torch.where(lower < origin, torch.ceil((origin - lower + margin) / s), torch.zeros_like(origin)).long()
+    above = torch.where(upper > top, torch.ceil((upper - top + margin) / s), torch.zeros_like(origin)).long()
+    new_lower = origin - below.to(origin) * s
+    new_shape = shape + below + above
+    grown = SparseRBFFeatures(new_lower, new_lower + (new_shape - 1).to(origin) * s, s, features.support)
+    grown = grown.to(origin.device)
+    old = torch.stack(torch.meshgrid(*[torch.arange(int(n), device=origin.device) for n in shape], indexing="ij"), -1)
+    where = ((old.reshape(-1, len(shape)) + below) * grown.strides).sum(-1)
+    return grown, where
+
+
+def regrid(values: torch.Tensor, where: torch.Tensor, size: int, fill: float) -> torch.Tensor:
+    """Per-centre ``values (M_old,)`` moved to a grown grid of ``size`` centres; new ones ``fill``."""
+    out = values.new_full((size,), fill)
+    out[where] = values
+    return out
+
+
+def newton_steps(features: SparseRBFFeatures, weight: torch.Tensor, precision: torch.Tensor,
+                 points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor,
+                 steps: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+    """Fit new labelled points starting from ``weight``, under the prior ``N(weight, diag(1/precision))``.
+
+    Minimises ``sum_n c_n BCE(y_n, w . phi(x_n)) + 1/2 sum_k precision_k (w_k - weight_k)^2`` by
+    ``steps`` majorise-minimise steps: the logistic curvature is bounded by 1/4 and the Hessian by
+    its row sums (features are non-negative), so each step is a diagonal Newton step that cannot
+    increase the objective, however strongly neighbouring features overlap.
+
+    Args:
+        features: the sparse grid; ``weight, precision (M,)``.
+        points ``(N, d)`` metres, labels ``(N,)`` in {0, 1}, sample_weight ``(N,)`` (``c_n``).
+
+    Returns:
+        ``(new weight (M,), curvature (M,))``: the curvature ``sum_n c_n p_n (1 - p_n) phi_nk^2`` at
+        the new weights is what these points add to the precision (a diagonal Laplace update).
+    """
+    values, index = features.sparse(points.to(weight))  # (N, K)
+    flat = index.reshape(-1)
+    c = sample_weight.to(weight)
+    bound = values * (0.25 * c * values.sum(-1)).unsqueeze(-1)  # (N, K) majoriser rows
+    h = precision + torch.zeros_like(weight).index_add_(0, flat, bound.reshape(-1))
+    w = weight.clone()
+    for _ in range(steps):
+        p = torch.sigmoid((w[index] * values).sum(-1))
+        g = torch.zeros_like(w).index_add_(0, flat, (values * (c * (p - labels.to(w))).unsqueeze(-1)).reshape(-1))
+        w = w - (g + precision * (w - weight)) / h
+    p = torch.sigmoid((w[index] * values).sum(-1))
+    curvature = torch.zeros_like(w).index_add_(0, flat, (values.square() * (c * p * (1 - p)).unsqueeze(-1)).reshape(-1))
+    return w, curvature
+
+
+def balanced_weights(labels: torch.Tensor) -> torch.Tensor:
+    """Per-point weights ``(N,)`` that give occupied and free points equal total weight, mean 1.
+
+    With one class only, every weight is 1.
+    """
+    frac = labels.double().mean()
+    if frac <= 0 or frac >= 1:
+        return torch.ones_like(labels)
+    return torch.where(labels > 0, 0.5 / frac, 0.5 / (1 - frac)).to(labels)
