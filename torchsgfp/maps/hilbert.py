@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import math
 import os
-import pickle
 
 import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFFeatures
 from .base import OccupancyMap, check_points
@@ -44,13 +44,16 @@ class HilbertMap(OccupancyMap):
         super().__init__()
         if features not in FEATURES:
             raise InvalidInputError(f"features must be one of {FEATURES}, got {features!r}")
-        if not (resolution > 0 and math.isfinite(resolution)):
-            raise InvalidInputError(f"resolution must be > 0, got {resolution}")
-        self.config = dict(features=features, resolution=float(resolution),
-                           lengthscale=float(lengthscale) if lengthscale else 2.0 * resolution,
-                           num_features=int(num_features), regularisation=float(regularisation),
-                           epochs=int(epochs), batch_size=int(batch_size), lr=float(lr))
-        self.resolution = float(resolution)
+        resolution = validate.real(resolution, "resolution", gt=0)
+        self.config = dict(features=features, resolution=resolution,
+                           lengthscale=2.0 * resolution if lengthscale is None
+                           else validate.real(lengthscale, "lengthscale", gt=0),
+                           num_features=validate.integer(num_features, "num_features", ge=1),
+                           regularisation=validate.real(regularisation, "regularisation", ge=0),
+                           epochs=validate.integer(epochs, "epochs", ge=1),
+                           batch_size=validate.integer(batch_size, "batch_size", ge=1),
+                           lr=validate.real(lr, "lr", gt=0))
+        self.resolution = resolution
         self._factory = dict(dtype=dtype or torch.get_default_dtype(), device=device)
         self.features: FeatureMap | None = None
         self.register_buffer("extent", torch.zeros(2, 0, **self._factory))
@@ -134,7 +137,7 @@ class HilbertMap(OccupancyMap):
         """Read a CARMEN log, label its beams (:func:`training_points`) and fit a map to them."""
         from .carmen import read_carmen, training_points
 
-        gen = torch.Generator().manual_seed(seed)
+        gen = torch.Generator().manual_seed(validate.seed(seed))
         points, labels = training_points(read_carmen(path, max_range), free_spacing, generator=gen)
         return cls(**kwargs).fit(points, labels, generator=gen, progress=progress)
 
@@ -186,14 +189,36 @@ class HilbertMap(OccupancyMap):
 
     @classmethod
     def load(cls, path: str, map_location: str | torch.device | None = None) -> "HilbertMap":
-        """Read a map written by :meth:`save`."""
+        """Read a map written by :meth:`save`.
+
+        Raises:
+            MapFormatError: naming ``path``, when it is missing, not a torch file (random or
+                truncated bytes), not :meth:`save`'s state dict, or holds NaN or inf.
+        """
         if not os.path.isfile(path):
             raise MapFormatError(f"map file not found: {path}")
         try:
             state = torch.load(path, map_location=map_location or "cpu", weights_only=True)
-            m = cls(**state["_extra_state"], dtype=state["weight"].dtype)
+        except Exception as exc:  # the weights-only unpickler raises many types on arbitrary bytes
+            raise MapFormatError(f"{path}: not a readable torch file ({_first_sentence(exc)})") from None
+        weight = state.get("weight") if isinstance(state, dict) else None
+        if not (isinstance(weight, torch.Tensor) and weight.is_floating_point()
+                and isinstance(state.get("_extra_state"), dict)):
+            raise MapFormatError(f"{path}: not a saved HilbertMap (holds a {type(state).__name__}, "
+                                 f"not the state dict HilbertMap.save writes)")
+        if any(t.is_floating_point() and not torch.isfinite(t).all()
+               for t in state.values() if isinstance(t, torch.Tensor)):
+            raise MapFormatError(f"{path}: the saved map holds NaN or inf values")
+        try:
+            m = cls(**state["_extra_state"], dtype=weight.dtype)
             m.load_state_dict(state)
-        except (RuntimeError, KeyError, TypeError, EOFError, ValueError, pickle.UnpicklingError) as exc:
-            raise MapFormatError(f"{path}: not a saved HilbertMap ({exc})") from None
+        except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as exc:
+            raise MapFormatError(f"{path}: not a saved HilbertMap ({_first_sentence(exc)})") from None
         m.weight.requires_grad_(False)
         return m
+
+
+def _first_sentence(exc: Exception) -> str:
+    """The first sentence of an exception's message, on one line (torch's run to several)."""
+    text = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    return text.split(". ")[0].rstrip(".") or type(exc).__name__
