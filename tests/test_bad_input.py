@@ -37,6 +37,12 @@ def test_seed_out_of_a_generators_range_is_named(tmp_path):
         HilbertMap.from_carmen(str(tmp_path / "never-read.log"), seed=2**70)
 
 
+@pytest.mark.parametrize("seed", [2**70, -1, 1.5, "0"])
+def test_load_map_refuses_a_seed_before_training(seed):
+    with pytest.raises(InvalidInputError, match=r"^seed must be an integer in \[0, "):
+        load_map(seed=seed)  # the bundled log: would train (or read the cache) with a good seed
+
+
 def write_pt(tmp_path, name, obj=None, raw=None):
     path = tmp_path / name
     if raw is not None:

@@ -9,6 +9,7 @@ from typing import Any, Callable
 
 import torch
 
+from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
 from .hilbert import HilbertMap
@@ -49,7 +50,9 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
 
     Raises:
         MapFormatError: ``path`` is missing.
+        InvalidInputError: ``seed`` is not a seed (:func:`torchsgfp.validate.seed`).
     """
+    seed = validate.seed(seed)
     if not os.path.isfile(path):
         raise MapFormatError(f"map file not found: {path}")
     digest = hashlib.sha256()
