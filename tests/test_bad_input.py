@@ -80,3 +80,12 @@ def test_saved_map_with_nan_or_bad_config_is_refused_at_load(tmp_path):
     bad = dict(state, _extra_state=dict(state["_extra_state"], epochs=0))
     with pytest.raises(MapFormatError, match=r"cfg\.pt: not a saved HilbertMap \(epochs must be"):
         load_map(write_pt(tmp_path, "cfg.pt", bad))
+
+
+def test_robot_description_of_binary_bytes_is_named(tmp_path):
+    from torchsgfp import RobotDescriptionError, load_robot
+
+    path = tmp_path / "robot.yaml"
+    path.write_bytes(b"type: disc\nradius: 0.2\n\xff\xfe\x00")
+    with pytest.raises(RobotDescriptionError, match=r"robot\.yaml: not a text file \(byte 23 is not UTF-8\)"):
+        load_robot(path)

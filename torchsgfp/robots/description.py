@@ -16,6 +16,8 @@ def read_yaml(path: str | Path) -> dict:
         raise RobotDescriptionError(f"robot description not found: {path}")
     try:
         desc = yaml.safe_load(path.read_text())
+    except UnicodeDecodeError as e:
+        raise RobotDescriptionError(f"{path}: not a text file (byte {e.start} is not UTF-8)") from e
     except yaml.YAMLError as e:  # one line: the problem and where, not the parser's drawing of it
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
