@@ -1,4 +1,4 @@
-"""The ``torchsgfp`` command line: ``torchsgfp plan`` and ``torchsgfp map``.
+"""The ``torchsgfp`` command line: ``torchsgfp plan``, ``torchsgfp map`` and ``torchsgfp sweep``.
 
 Exit codes: 0 success, 1 no safe path found, 2 bad input (one line on stderr, no traceback).
 """
@@ -49,6 +49,13 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--out-dir", default="out", help="where plan.json and plan.png go (default ./out)")
     pl.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
     pl.add_argument("--quiet", action="store_true", help="no progress bars or summary")
+    sw = sub.add_parser("sweep", help="plan the maps x robots x queries x planners x seeds of a YAML spec on Ray")
+    sw.add_argument("spec", help="sweep spec (YAML; README: Sweeps on Ray)")
+    sw.add_argument("--out", required=True, help="output folder: Parquet shards; a rerun finishes what is left")
+    sw.add_argument("--address", help="Ray cluster to join, e.g. HEAD:6379 (default: a local Ray instance)")
+    sw.add_argument("--workers", type=int, help="Ray actors (default: one per CPU of the cluster)")
+    sw.add_argument("--retry-failed", action="store_true", help="plan the tasks recorded as failed again")
+    sw.add_argument("--quiet", action="store_true")
     mp = sub.add_parser("map", help="train a Hilbert map from a CARMEN log, save and render it")
     mp.add_argument("log", help="CARMEN log (plain or gzipped)")
     mp.add_argument("--out", required=True, help="where to save the map (.pt); a .png is written beside it")
@@ -174,10 +181,20 @@ def _map(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    try:
+        from .sweep.command import sweep_command
+    except ImportError as exc:
+        raise UsageError(f"torchsgfp sweep needs the sweep extra (pip install 'torchsgfp[sweep]'): {exc}") from None
+    return sweep_command(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``torchsgfp`` console script."""
     try:
         args = _parser().parse_args(argv)
+        if args.command == "sweep":
+            return _sweep(args)
         return _plan(args) if args.command == "plan" else _map(args)
     except TorchSGFPError as exc:
         print(f"torchsgfp: error: {exc}", file=sys.stderr)

@@ -1,0 +1,89 @@
+"""Free start/goal pairs drawn at random in a map, for sweeps that sample their queries."""
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..errors import InvalidInputError, InvalidQueryError
+from ..maps.base import OccupancyMap
+from ..robots.base import Robot
+
+
+def configuration_box(occupancy_map: OccupancyMap, robot: Robot) -> torch.Tensor:
+    """Where configurations are drawn: ``(2, D)`` lower and upper rows (metres / radians).
+
+    A mobile base's position spans the map's bounds; its other coordinates (an SE(2) heading) span
+    the joint limits, or ``[-pi, pi]`` without. An arm spans its joint limits.
+
+    Raises:
+        InvalidInputError: an arm without joint limits (nowhere to draw from).
+    """
+    like = occupancy_map.bounds().detach()
+    like = like if like.is_floating_point() else like.double()
+    d, D = occupancy_map.dim, robot.dof
+    limits = robot.joint_limits.to(like) if robot.joint_limits is not None else None
+    if robot.mobile_base:
+        rest = limits[:, d:] if limits is not None else torch.tensor([[-math.pi], [math.pi]]).to(like).expand(2, D - d)
+        return torch.cat([like, rest], 1)
+    if limits is None:
+        raise InvalidInputError(f"{type(robot).__name__} has no joint limits: its queries cannot be sampled")
+    return limits
+
+
+def probe_directions(dim: int, like: torch.Tensor) -> torch.Tensor:
+    """Unit vectors ``(K, dim)`` around a body point: 16 in a circle (2D), the 26 grid neighbours (3D)."""
+    if dim == 2:
+        a = torch.arange(16, dtype=like.dtype, device=like.device) * (2 * math.pi / 16)
+        return torch.stack([a.cos(), a.sin()], -1)
+    cube = torch.cartesian_prod(*[torch.tensor([-1.0, 0.0, 1.0], dtype=like.dtype, device=like.device)] * dim)
+    cube = cube[cube.abs().sum(-1) > 0]
+    return cube / cube.norm(dim=-1, keepdim=True)
+
+
+def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe: float,
+              clearance: float = 0.0) -> torch.Tensor:
+    """``(N,)`` true where configuration ``q (N, D)`` has every body point inside the map at or under
+    ``p_safe``, and so does every point ``clearance`` metres from a body point in :func:`probe_directions`."""
+    with torch.no_grad():
+        body = robot(q)  # (N, U, d)
+        if clearance > 0:
+            rim = body.unsqueeze(-2) + clearance * probe_directions(body.shape[-1], body)  # (N, U, K, d)
+            body = torch.cat([body, rim.flatten(-3, -2)], -2)
+        inside = occupancy_map.contains(body).all(-1)
+        return inside & (occupancy_map.occupancy(body).amax(-1) <= p_safe)
+
+
+def sample_free_queries(occupancy_map: OccupancyMap, robot: Robot, count: int, *, generator: torch.Generator,
+                        p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0,
+                        chunk: int = 1024, max_draws: int = 1 << 20) -> tuple[torch.Tensor, torch.Tensor]:
+    """``count`` start/goal pairs, each drawn uniformly in :func:`configuration_box` and kept when both
+    ends are free (:func:`free_mask`) and at least ``min_distance`` apart (configuration units).
+
+    Pairs are drawn ``chunk`` at a time from ``generator`` (CPU) and kept in draw order, so the first
+    ``k`` pairs are the same whatever ``count >= k``. Returns ``start, goal``, each ``(count, D)`` in the
+    dtype and device of the map's bounds.
+
+    Raises:
+        InvalidQueryError: fewer than ``count`` pairs after ``max_draws`` draws (naming the map's bounds).
+    """
+    box = configuration_box(occupancy_map, robot)
+    low, span = box[0], box[1] - box[0]
+    kept: list[torch.Tensor] = []
+    found = drawn = 0
+    while found < count:
+        if drawn >= max_draws:
+            raise InvalidQueryError(f"only {found} of {count} free query pairs in {drawn} draws within "
+                                    f"{box.tolist()} (clearance {clearance} m, min_distance {min_distance})")
+        u = torch.rand(chunk, 2, box.shape[1], generator=generator, dtype=torch.float64)
+        pairs = low + u.to(box) * span  # (chunk, 2, D)
+        ok = free_mask(occupancy_map, robot, pairs.flatten(0, 1), p_safe, clearance).view(chunk, 2).all(-1)
+        ok &= (pairs[:, 1] - pairs[:, 0]).norm(dim=-1) >= min_distance
+        kept.append(pairs[ok])
+        found += int(ok.sum())
+        drawn += chunk
+    pairs = torch.cat(kept)[:count]
+    return pairs[:, 0].contiguous(), pairs[:, 1].contiguous()
+
+
+__all__ = ["configuration_box", "probe_directions", "free_mask", "sample_free_queries"]
