@@ -68,7 +68,7 @@ def plan_until(world, seed: int, max_iterations: int):
     """:func:`torchsgfp.plan` from the straight line, stopped after ``max_iterations`` at most."""
     return torchsgfp.plan(world.maps[MAP], world.start, world.goal, world.robot, seed=seed,
                           p_safe=world.p_safe[MAP], offset="line", smoothness=SMOOTHNESS,
-                          max_iterations=max_iterations)
+                          max_iterations=max_iterations, record_samples=True)
 
 
 def pick_snapshots(requested: list[str], final: int) -> tuple[list[int], list[int]]:
@@ -150,7 +150,8 @@ def main(argv=None) -> dict:
         else:
             result = full if n == final else plan_until(world, args.seed, n)
             path = result.path
-            same = result.history is not None and torch.equal(result.history, full.history[:n])
+            whole = n // PLAN_DEFAULTS["check_every"]  # convergence tests of whole cycles, in both runs
+            same = result.history is not None and torch.equal(result.history[:whole], full.history[:whole])
             if n != final:
                 prefix[str(n)] = same
             if not same or int(result.iterations[0]) != n:
@@ -171,7 +172,7 @@ def main(argv=None) -> dict:
         "converged": bool(full.success[0]), "iterations_to_convergence": final,
         "samples_to_convergence": int(full.samples[0]), "final": full.summary(0),
         "paper": PAPER, "snapshots": states, "dropped_snapshots": dropped,
-        "prefix_identical": prefix,  # per earlier snapshot n: plan(max_iterations=n).history == history[:n]
+        "prefix_identical": prefix,  # per snapshot n: its history equals the long run's over whole test cycles
         "history_max_occupancy": [round(float(v), 5) for v in full.history[:, 0]],
         "total_time_s": time.perf_counter() - t0,
     }

@@ -5,8 +5,8 @@
 The Table I query and methods (:mod:`common`), ``--reps`` repetitions each (seeds ``seed, seed +
 1, ...``). What each planner records as it goes (``PlanResult.history``):
 
-* ours (:func:`torchsgfp.plan`): after *every* iteration, the largest occupancy over every body
-  point at a fixed set of evenly spaced path times (the check its convergence test uses);
+* ours (:func:`torchsgfp.plan`): every ``check_every`` (3) iterations, the largest occupancy over every
+  body point at a fixed set of evenly spaced path times (the check its convergence test uses);
 * the GP planner: every ``check_every`` (5) iterations, the dense check (1 cm) of its path.
 
 A repetition that has converged keeps its last value for the later iterations. The curves are the
@@ -92,7 +92,7 @@ def main(argv=None) -> dict:
             rrt_mean = summaries[method.key]["max_occupancy"]["mean"]
         else:
             default = inspect.signature(common.PLANNERS[method.planner]).parameters["check_every"].default
-            every = 1 if method.planner == "ours" else int(method.options.get("check_every", default))
+            every = int(method.options.get("check_every", default))
             runs[method.key] = (results, every)
     longest = max(len(r.history) * every for results, every in runs.values() for r in results)
     curves = {key: convergence(results, every, longest) for key, (results, every) in runs.items()}
@@ -102,7 +102,7 @@ def main(argv=None) -> dict:
         "experiment": "Fig. 4: max occupancy against iteration",
         "query": common.query_info(robot),
         "seeds": seeds,
-        "recorded": {"ours": "every iteration: max occupancy over every body point at the planner's evenly spaced check times",
+        "recorded": {"ours": "every check_every iterations: max occupancy over every body point at the planner's evenly spaced check times",
                      "gp": "every check_every iterations: the dense check (1 cm)",
                      "after convergence": "a repetition keeps its last value (to the longest run's end)",
                      "band": "one standard error of the mean over repetitions"},

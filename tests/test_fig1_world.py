@@ -146,18 +146,19 @@ def test_path_clearance_rejects_bad_input():
 # ------------------------------------------------------------------------------ snapshots of plan()
 def test_plan_stopped_early_repeats_the_first_iterations_of_a_longer_run(fig1_hilbert):
     """Fig. 2 takes snapshot n as plan(max_iterations=n) with the same seed: it must be the prefix."""
-    kwargs = {"seed": 3, "offset": "line", "check_every": 5}
+    kwargs = {"seed": 3, "offset": "line", "check_every": 5, "record_samples": True}
     long = torchsgfp.plan(fig1_hilbert, FIG1_START, FIG1_GOAL, max_iterations=14, **kwargs)
-    assert int(long.iterations[0]) == 14 and long.history.shape == (14, 1)
-    for n in (1, 7):
+    assert int(long.iterations[0]) == 14 and long.history.shape == (3, 1)  # tests after 5, 10 and 14
+    for n in (1, 7, 10):
         short = torchsgfp.plan(fig1_hilbert, FIG1_START, FIG1_GOAL, max_iterations=n, **kwargs)
         assert int(short.iterations[0]) == n and int(short.samples[0]) == 20 * n
-        assert torch.equal(short.history, long.history[:n])
+        whole = n // 5  # convergence tests of whole cycles: the same in both runs
+        assert torch.equal(short.history[:whole], long.history[:whole])
         for mine, theirs in ((short.accepted[0], long.accepted[0]), (short.rejected[0], long.rejected[0])):
             assert torch.equal(mine, theirs[: len(mine)])  # samples are stored iteration by iteration
         assert len(short.accepted[0]) + len(short.rejected[0]) == 20 * n
-    other = torchsgfp.plan(fig1_hilbert, FIG1_START, FIG1_GOAL, max_iterations=7, **{**kwargs, "seed": 4})
-    assert not torch.equal(other.history, long.history[:7])  # the seed is what makes it repeat
+    other = torchsgfp.plan(fig1_hilbert, FIG1_START, FIG1_GOAL, max_iterations=10, **{**kwargs, "seed": 4})
+    assert not torch.equal(other.history, long.history[:2])  # the seed is what makes it repeat
 
 
 def test_initial_kernel_path_is_the_straight_line():

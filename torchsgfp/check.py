@@ -18,9 +18,9 @@ class DenseCheck:
 
     max_occupancy: torch.Tensor  # (B,) largest occupancy over every checked body point
     worst_point: torch.Tensor  # (B, d) workspace point where it occurs
-    configurations: int  # configurations checked per path
+    configurations: int  # configurations checked per path (the longest path's count)
     map_queries: int  # occupancy queries made (all paths)
-    complete: bool = True  # false when the 1 cm rule needed more than MAX_CONFIGURATIONS configurations
+    complete: torch.Tensor | bool = True  # (B,) false where the 1 cm rule needed > MAX_CONFIGURATIONS
 
 
 def check_step(occupancy_map: OccupancyMap) -> float:
@@ -30,74 +30,86 @@ def check_step(occupancy_map: OccupancyMap) -> float:
 
 
 def subdivision(body: torch.Tensor, step: float, limit: int = MAX_CONFIGURATIONS
-                ) -> tuple[torch.Tensor, torch.Tensor, bool]:
-    """How to subdivide a polyline so that no body point moves more than ``step`` per piece.
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """How to subdivide each of ``B`` polylines so that no body point moves more than ``step`` per piece.
 
-    ``body (B, K, U, d)``: body points at ``K`` consecutive configurations. Returns ``segment (K',)``,
-    ``fraction (K',)`` (new point ``j`` lies ``fraction[j]`` of the way along segment ``segment[j]``;
-    the last original point is not included) and whether ``step`` was met: a subdivision that would
-    need more than ``limit`` points is thinned to about ``limit``. One subdivision serves the batch.
+    ``body (B, K, U, d)``: body points at ``K`` consecutive configurations. Each path gets its own
+    subdivision, so a path's result never depends on the others in its batch. Returns ``segment
+    (B, K')`` and ``fraction (B, K')``: new point ``j`` of path ``b`` lies ``fraction[b, j]`` of the way
+    along segment ``segment[b, j]``; the last point of every row is the polyline's end, and shorter
+    rows are padded with it. And ``complete (B,)``: whether ``step`` was met; a path that would need
+    more than ``limit`` points is thinned to about ``limit``. One host synchronisation (``K'``).
     """
-    move = (body[:, 1:] - body[:, :-1]).norm(dim=-1).amax(dim=(0, 2))  # (K-1,)
+    move = (body[:, 1:] - body[:, :-1]).norm(dim=-1).amax(dim=-1)  # (B, K-1)
     pieces = torch.ceil(move / step).clamp(min=1)
-    complete = bool(torch.isfinite(pieces).all()) and float(pieces.sum()) <= limit
-    if not complete:
-        pieces = torch.nan_to_num(pieces, nan=1.0, posinf=float(limit))
-        pieces = torch.ceil(pieces * (limit / float(pieces.sum()))).clamp(min=1)
-    pieces = pieces.long()
-    segment = torch.repeat_interleave(torch.arange(len(pieces), device=body.device), pieces)
-    first = torch.cumsum(pieces, 0) - pieces
-    fraction = (torch.arange(len(segment), device=body.device) - first[segment]) / pieces[segment]
+    total = pieces.sum(-1)  # (B,) nan/inf where the path is not finite
+    complete = torch.isfinite(total) & (total <= limit)
+    thinned = torch.nan_to_num(pieces, nan=1.0, posinf=float(limit))
+    budget = max(limit - pieces.shape[1], 0)  # a polyline already at the limit is not subdivided further
+    thinned = torch.ceil(thinned * (budget / thinned.sum(-1, keepdim=True))).clamp(min=1)
+    pieces = torch.where(complete.unsqueeze(-1), pieces, thinned).long()
+    ends = pieces.cumsum(-1)  # (B, K-1): first new-point index past each segment
+    count = int(ends[:, -1].max()) + 1  # the sync: the batch's longest subdivision, end point included
+    j = torch.arange(count, device=body.device).expand(body.shape[0], -1).contiguous()
+    segment = torch.searchsorted(ends, j, right=True).clamp(max=pieces.shape[1] - 1)  # (B, K')
+    first = ends.gather(1, segment) - pieces.gather(1, segment)
+    fraction = ((j - first) / pieces.gather(1, segment)).clamp(max=1.0)  # past the end: 1, the end point
     return segment, fraction.to(body.dtype), complete
+
+
+def interpolate(waypoints: torch.Tensor, segment: torch.Tensor, fraction: torch.Tensor) -> torch.Tensor:
+    """Points ``(B, K', D)`` at ``fraction`` along segments ``segment`` of polylines ``(B, K, D)``."""
+    index = segment.unsqueeze(-1).expand(-1, -1, waypoints.shape[-1])
+    a, b = waypoints.gather(1, index), waypoints.gather(1, index + 1)
+    return a + fraction.unsqueeze(-1) * (b - a)
 
 
 def densify(waypoints: torch.Tensor, robot: Robot, step: float) -> torch.Tensor:
     """Linearly subdivide ``waypoints (B, K, D)`` so that no body point moves more than ``step``.
 
-    Returns ``(B, K', D)``, one subdivision for the whole batch (at most about
-    :data:`MAX_CONFIGURATIONS` configurations: see :func:`densify_checked`).
+    Returns ``(B, K', D)``, each path subdivided on its own and padded with its end point (at most
+    about :data:`MAX_CONFIGURATIONS` configurations: see :func:`densify_checked`).
     """
     return densify_checked(waypoints, robot, step)[0]
 
 
-def densify_checked(waypoints: torch.Tensor, robot: Robot, step: float) -> tuple[torch.Tensor, bool]:
-    """:func:`densify`, and whether ``step`` was met within :data:`MAX_CONFIGURATIONS` configurations."""
-    complete = True
+def densify_checked(waypoints: torch.Tensor, robot: Robot, step: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`densify`, and whether ``step`` was met within :data:`MAX_CONFIGURATIONS`, ``(B,)``."""
+    complete = torch.ones(waypoints.shape[0], dtype=torch.bool, device=waypoints.device)
     for _ in range(3):  # joint-space interpolation is not linear in the workspace: refine again
         with torch.no_grad():
             segment, frac, complete = subdivision(robot(waypoints), step)
-        if len(segment) == waypoints.shape[1] - 1:
+        if segment.shape[1] == waypoints.shape[1]:
             return waypoints, complete
-        a, b = waypoints[:, segment], waypoints[:, segment + 1]
-        waypoints = torch.cat([a + frac.view(1, -1, 1) * (b - a), waypoints[:, -1:]], dim=1)
-        if not complete:
-            return waypoints, False
+        waypoints = interpolate(waypoints, segment, frac)
     return waypoints, complete
 
 
-def dense_check(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor, chunk: int = 4096) -> DenseCheck:
+def dense_check(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor,
+                points_per_chunk: int = 1 << 20) -> DenseCheck:
     """Largest occupancy over every body point along ``waypoints (B, K, D)``, densely interpolated.
 
     Consecutive checked configurations are close enough that no body point moves more than
-    :func:`check_step` (1 cm, or one map cell if finer); ``complete`` is false when that would take
+    :func:`check_step` (1 cm, or one map cell if finer); ``complete[b]`` is false when that would take
     more than :data:`MAX_CONFIGURATIONS` configurations (a path that wanders off wildly).
-    Configurations are checked ``chunk`` at a time, so memory stays bounded.
+    Configurations are checked about ``points_per_chunk`` body points at a time, so memory stays
+    bounded whatever the batch.
     """
     dense, complete = densify_checked(waypoints, robot, check_step(occupancy_map))
-    B = dense.shape[0]
+    B, K = dense.shape[:2]
+    U = robot.num_body_points
     best = dense.new_full((B,), -1.0)
     worst = dense.new_zeros(B, robot.workspace_dim)
-    queries = 0
+    rows = torch.arange(B, device=dense.device)
     with torch.no_grad():
-        for part in dense.split(chunk, dim=1):
+        for part in dense.split(max(1, points_per_chunk // max(1, B * U)), dim=1):
             body = robot(part)  # (B, k, U, d)
             flat = body.reshape(B, -1, body.shape[-1])
             occ, where = occupancy_map.occupancy(flat).max(dim=1)
             better = occ > best
             best = torch.where(better, occ, best)
-            worst = torch.where(better.unsqueeze(-1), flat[torch.arange(B), where], worst)
-            queries += flat.shape[0] * flat.shape[1]
-    return DenseCheck(best, worst, dense.shape[1], queries, complete)
+            worst = torch.where(better.unsqueeze(-1), flat[rows, where], worst)
+    return DenseCheck(best, worst, K, B * K * U, complete)
 
 
 def path_length(waypoints: torch.Tensor) -> torch.Tensor:
@@ -105,5 +117,5 @@ def path_length(waypoints: torch.Tensor) -> torch.Tensor:
     return (waypoints[:, 1:] - waypoints[:, :-1]).norm(dim=-1).sum(-1)
 
 
-__all__ = ["DenseCheck", "dense_check", "densify", "subdivision", "check_step", "path_length", "MAX_STEP_M",
+__all__ = ["DenseCheck", "dense_check", "densify", "densify_checked", "interpolate", "subdivision", "check_step", "path_length", "MAX_STEP_M",
            "MAX_CONFIGURATIONS"]

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from .maps.base import OccupancyMap
 from .robots.base import Robot
@@ -32,6 +32,7 @@ class CoarseGrid:
     blocked: torch.Tensor  # bool: some body point would exceed p_block with the robot centred here
     penalty: torch.Tensor  # [0, 1]: occupancy within a clearance band, steers routes to corridor middles
     graph: tuple | None = None  # (penalty weight, free cells (F, d), sparse edge matrix), built on first use
+    components: np.ndarray | None = None  # (F,) connected component of each free cell, built on first use
 
     def centre(self, i: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         return self.origin.to(like) + (i.to(like) + 0.5) * self.cell
@@ -129,22 +130,34 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
     return cells, matrix
 
 
+def _components(grid: CoarseGrid) -> np.ndarray:
+    """Connected component of every free cell, ``(F,)`` (computed once per grid)."""
+    if grid.components is None:
+        grid.components = connected_components(grid.graph[2], directed=False)[1]
+    return grid.components
+
+
 def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
-               penalty_weight: float = 3.0) -> tuple[torch.Tensor, torch.Tensor]:
+               penalty_weight: float = 3.0) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
     """Shortest penalised routes on ``grid`` for ``B`` queries: ``start, goal (B, d)`` metres.
 
-    Dijkstra over the free cells (SciPy, on the CPU) from each distinct goal. A start or goal whose
-    own cell is blocked (the inflation is conservative) joins the route at its nearest free cell.
+    Dijkstra over the free cells (SciPy, on the CPU) from each distinct goal; the routes are then read
+    back for the whole batch at once, one predecessor step per round. A start or goal whose own cell is
+    blocked (the inflation is conservative) joins the route at its nearest free cell.
 
-    Returns ``waypoints (B, K, d)`` (start, cell centres, goal; padded by repeating the goal) and
-    ``found (B,)``; a query with no route gets the straight segment and ``found = False``.
+    Returns ``waypoints (B, K, d)`` (start, cell centres, goal; padded by repeating the goal), ``found
+    (B,)`` and ``why (B,)``: "" where a route was found, else which side is cut off (the smaller of the
+    two free regions the start and goal lie in, with its area). A query with no route gets the straight
+    segment.
     """
     if grid.graph is None or grid.graph[0] != penalty_weight:
         grid.graph = (penalty_weight, *_graph(grid, penalty_weight))
+        grid.components = None
     _, cells, matrix = grid.graph
-    B = start.shape[0]
+    B, d = start.shape
+    line = start[:, None] + torch.linspace(0, 1, 2, dtype=start.dtype, device=start.device)[:, None] * (goal - start)[:, None]
     if len(cells) == 0:
-        return torch.stack([start, goal], 1), torch.zeros(B, dtype=torch.bool)
+        return line, torch.zeros(B, dtype=torch.bool, device=start.device), ["the coarse grid has no free cell"] * B
     centres = grid.centre(torch.from_numpy(cells), start.detach().cpu().double()).numpy()
 
     def nearest(x: torch.Tensor) -> np.ndarray:
@@ -152,22 +165,30 @@ def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
 
     s_node, g_node = nearest(start), nearest(goal)
     goals, which = np.unique(g_node, return_inverse=True)
+    which = which.reshape(-1)
     dist, pred = dijkstra(matrix, directed=False, indices=goals, return_predecessors=True)
-    routes, found = [], []
-    for b in range(B):
-        row = which.reshape(-1)[b]
-        ok = bool(np.isfinite(dist[row, s_node[b]]))
-        chain = [s_node[b]]
-        while ok and chain[-1] != g_node[b]:
-            chain.append(pred[row, chain[-1]])
-        routes.append(centres[chain] if ok else np.zeros((0, start.shape[1])))
-        found.append(ok)
-    k = max(len(r) for r in routes) + 2
-    out = []
-    for b, r in enumerate(routes):
-        pts = torch.from_numpy(r).to(start) if found[b] else start.new_zeros(0, start.shape[1])
-        pts = torch.cat([start[b:b + 1], pts, goal[b:b + 1].expand(k - 1 - len(pts), -1)])
-        if not found[b]:
-            pts = start[b] + torch.linspace(0, 1, k, dtype=start.dtype, device=start.device)[:, None] * (goal[b] - start[b])
-        out.append(pts)
-    return torch.stack(out), torch.tensor(found)
+    found = np.isfinite(dist[which, s_node])
+    chain = [np.where(found, s_node, g_node)]  # walk every route back towards its goal at once
+    while (chain[-1] != g_node).any():
+        here = chain[-1]
+        chain.append(np.where(here == g_node, here, pred[which, here]))
+    nodes = np.stack(chain, 1)  # (B, K-2): start's node ... goal's node, padded with the goal's node
+    route = torch.from_numpy(centres[nodes]).to(start)
+    waypoints = torch.cat([start[:, None], route, goal[:, None]], 1)
+    lost = torch.from_numpy(~found).to(start.device)
+    straight = start[:, None] + torch.linspace(0, 1, waypoints.shape[1], dtype=start.dtype,
+                                               device=start.device)[:, None] * (goal - start)[:, None]
+    waypoints = torch.where(lost[:, None, None], straight, waypoints)
+    why = [""] * B
+    if not found.all():
+        component = _components(grid)
+        sizes = np.bincount(component)
+        area = grid.cell ** d
+        for b in np.nonzero(~found)[0].tolist():
+            s_size, g_size = sizes[component[s_node[b]]], sizes[component[g_node[b]]]
+            side, size = ("start", s_size) if s_size <= g_size else ("goal", g_size)
+            unit = "m^2" if d == 2 else "m^3"
+            why[b] = (f"no route on the coarse grid: the {side} lies in a free region of {size * area:.3g} {unit} "
+                      f"cut off from the {'goal' if side == 'start' else 'start'} (robot radius inflated, "
+                      f"{grid.cell} m cells)")
+    return waypoints, torch.from_numpy(found).to(start.device), why

@@ -6,6 +6,7 @@ from collections.abc import Callable, Iterable
 
 import torch
 
+from . import validate
 from .errors import InvalidInputError, ScheduleError
 
 
@@ -36,6 +37,36 @@ class RobbinsMonro:
 Closure = Callable[[], tuple[torch.Tensor, torch.Tensor]]
 
 
+def functional_step(weight: torch.Tensor, grad: torch.Tensor, eta: torch.Tensor | float,
+                    metric_inverse: torch.Tensor | None = None) -> torch.Tensor:
+    """One functional-gradient update, out of place: ``W - eta M^{-1} grad``.
+
+    ``weight``, ``grad``: ``(R, M, D)`` (or any ``(..., M, D)``); ``eta`` a number or ``(R,)`` step
+    sizes, one per path; ``metric_inverse`` ``(M, M)`` acts on the feature dimension ``-2``
+    (``None``: the identity). The one update rule of :class:`StochasticFunctionalGradient` and of
+    :func:`torchsgfp.plan`'s batched loop.
+    """
+    if metric_inverse is not None:
+        grad = metric_inverse.to(grad) @ grad
+    if isinstance(eta, torch.Tensor) and eta.ndim == 1:
+        eta = eta.to(grad).view(-1, *([1] * (grad.ndim - 1)))
+    return weight - eta * grad
+
+
+def safe_gradient(cost: torch.Tensor, occupancy: torch.Tensor, p_safe: float,
+                  params: list[torch.Tensor]) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """Gradients of the accepted samples' summed ``cost`` w.r.t. ``params`` only, and the mask.
+
+    A sample ``(..., )`` is accepted when its ``occupancy`` is at or under ``p_safe``. The gradients
+    come from :func:`torch.autograd.grad`: nothing else in the graph (a map's weights, a caller's
+    tensors) gets a ``.grad``. Parameters the cost does not reach get zeros.
+    """
+    accepted = occupancy.detach() <= p_safe
+    total = torch.where(accepted, cost, torch.zeros_like(cost)).sum()
+    grads = torch.autograd.grad(total, params, allow_unused=True)
+    return [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads)], accepted
+
+
 class StochasticFunctionalGradient(torch.optim.Optimizer):
     """Functional-gradient descent on a kernel-feature path, with the paper's safety rule.
 
@@ -45,7 +76,10 @@ class StochasticFunctionalGradient(torch.optim.Optimizer):
     sample's functional gradient projected on the features (see
     :func:`torchsgfp.objective.surrogate_cost`). Samples whose ``occupancy`` exceeds ``p_safe``
     are rejected: they contribute nothing. The update of each parameter ``W`` is
-    ``W <- W - eta_n M^{-1} grad``, then every ``projection`` runs (e.g. the path's boundary fix).
+    ``W <- W - eta_n M^{-1} grad`` (:func:`functional_step`), then every ``projection`` runs (e.g.
+    the path's boundary fix). Gradients are taken with :func:`torch.autograd.grad` with respect to
+    the optimised parameters only: the closure's graph may reach a map's or a caller's tensors, and
+    none of them gets a ``.grad``; the parameters' own ``.grad`` is left alone too.
 
     Args:
         params: parameters (or param groups) to optimise.
@@ -57,18 +91,18 @@ class StochasticFunctionalGradient(torch.optim.Optimizer):
         projections: callables run after every step, in order.
 
     ``state["step"]`` counts steps; after each step ``state["accepted"]`` holds the boolean mask of
-    the accepted samples and ``state["accepted_total"]`` / ``state["rejected_total"]`` running counts.
+    the accepted samples and ``state["accepted_total"]`` / ``state["rejected_total"]`` running
+    counts (0-d tensors on the samples' device: reading them synchronises, updating them does not).
     """
 
     def __init__(self, params: Iterable, lr: RobbinsMonro | float = 0.01, p_safe: float = 0.45,
                  metric_inverse: torch.Tensor | None = None, projections: Iterable[Callable[[], None]] = ()):
         schedule = lr if isinstance(lr, RobbinsMonro) else RobbinsMonro(lr)
-        if not (isinstance(p_safe, (int, float)) and 0 < p_safe < 1):
-            raise InvalidInputError(f"p_safe must be a probability in (0, 1), got {p_safe!r}")
+        p_safe = validate.real(p_safe, "p_safe", gt=0, lt=1)
         if metric_inverse is not None and (metric_inverse.ndim != 2 or
                                            metric_inverse.shape[0] != metric_inverse.shape[1]):
             raise InvalidInputError(f"metric_inverse must be a square matrix, got {tuple(metric_inverse.shape)}")
-        super().__init__(params, dict(lr=schedule, p_safe=float(p_safe), metric_inverse=metric_inverse))
+        super().__init__(params, dict(lr=schedule, p_safe=p_safe, metric_inverse=metric_inverse))
         self.projections = list(projections)
         self.state["step"] = 0
         self.state["accepted_total"] = 0
@@ -77,27 +111,22 @@ class StochasticFunctionalGradient(torch.optim.Optimizer):
     @torch.no_grad()
     def step(self, closure: Closure) -> torch.Tensor:  # type: ignore[override]
         """Draw a mini-batch through ``closure``, reject unsafe samples, update. Returns the mask."""
+        n = self.state["step"]
         with torch.enable_grad():
             cost, occupancy = closure()
             if cost.shape != occupancy.shape:
                 raise InvalidInputError(f"closure must return cost and occupancy of one shape, "
                                         f"got {tuple(cost.shape)} and {tuple(occupancy.shape)}")
-            accepted = occupancy.detach() <= self.param_groups[0]["p_safe"]
-            self.zero_grad(set_to_none=True)
-            torch.where(accepted, cost, torch.zeros_like(cost)).sum().backward()
-        n = self.state["step"]
+            params = [p for group in self.param_groups for p in group["params"]]
+            grads, accepted = safe_gradient(cost, occupancy, self.param_groups[0]["p_safe"], params)
+        grads = iter(grads)
         for group in self.param_groups:
-            eta = group["lr"](n)
-            metric = group["metric_inverse"]
             for p in group["params"]:
-                if p.grad is None:
-                    continue
-                grad = p.grad if metric is None else metric.to(p.grad) @ p.grad
-                p.add_(grad, alpha=-eta)
+                p.copy_(functional_step(p, next(grads), group["lr"](n), group["metric_inverse"]))
         for project in self.projections:
             project()
         self.state["step"] = n + 1
         self.state["accepted"] = accepted
-        self.state["accepted_total"] += int(accepted.sum())
-        self.state["rejected_total"] += int((~accepted).sum())
+        self.state["accepted_total"] = self.state["accepted_total"] + accepted.sum()
+        self.state["rejected_total"] = self.state["rejected_total"] + (~accepted).sum()
         return accepted

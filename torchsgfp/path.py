@@ -65,6 +65,9 @@ class KernelPath(nn.Module):
         self.register_buffer("goal", goal.clone())
         self.register_buffer("offset_weight", start.new_zeros(B, M, D))
         self.register_buffer("boundary_weight", start.new_zeros(B, 2, D))
+        tb = torch.tensor([[0.0], [1.0]], dtype=dtype, device=start.device)
+        # Wb = boundary_map @ (W0 + W) puts xi(0), xi(1) on start and goal: (2, M), linear in the weights
+        self.register_buffer("boundary_map", -torch.linalg.solve(self.boundary_features(tb), self.features(tb)))
         self.weight = nn.Parameter(start.new_zeros(B, M, D))
         self.fix_boundary()
 
@@ -76,20 +79,37 @@ class KernelPath(nn.Module):
     def dof(self) -> int:
         return self.start.shape[1]
 
-    def forward(self, t: torch.Tensor, order: int = 0) -> torch.Tensor:
-        """``t (N,)`` (shared by all paths) or ``(B, N)`` -> ``d^order xi / dt^order``: ``(B, N, D)``.
+    def forward(self, t: torch.Tensor, order: int = 0, *, rows: torch.Tensor | None = None,
+                weight: torch.Tensor | None = None) -> torch.Tensor:
+        """``t (N,)`` (shared by all paths) or ``(R, N)`` -> ``d^order xi / dt^order``: ``(R, N, D)``.
 
-        ``order`` is 0, 1 or 2. Shared times compute the features once for the whole batch.
+        ``order`` is 0, 1 or 2. ``rows`` (long ``(R,)``) evaluates only those paths (default all,
+        ``R = B``). ``weight`` ``(R, M, D)`` evaluates the path with these weights in place of ``W``
+        (a functional call: a network's output, or a candidate in an optimiser), the boundary term
+        solved for them so that ``xi(0) = start`` and ``xi(1) = goal`` still hold exactly; autograd
+        flows into ``weight``. Shared times compute the features once for the whole batch.
         """
-        t = torch.as_tensor(t, dtype=self.start.dtype, device=self.start.device)
-        if not (t.ndim == 1 or (t.ndim == 2 and t.shape[0] == self.batch_size)):
-            raise InvalidInputError(f"t must be (N,) or (B={self.batch_size}, N), got {tuple(t.shape)}")
-        phi = self.features(t.unsqueeze(-1), order)  # (N, M) or (B, N, M)
-        phib = self.boundary_features(t.unsqueeze(-1), order)  # (N, 2) or (B, N, 2)
-        out = phi @ (self.offset_weight + self.weight) + phib @ self.boundary_weight  # (B, N, D)
-        delta = (self.goal - self.start).unsqueeze(1)
+        start, goal, offset = self.start, self.goal, self.offset_weight
+        if rows is not None:
+            start, goal, offset = start[rows], goal[rows], offset[rows]
+        R = start.shape[0]
+        t = torch.as_tensor(t, dtype=start.dtype, device=start.device)
+        if not (t.ndim == 1 or (t.ndim == 2 and t.shape[0] == R)):
+            raise InvalidInputError(f"t must be (N,) or (R={R}, N), got {tuple(t.shape)}")
+        if weight is None:
+            total = offset + (self.weight if rows is None else self.weight[rows])
+            boundary = self.boundary_weight if rows is None else self.boundary_weight[rows]
+        else:
+            if weight.shape != offset.shape:
+                raise InvalidInputError(f"weight must be {tuple(offset.shape)}, got {tuple(weight.shape)}")
+            total = offset + weight
+            boundary = self.boundary_map @ total
+        phi = self.features(t.unsqueeze(-1), order)  # (N, M) or (R, N, M)
+        phib = self.boundary_features(t.unsqueeze(-1), order)  # (N, 2) or (R, N, 2)
+        out = phi @ total + phib @ boundary  # (R, N, D)
+        delta = (goal - start).unsqueeze(1)
         if order == 0:
-            return out + self.start.unsqueeze(1) + t.unsqueeze(-1) * delta
+            return out + start.unsqueeze(1) + t.unsqueeze(-1) * delta
         if order == 1:
             return out + delta
         return out
@@ -103,12 +123,12 @@ class KernelPath(nn.Module):
         return self(t, order=2)
 
     @torch.no_grad()
-    def fix_boundary(self) -> None:
-        """Solve for ``Wb`` so that ``xi(0) = start`` and ``xi(1) = goal`` (exact up to rounding)."""
-        tb = torch.tensor([0.0, 1.0], dtype=self.start.dtype, device=self.start.device).unsqueeze(-1)
-        phib = self.boundary_features(tb)  # (2, 2)
-        rest = self.features(tb) @ (self.offset_weight + self.weight)  # (B, 2, D): xi - line - xib
-        self.boundary_weight.copy_(torch.linalg.solve(phib, -rest))
+    def fix_boundary(self, rows: torch.Tensor | None = None) -> None:
+        """Set ``Wb`` (of ``rows``, default all) so that ``xi(0) = start`` and ``xi(1) = goal`` exactly."""
+        if rows is None:
+            self.boundary_weight.copy_(self.boundary_map @ (self.offset_weight + self.weight))
+        else:
+            self.boundary_weight[rows] = self.boundary_map @ (self.offset_weight[rows] + self.weight[rows])
 
     def boundary_error(self) -> torch.Tensor:
         """Largest distance of ``xi(0)`` from start and ``xi(1)`` from goal, per path ``(B,)``."""
@@ -118,31 +138,42 @@ class KernelPath(nn.Module):
 
     @torch.no_grad()
     def pull_inside(self, limits: torch.Tensor, t: torch.Tensor, margin: float = 0.005, ridge: float = 1e-6,
-                    rounds: int = 3) -> None:
+                    rounds: int = 3, rows: torch.Tensor | None = None) -> None:
         """Move ``W`` (least squares over the features) so that ``xi(t)`` lies inside ``limits``.
 
         ``limits (2, D)``: lower and upper bounds (``inf`` for none); ``t (T,)`` the times enforced,
-        aiming ``margin`` inside. Configurations already inside are asked to stay where they are.
-        Restores the boundary afterwards; a projection for :class:`StochasticFunctionalGradient`.
+        aiming ``margin`` inside; ``rows`` the paths moved (default all). Configurations already
+        inside are asked to stay where they are, so each path's correction is its own. Restores the
+        boundary afterwards; a projection for :class:`StochasticFunctionalGradient`. A fixed number of
+        rounds, no early exit: no host synchronisation.
         """
         lo, hi = limits.to(self.start)
-        phi = self.features(t.to(self.start).unsqueeze(-1))  # (T, M)
+        t = t.to(self.start)
+        phi = self.features(t.unsqueeze(-1))  # (T, M)
         gram = phi.T @ phi + ridge * torch.eye(phi.shape[-1], dtype=phi.dtype, device=phi.device)
+        solve = torch.linalg.solve(gram, phi.T)  # (M, T)
+        index = slice(None) if rows is None else rows
         for _ in range(rounds):
-            q = self(t)
-            outside = (q < lo) | (q > hi)
-            if not bool(outside.any()):
-                break
+            q = self(t, rows=rows)
             target = torch.minimum(torch.maximum(q, lo + margin), hi - margin)
-            residual = torch.where(outside, target - q, torch.zeros_like(q))  # (B, T, D)
-            self.weight.add_(torch.linalg.solve(gram, phi.T @ residual))
-            self.fix_boundary()
+            residual = torch.where((q < lo) | (q > hi), target - q, torch.zeros_like(q))  # (R, T, D)
+            self.weight[index] += solve @ residual
+            self.fix_boundary(rows)
 
     @torch.no_grad()
     def fit_offset(self, waypoints: torch.Tensor, ridge: float = 1e-4) -> None:
         """Fit ``W0`` to polylines ``waypoints (B, K, D)`` from start to goal, timed by arc length.
 
         Ridge regression of the waypoints' departure from the straight line onto the features.
+        """
+        self.offset_weight.copy_(self.offset_weight_for(waypoints, ridge))
+        self.fix_boundary()
+
+    def offset_weight_for(self, waypoints: torch.Tensor, ridge: float = 1e-4) -> torch.Tensor:
+        """The ``W0 (B, M, D)`` that :meth:`fit_offset` would set, returned instead of stored.
+
+        Differentiable in ``waypoints (B, K, D)`` and in the path's start and goal: a warm start
+        given as waypoints (e.g. a network's output) keeps its autograd graph.
         """
         if waypoints.ndim != 3 or waypoints.shape[0] != self.batch_size or waypoints.shape[2] != self.dof:
             raise InvalidInputError(f"waypoints must be (B={self.batch_size}, K, D={self.dof}), "
@@ -155,5 +186,4 @@ class KernelPath(nn.Module):
         phi = self.features(t.unsqueeze(-1))  # (B, K, M)
         gram = phi.transpose(1, 2) @ phi
         eye = torch.eye(gram.shape[-1], dtype=gram.dtype, device=gram.device)
-        self.offset_weight.copy_(torch.linalg.solve(gram + ridge * eye, phi.transpose(1, 2) @ residual))
-        self.fix_boundary()
+        return torch.linalg.solve(gram + ridge * eye, phi.transpose(1, 2) @ residual)

@@ -1,36 +1,66 @@
-"""``plan()``: the paper's Algorithm 1, batched over queries."""
+"""``plan()``: the paper's Algorithm 1, batched over queries, every query on its own.
+
+Each query has its own random stream (:mod:`torchsgfp.rng`, keyed by its seed and its own iteration
+count), its own step-size schedule, its own convergence test and its own dense check, so its plan
+is the same alone or at any position of any batch. The loop runs ``check_every`` iterations without
+looking at the host, then tests convergence (the one synchronisation per cycle) and compacts the
+working set to the queries still optimising.
+"""
 from __future__ import annotations
 
 import torch
 from tqdm.auto import tqdm
 
-from .check import DenseCheck, check_step, dense_check, subdivision
+from . import rng, validate
+from .check import DenseCheck, check_step, dense_check, interpolate, subdivision
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .objective import surrogate_cost
-from .optim import RobbinsMonro, StochasticFunctionalGradient
+from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
-from .problem import finish, offset_waypoints, prepare_query
+from .problem import Query, finish, offset_waypoints, prepare_query
 from .result import PlanResult
 from .robots.base import Robot
+
+CHECK_TIMES = 128  # times at which the convergence test reads each path
+
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
                 base: int = 256, refinements: int = 2) -> torch.Tensor:
     """Configurations along paths ``rows`` (default all) close enough that no body point moves more
-    than ``step``: ``(len(rows), K, D)``, one time grid for all of them.
+    than ``step``: ``(R, K, D)``, each path on its own time grid (shorter grids padded with the goal).
 
     Path time is subdivided where the body moves fast, and checked again ``refinements`` times.
     """
     with torch.no_grad():
-        t = torch.linspace(0, 1, base, dtype=path.start.dtype, device=path.start.device)
-        q = path(t) if rows is None else path(t)[rows]
+        R = path.batch_size if rows is None else len(rows)
+        t = torch.linspace(0, 1, base, dtype=path.start.dtype, device=path.start.device).expand(R, -1)
+        q = path(t, rows=rows)
         for _ in range(refinements):
             segment, frac, _ = subdivision(robot(q), step * 0.9)
-            if len(segment) == len(t) - 1:
+            if segment.shape[1] == t.shape[1]:
                 break
-            t = torch.cat([t[segment] + frac * (t[segment + 1] - t[segment]), t[-1:]])
-            q = path(t) if rows is None else path(t)[rows]
+            t = interpolate(t.unsqueeze(-1), segment, frac).squeeze(-1)
+            q = path(t, rows=rows)
         return q
+
+
+def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, p_safe,
+             metric_inverse, num_features):
+    """Validate plan()'s numeric options; returns them as plain numbers and a schedule."""
+    samples_per_iteration = validate.integer(samples_per_iteration, "samples_per_iteration", ge=1)
+    max_iterations = validate.integer(max_iterations, "max_iterations", ge=1)
+    check_every = validate.integer(check_every, "check_every", ge=1)
+    tolerance = validate.real(tolerance, "tolerance", gt=0)
+    smoothness = validate.real(smoothness, "smoothness", ge=0)
+    lr = lr if isinstance(lr, RobbinsMonro) else RobbinsMonro(validate.real(lr, "lr", gt=0))
+    p_safe = validate.real(p_safe, "p_safe", gt=0, lt=1)
+    if metric_inverse is not None:
+        if not isinstance(metric_inverse, torch.Tensor) or metric_inverse.shape != (num_features, num_features):
+            shape = tuple(metric_inverse.shape) if isinstance(metric_inverse, torch.Tensor) else type(metric_inverse).__name__
+            raise InvalidInputError(f"metric_inverse must be ({num_features}, {num_features}) (the path's "
+                                    f"features kept), got {shape}")
+    return samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, p_safe
 
 
 def plan(
@@ -39,7 +69,7 @@ def plan(
     goal,
     robot: Robot | None = None,
     *,
-    seed: int = 0,
+    seed=0,
     p_safe: float = 0.45,
     offset: str | torch.Tensor = "auto",
     features: str = "nystroem",
@@ -54,122 +84,181 @@ def plan(
     tolerance: float = 0.05,
     grid_cell: float | None = None,
     progress: bool = False,
-    record_samples: bool = True,
+    record_samples: bool = False,
 ) -> PlanResult:
     """Plan ``B`` paths from ``start`` to ``goal`` by stochastic functional-gradient descent.
 
     Each iteration draws ``samples_per_iteration`` times ``t ~ U[0, 1]`` per path, evaluates the
     occupancy at every body point of ``xi(t)``, rejects samples above ``p_safe``, updates the path
-    weights (Robbins-Monro steps ``lr``) and restores the boundary conditions. After every iteration
-    the largest occupancy of each path at 128 times is recorded (``history``); a path stops when that
-    is at or under ``p_safe`` and no configuration at those times moved more than ``tolerance``
-    (configuration units: metres for a base) over the last ``check_every`` iterations. A dense check then decides success; a path it finds unsafe goes back to optimising
-    while iterations remain. Only paths still optimising cost map queries.
+    weights (Robbins-Monro steps ``lr``) and restores the boundary conditions. Every ``check_every``
+    iterations the largest occupancy of each path at 128 times is recorded (``history``); a path stops
+    when that is at or under ``p_safe`` and no configuration at those times moved more than
+    ``tolerance`` (configuration units: metres for a base) since the last test. A dense check then
+    decides success; a path it finds unsafe goes back to optimising while iterations remain. Only
+    paths still optimising cost map queries.
+
+    Queries are independent: each has its own random stream (``seed``, and its own iteration count),
+    its own schedule and its own convergence, so a query's plan is the same alone or in any batch.
+    In a batch, a query whose start or goal is invalid (off the map, unsafe, outside the joint limits)
+    or that the coarse search proves cut off comes back ``success=False`` with its ``reason`` and the
+    others are planned; a single invalid query raises :class:`InvalidQueryError`. ``start == goal``
+    gives a zero-length path. The caller's tensors and modules are left as they were: gradients are
+    taken with respect to the planner's own path weights only.
 
     Args:
         occupancy_map: any :class:`~torchsgfp.maps.OccupancyMap` (Hilbert map, grid, ...).
         start, goal: configurations ``(D,)`` or ``(B, D)`` (metres / radians).
         robot: configurations -> body points; default a disc of radius 0.2 m in 2D maps, a point in 3D.
-        seed: seeds every random draw: the same seed gives the same plan.
+        seed: an integer for every query, or ``B`` integers (one stream per query); the same seed
+            gives the same plan.
         offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map; mobile
             bases only, whose first ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
-            waypoints ``(B, K, D)`` of your own.
+            waypoints ``(B, K, D)`` of your own (a warm start, e.g. a network's proposal).
         features, num_features, lengthscale: the path's time features (lengthscale in path time).
         smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``.
-        metric_inverse: ``M^{-1}`` over the features (``(M, M)``), identity by default.
+        metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.features.num_features``),
+            identity by default.
         max_iterations, check_every, tolerance: the convergence test.
         grid_cell: cell of the coarse grid for ``offset="search"`` (metres; default 0.1 in 2D, 0.25 in 3D).
+        record_samples: keep every sample's position for pictures (``accepted``/``rejected``);
+            off by default, since it costs memory in proportion to batch x samples.
 
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
         under ``p_safe``.
 
     Raises:
-        InvalidInputError: malformed arguments. InvalidQueryError: start/goal off the map, in an
-        obstacle or outside joint limits.
+        InvalidInputError: malformed arguments. InvalidQueryError: a single query whose start or goal
+        is off the map, in an obstacle or outside joint limits.
     """
-    for name, value in (("samples_per_iteration", samples_per_iteration), ("max_iterations", max_iterations),
-                        ("check_every", check_every)):
-        if not (isinstance(value, int) and value >= 1):
-            raise InvalidInputError(f"{name} must be an integer >= 1, got {value!r}")
     query = prepare_query(occupancy_map, start, goal, robot, p_safe)
-    start, goal, robot = query.start, query.goal, query.robot
-    B, U = start.shape[0], robot(start[:1]).shape[-2]
-    gen = torch.Generator(device=start.device).manual_seed(seed)
-    path = KernelPath(start, goal, time_features(features, num_features, lengthscale, gen, start.dtype))
-    waypoints, notes = offset_waypoints(occupancy_map, query, offset, grid_cell)
+    seeds = rng.query_seeds(seed, query.batch_size, query.start.device)
+    feature_gen = torch.Generator(device=query.start.device).manual_seed(0)  # the time features: one fixed draw
+    path = KernelPath(query.start, query.goal, time_features(features, num_features, lengthscale, feature_gen,
+                                                             query.start.dtype))
+    N, max_iterations, check_every, tolerance, smoothness, lr, p_safe = _options(
+        samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, p_safe, metric_inverse,
+        path.features.num_features)
+    waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell)
     if waypoints is not None:
-        path.fit_offset(waypoints)
-    queries = 0
+        path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))
+    still = (query.start == query.goal).all(-1)
+    if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
+        path.offset_weight[still] = 0.0
+        path.fix_boundary()
+    loop = _Loop(occupancy_map, query, path, seeds, N, lr, smoothness, metric_inverse)
+    active = query.valid & ~cut_off & ~still
+    history = loop.run(active, max_iterations, check_every, tolerance, progress, record_samples)
+    waypoints = sample_path(path, query.robot, loop.step_m)  # each path's grid: the one its dense check used
+    final = loop.final_check(waypoints)
+    accepted, rejected = loop.trail(query.batch_size) if record_samples else ([], [])
+    failures = [why if cut else "" for why, cut in zip(notes, cut_off.tolist())]
+    return finish(occupancy_map, query, waypoints, samples=loop.n * N, iterations=loop.n,
+                  map_queries=loop.queries, path=path, failures=failures, notes=notes, history=history,
+                  accepted=accepted, rejected=rejected, check=final)
 
-    check_t = torch.linspace(0, 1, 128, dtype=start.dtype, device=start.device)
-    projections = [path.fix_boundary]
-    if robot.joint_limits is not None:  # the penalty alone lets strong obstacle gradients push past limits
-        projections.append(lambda: path.pull_inside(robot.joint_limits, check_t))
-    opt = StochasticFunctionalGradient(path.parameters(), lr=lr, p_safe=p_safe,
-                                       metric_inverse=metric_inverse, projections=projections)
-    active = torch.ones(B, dtype=torch.bool, device=start.device)
-    iterations = torch.zeros(B, dtype=torch.long)
-    history, trail = [], []  # per iteration: max occupancy (B,); (rows, sample centres, accepted)
-    worst = torch.ones(B, dtype=start.dtype, device=start.device)
-    with torch.no_grad():
-        anchor = path(check_t)  # configurations at the check times when convergence was last tested
-    step_m = check_step(occupancy_map)
-    dense_occ = torch.ones_like(worst)
-    dense_where = start.new_zeros(B, occupancy_map.dim)
-    bar = tqdm(total=max_iterations, desc="planning", disable=not progress, leave=False)
-    n = 0
-    while True:
-        while n < max_iterations and active.any():
-            rows = torch.nonzero(active).flatten()  # only queries still optimising cost map queries
-            t = torch.rand(B, samples_per_iteration, generator=gen, device=start.device, dtype=start.dtype)
-            batch = {}
 
-            def closure():
-                batch["s"] = surrogate_cost(path, occupancy_map, robot, t, smoothness, rows=rows)
-                return batch["s"].cost, batch["s"].occupancy
+class _Loop:
+    """The state of one ``plan()`` call's iterations: per query, its iteration count and its last test."""
 
-            accepted = opt.step(closure)
-            n += 1
-            iterations[rows.cpu()] += 1
-            queries += accepted.numel()
-            if record_samples:
-                trail.append((rows, batch["s"].points.detach().mean(-2), accepted.all(-1)))
+    def __init__(self, occupancy_map: OccupancyMap, query: Query, path: KernelPath, seeds: torch.Tensor,
+                 samples: int, lr: RobbinsMonro, smoothness: float, metric_inverse: torch.Tensor | None):
+        self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
+        self.seeds, self.samples, self.lr, self.smoothness = seeds, samples, lr, smoothness
+        self.metric_inverse = metric_inverse
+        device, dtype = query.start.device, query.start.dtype
+        self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
+        self.check_t = torch.linspace(0, 1, CHECK_TIMES, dtype=dtype, device=device)
+        self.step_m = check_step(occupancy_map)
+        self.queries = 0
+        self.records: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+        self.dense_occ = torch.full_like(path.start[:, 0], float("nan"))  # (B,) last dense check; nan: none yet
+        self.dense_where = path.start.new_zeros(query.batch_size, occupancy_map.dim)
+        self.dense_complete = torch.ones_like(self.n, dtype=torch.bool)
+
+    def dense(self, rows: torch.Tensor) -> torch.Tensor:
+        """Dense-check paths ``rows (R,)`` on their own grids and keep the verdicts; returns ``(R,)`` occupancy."""
+        check = dense_check(self.map, self.robot, sample_path(self.path, self.robot, self.step_m, rows))
+        self.queries += check.map_queries
+        self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
+        self.dense_complete[rows] = check.complete
+        return check.max_occupancy
+
+    def final_check(self, waypoints: torch.Tensor) -> DenseCheck:
+        """The dense check of every path, ``waypoints (B, K, D)`` from :func:`sample_path`: paths checked
+        when they stopped keep that verdict (same grid), the others (never optimised) are checked now."""
+        pending = torch.nonzero(torch.isnan(self.dense_occ)).flatten()
+        if len(pending):
+            self.dense(pending)
+        return DenseCheck(self.dense_occ, self.dense_where, waypoints.shape[1], 0, self.dense_complete)
+
+    def iterate(self, rows: torch.Tensor, live: torch.Tensor, record: bool) -> None:
+        """One iteration for paths ``rows (R,)``; rows with ``live`` false keep their path. No host sync."""
+        path, n = self.path, self.n[rows]
+        t = rng.uniform(self.seeds[rows], n, self.samples, path.start.dtype)  # (R, N)
+        weight = path.weight.detach()[rows].requires_grad_(True)
+        with torch.enable_grad():
+            s = surrogate_cost(path, self.map, self.robot, t, self.smoothness, rows=rows, weight=weight)
+            (grad,), accepted = safe_gradient(s.cost, s.occupancy, self.query.p_safe, [weight])
+        eta = self.lr(n.to(path.start.dtype)) * live  # each path on its own schedule; 0 once it stopped
+        with torch.no_grad():
+            path.weight[rows] = functional_step(weight.detach(), grad, eta, self.metric_inverse)
+            path.fix_boundary(rows)
+            if self.robot.joint_limits is not None:  # the penalty alone lets obstacle gradients push past limits
+                path.pull_inside(self.robot.joint_limits, self.check_t, rows=rows)
+        self.n[rows] = n + live.long()
+        self.queries += s.occupancy.numel()
+        if record:  # boolean indexing synchronises: only when the caller asked for the trail
+            self.records.append((rows[live], s.points.detach()[live].mean(-2), accepted[live].all(-1)))
+
+    def run(self, active: torch.Tensor, max_iterations: int, check_every: int, tolerance: float,
+            progress: bool, record: bool) -> list[torch.Tensor]:
+        """Iterate the ``active (B,)`` queries until each has converged and passed its dense check or
+        run ``max_iterations``. Returns the history: ``(B,)`` max occupancy at 128 times per test."""
+        path, p_safe = self.path, self.query.p_safe
+        with torch.no_grad():
+            anchor = path(self.check_t)  # (B, 128, D): configurations at the last test
+        worst = torch.ones_like(path.start[:, 0])
+        history = []
+        bar = tqdm(total=max_iterations, desc="planning", disable=not progress, leave=False)
+        active = active.clone()
+        while True:
+            rows = torch.nonzero(active).flatten()  # the synchronisation of this cycle
+            if len(rows) == 0:
+                break
+            for _ in range(check_every):
+                self.iterate(rows, self.n[rows] < max_iterations, record)
             with torch.no_grad():
-                q_check = path(check_t)  # (B, 128, D)
-                worst = worst.clone()
-                worst[rows] = occupancy_map.occupancy(robot(q_check[rows])).amax(dim=(1, 2))
-            queries += len(rows) * check_t.numel() * U
-            history.append(worst)
-            bar.update()
-            if n % check_every == 0:
-                moved = (q_check - anchor).norm(dim=-1).amax(-1)  # since the last test, (B,)
-                active &= ~((worst <= p_safe) & (moved < tolerance))
-                anchor = q_check
-                bar.set_postfix(max_occupancy=f"{float(worst.max()):.3f}", active=int(active.sum()))
-        # dense check of the queries that stopped since the last one
-        pending = torch.nonzero(dense_occ > p_safe).flatten()
-        check = dense_check(occupancy_map, robot, sample_path(path, robot, step_m, rows=pending))
-        queries += check.map_queries
-        dense_occ[pending], dense_where[pending] = check.max_occupancy, check.worst_point
-        unsafe = dense_occ > p_safe
-        if n >= max_iterations or not unsafe.any():
-            break
-        active = unsafe  # the 128-point check missed a spot the dense check found: keep going
-    bar.close()
-    waypoints = sample_path(path, robot, step_m)
-    final = DenseCheck(dense_occ, dense_where, waypoints.shape[1], 0)
-    accepted_pts, rejected_pts = [], []
-    if trail:
-        owner = torch.cat([r.repeat_interleave(ok.shape[1]) for r, _, ok in trail])
-        centres = torch.cat([c.reshape(-1, c.shape[-1]) for _, c, _ in trail])
-        ok = torch.cat([k.reshape(-1) for _, _, k in trail])
-        accepted_pts = [centres[(owner == b) & ok] for b in range(B)]
-        rejected_pts = [centres[(owner == b) & ~ok] for b in range(B)]
-    return finish(occupancy_map, query, waypoints, samples=iterations * samples_per_iteration,
-                  iterations=iterations, map_queries=queries, path=path, notes=notes,
-                  history=history, accepted=accepted_pts, rejected=rejected_pts, check=final)
+                q = path(self.check_t, rows=rows)  # (R, 128, D)
+                worst[rows] = self.map.occupancy(self.robot(q)).amax(dim=(1, 2))
+                moved = (q - anchor[rows]).norm(dim=-1).amax(-1)
+                anchor[rows] = q
+            self.queries += q.shape[0] * q.shape[1] * self.robot.num_body_points
+            history.append(worst.clone())
+            capped = self.n[rows] >= max_iterations
+            stopped = ((worst[rows] <= p_safe) & (moved < tolerance)) | capped
+            if progress:
+                bar.n = int(self.n[rows].max())
+                bar.set_postfix(max_occupancy=f"{float(worst[rows].max()):.3f}", active=len(rows))
+            if bool(stopped.any()):
+                done = rows[stopped]
+                active[done] = (self.dense(done) > p_safe) & ~capped[stopped]  # missed a spot: keep going
+        bar.close()
+        return history
+
+    def trail(self, batch: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """Per query, the workspace centres of its accepted and of its rejected samples: ``(B,)`` lists."""
+        if not self.records:
+            empty = [self.path.start.new_zeros(0, self.map.dim) for _ in range(batch)]
+            return empty, list(empty)
+        owner = torch.cat([r.repeat_interleave(ok.shape[1]) for r, _, ok in self.records])
+        centres = torch.cat([c.reshape(-1, c.shape[-1]) for _, c, _ in self.records])
+        ok = torch.cat([k.reshape(-1) for _, _, k in self.records])
+        order = torch.argsort(owner * 2 + (~ok).long(), stable=True)  # by query, accepted first
+        counts = torch.bincount(owner * 2 + (~ok).long(), minlength=2 * batch).tolist()
+        parts = centres[order].split(counts)
+        return list(parts[0::2]), list(parts[1::2])
 
 
 __all__ = ["plan", "sample_path"]

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
+from .certify import footprint_verdict
 from .check import DenseCheck, dense_check, path_length
+from . import validate
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap, check_points
 from .objective import limit_excess
@@ -32,6 +34,7 @@ class Query:
     robot: Robot
     p_safe: float
     t0: float  # time.perf_counter() at the start of the call
+    failures: list[str] = field(default_factory=list)  # (B,): "" for a query to plan, else why it is not
 
     @property
     def batch_size(self) -> int:
@@ -40,6 +43,11 @@ class Query:
     @property
     def dof(self) -> int:
         return int(self.start.shape[1])
+
+    @property
+    def valid(self) -> torch.Tensor:
+        """``(B,)`` bool on the queries' device: the queries whose start and goal passed validation."""
+        return torch.tensor([not f for f in self.failures] or [True] * self.batch_size, device=self.start.device)
 
 
 def default_robot(dim: int) -> Robot:
@@ -63,21 +71,47 @@ def as_queries(value, dof: int, name: str, like: torch.Tensor) -> torch.Tensor:
     return value
 
 
-def check_query(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str, p_safe: float) -> None:
-    """Raise :class:`InvalidQueryError` if ``q (B, D)`` is off the map, in an obstacle or off limits."""
-    robot.check_configuration(q, name)
+def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str, p_safe: float) -> list[str]:
+    """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it can.
+
+    Outside the joint limits, a body point off the map, or a body point above ``p_safe``. Checked for
+    the whole batch at once; one host transfer of the verdicts.
+    """
+    B = q.shape[0]
     with torch.no_grad():
         body = robot(q)  # (B, U, d)
         inside = occupancy_map.contains(body).all(-1)
         occ = occupancy_map.occupancy(body).amax(-1)
-    for b in range(q.shape[0]):
-        label = name if q.shape[0] == 1 else f"{name}[{b}]"
-        where = [round(v, 4) for v in q[b].tolist()]
-        if not inside[b]:
-            raise InvalidQueryError(f"{label} {where} lies outside the map (bounds "
-                                    f"{occupancy_map.bounds().tolist()})")
-        if occ[b] > p_safe:
-            raise InvalidQueryError(f"{label} {where} is not safe: occupancy {occ[b]:.3f} > p_safe {p_safe}")
+        excess = limit_excess(q, robot.joint_limits)  # (B, D)
+    off_limits = excess.amax(-1) > 1e-9
+    if not bool((off_limits | ~inside | (occ > p_safe)).any()):
+        return [""] * B
+    lo_hi = robot.joint_limits.tolist() if robot.joint_limits is not None else None
+    joint = (excess > 1e-9).to(torch.int8).argmax(-1).tolist()
+    off_limits, inside, occ, values = off_limits.tolist(), inside.tolist(), occ.tolist(), q.tolist()
+    problems = []
+    for b in range(B):
+        label = name if B == 1 else f"{name}[{b}]"
+        where = [round(v, 4) for v in values[b]]
+        if off_limits[b]:
+            j = joint[b]
+            problems.append(f"{label} violates the joint limits of joint {j}: {values[b][j]:.4g} not in "
+                            f"[{lo_hi[0][j]:.4g}, {lo_hi[1][j]:.4g}]")
+        elif not inside[b]:
+            problems.append(f"{label} {where} lies outside the map (bounds {occupancy_map.bounds().tolist()})")
+        elif occ[b] > p_safe:
+            problems.append(f"{label} {where} is not safe: occupancy {occ[b]:.3f} > p_safe {p_safe}")
+        else:
+            problems.append("")
+    return problems
+
+
+def check_query(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str, p_safe: float) -> None:
+    """Raise :class:`InvalidQueryError` for the first configuration of ``q (B, D)`` that cannot be used."""
+    robot.check_configuration(q, name)
+    bad = [p for p in query_problems(occupancy_map, robot, q, name, p_safe) if p]
+    if bad:
+        raise InvalidQueryError(bad[0])
 
 
 def prepare_query(
@@ -91,15 +125,16 @@ def prepare_query(
 
     ``start``/``goal``: ``(D,)`` or ``(B, D)`` (a batch of one broadcasts), converted to the dtype and
     device of the map's bounds. ``robot`` defaults to :func:`default_robot`. Raises
-    :class:`InvalidInputError` for malformed arguments or ``p_safe`` outside ``(0, 1)``, and
-    :class:`InvalidQueryError` when a start or goal is off the map, has a body point above
-    ``p_safe`` or violates the joint limits.
+    :class:`InvalidInputError` for malformed arguments (not finite, wrong shape, ``p_safe`` outside
+    ``(0, 1)``). A start or goal that is off the map, has a body point above ``p_safe`` or violates the
+    joint limits raises :class:`InvalidQueryError` for a single query; in a batch (``B > 1``) that query
+    is recorded in ``Query.failures`` instead, and comes back ``success=False`` with that reason while
+    the others are planned.
     """
     t0 = time.perf_counter()
     if not isinstance(occupancy_map, OccupancyMap):
         raise InvalidInputError(f"occupancy_map must be an OccupancyMap, got {type(occupancy_map).__name__}")
-    if not (isinstance(p_safe, (int, float)) and 0 < p_safe < 1):
-        raise InvalidInputError(f"p_safe must be a probability in (0, 1), got {p_safe!r}")
+    p_safe = validate.real(p_safe, "p_safe", gt=0, lt=1)
     robot = default_robot(occupancy_map.dim) if robot is None else robot
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be a torchsgfp Robot, got {type(robot).__name__}")
@@ -116,12 +151,15 @@ def prepare_query(
             goal = goal.expand_as(start)
         else:
             raise InvalidInputError(f"start {tuple(start.shape)} and goal {tuple(goal.shape)} batch sizes differ")
-    start, goal = start.contiguous(), goal.contiguous()
+    start, goal = start.detach().clone(), goal.detach().clone()  # the planner's own copies: never the caller's
     if robot.dtype != start.dtype or any(t.device != start.device for t in robot.buffers()):
         robot = copy.deepcopy(robot).to(dtype=start.dtype, device=start.device)  # leave the caller's robot as it is
-    check_query(occupancy_map, robot, start, "start", p_safe)
-    check_query(occupancy_map, robot, goal, "goal", p_safe)
-    return Query(start, goal, robot, float(p_safe), t0)
+    failures = [", ".join(p for p in pair if p) for pair in zip(
+        query_problems(occupancy_map, robot, start, "start", p_safe),
+        query_problems(occupancy_map, robot, goal, "goal", p_safe))]
+    if start.shape[0] == 1 and failures[0]:
+        raise InvalidQueryError(failures[0])
+    return Query(start, goal, robot, float(p_safe), t0, failures)
 
 
 OFFSETS = ("line", "search", "auto")
@@ -133,29 +171,31 @@ def offset_waypoints(occupancy_map: OccupancyMap, query: Query, offset, grid_cel
     ``offset``: ``"line"`` (the straight line), ``"search"`` (the shortest route on a coarse grid of
     the map, :mod:`torchsgfp.offset`; mobile bases only), ``"auto"`` (search for mobile bases, line
     otherwise), or waypoints ``(K, D)`` / ``(B, K, D)`` from start to goal. Returns
-    ``(waypoints (B, K, D), or None for the straight line; notes (B,) of str)`` -- a note says a
-    search found no route (that query then gets the straight line).
+    ``(waypoints (B, K, D), or None for the straight line; notes (B,) of str; cut_off (B,) bool)``:
+    ``cut_off[b]`` when the search proved that no route joins query ``b``'s start and goal on the
+    coarse grid, and ``notes[b]`` then says which side is cut off (that query gets the straight line).
     """
     B, D = query.batch_size, query.dof
     notes = [""] * B
+    none_cut = torch.zeros(B, dtype=torch.bool, device=query.start.device)
     if isinstance(offset, torch.Tensor):
         if not offset.is_floating_point() or offset.ndim not in (2, 3):
             raise InvalidInputError(f"offset waypoints must be a floating (K, D) or (B, K, D) tensor, got {tuple(offset.shape)}")
-        w = offset.to(query.start)
+        w = offset.detach().to(query.start)
         w = w.expand(B, -1, -1) if w.ndim == 2 else w
         if w.shape[0] != B or w.shape[2] != D or w.shape[1] < 2 or not torch.isfinite(w).all():
             raise InvalidInputError(f"offset must be finite waypoints of shape (B={B}, K>=2, D={D}), got {tuple(offset.shape)}")
         gap = torch.maximum((w[:, 0] - query.start).abs().amax(), (w[:, -1] - query.goal).abs().amax())
         if gap > 1e-3 * (1 + float(query.start.abs().max())):
             raise InvalidInputError(f"offset waypoints must run from start to goal (off by {float(gap):.3g})")
-        return w, notes
+        return w, notes, none_cut
     if offset not in OFFSETS:
         raise InvalidInputError(f"offset must be one of {OFFSETS} or a waypoint tensor, got {offset!r}")
     robot = query.robot
     if offset == "auto":
         offset = "search" if robot.mobile_base else "line"
     if offset == "line":
-        return None, notes
+        return None, notes, none_cut
     if not robot.mobile_base:
         raise InvalidInputError("offset='search' needs a mobile base; use offset='line' or pass waypoints")
     from .offset import coarse_grid, grid_route, robot_radius
@@ -164,14 +204,12 @@ def offset_waypoints(occupancy_map: OccupancyMap, query: Query, offset, grid_cel
     start, goal = query.start, query.goal
     cell = grid_cell or (0.1 if d == 2 else 0.25)  # a 3D raster at 5 cm would be millions of queries
     grid = coarse_grid(occupancy_map, robot_radius(robot, torch.cat([start, goal])), query.p_safe, cell)
-    route, found = grid_route(grid, start[:, :d], goal[:, :d])
+    route, found, why = grid_route(grid, start[:, :d], goal[:, :d])
     u = torch.linspace(0, 1, route.shape[1], dtype=start.dtype, device=start.device).view(1, -1, 1)
     rest = start[:, None, d:] + u * (goal - start)[:, None, d:]  # the other coordinates: linear
-    for b in torch.nonzero(~found).flatten().tolist():
-        notes[b] = "coarse grid search found no route; started from the straight line"
     w = torch.cat([route.to(start), rest], -1)
     w[:, 0], w[:, -1] = start, goal
-    return w, notes
+    return w, why, ~found
 
 
 def finish(
@@ -192,44 +230,59 @@ def finish(
 ) -> PlanResult:
     """Dense-check ``waypoints (B, K, D)`` and wrap everything into a :class:`PlanResult`.
 
-    ``success[b]`` is true only when the planner reported no failure (``failures[b] == ""``), the
-    waypoints are finite, they start and end at the query's start and goal, the dense check stays
-    at or under ``p_safe`` and no waypoint leaves the joint limits (the rules of
-    :func:`torchsgfp.plan`); otherwise ``reason[b]`` says every reason why not, after the planner's
-    ``notes[b]`` (e.g. "no grid route found"). ``check``: a dense check of these waypoints already made.
+    ``success[b]`` is true only when the query was valid (``query.failures[b] == ""``), the planner
+    reported no failure (``failures[b] == ""``), the waypoints are finite, they start and end at the
+    query's start and goal, the dense check stays at or under ``p_safe``, the whole swept footprint
+    is certified at or under it (:func:`torchsgfp.certify.footprint_verdict`), no waypoint leaves the joint
+    limits and the robot never collides with itself (the rules of :func:`torchsgfp.plan`); otherwise
+    ``reason[b]`` says every reason why not, after the planner's ``notes[b]`` (e.g. "no grid route
+    found"). ``check``: a dense check of these waypoints already made. The verdicts are computed for
+    the whole batch at once; only the reason strings are assembled per query, on the host.
     """
     waypoints = waypoints.detach()
     B = query.batch_size
-    failures = failures or [""] * B
+    failures = [", ".join(f for f in pair if f) for pair in zip(query.failures or [""] * B, failures or [""] * B)]
     finite = torch.isfinite(waypoints).all(-1).all(-1)
     safe_wp = torch.where(finite.view(-1, 1, 1), waypoints, query.start.unsqueeze(1).expand_as(waypoints))
     if check is None or not bool(finite.all()):
         check = dense_check(occupancy_map, query.robot, safe_wp)
+    complete = torch.as_tensor(check.complete, device=waypoints.device).expand(B)
     occ = torch.where(finite, check.max_occupancy, torch.full_like(check.max_occupancy, float("nan")))
     scale = 1e-6 * (1 + torch.maximum(query.start.abs(), query.goal.abs()).amax(-1))
     ends_ok = ((waypoints[:, 0] - query.start).abs().amax(-1) <= scale) & (
         (waypoints[:, -1] - query.goal).abs().amax(-1) <= scale
     )
     excess = limit_excess(safe_wp, query.robot.joint_limits).amax(dim=(1, 2))
-    success = finite & ends_ok & (occ <= query.p_safe) & (excess <= LIMIT_TOLERANCE)
+    collision = self_collision_depth(query.robot, safe_wp)  # (B,) metres, 0 when free
+    planned = torch.tensor([not f for f in failures], device=waypoints.device)
+    success = planned & finite & complete & ends_ok & (occ <= query.p_safe) & (excess <= LIMIT_TOLERANCE) & (collision <= 0)
+    certified, uncertified = footprint_verdict(occupancy_map, query.robot, safe_wp, query.p_safe, success)
+    success = success & certified
+    flags = torch.stack([finite, complete, ends_ok, occ <= query.p_safe, excess <= LIMIT_TOLERANCE, collision <= 0], -1)
+    flags, occ_l, excess_l, depth_l = flags.tolist(), occ.tolist(), excess.tolist(), collision.tolist()
+    where_l = check.worst_point.tolist()
     reason = []
     for b in range(B):
+        is_finite, is_complete, joins, safe, inside, free = flags[b]
         problems = [failures[b]] if failures[b] else []
-        if not bool(finite[b]):
+        if not is_finite:
             problems.append("path contains NaN or inf")
-        elif not check.complete:
+        elif not is_complete:
             problems.append("the path moves too far to check densely (it has diverged)")
-        elif not bool(ends_ok[b]):
+        elif not joins:
             problems.append("path does not join the start and goal")
         else:
-            if not bool(occ[b] <= query.p_safe):
-                where = [round(v, 3) for v in check.worst_point[b].tolist()]
-                problems.append(f"dense check: max occupancy {float(occ[b]):.3f} > p_safe {query.p_safe} at {where}")
-            if float(excess[b]) > LIMIT_TOLERANCE:
-                problems.append(f"the path leaves the joint limits by up to {float(excess[b]):.4g}")
-        if problems and notes and notes[b]:
+            if not safe:
+                where = [round(v, 3) for v in where_l[b]]
+                problems.append(f"dense check: max occupancy {occ_l[b]:.3f} > p_safe {query.p_safe} at {where}")
+            if not inside:
+                problems.append(f"the path leaves the joint limits by up to {excess_l[b]:.4g}")
+            if not free:
+                problems.append(f"the robot collides with itself (penetration {depth_l[b]:.3g} m)")
+        if uncertified[b]:
+            problems.append(uncertified[b])
+        if problems and notes and notes[b] and notes[b] not in problems[0]:
             problems.insert(0, notes[b])
-        success[b] = success[b] & (not problems)
         reason.append("; ".join(problems))
     return PlanResult(
         success=success.cpu(),
@@ -247,3 +300,18 @@ def finish(
         accepted=accepted or [],
         rejected=rejected or [],
     )
+
+
+def self_collision_depth(robot: Robot, waypoints: torch.Tensor, chunk: int = 4096) -> torch.Tensor:
+    """Largest self-penetration (metres) of ``robot`` along dense ``waypoints (B, K, D)``: ``(B,)``.
+
+    Zero for robots that cannot collide with themselves (``robot.self_collision`` returns None).
+    """
+    depth = waypoints.new_zeros(waypoints.shape[0])
+    with torch.no_grad():
+        for part in waypoints.split(chunk, dim=1):
+            d = robot.self_collision(part)
+            if d is None:
+                return depth
+            depth = torch.maximum(depth, d.amax(-1))
+    return depth

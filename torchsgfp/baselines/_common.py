@@ -39,7 +39,7 @@ def configuration_bounds(occupancy_map: OccupancyMap, robot: Robot, like: torch.
 
 def resolve_offset(occupancy_map: OccupancyMap, query: Query, offset, num: int, grid_cell: float | None = None):
     """:func:`torchsgfp.problem.offset_waypoints` resampled to ``num`` waypoints by arc length."""
-    w, notes = offset_waypoints(occupancy_map, query, offset, grid_cell)
+    w, notes, _ = offset_waypoints(occupancy_map, query, offset, grid_cell)  # no route: the note says so
     return (None if w is None else resample_by_arc_length(w, num)), notes
 
 
