@@ -7,10 +7,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 
 import torch
 
+from . import validate
 from .errors import TorchSGFPError
 
 DEFAULT_START = (-2.0, -0.5)
@@ -21,7 +23,16 @@ class UsageError(TorchSGFPError):
     """A command-line argument is wrong."""
 
 
+# Any float literal Python reads (-2e0, -.5, -1E-3, -inf): argparse's own pattern takes only
+# -2 and -0.5 as numbers and reads "--start -2e0 -5e-1" as options.
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)(e[-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER
+
     def error(self, message):  # one line and exit 2, as for every other bad input
         raise UsageError(message)
 
@@ -30,8 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="torchsgfp", description="Stochastic functional-gradient path planning in occupancy maps.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     pl = sub.add_parser("plan", help="plan a path (default: a query on the bundled Intel Research Lab map)")
-    pl.add_argument("--map", help="CARMEN log, OctoMap .bt, scene .json, ROS map .yaml or saved map .pt "
-                                  "(default: bundled Intel lab)")
+    pl.add_argument("--map", help="CARMEN log, OctoMap .bt, scene .json, ROS map .yaml, MovingAI .map or saved "
+                                  "map .pt (default: bundled Intel lab)")
     pl.add_argument("--robot", help="robot description YAML, e.g. robots/panda.yaml (default: a disc of --radius)")
     pl.add_argument("--start", nargs="+", type=float, metavar="Q", help=f"start configuration (default {DEFAULT_START})")
     pl.add_argument("--goal", nargs="+", type=float, metavar="Q", help=f"goal configuration (default {DEFAULT_GOAL})")
@@ -65,12 +76,24 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _device(name: str) -> torch.device:
+    """The torch device ``name``, once a tensor made there has been read back (``meta`` holds no data)."""
     try:
         dev = torch.device(name)
-        torch.empty(0, device=dev)
-    except (RuntimeError, AssertionError) as exc:
+        torch.zeros(1, device=dev).cpu()
+    except (RuntimeError, AssertionError) as exc:  # NotImplementedError (meta) is a RuntimeError
         raise UsageError(f"--device {name}: not available ({str(exc).splitlines()[0]})") from None
     return dev
+
+
+def _numbers(args) -> None:
+    """Check the numeric flags of ``plan`` (those given), naming each: :mod:`torchsgfp.validate`."""
+    validate.seed(args.seed, "--seed", error=UsageError)
+    validate.real(args.radius, "--radius", ge=0, error=UsageError)
+    validate.real(args.p_safe, "--p-safe", gt=0, lt=1, error=UsageError)
+    validate.integer(args.max_iterations, "--max-iterations", ge=1, error=UsageError)
+    for flag, value in (("--lr", args.lr), ("--lengthscale", args.lengthscale)):
+        if value is not None:
+            validate.real(value, flag, gt=0, error=UsageError)
 
 
 def _robot(args, dim: int):
@@ -80,8 +103,6 @@ def _robot(args, dim: int):
         from .robots import load_robot
 
         return load_robot(args.robot)
-    if not (args.radius >= 0 and args.radius < float("inf")):
-        raise UsageError(f"--radius must be a finite number >= 0, got {args.radius}")
     return DiscRobot(args.radius) if dim == 2 else SphereRobot(args.radius)
 
 
@@ -92,12 +113,8 @@ def _options(args, robot) -> dict:
 
     options = {} if robot.mobile_base else dict(ARM_OPTIONS)
     if args.lr is not None:
-        if not (args.lr > 0 and args.lr < float("inf")):
-            raise UsageError(f"--lr must be a finite number > 0, got {args.lr}")
         options["lr"] = RobbinsMonro(args.lr, tau=50.0, kappa=0.6)
     if args.lengthscale is not None:
-        if not (args.lengthscale > 0 and args.lengthscale < float("inf")):
-            raise UsageError(f"--lengthscale must be a finite number > 0, got {args.lengthscale}")
         options["lengthscale"] = args.lengthscale
     return options
 
@@ -124,6 +141,7 @@ def _plan(args) -> int:
     from .planner import plan
     from .records import options_record, plan_record
 
+    _numbers(args)
     device = _device(args.device)
     os.makedirs(args.out_dir, exist_ok=True)
     occupancy_map = load_map(args.map, seed=args.seed, progress=not args.quiet).to(device)
@@ -147,7 +165,7 @@ def _plan(args) -> int:
         query = prepare_query(occupancy_map, start, goal, robot, args.p_safe)  # start/goal errors first
         offset = via_offset(occupancy_map, query.robot, query.start, query.goal, seed=args.seed)[0]
     result = plan(occupancy_map, start, goal, robot, seed=args.seed, p_safe=args.p_safe, offset=offset,
-                  max_iterations=args.max_iterations, progress=not args.quiet, **options)
+                  max_iterations=args.max_iterations, progress=not args.quiet, record_samples=True, **options)
     record = plan_record(result, robot)  # summary, path (configurations), robot
     summary = result.summary(0)
     record.update({"radius": getattr(robot, "radius", None), "start": start, "goal": goal,
@@ -170,6 +188,9 @@ def _map(args) -> int:
     from .maps import HilbertMap
     from .viz import plot_map
 
+    validate.seed(args.seed, "--seed", error=UsageError)
+    if os.path.isdir(args.out):
+        raise UsageError(f"--out {args.out} is a folder: give the map's file name, e.g. {os.path.join(args.out, 'map.pt')}")
     m = HilbertMap.from_carmen(args.log, seed=args.seed, progress=not args.quiet)
     folder = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(folder, exist_ok=True)
@@ -200,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"torchsgfp: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"torchsgfp: error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"torchsgfp: error: {where}{exc.strerror or str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("torchsgfp: interrupted", file=sys.stderr)
