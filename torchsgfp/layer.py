@@ -1,0 +1,284 @@
+"""A differentiable planning layer: plan, polish to a stationary point, differentiate implicitly.
+
+:class:`PlanningLayer` is an ``nn.Module`` whose output path carries autograd to the start, the
+goal, every parameter of the occupancy map and a warm start. What it differentiates, exactly:
+
+1. :func:`torchsgfp.plan` runs under ``no_grad`` from the offset path (the coarse-grid route, or
+   the caller's warm start). Its output is used **only as the initial point** of step 2; the
+   stochastic iterations carry no gradient (the same seed gives the same result).
+2. A deterministic polish moves the planner's weights ``W (B, M, D)`` to a stationary point
+   ``W*`` of the deterministic objective, per query,
+
+       E(W) = U_obs + lambda U_dyn + rho / 2 |W|^2
+
+   (:func:`torchsgfp.objective.path_energy` on a fixed midpoint grid of ``num_times`` times, for the
+   path ``xi = line + psi (W0 + W)`` whose offset weights ``W0`` are fitted to the offset waypoints;
+   the ridge ``rho`` on ``W`` makes the offset matter and the Hessian well conditioned). The polish
+   is damped Newton (Levenberg-Marquardt per query) with exact Hessians.
+3. The gradient is that of ``W*`` as an implicit function of ``theta = (start, goal, W0, map
+   parameters)``: ``grad_W E(W*, theta) = 0`` gives ``dW*/dtheta = -H^-1 d(grad_W E)/dtheta``. The
+   backward pass solves ``H v = dL/dW*`` and takes one vector-Jacobian product of ``grad_W E`` with
+   ``-v``. Nothing of the polish iterations is stored: backward memory does not depend on how many
+   iterations either stage ran.
+
+Success follows the project's one rule (:func:`torchsgfp.problem.finish`): the polished path's
+dense check, not the stochastic planner's.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from . import validate
+from .check import check_step, path_length
+from .errors import InvalidInputError
+from .maps.base import OccupancyMap
+from .objective import midpoint_times, path_energy
+from .path import KernelPath
+from .planner import plan, sample_path
+from .problem import as_queries, finish, offset_waypoints, prepare_query
+from .result import PlanResult
+from .robots.base import Robot
+
+BACKWARDS = ("implicit",)
+
+
+@dataclass
+class LayerResult:
+    """The output of :class:`PlanningLayer` for ``B`` queries.
+
+    ``waypoints``, ``length``, ``weight`` and ``offset_weight`` carry autograd (see the module notes
+    for what the gradient is the gradient of); the rest are plain tensors.
+    """
+
+    waypoints: torch.Tensor  # (B, K, D) polished path at K fixed times linspace(0, 1, K)
+    length: torch.Tensor  # (B,) polyline length of ``waypoints`` (metres for a mobile base)
+    weight: torch.Tensor  # (B, M, D) W*: the planner's weights at the stationary point
+    offset_weight: torch.Tensor  # (B, M, D) W0: the offset path's weights
+    path: KernelPath  # the polished path as a module (detached)
+    energy: torch.Tensor  # (B,) E(W*), detached
+    gradient_norm: torch.Tensor  # (B,) largest |grad_W E| at W*
+    converged: torch.Tensor  # (B,) bool: gradient_norm <= tolerance and the Hessian positive definite
+    polish_steps: torch.Tensor  # (B,) accepted Newton steps
+    success: torch.Tensor  # (B,) bool: the polished path's dense check (torchsgfp.problem.finish)
+    max_occupancy: torch.Tensor  # (B,) of that dense check
+    reason: list[str]  # (B,) "" on success
+    planned: PlanResult  # the stochastic planner's result (samples, time, its own path)
+
+
+class _Objective(nn.Module):
+    """``E(W) (B,)`` of the module notes, called through ``torch.func.functional_call`` with the
+    path's start, goal and offset weights and the map's parameters substituted."""
+
+    def __init__(self, path: KernelPath, occupancy_map: OccupancyMap, robot: Robot, smoothness: float,
+                 ridge: float, num_times: int):
+        super().__init__()
+        self.path, self.map, self.robot = path, occupancy_map, robot
+        self.smoothness, self.ridge, self.num_times = smoothness, ridge, num_times
+
+    def forward(self, weight: torch.Tensor) -> torch.Tensor:
+        energy = path_energy(self.path, self.map, self.robot, self.smoothness, self.num_times, weight=weight)
+        return energy + 0.5 * self.ridge * weight.square().sum(dim=(1, 2))
+
+    def value_and_grad(self, overrides: dict, weight: torch.Tensor, create_graph: bool = False):
+        """``E (B,)`` and ``grad_W E (B, M, D)`` at ``weight``."""
+        with torch.enable_grad():
+            w = weight if create_graph else weight.detach().requires_grad_(True)
+            energy = torch.func.functional_call(self, overrides, (w,), strict=False)
+            (grad,) = torch.autograd.grad(energy.sum(), w, create_graph=create_graph)
+        return energy, grad
+
+    def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
+        """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``).
+
+        ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so the obstacle term's Hessian is
+        ``1/T sum_t psi(t) psi(t)^T (x) H_c(q_t)`` with ``H_c`` the configuration-space Hessian of the
+        summed body-point occupancy at ``q_t = xi(t)`` (``D`` backward passes), and the dynamics term
+        gives ``lambda / T psi'^T psi' (x) I``.
+        """
+        path = self.path
+        t = midpoint_times(self.num_times, weight)
+        path_values = {k[len("path."):]: v for k, v in overrides.items() if k.startswith("path.")}
+        with torch.no_grad():
+            q = torch.func.functional_call(path, path_values, (t,), {"weight": weight.detach()})
+        with torch.enable_grad():
+            q = q.requires_grad_(True)
+            cost = self.map.occupancy(self.robot(q)).sum()
+            (gq,) = torch.autograd.grad(cost, q, create_graph=True)
+            rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < q.shape[-1])[0]
+                    for k in range(q.shape[-1])]
+        hc = torch.stack(rows, -2).detach()  # (B, T, D, D)
+        psi, dpsi = (basis(path, t, order) for order in (0, 1))  # (T, M)
+        B, (T, M), D = weight.shape[0], psi.shape, weight.shape[-1]
+        obs = torch.einsum("tm,tn,btde->bmdne", psi, psi, hc) / T
+        eye = torch.eye(D, dtype=weight.dtype, device=weight.device)
+        dyn = self.smoothness / T * torch.einsum("tm,tn,de->mdne", dpsi, dpsi, eye)
+        h = (obs + dyn).reshape(B, M * D, M * D)
+        return h + self.ridge * torch.eye(M * D, dtype=weight.dtype, device=weight.device)
+
+
+def basis(path: KernelPath, t: torch.Tensor, order: int = 0) -> torch.Tensor:
+    """``psi = d^order xi(t) / dt^order`` differentiated by the weights: ``(T, M)`` for times ``t (T,)``.
+
+    The path features with the boundary correction folded in (``xi = line + psi (W0 + W)``).
+    """
+    tt = t.unsqueeze(-1)
+    return path.features(tt, order) + path.boundary_features(tt, order) @ path.boundary_map
+
+
+class _ImplicitStationary(torch.autograd.Function):
+    """Identity on ``W*`` forward; backward ``dL/dtheta = -v^T d(grad_W E)/dtheta``, ``H v = dL/dW*``."""
+
+    @staticmethod
+    def forward(ctx, objective: _Objective, names: tuple, w_star: torch.Tensor, *theta: torch.Tensor):
+        ctx.objective, ctx.names = objective, names
+        ctx.save_for_backward(w_star, *theta)
+        return w_star.clone()
+
+    @staticmethod
+    def backward(ctx, grad_w: torch.Tensor):
+        w_star, *theta = ctx.saved_tensors
+        need = ctx.needs_input_grad[3:]
+        leaves = [t.detach().requires_grad_(n) for t, n in zip(theta, need)]
+        overrides = dict(zip(ctx.names, leaves))
+        B = w_star.shape[0]
+        h = ctx.objective.hessian(overrides, w_star)
+        v = torch.linalg.solve(h, grad_w.reshape(B, -1, 1)).reshape_as(w_star)
+        with torch.enable_grad():
+            _, g = ctx.objective.value_and_grad(overrides, w_star.detach().requires_grad_(True), create_graph=True)
+            wanted = [leaf for leaf, n in zip(leaves, need) if n]
+            grads = iter(torch.autograd.grad(g, wanted, grad_outputs=-v, allow_unused=True)) if wanted else iter(())
+        out = [next(grads) if n else None for n in need]
+        return (None, None, None, *out)
+
+
+class PlanningLayer(nn.Module):
+    """Plan ``B`` queries and return a polished path differentiable in its inputs (module notes).
+
+    Args:
+        occupancy_map: a twice-differentiable map (e.g. :class:`~torchsgfp.HilbertMap`); registered
+            as a submodule, so ``layer.parameters()`` are the map's parameters.
+        robot: default as in :func:`torchsgfp.plan`.
+        backward: ``"implicit"`` (the only mode): implicit differentiation at the stationary point.
+        smoothness: ``lambda`` of ``E`` (and of the stochastic planner).
+        ridge: ``rho`` of ``E``, on the planner's weights ``W`` (not on the offset).
+        num_times: ``T``, the fixed midpoint grid of ``E``.
+        num_waypoints: ``K``, times of the returned ``waypoints`` (``linspace(0, 1, K)``).
+        polish_steps: most Newton steps per query.
+        tolerance: stationarity test on ``max |grad_W E|``; default ``eps ** (2/3)`` of the dtype.
+        seed, p_safe, offset, **plan_options: passed to :func:`torchsgfp.plan`.
+    """
+
+    def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, *, backward: str = "implicit",
+                 seed: int = 0, p_safe: float = 0.45, smoothness: float = 1e-3, ridge: float = 1.0,
+                 num_times: int = 512, num_waypoints: int = 256, polish_steps: int = 100,
+                 tolerance: float | None = None, offset: str = "auto", **plan_options):
+        super().__init__()
+        if backward not in BACKWARDS:
+            raise InvalidInputError(f"backward must be one of {BACKWARDS}, got {backward!r}")
+        if not isinstance(occupancy_map, OccupancyMap):
+            raise InvalidInputError(f"occupancy_map must be an OccupancyMap, got {type(occupancy_map).__name__}")
+        self.occupancy_map, self.robot, self.backward = occupancy_map, robot, backward
+        self.seed, self.p_safe, self.offset = seed, validate.real(p_safe, "p_safe", gt=0, lt=1), offset
+        self.smoothness = validate.real(smoothness, "smoothness", ge=0)
+        self.ridge = validate.real(ridge, "ridge", gt=0)
+        self.num_times = validate.integer(num_times, "num_times", ge=2)
+        self.num_waypoints = validate.integer(num_waypoints, "num_waypoints", ge=2)
+        self.polish_steps = validate.integer(polish_steps, "polish_steps", ge=0)
+        self.tolerance = None if tolerance is None else validate.real(tolerance, "tolerance", gt=0)
+        self.plan_options = plan_options
+
+    def forward(self, start: torch.Tensor, goal: torch.Tensor, warm_start: torch.Tensor | None = None) -> LayerResult:
+        """Plan from ``start`` to ``goal`` (``(B, D)`` or ``(D,)``; autograd flows into both).
+
+        ``warm_start (B, K, D)``: offset waypoints from start to goal, e.g. a network's proposal
+        (autograd flows into them; path weights ``W`` of a :class:`KernelPath` ``p`` become such
+        waypoints through ``p(t, weight=W)``). Without one the offset is the planner's (``offset``),
+        its end points tied to ``start`` and ``goal`` and its interior held fixed.
+        """
+        m = self.occupancy_map
+        query = prepare_query(m, _detached(start), _detached(goal), self.robot, self.p_safe)
+        start = as_queries(start, query.dof, "start", query.start).expand_as(query.start)
+        goal = as_queries(goal, query.dof, "goal", query.goal).expand_as(query.goal)
+        waypoints = warm_start
+        if waypoints is None:
+            route = offset_waypoints(m, query, self.offset, self.plan_options.get("grid_cell"))[0]
+            if route is not None:
+                waypoints = torch.cat([start[:, None], route[:, 1:-1], goal[:, None]], 1)
+        with torch.no_grad():
+            planned = plan(m, query.start, query.goal, query.robot, seed=self.seed, p_safe=self.p_safe,
+                           smoothness=self.smoothness, offset="line" if waypoints is None else waypoints.detach(),
+                           **self.plan_options)
+        path = KernelPath(start, goal, planned.path.features)  # start, goal (and so W0) keep their graph
+        offset = path.offset_weight if waypoints is None else path.offset_weight_for(waypoints)
+        objective = _Objective(path, m, query.robot, self.smoothness, self.ridge, self.num_times)
+        init = (planned.path.offset_weight + planned.path.weight - offset).detach()
+        names, theta = self._inputs(start, goal, offset)
+        w_star, stats = self._polish(objective, {k: v.detach() for k, v in zip(names, theta)}, init)
+        w = _ImplicitStationary.apply(objective, names, w_star, *theta)
+        t = torch.linspace(0, 1, self.num_waypoints, dtype=w.dtype, device=w.device)
+        waypoints = torch.func.functional_call(path, {"start": start, "goal": goal, "offset_weight": offset},
+                                               (t,), {"weight": w})
+        return self._result(query, planned, objective, waypoints, w, offset, w_star, stats)
+
+    # ------------------------------------------------------------------------------------------ pieces
+    def _inputs(self, start, goal, offset):
+        """Names (as ``functional_call`` keys of :class:`_Objective`) and tensors of ``theta``."""
+        names = ["path.start", "path.goal", "path.offset_weight"]
+        theta = [start, goal, offset]
+        for name, p in self.occupancy_map.named_parameters():
+            names.append("map." + name)
+            theta.append(p)
+        return tuple(names), theta
+
+    def _polish(self, objective: _Objective, fixed: dict, w: torch.Tensor):
+        """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd."""
+        B = w.shape[0]
+        tol = self.tolerance or torch.finfo(w.dtype).eps ** (2 / 3)
+        slack = 100 * torch.finfo(w.dtype).eps
+        damping = torch.full((B,), self.ridge, dtype=w.dtype, device=w.device)
+        steps = torch.zeros(B, dtype=torch.long, device=w.device)
+        energy, grad = objective.value_and_grad(fixed, w)
+        for _ in range(self.polish_steps):
+            done = grad.abs().amax(dim=(1, 2)) <= tol
+            if bool(done.all()):
+                break
+            evals, evecs = torch.linalg.eigh(objective.hessian(fixed, w))
+            shift = (-evals[:, 0]).clamp(min=0) * 1.5 + damping  # positive definite whatever the curvature
+            g = grad.reshape(B, -1, 1)
+            delta = -(evecs @ ((evecs.transpose(1, 2) @ g) / (evals + shift[:, None]).unsqueeze(-1)))
+            trial = w + delta.reshape_as(w)
+            e_new, g_new = objective.value_and_grad(fixed, trial)
+            accept = (e_new <= energy + slack * (1 + energy.abs())) & ~done
+            a3 = accept.view(-1, 1, 1)
+            w, grad = torch.where(a3, trial, w), torch.where(a3, g_new, grad)
+            energy = torch.where(accept, e_new, energy)
+            damping = torch.where(accept, damping * 0.3, damping * 10).clamp(min=self.ridge * 1e-6)
+            steps += accept.long()
+        hmin = torch.linalg.eigvalsh(objective.hessian(fixed, w))[:, 0]
+        gnorm = grad.abs().amax(dim=(1, 2))
+        return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
+                                converged=(gnorm <= tol) & (hmin > 0))
+
+    def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats) -> LayerResult:
+        polished = KernelPath(query.start, query.goal, objective.path.features)
+        with torch.no_grad():
+            polished.offset_weight.copy_(offset.detach())
+            polished.weight.copy_(w_star)
+            polished.fix_boundary()
+            dense = sample_path(polished, query.robot, check_step(self.occupancy_map))
+        checked = finish(self.occupancy_map, query, dense, samples=planned.samples, iterations=planned.iterations,
+                         map_queries=planned.map_queries, path=polished)
+        return LayerResult(waypoints=waypoints, length=path_length(waypoints), weight=w, offset_weight=offset,
+                           path=polished, energy=stats["energy"], gradient_norm=stats["gradient_norm"],
+                           converged=stats["converged"], polish_steps=stats["steps"], success=checked.success,
+                           max_occupancy=checked.max_occupancy, reason=checked.reason, planned=planned)
+
+
+def _detached(x):
+    return x.detach() if isinstance(x, torch.Tensor) else x
+
+
+__all__ = ["PlanningLayer", "LayerResult"]
