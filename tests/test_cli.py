@@ -1,9 +1,12 @@
 import json
+import os
 import re
 
+import numpy as np
 import pytest
 import torch
 
+from conftest import SHARED
 from torchsgfp import HilbertMap
 from torchsgfp.cli import main
 from torchsgfp.maps import intel_log
@@ -85,3 +88,87 @@ def test_map_command_trains_saves_and_renders(tmp_path, capsys):
     code, _, err = run(capsys, "plan", "--map", str(tmp_path / "m.pt"), "--start", "2.0", "-0.3", "--goal", "12.98",
                        "-7.6", "--out-dir", str(tmp_path), "--quiet")
     assert code == 0, err
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["plan", "--seed", "99999999999999999999999"], r"--seed must be an integer in \[0, 18446744073709551615\]"),
+    (["plan", "--seed", "-1"], r"--seed must be an integer"),
+    (["plan", "--device", "meta"], r"--device meta: not available"),
+    (["plan", "--device", "nonsense"], r"--device nonsense: not available"),
+    (["plan", "--p-safe", "1.5"], r"--p-safe must be a finite real number in \(0, 1\), got 1.5"),
+    (["plan", "--p-safe", "nan"], r"--p-safe must be .* got nan"),
+    (["plan", "--max-iterations", "0"], r"--max-iterations must be an integer >= 1, got 0"),
+    (["plan", "--lr", "-1e-3"], r"--lr must be a finite real number > 0, got -0.001"),
+    (["plan", "--lengthscale", "inf"], r"--lengthscale must be a finite real number > 0, got inf"),
+    (["plan", "--radius", "-inf"], r"--radius must be a finite real number >= 0, got -inf"),
+])
+def test_bad_numbers_and_devices_exit_2_naming_the_flag(tmp_path, capsys, argv, match):
+    code, _, err = run(capsys, *argv, "--out-dir", str(tmp_path))
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert re.search(match, err), err
+    assert not (tmp_path / "plan.json").exists()
+
+
+def test_negative_numbers_in_exponent_form_are_values_not_options(tmp_path, capsys, intel_map):
+    code, _, err = run(capsys, "plan", "--start", "-2e0", "-5e-1", "--goal", "1.2E1", "-8", "--out-dir", str(tmp_path),
+                       "--quiet")
+    assert code == 0, err
+    record = json.loads((tmp_path / "plan.json").read_text())
+    assert record["start"] == [-2.0, -0.5] and record["goal"] == [12.0, -8.0]
+
+
+def pt_files(tmp_path, intel_map):
+    """Bad ``.pt`` maps: a bare tensor, random bytes, a truncated saved map, a saved map of NaN."""
+    good = tmp_path / "good.pt"
+    intel_map.save(str(good))
+    data = good.read_bytes()
+    (tmp_path / "random.pt").write_bytes(np.random.default_rng(1).bytes(4096))
+    (tmp_path / "truncated.pt").write_bytes(data[: len(data) // 3])
+    torch.save(torch.zeros(4), tmp_path / "tensor.pt")
+    state = intel_map.state_dict()
+    torch.save(dict(state, weight=torch.full_like(state["weight"], float("nan"))), tmp_path / "nan.pt")
+    return {"tensor.pt": "not a saved HilbertMap", "random.pt": "not a readable torch file",
+            "truncated.pt": "not a readable torch file", "nan.pt": "the saved map holds NaN or inf"}
+
+
+def test_bad_saved_maps_exit_2_with_one_line_naming_the_file(tmp_path, capsys, intel_map):
+    for name, match in pt_files(tmp_path, intel_map).items():
+        code, _, err = run(capsys, "plan", "--map", str(tmp_path / name), "--out-dir", str(tmp_path), "--quiet")
+        assert code == 2, (name, err)
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and "weights_only" not in err
+        assert f"{name}: {match}" in err, err
+
+
+def test_bad_robot_files_exit_2_with_one_line_naming_the_file(tmp_path, capsys, intel_map):
+    rng = np.random.default_rng(2)
+    (tmp_path / "random.yaml").write_bytes(rng.bytes(600))
+    (tmp_path / "random.urdf").write_bytes(rng.bytes(600))
+    (tmp_path / "nolinks.urdf").write_text('<?xml version="1.0"?>\n<robot name="empty"></robot>\n')
+    for urdf in ("random.urdf", "nolinks.urdf"):
+        (tmp_path / f"uses-{urdf}.yaml").write_text(f"type: urdf\nurdf: {urdf}\n")
+    cases = {"random.yaml": "random.yaml: ", "uses-random.urdf.yaml": "random.urdf: malformed URDF",
+             "uses-nolinks.urdf.yaml": "nolinks.urdf: malformed URDF", "random.urdf": "a URDF is not a robot description"}
+    for name, match in cases.items():
+        code, _, err = run(capsys, "plan", "--robot", str(tmp_path / name), "--start", *["0"] * 7, "--goal",
+                           *["0"] * 7, "--out-dir", str(tmp_path), "--quiet")
+        assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (name, err)
+        assert match in err and "Error:" not in err.split("error:", 1)[1], (name, err)
+
+
+def test_map_command_refuses_a_folder_as_out_before_training(tmp_path, capsys):
+    code, _, err = run(capsys, "map", intel_log(), "--out", str(tmp_path), "--quiet")
+    assert code == 2 and f"--out {tmp_path} is a folder" in err
+    code, _, err = run(capsys, "map", intel_log(), "--out", str(tmp_path / "m.pt"), "--seed", str(2**64))
+    assert code == 2 and "--seed must be an integer" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_movingai_map_plans_on_the_command_line(tmp_path, capsys):
+    arena = os.path.join(SHARED, "movingai", "arena.map")
+    code, _, err = run(capsys, "plan", "--map", arena, "--start", "1.5", "11.5", "--goal", "20.5", "30.5",
+                       "--radius", "0.3", "--out-dir", str(tmp_path), "--quiet")
+    assert code == 0, err
+    record = json.loads((tmp_path / "plan.json").read_text())
+    assert record["success"] and record["path"][-1] == pytest.approx([20.5, 30.5], abs=1e-4)
+    # cells are one unit: the straight line is 26.9 long, and no path can be shorter
+    assert 26.87 <= record["length"] < 40

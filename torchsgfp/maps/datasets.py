@@ -174,6 +174,7 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
     - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): a Hilbert map trained on
       simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`);
     - a ROS map_server ``.yaml``: an :class:`OccupancyGrid`;
+    - a MovingAI ``.map`` grid: an :class:`OccupancyGrid` of one unit a cell (:func:`read_movingai_map`);
     - a ``.pt`` written by :meth:`HilbertMap.save`.
 
     ``seed``, ``cache``, ``progress`` and ``options`` (training options of the loader named
@@ -200,10 +201,14 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
         from .rosmap import read_ros_map
 
         return read_ros_map(path)
+    if lower.endswith(".map"):
+        from .movingai import read_movingai_map
+
+        return read_movingai_map(path)
     if lower.endswith(".pt"):
         return HilbertMap.load(path)
     raise MapFormatError(f"{path}: unknown map format (expected a CARMEN log, an OctoMap .bt, a scene .json, "
-                         f"a ROS map .yaml or a saved .pt)")
+                         f"a ROS map .yaml, a MovingAI .map or a saved .pt)")
 
 
 __all__ = ["intel_log", "cache_dir", "cached_hilbert_map", "carmen_map", "train_octomap", "octomap_map",

@@ -21,6 +21,9 @@ def load_robot(path: str | Path) -> Robot:
     Raises :class:`RobotDescriptionError` for a missing or malformed file, an unknown type or key.
     """
     path = Path(path)
+    if path.suffix.lower() == ".urdf" and path.is_file():
+        raise RobotDescriptionError(f"{path}: a URDF is not a robot description: write a YAML file with "
+                                    f"'type: urdf' and 'urdf: {path.name}' (robots/README.md)")
     desc = read_yaml(path)
     kind = desc.get("type")
     args = {k: v for k, v in desc.items() if k != "type"}
