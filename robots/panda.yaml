@@ -4,7 +4,7 @@
 # with some margin; centres are in each link's own frame. Load with torchsgfp.robots.load_robot.
 type: urdf
 urdf: franka_panda/panda.urdf
-fixed_joints: {panda_finger_joint1: 0.04, panda_finger_joint2: 0.04}
+fixed_joints: {panda_finger_joint1: 0.04}   # panda_finger_joint2 mimics it
 base_xyz: [0, 0, 0]       # the base link in the map frame, metres
 base_rpy: [0, 0, 0]
 workspace_dim: 3

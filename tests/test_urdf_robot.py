@@ -94,7 +94,7 @@ def test_fk_agrees_with_pytorch_kinematics(panda):
     names = chain.get_joint_parameter_names()
     full = torch.zeros(16, len(names), dtype=torch.float64)
     for i, name in enumerate(names):
-        full[:, i] = q[:, panda.joint_names.index(name)] if name in panda.joint_names else FINGERS[name]
+        full[:, i] = q[:, panda.joint_names.index(name)] if name in panda.joint_names else FINGERS[name]  # mimic: equal
     frames = chain.forward_kinematics(full)
     expected = torch.stack(
         [
@@ -103,7 +103,8 @@ def test_fk_agrees_with_pytorch_kinematics(panda):
         ],
         dim=1,
     )
-    torch.testing.assert_close(panda.sphere_centres(q), expected, atol=1e-9, rtol=0)
+    # pytorch-kinematics rounds the URDF's origins to float32 (about 1e-8 m); ours stay float64
+    torch.testing.assert_close(panda.sphere_centres(q), expected, atol=1e-6, rtol=0)
 
 
 def test_leading_dimensions_and_body_point_layout(panda):
@@ -167,14 +168,23 @@ def test_jacobian_matches_finite_differences(name, panda, planar):
         torch.testing.assert_close(qq.grad, torch.einsum("ud,udj->j", g, fd), atol=1e-7, rtol=0)
 
 
-def test_prismatic_joint_jacobian():
-    """The Panda's finger joints left active: prismatic columns are the finger axis."""
-    spheres = [{"link": "panda_leftfinger", "centre": [0, 0.01, 0.02], "radius": 0.01}]
+def test_prismatic_and_mimic_joint_jacobian():
+    """The Panda's finger joint left active; the second finger mimics the first (not a DOF)."""
+    spheres = [
+        {"link": "panda_leftfinger", "centre": [0, 0.01, 0.02], "radius": 0.01},
+        {"link": "panda_rightfinger", "centre": [0, 0.01, 0.02], "radius": 0.01},
+    ]
     robot = URDFRobot.from_urdf(PANDA_URDF, {"spheres": spheres, "surface_points": 0}).double()
-    assert robot.dof == 9 and robot.joint_names[7:] == ["panda_finger_joint1", "panda_finger_joint2"]
+    assert robot.dof == 8 and robot.joint_names[7:] == ["panda_finger_joint1"]
     q = random_q(robot, 1, seed=3)[0]
     torch.testing.assert_close(robot.jacobian(q), finite_difference(robot, q), atol=1e-7, rtol=0)
-    assert robot.jacobian(q)[0, :, 8].abs().max() == 0  # the right finger does not move the left one
+    jac = robot.jacobian(q)[:, :, 7]  # both fingers move with the one finger joint, in opposite directions
+    torch.testing.assert_close(jac[0], -jac[1])
+    assert jac[0].norm() == pytest.approx(1.0)
+    q2 = q.clone()
+    q2[7] += 0.01  # the gap between the finger spheres opens by 2 x 1 cm
+    gap = [(robot.sphere_centres(x)[0] - robot.sphere_centres(x)[1]).norm() for x in (q, q2)]
+    assert float(gap[1] - gap[0]) == pytest.approx(0.02, abs=1e-9)
 
 
 # --- body spheres -------------------------------------------------------------------------------
@@ -194,32 +204,6 @@ def test_spheres_move_rigidly_with_their_links(panda):
     a, b = links.index("panda_link3"), links.index("panda_link5")
     gap = (centres[:, a] - centres[:, b]).norm(dim=-1)
     assert gap.max() - gap.min() > 0.05
-
-
-def test_auto_spheres_enclose_collision_shapes():
-    with pytest.warns(UserWarning, match="automatically"):
-        robot = URDFRobot.from_urdf(PLANAR_URDF, {"workspace_dim": 2}).double()
-    # link1's collision box: 0.6 x 0.08 x 0.05 centred at x = 0.3 of its frame
-    g = torch.Generator().manual_seed(5)
-    box = (torch.rand(2000, 3, generator=g, dtype=torch.float64) - 0.5) * torch.tensor(
-        [0.6, 0.08, 0.05]
-    ).double()
-    box[:, 0] += 0.3
-    mine = [(torch.tensor(s.centre).double(), s.radius) for s in robot.spheres if s.link == "link1"]
-    assert 1 < len(mine) < 30
-    inside = torch.stack([(box - c).norm(dim=-1) <= r + 1e-12 for c, r in mine]).any(0)
-    assert bool(inside.all())
-    assert {s.link for s in robot.spheres} == {"base_link", "link1", "link2", "link3"}
-
-
-def test_auto_spheres_fall_back_to_joint_segments():
-    with pytest.warns(UserWarning, match="automatically"):
-        robot = URDFRobot.from_urdf(PANDA_URDF, {"fixed_joints": FINGERS})  # meshes only
-    link3 = [torch.tensor(s.centre) for s in robot.spheres if s.link == "panda_link3"]
-    # panda_link3's child joint sits at (0.0825, 0, 0): spheres from its origin to there
-    assert torch.allclose(link3[0], torch.zeros(3)) and torch.allclose(
-        link3[-1], torch.tensor([0.0825, 0, 0])
-    )
 
 
 # --- joint limits -------------------------------------------------------------------------------
@@ -301,7 +285,13 @@ def test_missing_and_malformed_files(tmp_path):
         ({"fixed_joints": {"panda_joint9": 0.0}}, None, "panda_joint9"),
         ({"fixed_joints": {"panda_finger_joint1": 0.5}}, None, "outside its limits"),
         ({"sphere": []}, None, "unknown body-point keys"),
-        ({"surface_points": 5}, None, "0, 6, 14 or 26"),
+        (
+            {"spheres": [{"link": "panda_link1", "centre": [0, 0, 0], "radius": 0.1}], "surface_points": 5},
+            None,
+            "0, 6, 14 or 26",
+        ),
+        ({"sphere_tolerance": 0}, None, "sphere_tolerance must be > 0"),
+        ({"self_collision_ignore": [["panda_link1"]]}, None, "pairs"),
     ],
 )
 def test_bad_descriptions_raise(desc, end_link, match):

@@ -1,34 +1,32 @@
-"""URDF robots: pytorch-kinematics parses the URDF, a batched FK moves body spheres.
+"""URDF robots: a batched FK moves body spheres fixed in the link frames.
 
-The occupancy of a robot is checked at spheres fixed in its link frames. pytorch-kinematics builds
-the kinematic tree; at construction it is reduced to one rigid *body* per active joint (links joined
-by fixed joints, or by joints held at a fixed value, are merged into the body of the nearest moving
-ancestor) plus the fixed base. Forward kinematics is then one small product per active joint over
-the whole batch and one matrix product that places every sphere centre at once.
+The URDF is read by :func:`torchsgfp.robots.urdf_model.read_urdf`. At construction its tree is
+reduced to one rigid *body* per moving elementary joint (links joined by fixed joints, or by
+joints held at a fixed value, are merged into the body of the nearest moving ancestor) plus the
+fixed base. A ``planar`` joint becomes three elementary joints (x, y along the plane, yaw about
+its axis) and a ``floating`` joint six (x, y, z, then yaw, pitch, roll: the URDF's fixed-axis
+roll-pitch-yaw), so a mobile base is part of the configuration. A mimic joint is a body whose
+value follows its master (``multiplier * master + offset``), not a degree of freedom. Forward
+kinematics is one small product per body over the whole batch and one matrix product that places
+every sphere centre at once.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
-import logging
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import pytorch_kinematics as pk
 import torch
-from pytorch_kinematics.urdf_parser_py.urdf import URDF, Box, Capsule, Cylinder, Sphere
 
 from ..errors import InvalidInputError, RobotDescriptionError
 from .base import Robot
 from .description import read_yaml
+from .self_collision import colliding_links, penetration
+from .spheres import DEFAULT_TOLERANCE, BodySphere, fit_spheres
+from .urdf_model import Joint, URDFModel, read_urdf, rpy_matrix
 
-log = logging.getLogger(__name__)
-
-SEGMENT_RADIUS = 0.05  # metres: radius of the spheres placed along bare links (no geometry)
 DESCRIPTION_KEYS = {
     "spheres",
     "end_link",
@@ -37,18 +35,11 @@ DESCRIPTION_KEYS = {
     "base_rpy",
     "workspace_dim",
     "surface_points",
+    "sphere_tolerance",
+    "self_collision_ignore",
     "type",
     "urdf",  # present in a robot YAML for load_robot; ignored here
 }
-
-
-@dataclass(frozen=True)
-class BodySphere:
-    """A sphere fixed in a link frame: ``centre`` (x, y, z) in that frame and ``radius``, metres."""
-
-    link: str
-    centre: tuple[float, float, float]
-    radius: float
 
 
 def surface_directions(dim: int, count: int) -> torch.Tensor:
@@ -72,91 +63,88 @@ def surface_directions(dim: int, count: int) -> torch.Tensor:
     return dirs / dirs.norm(dim=-1, keepdim=True)
 
 
-def rpy_matrix(xyz: Sequence[float], rpy: Sequence[float]) -> torch.Tensor:
-    """URDF origin (``xyz`` metres, fixed-axis roll-pitch-yaw radians) -> ``(4, 4)`` float64 transform."""
-    out = torch.eye(4, dtype=torch.float64)
-    roll, pitch, yaw = (float(a) for a in rpy)
-    out[:3, :3] = pk.euler_angles_to_matrix(torch.tensor([yaw, pitch, roll], dtype=torch.float64), "ZYX")
-    out[:3, 3] = torch.tensor([float(v) for v in xyz], dtype=torch.float64)
-    return out
-
-
 class URDFRobot(Robot):
     """An articulated robot whose body is a set of spheres fixed in its link frames.
 
     ``forward(q (..., D))`` returns, for each of the ``S`` spheres, its centre followed by
     ``K = surface_points`` points on its surface: ``(..., S * (1 + K), d)`` metres, ordered sphere by
     sphere. ``d = workspace_dim``: 3, or 2 for a planar robot whose points are projected on the
-    world x-y plane. ``D`` is the number of active joints: every revolute, continuous or prismatic
-    joint of ``chain`` not listed in ``fixed_joints``, in pytorch-kinematics' order (``joint_names``).
+    world x-y plane. ``D`` is the number of degrees of freedom (``joint_names``): every revolute,
+    continuous or prismatic joint of the model, and the 3 / 6 elementary joints of each planar /
+    floating joint (``NAME_x``, ``NAME_y``, ``NAME_yaw`` / ``NAME_x`` ... ``NAME_z``, ``NAME_yaw``,
+    ``NAME_pitch``, ``NAME_roll``), in depth-first order over the tree (children in file order),
+    less the ``fixed_joints`` and the mimic joints.
 
     Args:
-        chain: a pytorch-kinematics ``Chain`` (or ``SerialChain``), e.g. from ``pk.build_chain_from_urdf``.
-        spheres: the body spheres; each link must be a frame of ``chain``.
-        fixed_joints: joint name -> value (radians or metres) for movable joints held still
+        model: the URDF, from :func:`~torchsgfp.robots.urdf_model.read_urdf`.
+        spheres: the body spheres; each link must be a link of the (possibly cut) tree.
+        fixed_joints: degree-of-freedom name -> value (radians or metres) for joints held still
             (e.g. gripper fingers).
-        base_xyz, base_rpy: pose of the chain's root in the world (map) frame, URDF convention.
+        end_link: keep only the links from the root to this one (a serial chain).
+        base_xyz, base_rpy: pose of the root link in the world (map) frame, URDF convention.
         workspace_dim: 3, or 2 to project on the x-y plane.
         surface_points: ``K``; default 6 in 3D, 8 in 2D (see :func:`surface_directions`).
+        self_collision_ignore: link pairs never checked against each other, besides adjacent
+            ones (:mod:`torchsgfp.robots.self_collision`); ``None``: computed on first use.
 
     ``base_pose`` (buffer, ``(4, 4)``) is the root's pose in the world built from ``base_xyz`` and
-    ``base_rpy``. The FK uses the joint offsets and axes parsed by pytorch-kinematics (float32-born: about 1e-7 m
-    of rounding in float64). All constants are float64 buffers cast to ``q``'s dtype and device at
-    each call; ``.to(dtype, device)`` moves them once.
+    ``base_rpy``. All constants are float64 buffers cast to ``q``'s dtype and device at each call;
+    ``.to(dtype, device)`` moves them once.
     """
 
     def __init__(
         self,
-        chain: pk.Chain,
+        model: URDFModel,
         spheres: Sequence[BodySphere],
         *,
         fixed_joints: Mapping[str, float] | None = None,
+        end_link: str | None = None,
         base_xyz: Sequence[float] = (0.0, 0.0, 0.0),
         base_rpy: Sequence[float] = (0.0, 0.0, 0.0),
         workspace_dim: int = 3,
         surface_points: int | None = None,
+        self_collision_ignore: Sequence[Sequence[str]] | None = None,
     ):
         super().__init__()
         if workspace_dim not in (2, 3):
             raise RobotDescriptionError(f"workspace_dim must be 2 or 3, got {workspace_dim}")
         if not spheres:
             raise RobotDescriptionError("a URDFRobot needs at least one body sphere")
-        self.chain = chain
+        self.model = model
         self.workspace_dim = workspace_dim
-        fixed = dict(fixed_joints or {})
-        bodies, joints = _rigid_bodies(chain, fixed)
-        self.joint_names = [j.name for j in joints]
-        self.dof = len(joints)
-        self._parents = [j.parent for j in joints]  # body index of each joint's parent; -1: the base
+        tree = _Tree(model, dict(fixed_joints or {}), end_link)
+        self.joint_names = tree.dofs
+        self.dof = len(tree.dofs)
+        self.link_bodies = {link: body for link, (body, _) in tree.bodies.items()}  # link -> body, -1: base
+        self.body_parents = [m.parent for m in tree.motions]  # parent body of each body; -1: the base
+        motions = tree.motions
 
         base = rpy_matrix(base_xyz, base_rpy)
-        self.register_buffer("base_pose", base)  # (4, 4) the chain's root in the world frame
-        coeffs = torch.zeros(self.dof, 4, 4, 4, dtype=torch.float64)  # local pose = sum_k coef_k * C_k
-        for i, j in enumerate(joints):
-            coeffs[i] = _motion_coefficients(j.offset, j.axis, j.revolute)
-            if j.parent < 0:
+        self.register_buffer("base_pose", base)  # (4, 4) the root link in the world frame
+        coeffs = torch.zeros(len(motions), 4, 4, 4, dtype=torch.float64)  # local pose = sum_k coef_k * C_k
+        for i, m in enumerate(motions):
+            coeffs[i] = _motion_coefficients(m.offset, m.axis, m.revolute)
+            if m.parent < 0:
                 coeffs[i] = base @ coeffs[i]
         self.register_buffer("_coeffs", coeffs)
-        self.register_buffer(
-            "_axes",
-            torch.stack([j.axis for j in joints]) if joints else torch.zeros(0, 3, dtype=torch.float64),
-        )
-        self.register_buffer("_revolute", torch.tensor([j.revolute for j in joints], dtype=torch.bool))
-        lo = [j.limits[0] for j in joints]
-        hi = [j.limits[1] for j in joints]
-        self.register_buffer("_limits", torch.tensor([lo, hi], dtype=torch.float64).reshape(2, self.dof))
+        self.register_buffer("_axes", torch.stack([m.axis for m in motions]) if motions else torch.zeros(0, 3))
+        self.register_buffer("_revolute", torch.tensor([m.revolute for m in motions], dtype=torch.bool))
+        self.register_buffer("_gain", tree.gain)  # (M, D): body values = q @ gain.T + bias
+        self.register_buffer("_bias", tree.bias)  # (M,)
+        self.register_buffer("_dof_body", torch.tensor(tree.dof_bodies, dtype=torch.long))  # (D,)
+        self.register_buffer("_limits", torch.tensor(tree.limits, dtype=torch.float64).reshape(self.dof, 2).T.contiguous())
 
-        # sphere centres = [pose_1 | ... | pose_D] (3, 4D) @ select (4D, S) + on_base (3, S)
-        select = torch.zeros(4 * self.dof, len(spheres), dtype=torch.float64)
+        # sphere centres = [pose_1 | ... | pose_M] (3, 4M) @ select (4M, S) + on_base (3, S)
+        select = torch.zeros(4 * len(motions), len(spheres), dtype=torch.float64)
         on_base = torch.zeros(3, len(spheres), dtype=torch.float64)
-        moves = torch.zeros(self.dof, len(spheres), dtype=torch.bool)  # joint i moves sphere s
+        moves = torch.zeros(len(motions), len(spheres), dtype=torch.bool)  # body m moves sphere s
         for s, sphere in enumerate(spheres):
-            if sphere.link not in bodies:
+            if sphere.link not in tree.bodies:
                 raise RobotDescriptionError(
                     f"body sphere {s} names link {sphere.link!r}, which is not in the chain; "
-                    f"links: {sorted(bodies)}"
+                    f"links: {sorted(tree.bodies)}"
                 )
-            body, pose = bodies[sphere.link]
+            body, pose = tree.bodies[sphere.link]
             local = pose @ torch.tensor([*sphere.centre, 1.0], dtype=torch.float64)
             if body < 0:
                 on_base[:, s] = (base @ local)[:3]
@@ -164,12 +152,19 @@ class URDFRobot(Robot):
             select[4 * body : 4 * body + 4, s] = local
             while body >= 0:
                 moves[body, s] = True
-                body = self._parents[body]
+                body = motions[body].parent
         self.register_buffer("_select", select)
         self.register_buffer("_on_base", on_base)
         self.register_buffer("_moves", moves)
         self.register_buffer("radii", torch.tensor([s.radius for s in spheres], dtype=torch.float64))
         self.spheres = list(spheres)
+        self.self_collision_ignore = (
+            None if self_collision_ignore is None else [tuple(p) for p in self_collision_ignore]
+        )
+        unknown = {name for pair in self.self_collision_ignore or [] for name in pair} - set(tree.bodies)
+        if unknown:
+            raise RobotDescriptionError(f"self_collision_ignore names links {sorted(unknown)}, not in the chain")
+        self._self_pairs = None  # built on first use (torchsgfp.robots.self_collision)
 
         count = surface_points if surface_points is not None else (8 if workspace_dim == 2 else 6)
         dirs = surface_directions(workspace_dim, count)
@@ -196,11 +191,12 @@ class URDFRobot(Robot):
             )
 
     def _body_poses(self, q: torch.Tensor) -> list[torch.Tensor]:
-        """``q (N, D)`` -> the world pose ``[R | t]`` ``(N, 3, 4)`` of each moving body, in joint order."""
-        coef = torch.stack([torch.ones_like(q), q.sin(), 1 - q.cos(), q], -1)  # (N, D, 4)
-        local = torch.einsum("ndk,dkab->ndab", coef, self._coeffs.to(q))  # (N, D, 4, 4) parent -> body
+        """``q (N, D)`` -> the world pose ``[R | t]`` ``(N, 3, 4)`` of each moving body, in tree order."""
+        value = q @ self._gain.to(q).T + self._bias.to(q)  # (N, M) each body's joint value
+        coef = torch.stack([torch.ones_like(value), value.sin(), 1 - value.cos(), value], -1)  # (N, M, 4)
+        local = torch.einsum("nmk,mkab->nmab", coef, self._coeffs.to(q))  # (N, M, 4, 4) parent -> body
         poses: list[torch.Tensor] = []
-        for i, parent in enumerate(self._parents):
+        for i, parent in enumerate(self.body_parents):
             poses.append(local[:, i, :3] if parent < 0 else poses[parent] @ local[:, i])
         return poses
 
@@ -209,17 +205,18 @@ class URDFRobot(Robot):
         base = self._on_base.to(like)  # (3, S)
         if not poses:
             return base.T.expand(like.shape[0], -1, -1)
-        centres = torch.cat(poses, -1) @ self._select.to(like) + base  # (N, 3, 4D) @ (4D, S) -> (N, 3, S)
+        centres = torch.cat(poses, -1) @ self._select.to(like) + base  # (N, 3, 4M) @ (4M, S) -> (N, 3, S)
         return centres.transpose(-1, -2).contiguous()  # a strided last dim would make norms very slow
 
     def joint_poses(self, q: torch.Tensor) -> torch.Tensor:
-        """World poses of the ``D`` moving bodies (each active joint's child frame): ``(..., D, 3, 4)``.
+        """World poses of the bodies the ``D`` degrees of freedom move: ``(..., D, 3, 4)``.
 
         Block ``[R | t]``: rotation, and position in metres; a point ``p`` of the body is at ``R p + t``.
         """
         self._check(q)
-        poses = self._body_poses(q.reshape(-1, self.dof))
-        out = torch.stack(poses, 1) if poses else q.new_zeros(q.reshape(-1, self.dof).shape[0], 0, 3, 4)
+        flat = q.reshape(-1, self.dof)
+        poses = self._body_poses(flat)
+        out = torch.stack(poses, 1)[:, self._dof_body] if poses else flat.new_zeros(flat.shape[0], 0, 3, 4)
         return out.reshape(*q.shape[:-1], self.dof, 3, 4)
 
     def sphere_centres(self, q: torch.Tensor) -> torch.Tensor:
@@ -235,24 +232,28 @@ class URDFRobot(Robot):
         return points.reshape(*centres.shape[:-2], -1, self.workspace_dim)
 
     def sphere_jacobian(self, q: torch.Tensor) -> torch.Tensor:
-        """``d centre / d q``, ``(..., S, 3, D)``: revolute ``z_j x (c - o_j)``, prismatic ``z_j``.
+        """``d centre / d q``, ``(..., S, 3, D)``.
 
-        ``z_j`` and ``o_j`` are joint ``j``'s world axis and origin; columns are zero for joints that
-        do not move the sphere's link.
+        Body ``m`` contributes ``gain[m, j]`` times ``z_m x (c - o_m)`` (revolute) or ``z_m``
+        (prismatic) to column ``j``, where ``z_m`` and ``o_m`` are its joint's world axis and origin
+        (a mimic body's gain is its multiplier); zero for bodies that do not carry the sphere.
         """
         self._check(q)
         flat = q.reshape(-1, self.dof)
         poses = self._body_poses(flat)
         centres = self._centres(poses, flat)  # (N, S, 3)
-        stacked = torch.stack(poses, 1) if poses else flat.new_zeros(flat.shape[0], 0, 3, 4)  # (N, D, 3, 4)
-        axes = (stacked[..., :3] @ self._axes.to(flat).unsqueeze(-1)).squeeze(-1)  # (N, D, 3)
-        lever = centres.unsqueeze(1) - stacked[..., 3].unsqueeze(2)  # (N, D, S, 3)
+        if not poses:
+            return flat.new_zeros(*q.shape[:-1], self.num_spheres, 3, self.dof)
+        stacked = torch.stack(poses, 1)  # (N, M, 3, 4)
+        axes = (stacked[..., :3] @ self._axes.to(flat).unsqueeze(-1)).squeeze(-1)  # (N, M, 3)
+        lever = centres.unsqueeze(1) - stacked[..., 3].unsqueeze(2)  # (N, M, S, 3)
         axes = axes.unsqueeze(2).expand_as(lever)
         rows = torch.where(
             self._revolute.to(flat.device)[:, None, None], torch.linalg.cross(axes, lever), axes
         )
         rows = rows * self._moves.to(rows)[..., None]
-        return rows.permute(0, 2, 3, 1).reshape(*q.shape[:-1], self.num_spheres, 3, self.dof)
+        jac = torch.einsum("nmsc,mj->nscj", rows, self._gain.to(rows))
+        return jac.reshape(*q.shape[:-1], self.num_spheres, 3, self.dof)
 
     def jacobian(self, q: torch.Tensor) -> torch.Tensor:
         """``d forward(q) / d q``, ``(..., U, d, D)``: surface samples move with their sphere's centre."""
@@ -260,6 +261,23 @@ class URDFRobot(Robot):
         k = self._offsets.shape[1]
         jac = jac.unsqueeze(-3).expand(*jac.shape[:-2], k, *jac.shape[-2:])
         return jac.reshape(*jac.shape[:-4], -1, self.workspace_dim, self.dof)
+
+    # --- self-collision -----------------------------------------------------------------------
+    def self_collision(self, q: torch.Tensor) -> torch.Tensor:
+        """Largest penetration depth ``(...,)`` metres over the enabled sphere pairs, 0 when free.
+
+        Differentiable in ``q (..., D)``; see :mod:`torchsgfp.robots.self_collision` for the pairs.
+        """
+        return penetration(self, q)
+
+    def self_collision_pairs(self, q: torch.Tensor) -> list[tuple[str, str, float]]:
+        """The link pairs in self-collision at one configuration ``q (D,)``: ``(link_a, link_b,
+        depth metres)``, deepest first; ``[]`` when free."""
+        return colliding_links(self, q)
+
+    def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The whole body as balls: centres ``(..., S, d)`` metres (``d = workspace_dim``) and radii ``(S,)``."""
+        return self.sphere_centres(q)[..., : self.workspace_dim], self.radii
 
     # --- construction from files ------------------------------------------------------------
     @classmethod
@@ -269,61 +287,177 @@ class URDFRobot(Robot):
         body_points: str | Path | Mapping[str, Any] | None = None,
         end_link: str | None = None,
         surface_points: int | None = None,
+        package_dirs: Sequence[str | Path] = (),
     ) -> "URDFRobot":
         """Build from a URDF file and a body-point description (YAML path or dict; ``robots/README.md``).
 
         ``body_points`` keys: ``spheres`` (list of ``{link, centre: [x, y, z], radius}``), and the
         optional ``end_link``, ``fixed_joints``, ``base_xyz``, ``base_rpy``, ``workspace_dim``,
-        ``surface_points``. Arguments given here override the description. ``end_link`` keeps only
-        the serial chain from the root to that link. Without ``spheres``, spheres are placed from the
-        link geometry (:func:`auto_spheres`) and a warning says so.
+        ``surface_points``, ``sphere_tolerance`` and ``self_collision_ignore``. Arguments given here
+        override the description. Without ``spheres``, spheres are fitted to the links' collision
+        geometry (:func:`torchsgfp.robots.spheres.fit_spheres`, cached on disk) with
+        ``sphere_tolerance`` (default 0.01 m); mesh paths are resolved through ``package_dirs``
+        and ``ROS_PACKAGE_PATH`` (:func:`~torchsgfp.robots.urdf_model.resolve_mesh`).
         """
-        path = Path(path)
-        if not path.is_file():
-            raise RobotDescriptionError(f"URDF file not found: {path}")
         desc = _read_description(body_points)
+        ignore = _link_pairs(desc.get("self_collision_ignore"))
+        model = read_urdf(path)
         end_link = end_link if end_link is not None else desc.get("end_link")
-        text = path.read_text()
-        model, chain = _parse_urdf(text, path, end_link)
         spheres = desc.get("spheres")
-        if spheres is None:
-            spheres = auto_spheres(model, chain)
-            warnings.warn(
-                f"{path.name}: no body spheres given; placed {len(spheres)} spheres automatically from the "
-                f"link geometry (approximate: write them for planning, see robots/README.md)",
-                stacklevel=2,
-            )
+        if spheres is None:  # the kinematics are checked first: a fit takes seconds per link
+            links = _Tree(model, dict(desc.get("fixed_joints") or {}), end_link).bodies
+            tolerance = _vector([desc.get("sphere_tolerance", DEFAULT_TOLERANCE)], 1, "sphere_tolerance")[0]
+            spheres = fit_spheres(model, tolerance=tolerance, package_dirs=package_dirs, links=list(links))
         else:
             spheres = _parse_spheres(spheres)
         try:
             return cls(
-                chain,
+                model,
                 spheres,
                 fixed_joints=desc.get("fixed_joints"),
+                end_link=end_link,
                 base_xyz=_vector(desc.get("base_xyz", (0, 0, 0)), 3, "base_xyz"),
                 base_rpy=_vector(desc.get("base_rpy", (0, 0, 0)), 3, "base_rpy"),
                 workspace_dim=desc.get("workspace_dim", 3),
                 surface_points=surface_points if surface_points is not None else desc.get("surface_points"),
+                self_collision_ignore=ignore,
             )
         except InvalidInputError as e:
-            raise RobotDescriptionError(f"{path.name}: {e}") from e
+            raise RobotDescriptionError(f"{model.path.name}: {e}") from e
 
 
 # --- kinematic reduction -----------------------------------------------------------------------
 @dataclass
-class _Joint:
+class _Motion:
+    """One moving elementary joint, the body it moves, and where its value comes from."""
+
     name: str
     parent: int  # body index of the parent, -1 for the base
-    offset: torch.Tensor  # (4, 4) parent body frame -> joint frame at q = 0
+    offset: torch.Tensor  # (4, 4) parent body frame -> joint frame at value 0
     axis: torch.Tensor  # (3,) unit, in the joint frame
     revolute: bool
-    limits: tuple[float, float]
+    joint: Joint  # the URDF joint it belongs to
 
 
-def _matrix(transform) -> torch.Tensor:
-    if transform is None:
-        return torch.eye(4, dtype=torch.float64)
-    return transform.get_matrix()[0].to(torch.float64)
+def _elements(joint: Joint) -> list[tuple[str, torch.Tensor, bool, tuple[float, float] | None]]:
+    """The elementary joints (name, axis, revolute, limits) of a moving URDF joint, base first."""
+    axis = torch.tensor(joint.axis, dtype=torch.float64)
+    if joint.type == "planar":
+        helper = torch.eye(3, dtype=torch.float64)[int(axis.abs().argmin())]
+        u = helper - (helper @ axis) * axis
+        u = u / u.norm()
+        v = torch.linalg.cross(axis, u)
+        return [(f"{joint.name}_x", u, False, None), (f"{joint.name}_y", v, False, None),
+                (f"{joint.name}_yaw", axis, True, None)]
+    if joint.type == "floating":
+        ex, ey, ez = torch.eye(3, dtype=torch.float64)
+        names = ("x", "y", "z", "yaw", "pitch", "roll")
+        axes = (ex, ey, ez, ez, ey, ex)
+        return [(f"{joint.name}_{n}", a, k >= 3, None) for k, (n, a) in enumerate(zip(names, axes))]
+    return [(joint.name, axis, joint.type != "prismatic", joint.limits)]
+
+
+class _Tree:
+    """The model reduced to moving bodies.
+
+    ``bodies``: link -> (body, pose in the body frame (4, 4)), body -1 the base; ``motions``: the
+    bodies, a parent before its children; ``dofs``, ``limits``, ``dof_bodies``: the degrees of
+    freedom, their (lower, upper) limits and bodies; ``gain (M, D)``, ``bias (M,)``: each body's
+    joint value is ``q @ gain.T + bias``.
+    """
+
+    def __init__(self, model: URDFModel, fixed: dict[str, float], end_link: str | None):
+        self.model = model
+        self.fixed = fixed
+        keep = _path_to(model, end_link)
+        movable = {
+            name: joint for joint in model.joints if joint.type != "fixed" and (keep is None or joint.child in keep)
+            for name, *_ in _elements(joint)
+        }
+        unknown = set(fixed) - set(movable)
+        if unknown:
+            raise RobotDescriptionError(
+                f"fixed_joints names {sorted(unknown)}, not movable joints of {sorted(movable)}"
+            )
+        followers = sorted(n for n in fixed if movable[n].mimic is not None)
+        if followers:
+            raise RobotDescriptionError(
+                f"fixed_joints names mimic joints {followers}: hold their masters "
+                f"{[movable[n].mimic[0] for n in followers]} instead"
+            )
+        self.bodies: dict[str, tuple[int, torch.Tensor]] = {}
+        self.motions: list[_Motion] = []
+        self.dofs: list[str] = []
+        self.limits: list[tuple[float, float]] = []
+        self.dof_bodies: list[int] = []
+        self._visit(model.root, -1, torch.eye(4, dtype=torch.float64), keep)
+        self.gain = torch.zeros(len(self.motions), len(self.dofs), dtype=torch.float64)
+        self.bias = torch.zeros(len(self.motions), dtype=torch.float64)
+        for m, motion in enumerate(self.motions):
+            self.gain[m], self.bias[m] = self._source(motion.name, motion.joint, set())
+
+    def _visit(self, link: str, body: int, pose: torch.Tensor, keep: set[str] | None) -> None:
+        self.bodies[link] = (body, pose)
+        for joint in self.model.children.get(link, []):
+            if keep is not None and joint.child not in keep:
+                continue
+            offset = pose @ rpy_matrix(joint.origin.xyz, joint.origin.rpy)
+            child = body
+            for name, axis, revolute, limits in _elements(joint) if joint.type != "fixed" else []:
+                if name in self.fixed:
+                    value = float(self.fixed[name])
+                    lo, hi = limits if limits is not None else (-math.inf, math.inf)
+                    if not lo <= value <= hi:
+                        raise RobotDescriptionError(f"fixed_joints: {name} = {value} outside its limits {limits}")
+                    offset = offset @ _motion(axis, revolute, value)
+                    continue
+                self.motions.append(_Motion(name, child, offset, axis, revolute, joint))
+                child = len(self.motions) - 1
+                offset = torch.eye(4, dtype=torch.float64)
+                if joint.mimic is None:
+                    self.dofs.append(name)
+                    self.limits.append(limits if limits is not None else (-math.inf, math.inf))
+                    self.dof_bodies.append(child)
+            self._visit(joint.child, child, offset, keep)
+
+    def _source(self, name: str, joint: Joint, seen: set[str]) -> tuple[torch.Tensor, float]:
+        """(gain row (D,), bias) giving the value of elementary joint ``name`` from ``q``."""
+        row = torch.zeros(len(self.dofs), dtype=torch.float64)
+        if joint.mimic is None:
+            if name in self.fixed:
+                return row, float(self.fixed[name])
+            row[self.dofs.index(name)] = 1.0
+            return row, 0.0
+        master_name, multiplier, offset = joint.mimic
+        master = self.model.joint(master_name)
+        if master_name in seen or master.type not in ("revolute", "continuous", "prismatic"):
+            raise RobotDescriptionError(
+                f"{self.model.path.name}: mimic joint {joint.name!r} follows {master_name!r}, "
+                f"which is not a revolute, continuous or prismatic joint (or the mimics form a cycle)"
+            )
+        if master.mimic is None and master_name not in self.fixed and master_name not in self.dofs:
+            raise RobotDescriptionError(
+                f"{self.model.path.name}: mimic joint {joint.name!r} follows {master_name!r}, "
+                f"which end_link cut off"
+            )
+        master_row, master_bias = self._source(master_name, master, seen | {name})
+        return multiplier * master_row, multiplier * master_bias + offset
+
+
+def _path_to(model: URDFModel, end_link: str | None) -> set[str] | None:
+    """The links from the root to ``end_link`` (None: keep every link)."""
+    if end_link is None:
+        return None
+    if end_link not in model.links:
+        raise RobotDescriptionError(
+            f"end_link {end_link!r} is not a link of {model.path.name}; links: {list(model.links)}"
+        )
+    parent = {j.child: j.parent for j in model.joints}
+    out, link = {end_link}, end_link
+    while link in parent:
+        link = parent[link]
+        out.add(link)
+    return out
 
 
 def _motion(axis: torch.Tensor, revolute: bool, value: float) -> torch.Tensor:
@@ -349,68 +483,7 @@ def _motion_coefficients(offset: torch.Tensor, axis: torch.Tensor, revolute: boo
     return c
 
 
-def _rigid_bodies(chain: pk.Chain, fixed: Mapping[str, float]):
-    """Merge rigidly attached frames.
-
-    Returns ``{link: (body, pose in body frame (4, 4))}`` (body -1 is the base) and the active
-    joints in pytorch-kinematics' depth-first order (a parent before its children).
-    """
-    movable = set(chain.get_joint_parameter_names())
-    unknown = set(fixed) - movable
-    if unknown:
-        raise RobotDescriptionError(
-            f"fixed_joints names {sorted(unknown)}, not movable joints of {sorted(movable)}"
-        )
-    bodies: dict[str, tuple[int, torch.Tensor]] = {}
-    joints: list[_Joint] = []
-
-    def visit(frame, body: int, pose: torch.Tensor) -> None:
-        bodies[frame.name] = (body, pose)
-        for child in frame.children:
-            jnt = child.joint
-            offset = pose @ _matrix(child.link.offset) @ _matrix(jnt.offset)  # as pytorch-kinematics
-            if jnt.joint_type == "fixed":
-                visit(child, body, offset)
-                continue
-            axis = jnt.axis.to(torch.float64)
-            revolute = jnt.joint_type == "revolute"
-            limits = tuple(float(v) for v in jnt.limits) if jnt.limits is not None else (-math.inf, math.inf)
-            if jnt.name in fixed:
-                value = float(fixed[jnt.name])
-                if not limits[0] <= value <= limits[1]:
-                    raise RobotDescriptionError(
-                        f"fixed_joints: {jnt.name} = {value} outside its limits {limits}"
-                    )
-                visit(child, body, offset @ _motion(axis, revolute, value))
-                continue
-            joints.append(_Joint(jnt.name, body, offset, axis, revolute, limits))
-            visit(child, len(joints) - 1, torch.eye(4, dtype=torch.float64))
-
-    root = chain.find_frame(chain.get_frame_names(exclude_fixed=False)[0])
-    visit(root, -1, _matrix(root.link.offset) @ _matrix(root.joint.offset))
-    return bodies, joints
-
-
-# --- files ------------------------------------------------------------------------------------
-def _parse_urdf(text: str, path: Path, end_link: str | None):
-    """URDF text -> (urdf_parser_py model, pytorch-kinematics chain), with specific errors."""
-    noise = io.StringIO()  # the parser reports tags it does not model (e.g. <contact>) on stderr
-    try:
-        with contextlib.redirect_stderr(noise):
-            model = URDF.from_xml_string(text)
-            chain = pk.build_chain_from_urdf(text)
-    except Exception as e:  # lxml, assertion and lookup errors of the parser, all alike to the user
-        raise RobotDescriptionError(f"{path}: malformed URDF ({type(e).__name__}: {e})") from e
-    if noise.getvalue():
-        log.debug("%s: %s", path.name, noise.getvalue().strip())
-    if end_link is not None:
-        links = chain.get_frame_names(exclude_fixed=False)
-        if end_link not in links:
-            raise RobotDescriptionError(f"end_link {end_link!r} is not a link of {path.name}; links: {links}")
-        chain = pk.SerialChain(chain, end_link)
-    return model, chain
-
-
+# --- descriptions -----------------------------------------------------------------------------
 def _read_description(body_points) -> dict:
     if body_points is None:
         return {}
@@ -449,62 +522,14 @@ def _parse_spheres(entries) -> list[BodySphere]:
     return out
 
 
-# --- automatic placement ----------------------------------------------------------------------
-def auto_spheres(model: URDF, chain: pk.Chain, radius: float = SEGMENT_RADIUS) -> list[BodySphere]:
-    """Spheres covering each link of ``chain`` from its URDF collision shapes (approximate).
-
-    Boxes, cylinders and capsules get a row of spheres along their longest axis, sized to enclose
-    them; a sphere shape is taken as is. A link with no such shape (meshes are not read) gets
-    spheres of ``radius`` metres along the segments from its origin to its children's joint
-    origins; a bare leaf link gets none.
-    """
-    out: list[BodySphere] = []
-    for name in chain.get_frame_names(exclude_fixed=False):
-        link = model.link_map.get(name)
-        covered = False
-        for collision in link.collisions if link is not None else []:
-            origin = collision.origin
-            pose = rpy_matrix(origin.xyz or (0, 0, 0), origin.rpy or (0, 0, 0)) if origin else torch.eye(4)
-            pose = pose.to(torch.float64)
-            for centre, r in _shape_spheres(collision.geometry):
-                local = pose @ torch.tensor([*centre, 1.0], dtype=torch.float64)
-                out.append(BodySphere(name, tuple(local[:3].tolist()), r))
-                covered = True
-        if covered:
-            continue
-        frame = chain.find_frame(name)
-        ends = [(_matrix(c.link.offset) @ _matrix(c.joint.offset))[:3, 3] for c in frame.children]
-        if ends:
-            out.append(BodySphere(name, (0.0, 0.0, 0.0), radius))
-        for end in ends:
-            n = math.ceil(float(end.norm()) / radius)
-            out += [BodySphere(name, tuple((end * k / n).tolist()), radius) for k in range(1, n + 1)]
-    return out
+def _link_pairs(entries) -> list[tuple[str, str]] | None:
+    if entries is None:
+        return None
+    if not isinstance(entries, list) or not all(
+        isinstance(p, (list, tuple)) and len(p) == 2 and all(isinstance(n, str) for n in p) for p in entries
+    ):
+        raise RobotDescriptionError(f"self_collision_ignore must be a list of [link_a, link_b] pairs, got {entries!r}")
+    return [(a, b) for a, b in entries]
 
 
-def _shape_spheres(geometry) -> list[tuple[tuple[float, float, float], float]]:
-    """(centre, radius) pairs enclosing a URDF primitive in its own frame; [] for meshes."""
-    if isinstance(geometry, Sphere):
-        return [((0.0, 0.0, 0.0), float(geometry.radius))]
-    if isinstance(geometry, Box):
-        size = [float(v) for v in geometry.size]
-        axis = max(range(3), key=lambda i: size[i])
-        length = size[axis]
-        cross = 0.5 * math.hypot(*[s for i, s in enumerate(size) if i != axis])
-    elif isinstance(geometry, Cylinder):
-        axis, length, cross = 2, float(geometry.length), float(geometry.radius)
-    elif isinstance(geometry, Capsule):  # a cylinder with hemispherical caps
-        axis, length, cross = 2, float(geometry.length) + 2 * float(geometry.radius), float(geometry.radius)
-    else:
-        return []
-    n = max(1, math.ceil(length / max(cross, 1e-9)))
-    radius = math.hypot(cross, length / (2 * n))  # encloses the slab of length / n around each centre
-    out = []
-    for k in range(n):
-        centre = [0.0, 0.0, 0.0]
-        centre[axis] = (k + 0.5) * length / n - length / 2
-        out.append((tuple(centre), radius))
-    return out
-
-
-__all__ = ["URDFRobot", "BodySphere", "auto_spheres", "surface_directions", "rpy_matrix"]
+__all__ = ["URDFRobot", "BodySphere", "surface_directions", "rpy_matrix"]

@@ -1,0 +1,130 @@
+"""Self-collision of a sphere robot: which sphere pairs are checked, and how deep they overlap.
+
+A pair of body spheres is *enabled* when their links are in different rigid bodies that no joint
+connects directly (not *adjacent*), and the link pair is not in the robot's ignore list
+(``self_collision_ignore``). The default ignore list (:func:`default_ignore`) follows MoveIt's
+setup assistant: the pairs already overlapping at the home configuration, and the pairs that never
+overlap over many random configurations inside the joint limits. It is computed once per robot
+and shipped in its description file (``robots/*.yaml``); a robot without one computes it on its
+first self-collision query.
+
+The robot is any object with ``sphere_centres(q) (..., S, 3)``, ``radii (S,)``, ``spheres``
+(each with a ``link``), ``link_bodies`` (link -> rigid body index), ``model.joints``,
+``joint_limits (2, D)``, ``dof``, ``_revolute (M,)`` and ``_dof_body (D,)`` (the body of each
+degree of freedom), and ``self_collision_ignore`` (a list of link pairs or None):
+:class:`~torchsgfp.robots.urdf.URDFRobot`.
+"""
+
+from __future__ import annotations
+
+import math
+from itertools import combinations
+
+import torch
+
+DEFAULT_SAMPLES = 20000  # random configurations of :func:`default_ignore`
+HOME_MARGIN = 0.0  # metres: a pair overlapping by more than this at home is ignored
+
+
+def adjacent_links(robot) -> set[frozenset[str]]:
+    """Link pairs never checked: links of one rigid body, or of two bodies one moving joint joins."""
+    body = robot.link_bodies
+    groups: dict[int, list[str]] = {}
+    for link, b in body.items():
+        groups.setdefault(b, []).append(link)
+    neighbours = {frozenset((body[j.parent], body[j.child])) for j in robot.model.joints
+                  if j.parent in body and j.child in body}
+    out = set()
+    for a, b in combinations(body, 2):
+        if body[a] == body[b] or frozenset((body[a], body[b])) in neighbours:
+            out.add(frozenset((a, b)))
+    return out
+
+
+def candidate_pairs(robot, ignore=()) -> torch.Tensor:
+    """Sphere index pairs ``(P, 2)`` (long) on non-adjacent links, less the link pairs in ``ignore``."""
+    skip = adjacent_links(robot) | {frozenset(p) for p in ignore}
+    links = [s.link for s in robot.spheres]
+    pairs = [(i, j) for i, j in combinations(range(len(links)), 2)
+             if links[i] != links[j] and frozenset((links[i], links[j])) not in skip]
+    return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2)
+
+
+def pair_depths(robot, q: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+    """Overlap ``r_i + r_j - |c_i - c_j|`` ``(..., P)`` metres of each sphere pair at ``q (..., D)``."""
+    centres = robot.sphere_centres(q)  # (..., S, 3)
+    pairs = pairs.to(centres.device)
+    radii = robot.radii.to(centres)
+    gap = (centres[..., pairs[:, 0], :] - centres[..., pairs[:, 1], :]).norm(dim=-1)
+    return radii[pairs[:, 0]] + radii[pairs[:, 1]] - gap
+
+
+def enabled_pairs(robot) -> torch.Tensor:
+    """The robot's enabled sphere pairs ``(P, 2)``, built once (and its default ignore list with them)."""
+    if robot._self_pairs is None:
+        if robot.self_collision_ignore is None:
+            robot.self_collision_ignore = default_ignore(robot)
+        robot._self_pairs = candidate_pairs(robot, robot.self_collision_ignore)
+    return robot._self_pairs
+
+
+def penetration(robot, q: torch.Tensor) -> torch.Tensor:
+    """Largest overlap ``(...,)`` metres over the enabled pairs at ``q (..., D)``; 0 when free."""
+    pairs = enabled_pairs(robot)
+    depth = pair_depths(robot, q, pairs)  # (..., P)
+    if pairs.shape[0] == 0:
+        return depth.new_zeros(depth.shape[:-1])
+    return depth.amax(-1).clamp(min=0)
+
+
+def colliding_links(robot, q: torch.Tensor) -> list[tuple[str, str, float]]:
+    """Link pairs overlapping at one configuration ``q (D,)``: ``(link_a, link_b, depth)``, deepest first."""
+    pairs = enabled_pairs(robot)
+    depth = pair_depths(robot, q.reshape(robot.dof), pairs).detach()
+    worst: dict[tuple[str, str], float] = {}
+    for (i, j), d in zip(pairs.tolist(), depth.tolist()):
+        if d > 0:
+            key = (robot.spheres[i].link, robot.spheres[j].link)
+            worst[key] = max(worst.get(key, 0.0), d)
+    return sorted(((a, b, d) for (a, b), d in worst.items()), key=lambda t: -t[2])
+
+
+def home_configuration(robot) -> torch.Tensor:
+    """``(D,)`` float64: zero clamped into the joint limits."""
+    lo, hi = robot.joint_limits.double()
+    return torch.zeros(robot.dof, dtype=torch.float64).clamp(lo, hi)
+
+
+def random_configurations(robot, count: int, generator: torch.Generator) -> torch.Tensor:
+    """``(count, D)`` float64 uniform in the joint limits; an unbounded revolute joint in
+    [-pi, pi], an unbounded prismatic one (a free base's translation) at 0."""
+    lo, hi = robot.joint_limits.double()
+    unbounded = ~(lo.isfinite() & hi.isfinite())
+    revolute = robot._revolute[robot._dof_body].cpu()
+    lo = torch.where(unbounded, torch.where(revolute, -math.pi, 0.0), lo)
+    hi = torch.where(unbounded, torch.where(revolute, math.pi, 0.0), hi)
+    return lo + (hi - lo) * torch.rand(count, robot.dof, generator=generator, dtype=torch.float64)
+
+
+def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0, chunk: int = 2048) -> list[tuple[str, str]]:
+    """MoveIt-style ignore list: link pairs overlapping at home, and pairs never overlapping in
+    ``samples`` random configurations (``torch.Generator`` seeded with ``seed``); sorted."""
+    pairs = candidate_pairs(robot)
+    links = [(robot.spheres[i].link, robot.spheres[j].link) for i, j in pairs.tolist()]
+    with torch.no_grad():
+        home = pair_depths(robot, home_configuration(robot).to(robot.radii), pairs) > HOME_MARGIN
+        ever = torch.zeros(pairs.shape[0], dtype=torch.bool)
+        g = torch.Generator().manual_seed(seed)
+        for start in range(0, samples, chunk):
+            q = random_configurations(robot, min(chunk, samples - start), g).to(robot.radii)
+            ever |= (pair_depths(robot, q, pairs) > 0).any(0).cpu()
+    at_home = {frozenset(p) for p, h in zip(links, home.tolist()) if h}
+    met = {frozenset(p) for p, e in zip(links, ever.tolist()) if e}
+    never = {frozenset(p) for p in links} - met
+    return sorted(tuple(sorted(p)) for p in at_home | never)
+
+
+__all__ = [
+    "adjacent_links", "candidate_pairs", "pair_depths", "enabled_pairs", "penetration", "colliding_links",
+    "default_ignore", "home_configuration", "random_configurations",
+]
