@@ -7,6 +7,27 @@ base_xyz: [0, 0, 0]
 base_rpy: [0, 0, 0]
 workspace_dim: 3
 surface_points: 6
+# Link pairs never checked for self-collision besides adjacent ones: overlapping at the home
+# configuration (all zeros) or never overlapping in 20000 random configurations
+# (torchsgfp.robots.self_collision.default_ignore, seed 0). Recompute after editing the spheres.
+self_collision_ignore:
+  - [lbr_iiwa_link_0, lbr_iiwa_link_2]
+  - [lbr_iiwa_link_0, lbr_iiwa_link_3]
+  - [lbr_iiwa_link_0, lbr_iiwa_link_4]
+  - [lbr_iiwa_link_1, lbr_iiwa_link_3]
+  - [lbr_iiwa_link_1, lbr_iiwa_link_4]
+  - [lbr_iiwa_link_1, lbr_iiwa_link_5]
+  - [lbr_iiwa_link_1, lbr_iiwa_link_6]
+  - [lbr_iiwa_link_1, lbr_iiwa_link_7]
+  - [lbr_iiwa_link_2, lbr_iiwa_link_4]
+  - [lbr_iiwa_link_2, lbr_iiwa_link_5]
+  - [lbr_iiwa_link_2, lbr_iiwa_link_6]
+  - [lbr_iiwa_link_2, lbr_iiwa_link_7]
+  - [lbr_iiwa_link_3, lbr_iiwa_link_5]
+  - [lbr_iiwa_link_3, lbr_iiwa_link_6]
+  - [lbr_iiwa_link_3, lbr_iiwa_link_7]
+  - [lbr_iiwa_link_4, lbr_iiwa_link_6]
+  - [lbr_iiwa_link_4, lbr_iiwa_link_7]
 spheres:
   # lbr_iiwa_link_0 (the fixed base: its spheres stay above the mounting plane z = 0, by 1 cm)
   - {link: lbr_iiwa_link_0, centre: [0, 0, 0.11], radius: 0.1}

@@ -9,6 +9,28 @@ base_xyz: [0, 0, 0]       # the base link in the map frame, metres
 base_rpy: [0, 0, 0]
 workspace_dim: 3
 surface_points: 6         # samples per sphere surface besides its centre: 0, 6, 14 or 26
+# Link pairs never checked for self-collision besides adjacent ones: overlapping at the home
+# configuration (all zeros) or never overlapping in 20000 random configurations
+# (torchsgfp.robots.self_collision.default_ignore, seed 0). Recompute after editing the spheres.
+self_collision_ignore:
+  - [panda_hand, panda_link3]
+  - [panda_hand, panda_link4]
+  - [panda_hand, panda_link5]
+  - [panda_leftfinger, panda_link3]
+  - [panda_link0, panda_link2]
+  - [panda_link0, panda_link3]
+  - [panda_link1, panda_link3]
+  - [panda_link1, panda_link4]
+  - [panda_link2, panda_link4]
+  - [panda_link3, panda_link5]
+  - [panda_link3, panda_link6]
+  - [panda_link3, panda_link7]
+  - [panda_link3, panda_rightfinger]
+  - [panda_link4, panda_link6]
+  - [panda_link4, panda_link7]
+  - [panda_link5, panda_link7]
+  - [panda_link5, panda_rightfinger]
+  - [panda_link6, panda_rightfinger]
 spheres:
   # panda_link0 (the fixed base: its spheres stay above the mounting plane z = 0, by 1 cm, so
   # that a map whose data ends at the floor contains every body point)

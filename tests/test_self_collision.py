@@ -1,0 +1,121 @@
+"""Self-collision of URDF robots: penetration depth, link pairs, ignore lists; checked on the Panda
+against pybullet's mesh contacts."""
+
+from pathlib import Path
+
+import pybullet as pb
+import pybullet_data
+import pytest
+import torch
+
+from torchsgfp.robots import DiscRobot, load_robot
+from torchsgfp.robots.self_collision import adjacent_links, candidate_pairs, default_ignore
+
+ROBOTS = Path(__file__).resolve().parents[1] / "robots"
+# the hand folded back onto link 2 (found by random search; pybullet's meshes overlap by 4 cm)
+FOLDED = [2.771, -1.131, 2.638, -3.117, 0.147, 0.507, -0.321]
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_robot(ROBOTS / "panda.yaml").double()
+
+
+def mesh_gap(q, link_a, link_b):
+    """Signed distance (metres, negative: penetration) between two Panda links' collision meshes at
+    arm joints ``q`` (fingers open 4 cm), by pybullet."""
+    client = pb.connect(pb.DIRECT)
+    try:
+        body = pb.loadURDF(str(Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"),
+                           useFixedBase=True, physicsClientId=client)
+        index = {pb.getJointInfo(body, i, physicsClientId=client)[12].decode(): i
+                 for i in range(pb.getNumJoints(body, physicsClientId=client))}
+        for i, v in enumerate(q):
+            pb.resetJointState(body, i, v, physicsClientId=client)
+        for name in ("panda_leftfinger", "panda_rightfinger"):
+            pb.resetJointState(body, index[name], 0.04, physicsClientId=client)
+        pts = pb.getClosestPoints(body, body, 1.0, linkIndexA=index[link_a], linkIndexB=index[link_b],
+                                  physicsClientId=client)
+        return min(p[8] for p in pts)
+    finally:
+        pb.disconnect(client)
+
+
+def test_home_is_free_and_the_folded_hand_collides(panda):
+    home = torch.zeros(panda.dof, dtype=torch.float64)
+    assert panda.self_collision(home).item() == 0.0
+    assert panda.self_collision_pairs(home) == []
+    folded = torch.tensor(FOLDED, dtype=torch.float64)
+    assert mesh_gap(FOLDED, "panda_hand", "panda_link2") < -0.01  # the real meshes do overlap there
+    assert mesh_gap([0.0] * 7, "panda_hand", "panda_link2") > 0.3
+    depth = panda.self_collision(folded).item()
+    assert depth > 0.02
+    pairs = panda.self_collision_pairs(folded)
+    assert pairs[0][2] == pytest.approx(depth)
+    assert ("panda_link2", "panda_hand") in {(a, b) for a, b, _ in pairs} | {(b, a) for a, b, _ in pairs}
+    assert all(d1 >= d2 > 0 for (_, _, d1), (_, _, d2) in zip(pairs, pairs[1:]))
+
+
+def test_depth_is_the_deepest_sphere_overlap_over_enabled_pairs(panda):
+    g = torch.Generator().manual_seed(0)
+    lo, hi = panda.joint_limits
+    q = lo + (hi - lo) * torch.rand(64, panda.dof, generator=g, dtype=torch.float64)
+    centres, radii = panda.sphere_centres(q), panda.radii
+    links = [s.link for s in panda.spheres]
+    skip = adjacent_links(panda) | {frozenset(p) for p in panda.self_collision_ignore}
+    best = torch.zeros(64, dtype=torch.float64)
+    for i in range(len(links)):
+        for j in range(i + 1, len(links)):
+            if links[i] != links[j] and frozenset((links[i], links[j])) not in skip:
+                overlap = radii[i] + radii[j] - (centres[:, i] - centres[:, j]).norm(dim=-1)
+                best = torch.maximum(best, overlap)
+    torch.testing.assert_close(panda.self_collision(q), best)
+    assert (best > 0).any() and (best == 0).any()
+
+
+def test_batched_and_differentiable(panda):
+    folded = torch.tensor(FOLDED, dtype=torch.float64)
+    q = folded.expand(2, 3, -1).clone().requires_grad_()
+    depth = panda.self_collision(q)
+    assert depth.shape == (2, 3)
+    depth.sum().backward()
+    assert q.grad.abs().sum() > 0
+    step = folded - 1e-3 * q.grad[0, 0] / q.grad[0, 0].norm()  # descending the depth separates the links
+    assert panda.self_collision(step) < panda.self_collision(folded)
+    single = load_robot(ROBOTS / "panda.yaml").float()
+    assert single.self_collision(folded.float()).dtype == torch.float32
+
+
+def test_adjacent_and_same_body_links_are_never_paired(panda):
+    adjacent = adjacent_links(panda)
+    assert frozenset(("panda_link1", "panda_link2")) in adjacent
+    assert frozenset(("panda_link7", "panda_hand")) in adjacent  # one rigid body through fixed joints
+    assert frozenset(("panda_link1", "panda_link3")) not in adjacent
+    links = [s.link for s in panda.spheres]
+    for i, j in candidate_pairs(panda).tolist():
+        assert frozenset((links[i], links[j])) not in adjacent
+
+
+@pytest.mark.parametrize("name", ["panda", "kuka_iiwa"])
+def test_shipped_ignore_lists_are_the_default_ones(name):
+    robot = load_robot(ROBOTS / f"{name}.yaml").double()
+    shipped = sorted(tuple(sorted(p)) for p in robot.self_collision_ignore)
+    assert shipped == default_ignore(robot)
+
+
+def test_robot_without_a_list_computes_it_on_first_use():
+    desc = (ROBOTS / "panda.yaml").read_text()
+    robot = load_robot(ROBOTS / "panda.yaml").double()
+    bare = type(robot).from_urdf(ROBOTS / "franka_panda" / "panda.urdf",
+                                 {"spheres": [{"link": s.link, "centre": list(s.centre), "radius": s.radius}
+                                              for s in robot.spheres],
+                                  "fixed_joints": {"panda_finger_joint1": 0.04}}).double()
+    assert bare.self_collision_ignore is None
+    folded = torch.tensor(FOLDED, dtype=torch.float64)
+    assert bare.self_collision(folded).item() == pytest.approx(robot.self_collision(folded).item())
+    assert sorted(bare.self_collision_ignore) == sorted(robot.self_collision_ignore)
+    assert "self_collision_ignore" in desc
+
+
+def test_rigid_robots_have_no_self_collision():
+    assert DiscRobot(0.2).self_collision(torch.zeros(4, 2)) is None
