@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
+from .. import validate
 from ..errors import InvalidInputError
 from .base import OccupancyMap
 
@@ -30,27 +31,29 @@ class OccupancyGrid(OccupancyMap):
 
     def __init__(self, probabilities: torch.Tensor, resolution: float, origin=None, yaw: float = 0.0):
         super().__init__()
-        probabilities = torch.as_tensor(probabilities)
+        probabilities = _tensor(probabilities, "probabilities")
         if probabilities.ndim not in (2, 3) or min(probabilities.shape) < 2:
             raise InvalidInputError(
                 f"probabilities must be a (H, W) or (Z, H, W) grid of at least 2 cells per axis, "
                 f"got shape {tuple(probabilities.shape)}"
             )
+        if probabilities.is_complex():
+            raise InvalidInputError(f"probabilities must be real, got {probabilities.dtype}")
         if not probabilities.is_floating_point():
             probabilities = probabilities.double()
         probabilities = torch.nan_to_num(probabilities, nan=0.5)
         if (probabilities < 0).any() or (probabilities > 1).any():
             raise InvalidInputError("probabilities must lie in [0, 1]")
-        if not (resolution > 0 and math.isfinite(resolution)):
-            raise InvalidInputError(f"resolution must be > 0, got {resolution}")
+        resolution = validate.real(resolution, "resolution", gt=0)
+        yaw = validate.real(yaw, "yaw")
         if yaw and probabilities.ndim == 3:
             raise InvalidInputError("yaw is supported for 2D grids only")
         d = probabilities.ndim
-        origin = torch.zeros(d) if origin is None else torch.as_tensor(origin, dtype=torch.float64).flatten()
+        origin = torch.zeros(d) if origin is None else _tensor(origin, "origin").double().flatten()
         if origin.numel() != d or not torch.isfinite(origin).all():
             raise InvalidInputError(f"origin must be {d} finite numbers, got {origin.tolist()}")
-        self.resolution = float(resolution)
-        self.yaw = float(yaw)
+        self.resolution = resolution
+        self.yaw = yaw
         self.register_buffer("grid", probabilities.clone())
         self.register_buffer("origin", origin.to(probabilities.dtype))
 
@@ -145,8 +148,18 @@ class OccupancyGrid(OccupancyMap):
         size = torch.tensor(self.grid.shape[::-1], dtype=self.origin.dtype, device=self.origin.device)
         if not self.yaw:
             return torch.stack([self.origin, self.origin + size * self.resolution])
-        corners = torch.tensor([[0, 0], [1, 0], [0, 1], [1, 1]], dtype=self.origin.dtype) * size * self.resolution
+        like = dict(dtype=self.origin.dtype, device=self.origin.device)
+        corners = torch.tensor([[0, 0], [1, 0], [0, 1], [1, 1]], **like) * size * self.resolution
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        rot = torch.tensor([[c, s], [-s, c]], dtype=self.origin.dtype)
+        rot = torch.tensor([[c, s], [-s, c]], **like)
         world = corners @ rot + self.origin
         return torch.stack([world.amin(0), world.amax(0)])
+
+
+def _tensor(value, name: str) -> torch.Tensor:
+    """``value`` (a tensor, array or nested list of numbers) as a tensor; :class:`InvalidInputError` naming
+    ``name`` otherwise."""
+    try:
+        return torch.as_tensor(value)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise InvalidInputError(f"{name} must be an array of numbers, got {type(value).__name__} ({exc})") from None

@@ -1,4 +1,5 @@
-"""ROS map_server maps: a YAML file naming a PGM/PNG image, read into an :class:`OccupancyGrid`."""
+"""ROS map_server maps: a YAML file naming a PGM, PNG or other image, read into an :class:`OccupancyGrid`
+with the cell values map_server would publish."""
 from __future__ import annotations
 
 import math
@@ -60,39 +61,86 @@ def read_pgm(path: str) -> np.ndarray:
     return pixels.reshape(height, width).astype(np.float64) / maxval
 
 
-def _read_image(path: str) -> np.ndarray:
+def _read_pixels(path: str) -> tuple[np.ndarray, bool]:
+    """The image as map_server's image loader (SDL_image) sees it: ``(H, W, C)`` channel values in
+    ``[0, 255]`` and whether the last channel is an alpha channel.
+
+    PGM/PNM are read by :func:`read_pgm` (one channel, scaled to 255). Other formats (PNG, BMP, ...)
+    go through Pillow: grey images give one channel (16-bit ones scaled to 255), grey + alpha is
+    expanded to RGBA, RGB and RGBA are kept. A paletted image gives one channel, the mean of its
+    colours (SDL would give the palette indices, which are the grey levels of a grey palette).
+    """
     if not os.path.isfile(path):
         raise MapFormatError(f"map image not found: {path}")
     if path.lower().endswith((".pgm", ".pnm")):
-        return read_pgm(path)
-    import matplotlib.image
+        return np.floor(read_pgm(path) * 255.0 + 1e-9)[..., None], False
+    from PIL import Image
 
     try:
-        img = matplotlib.image.imread(path).astype(np.float64)
-    except Exception as exc:  # matplotlib/PIL raise many types for unreadable images
-        raise MapFormatError(f"cannot read image {path}: {exc}") from None
-    if img.max() > 1:
-        img = img / 255.0
-    if img.ndim == 3:  # ROS averages the colour channels; an alpha channel is ignored
-        img = img[..., :3].mean(-1)
-    return img
+        with Image.open(path) as img:
+            img.load()
+            mode = img.mode
+            if mode in ("1", "L"):
+                return np.asarray(img, dtype=np.float64)[..., None], False
+            if mode.startswith("I"):  # 16- or 32-bit grey
+                return np.asarray(img, dtype=np.float64)[..., None] / 257.0, False
+            if mode == "LA":
+                grey, alpha = np.moveaxis(np.asarray(img, dtype=np.float64), -1, 0)
+                return np.stack([grey, grey, grey, alpha], -1), True
+            if mode in ("RGB", "RGBA"):
+                return np.asarray(img, dtype=np.float64), mode == "RGBA"
+            if mode in ("P", "PA"):
+                return np.asarray(img.convert("RGB"), dtype=np.float64).mean(-1, keepdims=True), False
+            return np.asarray(img.convert("RGB"), dtype=np.float64), False
+    except Exception as exc:  # Pillow raises many types for unreadable or truncated images
+        raise MapFormatError(f"cannot read image {path}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+
+
+def map_server_values(pixels: np.ndarray, has_alpha: bool, mode: str, negate: bool, occupied_thresh: float,
+                      free_thresh: float) -> np.ndarray:
+    """ROS map_server's cell values of an image: ``(H, W, C)`` channel values in ``[0, 255]`` ->
+    ``(H, W)`` int64 in ``[-1, 255]``, image row order (row 0 the top).
+
+    As map_server (``image_loader.cpp``) computes them: the mean of the colour channels (alpha
+    included in ``trinary`` mode, and for images without an alpha channel), ``255 - mean`` when
+    ``negate``; ``raw``: that mean, truncated; otherwise ``occ = (255 - mean) / 255`` gives 100
+    above ``occupied_thresh``, 0 below ``free_thresh`` and, in between, -1 (``trinary``, or a pixel
+    whose last channel is 0 in a multi-channel image) or ``int(1 + 98 * ratio)`` (``scale``, ratio
+    the position between the thresholds).
+    """
+    channels = pixels.shape[-1]
+    averaged = channels - 1 if (has_alpha and mode != "trinary") else channels
+    mean = pixels[..., :averaged].sum(-1) / averaged
+    if negate:
+        mean = 255.0 - mean
+    if mode == "raw":
+        return np.floor(mean).astype(np.int64)
+    occ = (255.0 - mean) / 255.0
+    alpha = pixels[..., -1] if channels > 1 else np.full(mean.shape, 255.0)
+    ratio = (occ - free_thresh) / (occupied_thresh - free_thresh)
+    between = np.where((mode == "trinary") | (alpha < 1.0), -1, np.floor(1 + 98 * ratio)).astype(np.int64)
+    return np.where(occ > occupied_thresh, 100, np.where(occ < free_thresh, 0, between))
 
 
 def read_ros_map(yaml_path: str) -> OccupancyGrid:
-    """Read a ROS map_server map (``.yaml`` + image) as an :class:`OccupancyGrid`.
+    """Read a ROS map_server map (``.yaml`` + PGM, PNG or other image) as an :class:`OccupancyGrid`.
 
-    Honours ``resolution``, ``origin`` (x, y, yaw of the lower-left pixel), ``negate``,
-    ``occupied_thresh``, ``free_thresh`` and ``mode`` (``trinary``, the default: occupied 1,
-    free 0, else unknown 0.5; ``scale``: free and occupied as in trinary, values between scaled
-    linearly; ``raw``: the pixel value / 100 as a probability, > 1 unknown).
+    Honours ``resolution``, ``origin`` (x, y, yaw: the pose of the lower-left pixel's corner; the
+    grid is rotated by yaw about it), ``negate``, ``occupied_thresh``, ``free_thresh`` and ``mode``
+    (``trinary``, the default; ``scale``; ``raw``). Cells get the values map_server would publish
+    (:func:`map_server_values`), read as probabilities: a value in ``[0, 100]`` is ``value / 100``
+    (trinary: free 0, occupied 1), anything else (-1, or a raw value above 100) unknown, 0.5.
+
+    Raises:
+        MapFormatError: naming the file, for a missing or malformed YAML or image, or bad values.
     """
     if not os.path.isfile(yaml_path):
         raise MapFormatError(f"map file not found: {yaml_path}")
     try:
-        with open(yaml_path) as fh:
-            meta = yaml.safe_load(fh)
+        with open(yaml_path, "rb") as fh:
+            meta = yaml.safe_load(fh.read().decode("utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise MapFormatError(f"{yaml_path}: not valid YAML ({exc})") from None
+        raise MapFormatError(f"{yaml_path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(meta, dict):
         raise MapFormatError(f"{yaml_path}: expected a YAML mapping of map_server keys")
     missing = [k for k in ("image", "resolution", "origin") if k not in meta]
@@ -104,24 +152,23 @@ def read_ros_map(yaml_path: str) -> OccupancyGrid:
         negate = int(meta.get("negate", 0))
         occ_t = float(meta.get("occupied_thresh", 0.65))
         free_t = float(meta.get("free_thresh", 0.196))
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise MapFormatError(f"{yaml_path}: resolution, origin [x, y, yaw], negate and thresholds "
                              "must be numbers") from None
     mode = str(meta.get("mode", "trinary"))
-    if not (resolution > 0 and math.isfinite(resolution)) or not 0 <= free_t < occ_t <= 1:
-        raise MapFormatError(f"{yaml_path}: need resolution > 0 and 0 <= free_thresh < occupied_thresh <= 1")
+    if not all(math.isfinite(v) for v in (resolution, ox, oy, yaw)) or not resolution > 0:
+        raise MapFormatError(f"{yaml_path}: need a finite resolution > 0 and a finite origin [x, y, yaw]")
+    if not 0 <= free_t < occ_t <= 1:
+        raise MapFormatError(f"{yaml_path}: need 0 <= free_thresh < occupied_thresh <= 1")
     if mode not in ("trinary", "scale", "raw"):
         raise MapFormatError(f"{yaml_path}: unknown mode {mode!r}")
-    image = os.path.join(os.path.dirname(os.path.abspath(yaml_path)), str(meta["image"]))
-    grey = _read_image(image)
-    if mode == "raw":
-        raw = grey * 255.0
-        prob = np.where(raw > 100, 0.5, raw / 100.0)
-    else:
-        p = grey if negate else 1.0 - grey  # ROS: dark pixels are occupied unless negated
-        prob = np.where(p > occ_t, 1.0, np.where(p < free_t, 0.0, 0.5))
-        if mode == "scale":
-            between = (p >= free_t) & (p <= occ_t)
-            prob = np.where(between, (p - free_t) / (occ_t - free_t), prob)
+    if not isinstance(meta["image"], str):
+        raise MapFormatError(f"{yaml_path}: image must be a file name, got {meta['image']!r}")
+    image = os.path.join(os.path.dirname(os.path.abspath(yaml_path)), meta["image"])
+    pixels, has_alpha = _read_pixels(image)
+    if min(pixels.shape[:2]) < 2:
+        raise MapFormatError(f"{image}: a map needs at least 2 x 2 pixels, got {pixels.shape[1]} x {pixels.shape[0]}")
+    value = map_server_values(pixels, has_alpha, mode, bool(negate), occ_t, free_t)
+    prob = np.where((value >= 0) & (value <= 100), value / 100.0, 0.5)
     grid = torch.from_numpy(np.ascontiguousarray(prob[::-1]))  # image row 0 is the top (largest y)
     return OccupancyGrid(grid, resolution, origin=[ox, oy], yaw=yaw)
