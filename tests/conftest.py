@@ -26,3 +26,16 @@ def shared_file(*parts: str) -> str:
     if not os.path.isfile(path):
         pytest.fail(f"shared data file missing: {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def intel_poses(intel_map):
+    """Robot positions along the Intel log's trajectory where a 0.2 m disc reads at most 0.3: ``(P, 2)``.
+
+    Every pair of them is joined by free space (the robot drove from one to the other).
+    """
+    scans = torchsgfp.read_carmen(torchsgfp.maps.datasets.intel_log())
+    poses = scans.origin[torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1].float()
+    robot = torchsgfp.DiscRobot(0.2)
+    with torch.no_grad():
+        return poses[intel_map.occupancy(robot(poses)).amax(-1) <= 0.3]

@@ -24,10 +24,12 @@ from .maps import (
     read_ros_map,
     training_points,
 )
-from .objective import surrogate_cost
+from .layer import LayerResult, PlanningLayer
+from .objective import path_energy, surrogate_cost
 from .optim import RobbinsMonro, StochasticFunctionalGradient
 from .path import KernelPath, time_features
 from .planner import plan
+from .queries import sample_queries
 from .result import PlanResult
 from .robots import DiscRobot, PointRobot, Robot, SE2Robot, SphereRobot, URDFRobot, load_robot
 
@@ -39,6 +41,6 @@ __all__ = [
     "OccupancyMap", "HilbertMap", "OccupancyGrid", "load_map", "read_carmen", "read_ros_map",
     "training_points", "read_octomap", "worlds", "KernelPath", "time_features", "Robot", "PointRobot",
     "DiscRobot", "SphereRobot", "SE2Robot", "URDFRobot", "load_robot",
-    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "PlanResult",
-    "dense_check", "path_length",
+    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "sample_queries", "PlanResult",
+    "dense_check", "path_length", "PlanningLayer", "LayerResult", "path_energy",
 ]

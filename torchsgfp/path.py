@@ -26,6 +26,24 @@ def time_features(kind: str = "nystroem", num_features: int = 64, lengthscale: f
     raise InvalidInputError(f"time features must be one of {TIME_FEATURES}, got {kind!r}")
 
 
+OFFSET_POINTS = 256  # an offset polyline is fitted at this many points, equally spaced along it
+
+
+def resample_by_arc_length(waypoints: torch.Tensor, num: int) -> torch.Tensor:
+    """Polylines ``(B, K, D)`` -> ``(B, num, D)`` equally spaced along their length, same ends.
+
+    Differentiable in ``waypoints`` (piecewise linear); a polyline of zero length stays where it is.
+    """
+    seg = (waypoints[:, 1:] - waypoints[:, :-1]).norm(dim=-1)  # (B, K-1)
+    s = torch.cat([torch.zeros_like(seg[:, :1]), seg.cumsum(1)], 1)  # (B, K)
+    target = torch.linspace(0, 1, num, dtype=s.dtype, device=s.device) * s[:, -1:]
+    i = (torch.searchsorted(s.detach().contiguous(), target.detach().contiguous(), right=True) - 1).clamp(0, seg.shape[1] - 1)
+    f = ((target - s.gather(1, i)) / seg.gather(1, i).clamp_min(1e-300)).clamp(0, 1).unsqueeze(-1)
+    idx = i.unsqueeze(-1).expand(-1, -1, waypoints.shape[-1])
+    out = (1 - f) * waypoints.gather(1, idx) + f * waypoints.gather(1, idx + 1)
+    return torch.cat([waypoints[:, :1], out[:, 1:-1], waypoints[:, -1:]], 1)
+
+
 class KernelPath(nn.Module):
     """A batch of ``B`` paths in a ``D``-dimensional configuration space.
 
@@ -178,10 +196,10 @@ class KernelPath(nn.Module):
         if waypoints.ndim != 3 or waypoints.shape[0] != self.batch_size or waypoints.shape[2] != self.dof:
             raise InvalidInputError(f"waypoints must be (B={self.batch_size}, K, D={self.dof}), "
                                     f"got {tuple(waypoints.shape)}")
-        waypoints = waypoints.to(self.start)
-        seg = (waypoints[:, 1:] - waypoints[:, :-1]).norm(dim=-1)
-        s = torch.cat([seg.new_zeros(self.batch_size, 1), seg.cumsum(-1)], -1)
-        t = s / s[:, -1:].clamp(min=1e-12)
+        # equally spaced by arc length first: a route padded with repeated points (to share a batch's
+        # tensor) must not weigh its end more than the same route alone
+        waypoints = resample_by_arc_length(waypoints.to(self.start), OFFSET_POINTS)
+        t = torch.linspace(0, 1, OFFSET_POINTS, dtype=self.start.dtype, device=self.start.device).expand(self.batch_size, -1)
         residual = waypoints - (self.start.unsqueeze(1) + t.unsqueeze(-1) * (self.goal - self.start).unsqueeze(1))
         phi = self.features(t.unsqueeze(-1))  # (B, K, M)
         gram = phi.transpose(1, 2) @ phi

@@ -265,7 +265,9 @@ def finish(
     for b in range(B):
         is_finite, is_complete, joins, safe, inside, free = flags[b]
         problems = [failures[b]] if failures[b] else []
-        if not is_finite:
+        if problems:  # not planned: the checks of its placeholder path say nothing more
+            pass
+        elif not is_finite:
             problems.append("path contains NaN or inf")
         elif not is_complete:
             problems.append("the path moves too far to check densely (it has diverged)")

@@ -16,6 +16,7 @@ import torch
 from ..check import dense_check
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
+from ..path import resample_by_arc_length
 from ..problem import Query, default_robot, finish, offset_waypoints, prepare_query
 from ..robots.base import Robot
 
@@ -41,19 +42,6 @@ def resolve_offset(occupancy_map: OccupancyMap, query: Query, offset, num: int, 
     """:func:`torchsgfp.problem.offset_waypoints` resampled to ``num`` waypoints by arc length."""
     w, notes, _ = offset_waypoints(occupancy_map, query, offset, grid_cell)  # no route: the note says so
     return (None if w is None else resample_by_arc_length(w, num)), notes
-
-
-def resample_by_arc_length(waypoints: torch.Tensor, num: int) -> torch.Tensor:
-    """Polylines ``(B, K, D)`` -> ``(B, num, D)`` equally spaced along their length, same ends."""
-    seg = (waypoints[:, 1:] - waypoints[:, :-1]).norm(dim=-1)  # (B, K-1)
-    s = torch.cat([torch.zeros_like(seg[:, :1]), seg.cumsum(1)], 1)  # (B, K)
-    target = torch.linspace(0, 1, num, dtype=s.dtype, device=s.device) * s[:, -1:]
-    i = (torch.searchsorted(s.contiguous(), target.contiguous(), right=True) - 1).clamp(0, seg.shape[1] - 1)
-    f = ((target - s.gather(1, i)) / seg.gather(1, i).clamp_min(1e-300)).clamp(0, 1).unsqueeze(-1)
-    idx = i.unsqueeze(-1).expand(-1, -1, waypoints.shape[-1])
-    out = (1 - f) * waypoints.gather(1, idx) + f * waypoints.gather(1, idx + 1)
-    out[:, 0], out[:, -1] = waypoints[:, 0], waypoints[:, -1]
-    return out
 
 
 class CostQuery:

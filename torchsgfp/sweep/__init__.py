@@ -16,10 +16,9 @@ never imports this one.
 """
 from .dataset import PlanDataset, read_sweep
 from .driver import SweepReport, run_sweep
-from .queries import sample_free_queries
 from .spec import SweepSpec, Task, expand_tasks, load_spec, parse_spec
 from .store import SCHEMA, SweepStore
 from .worker import SweepWorker
 
 __all__ = ["run_sweep", "SweepReport", "PlanDataset", "read_sweep", "load_spec", "parse_spec", "expand_tasks",
-           "SweepSpec", "Task", "SweepStore", "SCHEMA", "SweepWorker", "sample_free_queries"]
+           "SweepSpec", "Task", "SweepStore", "SCHEMA", "SweepWorker"]

@@ -14,14 +14,13 @@ import traceback
 import torch
 
 from ..arm_offset import resample
-from ..errors import InvalidQueryError
 from ..maps import load_map
 from ..maps.base import OccupancyMap
 from ..optim import RobbinsMonro
-from ..problem import check_query, default_robot
+from ..problem import default_robot, query_problems
 from ..result import PlanResult
 from ..robots import DiscRobot, Robot, SphereRobot, load_robot
-from .queries import sample_free_queries
+from ..queries import sample_queries
 from .spec import PLANNER_FUNCTIONS, MapEntry, RobotEntry, Task, planner_function
 
 
@@ -100,7 +99,7 @@ class SweepWorker:
         key = (task.map.key, task.robot.key, task.device, task.p_safe, tuple(sorted(q.sampler_key().items())))
         if key not in self.queries or self.queries[key][0].shape[0] < task.first + task.count:
             generator = torch.Generator().manual_seed(q.seed)
-            self.queries[key] = sample_free_queries(occupancy_map, robot, q.count, generator=generator, p_safe=task.p_safe,
+            self.queries[key] = sample_queries(occupancy_map, q.count, robot, generator=generator, p_safe=task.p_safe,
                                                     clearance=q.clearance, min_distance=q.min_distance)
         start, goal = self.queries[key]
         return start[task.first:task.first + task.count], goal[task.first:task.first + task.count]
@@ -119,13 +118,9 @@ class SweepWorker:
         occupancy_map = self.map(task.map, task.device)
         robot = self.robot(task.robot, occupancy_map)
         start, goal = self.query_batch(task, occupancy_map, robot)
-        refused = {}
-        for b in range(start.shape[0]):
-            try:
-                for name, q in (("start", start[b:b + 1]), ("goal", goal[b:b + 1])):
-                    check_query(occupancy_map, robot, q, name, task.p_safe)
-            except InvalidQueryError as exc:
-                refused[b] = f"invalid query: {exc}"
+        problems = zip(query_problems(occupancy_map, robot, start, "start", task.p_safe),
+                       query_problems(occupancy_map, robot, goal, "goal", task.p_safe))
+        refused = {b: "invalid query: " + ", ".join(p for p in pair if p) for b, pair in enumerate(problems) if any(pair)}
         keep = [b for b in range(start.shape[0]) if b not in refused]
         result = None
         if keep:

@@ -1,13 +1,14 @@
-"""Free start/goal pairs drawn at random in a map, for sweeps that sample their queries."""
+"""Free start/goal pairs drawn at random in a map: training data, benchmarks and sweeps."""
 from __future__ import annotations
 
 import math
 
 import torch
 
-from ..errors import InvalidInputError, InvalidQueryError
-from ..maps.base import OccupancyMap
-from ..robots.base import Robot
+from .errors import InvalidInputError, InvalidQueryError
+from .maps.base import OccupancyMap
+from .problem import default_robot
+from .robots.base import Robot
 
 
 def configuration_box(occupancy_map: OccupancyMap, robot: Robot) -> torch.Tensor:
@@ -54,36 +55,39 @@ def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe
         return inside & (occupancy_map.occupancy(body).amax(-1) <= p_safe)
 
 
-def sample_free_queries(occupancy_map: OccupancyMap, robot: Robot, count: int, *, generator: torch.Generator,
-                        p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0,
-                        chunk: int = 1024, max_draws: int = 1 << 20) -> tuple[torch.Tensor, torch.Tensor]:
-    """``count`` start/goal pairs, each drawn uniformly in :func:`configuration_box` and kept when both
+def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = None, *, generator: torch.Generator,
+                   p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0,
+                   chunk: int = 1024, max_draws: int = 1 << 20) -> tuple[torch.Tensor, torch.Tensor]:
+    """``n`` start/goal pairs, each drawn uniformly in :func:`configuration_box` and kept when both
     ends are free (:func:`free_mask`) and at least ``min_distance`` apart (configuration units).
 
-    Pairs are drawn ``chunk`` at a time from ``generator`` (CPU) and kept in draw order, so the first
-    ``k`` pairs are the same whatever ``count >= k``. Returns ``start, goal``, each ``(count, D)`` in the
-    dtype and device of the map's bounds.
+    ``robot`` defaults to the planner's (:func:`torchsgfp.problem.default_robot`). Pairs are drawn
+    ``chunk`` at a time from ``generator`` and kept in draw order, so the first ``k`` pairs are the same
+    whatever ``n >= k``. Free means free in the map, not connected: a pair may lie in two rooms that no
+    route joins (the planner then says which side is cut off). Returns ``start, goal``, each ``(n, D)``
+    in the dtype and device of the map's bounds.
 
     Raises:
-        InvalidQueryError: fewer than ``count`` pairs after ``max_draws`` draws (naming the map's bounds).
+        InvalidQueryError: fewer than ``n`` pairs after ``max_draws`` draws (naming the map's bounds).
     """
+    robot = default_robot(occupancy_map.dim) if robot is None else robot
     box = configuration_box(occupancy_map, robot)
     low, span = box[0], box[1] - box[0]
     kept: list[torch.Tensor] = []
     found = drawn = 0
-    while found < count:
+    while found < n:
         if drawn >= max_draws:
-            raise InvalidQueryError(f"only {found} of {count} free query pairs in {drawn} draws within "
+            raise InvalidQueryError(f"only {found} of {n} free query pairs in {drawn} draws within "
                                     f"{box.tolist()} (clearance {clearance} m, min_distance {min_distance})")
-        u = torch.rand(chunk, 2, box.shape[1], generator=generator, dtype=torch.float64)
+        u = torch.rand(chunk, 2, box.shape[1], generator=generator, dtype=torch.float64, device=generator.device)
         pairs = low + u.to(box) * span  # (chunk, 2, D)
         ok = free_mask(occupancy_map, robot, pairs.flatten(0, 1), p_safe, clearance).view(chunk, 2).all(-1)
         ok &= (pairs[:, 1] - pairs[:, 0]).norm(dim=-1) >= min_distance
         kept.append(pairs[ok])
-        found += int(ok.sum())
+        found += int(ok.sum())  # the loop's one synchronisation per chunk
         drawn += chunk
-    pairs = torch.cat(kept)[:count]
+    pairs = torch.cat(kept)[:n]
     return pairs[:, 0].contiguous(), pairs[:, 1].contiguous()
 
 
-__all__ = ["configuration_box", "probe_directions", "free_mask", "sample_free_queries"]
+__all__ = ["configuration_box", "probe_directions", "free_mask", "sample_queries"]

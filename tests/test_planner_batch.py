@@ -1,0 +1,119 @@
+"""plan() as a library call in a batch: no side effects, independent queries, per-query failures."""
+import copy
+
+import pytest
+import torch
+
+import torchsgfp
+from torchsgfp import DiscRobot, InvalidQueryError, OccupancyGrid, plan
+
+WALL = [3.0, -3.0]  # inside the central block of the Intel lab
+OFF_MAP = [100.0, 100.0]
+
+
+@pytest.fixture(scope="module")
+def queries(intel_poses):
+    pick = torch.randperm(len(intel_poses), generator=torch.Generator().manual_seed(7))[:8]
+    return intel_poses[pick[:4]], intel_poses[pick[4:]]
+
+
+def test_sample_queries_are_free_reproducible_and_far_enough(intel_map):
+    robot = DiscRobot(0.2)
+    a = torchsgfp.sample_queries(intel_map, 16, robot, generator=torch.Generator().manual_seed(3), min_distance=2.0)
+    b = torchsgfp.sample_queries(intel_map, 8, robot, generator=torch.Generator().manual_seed(3), min_distance=2.0)
+    assert a[0].shape == (16, 2) and a[1].shape == (16, 2)
+    assert torch.equal(a[0][:8], b[0]) and torch.equal(a[1][:8], b[1])  # the first pairs do not depend on n
+    assert ((a[1] - a[0]).norm(dim=-1) >= 2.0).all()
+    for q in a:
+        assert (intel_map.occupancy(robot(q)).amax(-1) <= 0.45).all()
+        assert intel_map.contains(robot(q)).all()
+
+
+def test_plan_leaves_the_callers_tensors_and_modules_alone(intel_map, queries):
+    occupancy_map = copy.deepcopy(intel_map)
+    weight = occupancy_map.weight
+    weight.requires_grad_(True)
+    robot = DiscRobot(0.2)
+    start = queries[0][:1].clone().requires_grad_(True)
+    goal = queries[1][:1].clone()
+    def tensors(module):
+        return {k: v.detach().clone() for k, v in [*module.named_parameters(), *module.named_buffers()]}
+
+    before_map, before_robot = tensors(occupancy_map), tensors(robot)
+    result = plan(occupancy_map, start, goal, robot)
+    assert result.iterations[0] > 0
+    assert weight.grad is None and weight.requires_grad and start.grad is None and start.requires_grad
+    assert not goal.requires_grad
+    for module, before in ((occupancy_map, before_map), (robot, before_robot)):
+        after = tensors(module)
+        assert after.keys() == before.keys()
+        assert all(torch.equal(after[k], before[k]) for k in before)
+
+
+def _path_at(result, t):
+    with torch.no_grad():
+        return result.path(t)
+
+
+def test_a_query_plans_the_same_alone_or_anywhere_in_a_batch(intel_map, queries):
+    start, goal = queries
+    t = torch.linspace(0, 1, 200)
+    together = _path_at(plan(intel_map, start, goal, seed=5), t)
+    order = torch.tensor([2, 0, 3, 1])
+    shuffled = _path_at(plan(intel_map, start[order], goal[order], seed=5), t)
+    for i in range(4):
+        alone = plan(intel_map, start[i], goal[i], seed=5)
+        gap_alone = (_path_at(alone, t)[0] - together[i]).norm(dim=-1).max()
+        gap_moved = (shuffled[(order == i).nonzero().item()] - together[i]).norm(dim=-1).max()
+        assert gap_alone < 1e-3 and gap_moved < 1e-3, (i, float(gap_alone), float(gap_moved))
+    other = _path_at(plan(intel_map, start, goal, seed=6), t)
+    assert (other - together).norm(dim=-1).amax() > 1e-3  # the seed matters
+
+
+def test_per_query_seeds_are_per_query_streams(intel_map, queries):
+    start, goal = queries
+    t = torch.linspace(0, 1, 100)
+    mixed = _path_at(plan(intel_map, start[:2], goal[:2], seed=[5, 6]), t)
+    first = _path_at(plan(intel_map, start[:1], goal[:1], seed=5), t)
+    second = _path_at(plan(intel_map, start[1:2], goal[1:2], seed=6), t)
+    assert (mixed[0] - first[0]).norm(dim=-1).max() < 1e-3
+    assert (mixed[1] - second[0]).norm(dim=-1).max() < 1e-3
+    with pytest.raises(torchsgfp.InvalidInputError, match="seed"):
+        plan(intel_map, start[:2], goal[:2], seed=[1, 2, 3])
+    with pytest.raises(torchsgfp.InvalidInputError, match="seed"):
+        plan(intel_map, start[:1], goal[:1], seed=2**70)
+
+
+def test_invalid_queries_in_a_batch_fail_alone(intel_map, queries):
+    start, goal = queries
+    bad_start = torch.cat([start[:2], torch.tensor([WALL, OFF_MAP])])
+    bad_goal = torch.cat([goal[:2], goal[2:4]])
+    result = plan(intel_map, bad_start, bad_goal)
+    assert result.success[:2].all(), result.reason
+    assert not result.success[2] and "start[2]" in result.reason[2] and "not safe" in result.reason[2]
+    assert not result.success[3] and "outside the map" in result.reason[3]
+    assert (result.iterations[2:] == 0).all()
+    alone = plan(intel_map, start[:2], goal[:2])
+    assert torch.allclose(alone.length, result.length[:2], atol=1e-3)
+    with pytest.raises(InvalidQueryError, match="not safe"):  # a single query still raises
+        plan(intel_map, WALL, goal[0])
+
+
+def test_start_equal_to_goal_is_a_zero_length_success(intel_map, queries):
+    start = queries[0][:1]
+    result = plan(intel_map, start, start.clone())
+    assert bool(result.success[0]) and float(result.length[0]) == 0.0 and int(result.iterations[0]) == 0
+    assert torch.equal(result.waypoints[0], start.expand_as(result.waypoints[0]))
+
+
+def test_a_query_with_no_route_fails_fast_and_names_the_cut_off_side():
+    grid = torch.full((60, 100), 0.05)  # 6 m x 10 m of free space at 0.1 m cells
+    grid[[0, -1], :] = grid[:, [0, -1]] = 0.95  # outer walls
+    grid[20:41, 60] = grid[20:41, 80] = 0.95  # a closed 2 m x 2 m room
+    grid[20, 60:81] = grid[40, 60:81] = 0.95
+    world = OccupancyGrid(grid, resolution=0.1)
+    start, room = torch.tensor([[1.0, 3.0], [1.0, 3.0]]), torch.tensor([[7.0, 3.0], [4.0, 1.0]])
+    result = plan(world, start, room)  # how fast: experiments/bench_core.py
+    assert not result.success[0] and "the goal lies in a free region" in result.reason[0]
+    assert int(result.iterations[0]) == 0
+    assert bool(result.success[1]), result.reason[1]
