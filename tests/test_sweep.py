@@ -17,7 +17,7 @@ from torchsgfp import DiscRobot, InvalidInputError, InvalidQueryError  # noqa: E
 from torchsgfp.check import path_length  # noqa: E402
 from torchsgfp.cli import main  # noqa: E402
 from torchsgfp.problem import check_query  # noqa: E402
-from torchsgfp.sweep import (PlanDataset, SweepStore, SweepWorker, expand_tasks, load_spec, parse_spec,  # noqa: E402
+from torchsgfp.sweep import (PlanDataset, SweepStore, SweepWorker, expand_tasks, parse_spec,  # noqa: E402
                              read_sweep, run_sweep)
 
 FREE_A, FREE_B = [-2.0, -0.5], [5.0, 0.5]  # free points of the Intel map (the README's queries)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 from ..errors import InvalidInputError
 from .spec import SweepSpec, Task, expand_tasks, load_spec
-from .store import SweepStore
+from .store import SweepStore, write_json_atomic
 from .worker import SweepWorker
 
 
@@ -31,6 +31,7 @@ class SweepReport:
     finished: int  # tasks finished by this run
     failed: list[str] = field(default_factory=list)  # ids of the tasks that failed in this run
     rows: int = 0  # rows written by this run
+    retried: int = 0  # tasks sent again because their worker died
     workers: int = 0
     wall_s: float = 0.0  # from the first task sent to the last shard written (Ray start-up excluded)
     startup_s: float = 0.0  # Ray start-up or connection, and actor creation
@@ -99,7 +100,8 @@ def run_sweep(spec: SweepSpec | str, out: str, *, address: str | None = None, wo
         progress: a progress bar on stderr.
 
     Returns:
-        :class:`SweepReport`. A library call has no side effects beyond ``out``.
+        :class:`SweepReport`, also written to ``out/last_run.json`` when tasks ran. A library call has
+        no side effects beyond ``out``.
 
     Raises:
         InvalidInputError: a malformed spec, ``workers`` < 1, or an unreachable ``address``.
@@ -129,6 +131,7 @@ def run_sweep(spec: SweepSpec | str, out: str, *, address: str | None = None, wo
     finally:
         if started:
             ray.shutdown()
+    write_json_atomic(os.path.join(store.root, "last_run.json"), report.as_dict())
     return report
 
 
@@ -163,6 +166,7 @@ def _drive(ray, new_actor, n: int, queue: _Queue, store: SweepStore, report: Swe
             out = {"error": {"type": type(exc).__name__, "message": f"worker died {attempts[task.id]} times: {exc}"}}
             if attempts[task.id] < max_attempts:
                 queue.push(task)
+                report.retried += 1
                 out = None
         except ray.exceptions.RayError as exc:
             out = {"error": {"type": type(exc).__name__, "message": str(exc)}}

@@ -1,0 +1,64 @@
+"""Sweep throughput: 2 Ray workers against 1 on this machine (target: at least 1.8x).
+
+    OMP_NUM_THREADS=1 python experiments/bench_sweep.py [--queries 48] [--batch 2] [--repeats 2]
+
+One spec, run by :func:`torchsgfp.sweep.run_sweep` on a fresh local Ray instance each time, with 1
+and then 2 workers (one torch thread each), into fresh output folders: ``--queries`` free start/goal
+pairs drawn on the bundled Intel map (0.2 m disc, at least 3 m apart), planned by
+:func:`torchsgfp.plan` in tasks of ``--batch`` queries. Throughput is planned queries per second of
+the sweep's execution (``SweepReport.wall_s``: from the first task sent to the last shard written,
+actor start-up and each worker's map load included; Ray's own start-up excluded). Runs alternate
+1, 2, 1, 2, ... ``--repeats`` times; the best of each is compared, and the machine's load average
+is recorded around every run (the machine is shared: a busy neighbour slows either run).
+
+Writes ``bench_sweep.json`` (every run's report and load, the ratio).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+
+import common
+from torchsgfp.sweep import parse_spec, run_sweep
+
+
+def bench_spec(queries: int, batch: int):
+    return parse_spec({"name": "bench", "maps": ["intel"], "robots": [{"disc": 0.2}],
+                       "queries": {"sample": {"count": queries, "seed": 0, "min_distance": 3.0}},
+                       "planners": [{"planner": "ours", "name": "ours"}], "seeds": 1, "batch": batch})
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--queries", type=int, default=48)
+    parser.add_argument("--batch", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--out", help="output folder (default runs/bench_sweep/)")
+    args = parser.parse_args(argv)
+    out = common.output_dir(args.out, "bench_sweep")
+    spec = bench_spec(args.queries, args.batch)
+    runs = []
+    for r in range(args.repeats):
+        for workers in (1, 2):
+            with tempfile.TemporaryDirectory() as folder:
+                load_before = os.getloadavg()
+                report = run_sweep(spec, folder, workers=workers)
+                load_after = os.getloadavg()
+            run = {"repeat": r, "workers": workers, **report.as_dict(), "queries_per_s": report.rows / report.wall_s,
+                   "loadavg_before": load_before, "loadavg_after": load_after}
+            runs.append(run)
+            print(f"{workers} worker(s): {report.rows} queries in {report.wall_s:.1f} s = {run['queries_per_s']:.2f} "
+                  f"queries/s (load average {load_before[0]:.1f} -> {load_after[0]:.1f})")
+    best = {w: max(r["queries_per_s"] for r in runs if r["workers"] == w) for w in (1, 2)}
+    ratio = best[2] / best[1]
+    print(f"2 workers / 1 worker: {ratio:.2f}x (target >= 1.8x)")
+    data = {"experiment": "sweep throughput, 2 Ray workers vs 1", "spec": {"queries": args.queries, "batch": args.batch},
+            "cpus": os.cpu_count(), "runs": runs, "best_queries_per_s": best, "ratio": ratio, "target": 1.8,
+            "run": common.run_info(args)}
+    common.write_json(os.path.join(out, "bench_sweep.json"), data)
+    return data
+
+
+if __name__ == "__main__":
+    main()
