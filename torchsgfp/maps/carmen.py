@@ -4,6 +4,7 @@ from __future__ import annotations
 import gzip
 import math
 import os
+import zlib
 from dataclasses import dataclass
 
 import torch
@@ -106,7 +107,7 @@ def read_carmen(path: str, max_range: float | None = None, fov: float = math.pi)
                 angles.append(th + start + res * torch.arange(len(r), dtype=torch.float64))
                 origins.append(torch.tensor([[x, y]], dtype=torch.float64).expand(len(r), 2))
                 declared.append(mr)
-    except (OSError, EOFError, UnicodeDecodeError) as exc:
+    except (OSError, EOFError, UnicodeDecodeError, zlib.error) as exc:  # zlib: damaged gzip data
         raise MapFormatError(f"{path}: cannot read log ({exc})") from None
     if not scans:
         raise MapFormatError(f"{path}: no FLASER or ROBOTLASER1 lines in log")

@@ -21,6 +21,7 @@ from .grid import OccupancyGrid
 
 PASSABLE = frozenset(".GS")
 BLOCKED = frozenset("@OTW")
+LIMIT = 2**31  # bound of buckets, sizes and cells in a scenario file
 
 
 def _read_text(path: str, what: str) -> list[str]:
@@ -112,7 +113,7 @@ def read_scenarios(path: str | os.PathLike) -> Scenarios:
     Raises:
         MapFormatError: naming the file and line, for a missing file, a missing or unknown version
             line, a line without 9 fields, non-numeric fields, non-finite or negative lengths, or
-            maps of different sizes.
+            maps of different sizes, or values at or above :data:`LIMIT`.
     """
     path = os.fspath(path)
     lines = [line for line in _read_text(path, "scenario file") if line.strip()]
@@ -131,6 +132,8 @@ def read_scenarios(path: str | os.PathLike) -> Scenarios:
         except ValueError:
             raise MapFormatError(f"{path}: line {n}: bucket, sizes and cells must be integers, the length "
                                  f"a number") from None
+        if not (0 <= bucket < LIMIT and 0 < width < LIMIT and 0 < height < LIMIT):
+            raise MapFormatError(f"{path}: line {n}: bucket must be >= 0 and sizes > 0, each under {LIMIT}")
         if not (math.isfinite(length) and length >= 0):
             raise MapFormatError(f"{path}: line {n}: optimal length must be a finite number >= 0, got {length}")
         if not (0 <= sx < width and 0 <= gx < width and 0 <= sy < height and 0 <= gy < height):
