@@ -45,6 +45,10 @@ class SceneMap(OccupancyMap):
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid((self.margin - self.scene.signed_distance(points)) / self.width)
 
+    def occupancy_bound(self, points: torch.Tensor, radius) -> torch.Tensor:  # the sdf is 1-Lipschitz
+        least = self.scene.signed_distance(points) - torch.as_tensor(radius).to(points)
+        return torch.sigmoid((self.margin - least) / self.width)
+
     def bounds(self) -> torch.Tensor:
         return self._bounds
 

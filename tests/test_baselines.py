@@ -44,6 +44,9 @@ class DiscMap(OccupancyMap):
     def occupancy(self, x):
         return torch.sigmoid(-self.signed_distance(x) / self.width)
 
+    def occupancy_bound(self, x, radius):  # the distance changes by at most the radius over a ball
+        return torch.sigmoid(-(self.signed_distance(x) - torch.as_tensor(radius).to(x)) / self.width)
+
     def bounds(self):
         return torch.tensor([[0.0, 0.0], [10.0, 10.0]], dtype=F64)
 

@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from .errors import InvalidInputError
+from .invariant import aligned, ordered_sum
 
 
 def _positive(value: float, name: str) -> float:
@@ -38,6 +39,13 @@ class FeatureMap(nn.Module):
     def weighted_sum(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         """``w^T phi(x)``: ``x (..., d)``, ``weight (M,)`` -> ``(...)``."""
         return self(x) @ weight
+
+    def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """An upper bound of ``w^T phi`` over the closed balls ``|x' - x| <= radius``.
+
+        ``x (..., d)``, ``radius (...)`` (same units as ``x``, >= 0), ``weight (M,)`` -> ``(...)``.
+        """
+        raise NotImplementedError(f"{type(self).__name__} offers no bound of its weighted sum over a ball")
 
 
 class FourierFeatures(FeatureMap):
@@ -60,8 +68,9 @@ class FourierFeatures(FeatureMap):
         self.dim, self.num_features = dim, num_features
         self.lengthscale = _positive(lengthscale, "lengthscale")
         dtype = dtype or torch.get_default_dtype()
-        omega = torch.randn(dim, num_features, generator=generator, dtype=torch.float64) / self.lengthscale
-        phase = torch.rand(num_features, generator=generator, dtype=torch.float64) * 2 * math.pi
+        device = generator.device if generator is not None else None  # draw where the generator lives
+        omega = torch.randn(dim, num_features, generator=generator, dtype=torch.float64, device=device) / self.lengthscale
+        phase = torch.rand(num_features, generator=generator, dtype=torch.float64, device=device) * 2 * math.pi
         self.register_buffer("omega", omega.to(dtype))
         self.register_buffer("phase", phase.to(dtype))
 
@@ -75,6 +84,20 @@ class FourierFeatures(FeatureMap):
         w = self.omega[0] ** order
         # d^k/dt^k cos(w t + b) = w^k cos(w t + b + k pi / 2)
         return scale * w * (arg + order * math.pi / 2).cos()
+
+    def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """Second-order bound ``f(x) + |grad f(x)| r + H r^2 / 2`` of ``f = w^T phi`` over each ball.
+
+        ``H = sqrt(2 / M) sum_j |w_j| |omega_j|^2`` bounds the Hessian's norm everywhere, so the
+        bound is sound and tight for small ``r``. Shapes as in :meth:`FeatureMap.weighted_sum_bound`.
+        """
+        scale = math.sqrt(2.0 / self.num_features)
+        omega, a = self.omega.to(x), scale * weight.to(x)
+        arg = x @ omega + self.phase.to(x)  # (..., M)
+        value = arg.cos() @ a
+        grad = -(arg.sin() * a) @ omega.T  # (..., d)
+        curvature = (a.abs() * omega.square().sum(0)).sum()
+        return value + grad.norm(dim=-1) * radius + 0.5 * curvature * radius.square()
 
 
 class NystroemFeatures(FeatureMap):
@@ -99,7 +122,10 @@ class NystroemFeatures(FeatureMap):
         self.register_buffer("whiten", whiten.to(centres.dtype))
 
     def _kernel(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        return torch.exp(-0.5 * torch.cdist(x, c).square() / self.lengthscale**2)
+        # direct differences, not the matrix-product shortcut cdist takes past 25 rows: exact, and a
+        # point's features then do not depend on how many other points share the call
+        dist = torch.cdist(x, c, compute_mode="donot_use_mm_for_euclid_dist")
+        return aligned(torch.exp, -0.5 * dist.square() / self.lengthscale**2)
 
     def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:
         shape = x.shape[:-1]
@@ -118,11 +144,40 @@ class NystroemFeatures(FeatureMap):
                 raise InvalidInputError(f"order must be 0, 1 or 2, got {order}")
         return (k @ self.whiten.to(flat)).reshape(*shape, self.num_features)
 
+    def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """Exact-kernel bound of ``w^T phi = sum_c alpha_c k(x, c)``, ``alpha = V L^{-1/2} w``.
+
+        The kernel falls with distance, so over a ball each positive ``alpha_c`` is taken at the
+        ball's nearest point to centre ``c`` and each negative one at its farthest. Shapes as in
+        :meth:`FeatureMap.weighted_sum_bound`.
+        """
+        shape = x.shape[:-1]
+        flat, r = x.reshape(-1, self.dim), radius.reshape(-1, 1).to(x)
+        alpha = self.whiten.to(flat) @ weight.to(flat)  # (C,)
+        dist = torch.cdist(flat, self.centres.to(flat))  # (n, C)
+        near = torch.exp(-0.5 * ((dist - r).clamp(min=0) / self.lengthscale).square())
+        far = torch.exp(-0.5 * ((dist + r) / self.lengthscale).square())
+        return torch.where(alpha > 0, alpha * near, alpha * far).sum(-1).reshape(shape)
+
 
 def _wendland(r: torch.Tensor) -> torch.Tensor:
     """Wendland C2 kernel ``(1 - r)^4 (4 r + 1)`` for ``r < 1``, zero beyond: smooth, compact."""
     s = (1 - r).clamp(min=0)
     return s.square().square() * (4 * r + 1)
+
+
+def _axis_sum_range(unit: float, reach: int, samples: int = 4096) -> tuple[float, float]:
+    """Least and largest value of ``sigma(u) = sum_k psi(|u - k| * unit)`` over ``u``, the sum along
+    one axis of a full row of unit-spaced Wendland kernels of radius ``1 / unit`` (period 1).
+
+    Sampled at ``samples`` points of a period and widened by ``|sigma'| / (2 samples)``, so both are
+    guaranteed; ``|psi'| <= 2.11`` and at most ``2 reach`` kernels overlap.
+    """
+    u = torch.arange(samples, dtype=torch.float64) / samples
+    k = torch.arange(-reach - 1, reach + 2, dtype=torch.float64)
+    sigma = _wendland((u[:, None] - k).abs() * unit).sum(-1)
+    slack = 2 * reach * 2.11 * unit / (2 * samples)
+    return float(sigma.min()) - slack, float(sigma.max()) + slack
 
 
 class SparseRBFFeatures(FeatureMap):
@@ -156,25 +211,73 @@ class SparseRBFFeatures(FeatureMap):
         for i in range(self.dim - 2, -1, -1):
             strides[i] = strides[i + 1] * shape[i + 1]
         self.register_buffer("strides", strides)
+        self.axis_sum_range = _axis_sum_range(self.spacing / self.support, reach)
 
     @property
     def neighbours(self) -> int:
         """``K = T^d``: centres one point can touch."""
         return len(self.taps) ** self.dim
 
+    def _axis_taps(self, rel: torch.Tensor, taps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Grid coordinates ``rel (..., d)`` and key offsets ``taps (T,)`` -> per-axis centre keys
+        ``(..., d, T)``, their distances from ``rel`` in grid units and whether each is on the grid."""
+        cell = torch.floor(rel.detach()).long().unsqueeze(-1) + taps  # (..., d, T)
+        inside = (cell >= 0) & (cell < self.shape.unsqueeze(-1))
+        return cell, (rel.unsqueeze(-1) - cell.to(rel)).abs(), inside
+
+    def _outer(self, axis_values: torch.Tensor, cell: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-axis values and keys ``(..., d, T)`` -> products and flat indices over all ``T^d`` taps."""
+        axis_index = cell.clamp(min=0) * self.strides.unsqueeze(-1)
+        values, index = axis_values[..., 0, :], axis_index[..., 0, :]
+        for i in range(1, self.dim):
+            values = (values.unsqueeze(-1) * axis_values[..., i, None, :]).flatten(-2)
+            index = (index.unsqueeze(-1) + axis_index[..., i, None, :]).flatten(-2)
+        return values, index.clamp(max=self.num_features - 1)
+
     def sparse(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``x (..., d)`` -> ``(values (..., K), indices (..., K))``; out-of-grid entries are 0 at index 0."""
         rel = (x - self.origin.to(x)) / self.spacing
-        cell = torch.floor(rel.detach()).long().unsqueeze(-1) + self.taps  # (..., d, T)
-        inside = (cell >= 0) & (cell < self.shape.unsqueeze(-1))
-        dist = (rel.unsqueeze(-1) - cell.to(x)).abs() * (self.spacing / self.support)
-        axis_value = _wendland(dist) * inside  # (..., d, T)
-        axis_index = cell.clamp(min=0) * self.strides.unsqueeze(-1)
-        values, index = axis_value[..., 0, :], axis_index[..., 0, :]
-        for i in range(1, self.dim):  # outer products over the axes
-            values = (values.unsqueeze(-1) * axis_value[..., i, None, :]).flatten(-2)
-            index = (index.unsqueeze(-1) + axis_index[..., i, None, :]).flatten(-2)
-        return values, index.clamp(max=self.num_features - 1)
+        cell, dist, inside = self._axis_taps(rel, self.taps)
+        return self._outer(_wendland(dist * (self.spacing / self.support)) * inside, cell)
+
+    def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """Upper bound of ``w^T phi`` over the boxes ``|x'_i - x_i| <= radius``, which hold the balls.
+
+        Each feature is a product of per-axis kernels falling with the axis distance, so over the
+        box it lies between ``low_j`` (every axis at its farthest distance) and ``high_j`` (nearest).
+        For any level ``a``, ``w^T phi = a S + sum_j (w_j - a) phi_j`` with ``S = sum_j phi_j``, the
+        sum of the window's features, which stays within ``[S_min, S_max]`` (per axis the sum of a
+        full row of centres is a periodic function with known extremes). So ``a S_min`` (``S_max``
+        for ``a > 0``) ``+ sum_j (w_j - a)^+ high_j - (a - w_j)^+ low_j`` bounds it; this is convex
+        and piecewise linear in ``a``, and is minimised over its breakpoints ``a in {0, w_j}``
+        (sorted, with cumulative sums). With ``a = 0`` it is the plain split into positive and
+        negative weights, which loses the features' near-constant sum; levels near the weights keep
+        it. The window of centres grows with the largest radius. Shapes as in
+        :meth:`FeatureMap.weighted_sum_bound`.
+        """
+        rel = (x - self.origin.to(x)) / self.spacing
+        r = (radius.to(x) / self.spacing)[..., None, None]  # grid units
+        reach = math.ceil((self.support + (float(radius.max()) if radius.numel() else 0.0)) / self.spacing)
+        cell, dist, inside = self._axis_taps(rel, torch.arange(-reach + 1, reach + 1, device=x.device))
+        unit = self.spacing / self.support
+        axis_high = _wendland((dist - r).clamp(min=0) * unit) * inside  # (..., d, T)
+        axis_low = _wendland((dist + r) * unit) * inside
+        full = inside.all(-1)  # a full row of centres along this axis: the periodic extremes hold
+        sum_low = torch.where(full, self.axis_sum_range[0], axis_low.sum(-1)).prod(-1)  # (...,)
+        sum_high = torch.where(full, self.axis_sum_range[1], axis_high.sum(-1)).prod(-1)
+        high, index = self._outer(axis_high, cell)
+        low, _ = self._outer(axis_low, cell)
+        w, order = weight.to(x)[index].sort(-1)
+        high, low = high.gather(-1, order), low.gather(-1, order)
+        split = torch.where(w > 0, w * high, w * low).sum(-1)
+        # level a = w_m: weights above it take high, below it low (exclusive cumulative sums)
+        above_w = (w * high).flip(-1).cumsum(-1).flip(-1) - w * high
+        above = high.flip(-1).cumsum(-1).flip(-1) - high
+        below_w = (w * low).cumsum(-1) - w * low
+        below = low.cumsum(-1) - low
+        level = torch.where(w < 0, w * sum_low[..., None], w * sum_high[..., None])
+        pivot = level + above_w - w * above + below_w - w * below
+        return torch.minimum(split, pivot.amin(-1))
 
     def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:
         """Dense ``phi (..., M)``: for inspection and small inputs only (use :meth:`weighted_sum`)."""
@@ -184,4 +287,4 @@ class SparseRBFFeatures(FeatureMap):
 
     def weighted_sum(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         values, index = self.sparse(x)
-        return (weight[index] * values).sum(-1)
+        return ordered_sum(weight[index] * values)

@@ -185,7 +185,19 @@ class CostMap(OccupancyMap):
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
         """``1 - 2 ** (-cost / (eps / 2))`` in ``[0, 1)``: 0.5 on obstacle surfaces."""
-        return 1 - torch.exp(-math.log(2.0) * self.cost(points) / (0.5 * self.epsilon))
+        return self._cost_to_occupancy(self.cost(points))
+
+    def _cost_to_occupancy(self, cost: torch.Tensor) -> torch.Tensor:
+        return 1 - torch.exp(-math.log(2.0) * cost / (0.5 * self.epsilon))
+
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """Upper bound over balls: the occupancy falls with the signed distance, which changes by at
+        most ``L r`` over a ball of radius ``r`` (``L = 1`` for a true distance function, ``sqrt(d)``
+        for the interpolated grid, whose centre values differ by at most one cell per cell)."""
+        lipschitz = 1.0 if self._sdf is not None else math.sqrt(self.dim)
+        r = torch.as_tensor(radius, dtype=centres.dtype, device=centres.device)
+        least = self.signed_distance(centres) - lipschitz * r
+        return self._cost_to_occupancy(chomp_cost(least, self.epsilon))
 
     def p_safe_for_clearance(self, clearance: float) -> float:
         """The ``p_safe`` that demands ``clearance`` metres (``0 <= clearance <= eps``) from obstacles."""

@@ -26,6 +26,18 @@ class OccupancyMap(nn.Module):
         """``points (..., d)`` in metres -> occupancy probability ``(...)``; no validation."""
         raise NotImplementedError
 
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """A guaranteed upper bound of the occupancy over each closed ball (no validation).
+
+        ``centres (..., d)`` metres, ``radius (...)`` or a float, metres (>= 0) -> ``(...)`` in
+        ``[0, 1]``: no point of ball ``i`` has an occupancy above entry ``i``. Footprint
+        certification (:mod:`torchsgfp.certify`) relies on it; a map without one cannot be certified.
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} has no occupancy_bound(centres, radius): its plans cannot be certified "
+            "safe for the robot's whole footprint; implement one (an upper bound of the occupancy over a ball)"
+        )
+
     def bounds(self) -> torch.Tensor:  # pragma: no cover - abstract
         """Axis-aligned extent of the map's data, ``(2, d)``: row 0 the lower corner, row 1 the upper."""
         raise NotImplementedError
@@ -34,6 +46,11 @@ class OccupancyMap(nn.Module):
         """``points (..., d)`` -> bool ``(...)``: inside :meth:`bounds`."""
         b = self.bounds().to(points)
         return ((points >= b[0]) & (points <= b[1])).all(-1)
+
+
+def ball_radius(centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+    """``radius`` (a float or a tensor broadcasting to ``centres.shape[:-1]``) as a tensor of that shape."""
+    return torch.as_tensor(radius, dtype=centres.dtype, device=centres.device).expand(centres.shape[:-1])
 
 
 def check_points(points: torch.Tensor, dim: int, name: str) -> None:

@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from .. import validate
 from ..errors import InvalidInputError
-from .base import OccupancyMap
+from .base import OccupancyMap, ball_radius
 
 if TYPE_CHECKING:
     from .octomap import OctoMapData
@@ -135,14 +135,80 @@ class OccupancyGrid(OccupancyMap):
         return rel
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
-        shape = points.shape[:-1]
-        rel = self._to_grid_frame(points.reshape(-1, self.dim))
+        return self._interpolate(self._to_grid_frame(points.reshape(-1, self.dim))).reshape(points.shape[:-1])
+
+    def _interpolate(self, rel: torch.Tensor) -> torch.Tensor:
+        """Occupancy at points ``rel (P, d)`` given in the grid's frame (metres from its corner) -> ``(P,)``."""
+        shape = rel.shape[:-1]
         size = torch.tensor(self.grid.shape[::-1], dtype=rel.dtype, device=rel.device) * self.resolution
         norm = 2 * rel / size - 1  # grid_sample coordinates: -1 / +1 at the outer cell edges
-        grid = (self.grid.to(points.dtype) - 0.5)[(None,) * 2]  # zero padding -> prior 0.5 outside
+        grid = (self.grid.to(rel.dtype) - 0.5)[(None,) * 2]  # zero padding -> prior 0.5 outside
         where = norm.view(1, -1, *([1] * (self.dim - 1)), self.dim)
         out = F.grid_sample(grid, where, mode="bilinear", padding_mode="zeros", align_corners=False)
         return (out.reshape(shape) + 0.5).clamp(0, 1)
+
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """Upper bound of the occupancy over balls (:meth:`OccupancyMap.occupancy_bound`), O(1) each.
+
+        Bounded over the ball's box in the grid's frame. A box narrower than a cell is exact: the
+        interpolation is multilinear between the grid lines through the cell centres, so its
+        maximum over the box lies at a corner of the box cut by those lines (``3^d`` points). A
+        wider box takes the largest cell whose centre lies within one cell of it along every axis
+        (the interpolated value is a convex combination of those; outside the grid cells read 0.5):
+        the maximum over a cube of ``n`` cells comes from ``2^d`` overlapping windows of a
+        max-pooled table of side ``2^floor(log2 n)``.
+        """
+        d = self.dim
+        shape = centres.shape[:-1]
+        rel = self._to_grid_frame(centres.reshape(-1, d))
+        x = rel / self.resolution - 0.5  # continuous cell index
+        r = (ball_radius(centres, radius).reshape(-1, 1) / self.resolution).to(x)
+        padded = self._max_table(0, centres.dtype, centres.device)
+        size = torch.tensor(padded.shape[::-1], device=x.device)  # cells along x, y(, z), with the 0.5 ring
+        lo = torch.floor(x - r).long() + 1  # +1: the ring
+        n = (torch.ceil(x + r).long() + 1 - lo).amax(-1) + 1  # (P,) cube side in cells
+        out = torch.full((len(x),), float(padded.max()), dtype=centres.dtype, device=centres.device)
+        narrow = r[:, 0] < 0.5
+        small = (n < size.min()) & ~narrow  # a larger cube sees the whole grid and its ring
+        level = torch.floor(torch.log2(n.clamp(min=1).to(torch.float64))).long()
+        for k in torch.unique(level[small]).tolist():
+            rows = small & (level == k)
+            table = self._max_table(k, centres.dtype, centres.device)
+            limit = torch.tensor(table.shape[::-1], device=x.device) - 1
+            first = lo[rows].clamp(min=0).minimum(limit)
+            last = (lo[rows] + n[rows, None] - (1 << k)).clamp(min=0).minimum(limit)
+            best = torch.full((int(rows.sum()),), -1.0, dtype=centres.dtype, device=centres.device)
+            for corner in range(1 << d):  # the 2^d windows whose union is the cube
+                pick = [last[:, i] if corner >> i & 1 else first[:, i] for i in range(d)]
+                best = torch.maximum(best, table[tuple(reversed(pick))].to(best))
+            out[rows] = best
+        if narrow.any():
+            out[narrow] = self._box_max(x[narrow], r[narrow]).to(out)
+        return out.reshape(shape)
+
+    def _box_max(self, x: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        """Exact largest occupancy over boxes ``x +- r`` (cell-index units, ``r (P, 1) < 0.5``)."""
+        line = torch.floor(x + r).clamp(min=x - r)  # the grid line (cell centre) in each box, if any
+        ticks = torch.stack([x - r, line, x + r], -1)  # (P, d, 3)
+        corners = torch.cartesian_prod(*[torch.arange(3, device=x.device)] * self.dim).view(1, -1, self.dim)
+        vertex = ticks.gather(-1, corners.expand(len(x), -1, -1).transpose(1, 2)).transpose(1, 2)  # (P, 3^d, d)
+        value = self._interpolate(((vertex + 0.5) * self.resolution).reshape(-1, self.dim))
+        return value.view(len(x), -1).amax(-1)
+
+    def _max_table(self, level: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+        """The grid padded by one ring of 0.5 and max-pooled over windows of side ``2^level`` at
+        stride 1 (window ``j`` covers padded cells ``j .. j + 2^level - 1`` along each axis); cached."""
+        key = (self.grid._version, self.grid.data_ptr(), dtype, device)
+        if getattr(self, "_tables_key", None) != key:
+            self._tables_key, self._tables = key, [F.pad(self.grid.to(dtype=dtype, device=device), [1, 1] * self.dim,
+                                                        value=0.5)]
+        while len(self._tables) <= level:
+            table, step = self._tables[-1], 1 << (len(self._tables) - 1)
+            for axis in range(self.dim):
+                length = table.shape[axis] - step
+                table = torch.maximum(table.narrow(axis, 0, length), table.narrow(axis, step, length))
+            self._tables.append(table)
+        return self._tables[level]
 
     def bounds(self) -> torch.Tensor:
         size = torch.tensor(self.grid.shape[::-1], dtype=self.origin.dtype, device=self.origin.device)

@@ -11,7 +11,8 @@ from tqdm.auto import tqdm
 from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFFeatures
-from .base import OccupancyMap, check_points
+from ..invariant import aligned
+from .base import OccupancyMap, ball_radius, check_points
 
 FEATURES = ("sparse", "fourier", "nystroem")
 
@@ -149,14 +150,41 @@ class HilbertMap(OccupancyMap):
         x = points.to(self.weight.dtype).reshape(-1, points.shape[-1])
         lo, hi = self.extent[0], self.extent[1]
         outside = ((lo - x).clamp(min=0) + (x - hi).clamp(min=0)).square().sum(-1)
-        envelope = torch.exp(-0.5 * outside / self.config["lengthscale"] ** 2)
+        envelope = aligned(torch.exp, -0.5 * outside / self.config["lengthscale"] ** 2)
         # dense features hold an (n, M) matrix: bound it by querying in chunks
         rows = len(x) if isinstance(self.features, SparseRBFFeatures) else max(1, (1 << 24) // self.features.num_features)
         wsum = torch.cat([self.features.weighted_sum(c, self.weight) for c in x.split(rows)]) if len(x) else x[:, 0]
         return (wsum * envelope).reshape(points.shape[:-1]).to(points.dtype)
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
-        return torch.sigmoid(self.logit(points))
+        return aligned(torch.sigmoid, self.logit(points))  # batch-invariant: see torchsgfp.invariant
+
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """Upper bound of the occupancy over balls (:meth:`OccupancyMap.occupancy_bound`).
+
+        The features' bound of ``w . phi`` over each ball (:meth:`FeatureMap.weighted_sum_bound`)
+        is combined with the envelope's largest value over the ball's box when it is positive, its
+        least when negative.
+        """
+        if not self.fitted:
+            raise InvalidInputError("HilbertMap is not fitted: call fit() or load a saved map")
+        shape = centres.shape[:-1]
+        x = centres.to(self.weight.dtype).reshape(-1, centres.shape[-1])
+        r = ball_radius(centres, radius).reshape(-1).to(x)
+        lo, hi = self.extent[0], self.extent[1]
+        rr = r[:, None]
+        nearest = torch.maximum(lo - (x + rr), (x - rr) - hi).clamp(min=0).square().sum(-1)
+        farthest = torch.maximum(lo - (x - rr), (x + rr) - hi).clamp(min=0).square().sum(-1)
+        scale = -0.5 / self.config["lengthscale"] ** 2
+        if isinstance(self.features, SparseRBFFeatures):
+            taps = 2 * math.ceil((self.features.support + (float(r.max()) if len(r) else 0.0)) / self.features.spacing)
+            rows = max(1, (1 << 22) // taps ** x.shape[1])
+        else:
+            rows = max(1, (1 << 24) // self.features.num_features)
+        wsum = torch.cat([self.features.weighted_sum_bound(c, rc, self.weight)
+                          for c, rc in zip(x.split(rows), r.split(rows))]) if len(x) else r
+        logit = torch.where(wsum >= 0, torch.exp(scale * nearest) * wsum, torch.exp(scale * farthest) * wsum)
+        return torch.sigmoid(logit).reshape(shape).to(centres.dtype)
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         if not self.fitted:

@@ -27,6 +27,16 @@ class Robot(nn.Module):
     def forward(self, q: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The robot's whole body at ``q (..., D)`` as a union of balls: centres ``(..., S, d)`` and
+        radii ``(S,)``, metres. Footprint certification (:mod:`torchsgfp.certify`) checks these."""
+        raise NotImplementedError(f"{type(self).__name__} has no footprint_balls(q): its plans cannot be certified")
+
+    def self_collision(self, q: torch.Tensor) -> torch.Tensor | None:
+        """Largest self-penetration ``(...,)`` metres at ``q (..., D)`` (0 when free), or None for a
+        robot that cannot collide with itself (the default: points, discs, rigid bases)."""
+        return None
+
     @property
     def num_body_points(self) -> int:
         """``U``, the number of body points per configuration."""
@@ -68,6 +78,10 @@ class PointRobot(Robot):
     def forward(self, q: torch.Tensor) -> torch.Tensor:
         return q.unsqueeze(-2)
 
+    def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The point itself: one ball of radius 0."""
+        return q.unsqueeze(-2), q.new_zeros(1)
+
 
 class _TranslatingBody(Robot):
     """A rigid body that only translates: body points are ``q`` plus fixed ``offsets (U, d)``."""
@@ -82,6 +96,10 @@ class _TranslatingBody(Robot):
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
         return q.unsqueeze(-2) + self.offsets.to(q)
+
+    def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One ball of the body's radius at ``q``."""
+        return q.unsqueeze(-2), q.new_full((1,), self.radius)
 
 
 def _check_radius(radius: float) -> None:
