@@ -42,7 +42,8 @@ log = logging.getLogger(__name__)
 DEFAULT_TOLERANCE = 0.01  # metres: the most a fitted sphere sticks out of its link
 DEFAULT_COVERAGE = 0.995  # fraction of the fitting sample covered (>= 99% on a fresh sample)
 SURFACE_SAMPLES = 3000  # points sampled on each link's surface for the fit
-CANDIDATES = 3000  # candidate sphere centres per link
+CANDIDATES = 3000  # candidate sphere centres per link drawn in its bounding box
+REFINE_ROUNDS = 4  # fresh-sample checks of a cover (see fit_solid)
 FIT_VERSION = 1  # part of the cache key: bump when the fit changes
 
 
@@ -126,31 +127,55 @@ class Solid:
 
 # --- the fit -------------------------------------------------------------------------------------
 def fit_solid(solid: Solid, tolerance: float, coverage: float, generator: torch.Generator) -> list[tuple[list[float], float]]:
-    """Greedy sphere cover of ``solid``'s surface: ``[(centre [x, y, z], radius)]`` in its frame."""
+    """Greedy sphere cover of ``solid``'s surface: ``[(centre [x, y, z], radius)]`` in its frame.
+
+    The cover is fitted to one surface sample, then checked on fresh samples: points a fresh
+    sample finds uncovered join the fitting sample and the cover grows, up to :data:`REFINE_ROUNDS`
+    times, so the coverage holds beyond the points it was fitted to.
+    """
     surface, normals = solid.sample_surface(SURFACE_SAMPLES, generator)
     lo, hi = solid.bounds
     box = lo + (hi - lo) * torch.rand(CANDIDATES, 3, generator=generator, dtype=torch.float64)
-    depth = torch.rand(surface.shape[0], 1, generator=generator, dtype=torch.float64) * tolerance
-    pushed = (surface - depth * normals)[: CANDIDATES // 2]  # just below the surface: every point coverable
-    candidates = torch.cat([box, pushed])
-    sd = solid.signed_distance(candidates)
-    inside = sd < 0
-    candidates, radius = candidates[inside], tolerance - sd[inside]
-    covers = torch.cdist(candidates, surface) <= radius[:, None]  # (C, P)
-    count = torch.zeros(surface.shape[0], dtype=torch.long)  # spheres covering each point
+    centres, radius = _candidates(solid, box, tolerance)
     chosen: list[int] = []
+    for _ in range(REFINE_ROUNDS):
+        depth = torch.rand(surface.shape[0], 1, generator=generator, dtype=torch.float64) * tolerance
+        more = _candidates(solid, surface - depth * normals, tolerance)  # just below: every point coverable
+        centres, radius = torch.cat([centres, more[0]]), torch.cat([radius, more[1]])
+        covers = (torch.cdist(centres, surface) <= radius[:, None]).double()  # (C, P)
+        chosen = _greedy_cover(covers, coverage, chosen)
+        fresh, fresh_normals = solid.sample_surface(4 * SURFACE_SAMPLES, generator)
+        inside = (torch.cdist(fresh, centres[chosen]) <= radius[chosen]).any(1)
+        if inside.double().mean() >= coverage:
+            break
+        surface, normals = torch.cat([surface, fresh[~inside]]), torch.cat([normals, fresh_normals[~inside]])
+    return [(centres[i].tolist(), float(radius[i])) for i in chosen]
+
+
+def _candidates(solid: Solid, points: torch.Tensor, tolerance: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``points`` inside ``solid`` and their radii: depth below the surface + ``tolerance``."""
+    sd = solid.signed_distance(points)
+    inside = sd < 0
+    return points[inside], tolerance - sd[inside]
+
+
+def _greedy_cover(covers: torch.Tensor, coverage: float, chosen: list[int]) -> list[int]:
+    """Add rows of ``covers (C, P)`` (1: candidate covers point), most new points first, to ``chosen``
+    until ``coverage`` of the points are covered; then drop the rows the others make redundant."""
+    chosen = list(chosen)
+    count = covers[chosen].sum(0) if chosen else covers.new_zeros(covers.shape[1])  # spheres per point
     while (count > 0).double().mean() < coverage:
-        gain = (covers & (count == 0)).sum(1)
+        gain = covers @ (count == 0).double()
         best = int(gain.argmax())
         if gain[best] == 0:
             break
         chosen.append(best)
         count += covers[best]
-    for i in sorted(chosen, key=lambda i: int((covers[i] & (count == 1)).sum())):  # drop the redundant
-        if ((count - covers[i].long()) > 0).double().mean() >= coverage:
+    for i in sorted(chosen, key=lambda i: float(covers[i] @ (count == 1).double())):
+        if ((count - covers[i]) > 0).double().mean() >= coverage:
             chosen.remove(i)
-            count -= covers[i].long()
-    return [(candidates[i].tolist(), float(radius[i])) for i in chosen]
+            count -= covers[i]
+    return chosen
 
 
 def fit_link(
@@ -213,7 +238,7 @@ def fit_spheres(
 
 
 def _cache_key(shapes, urdf_path, package_dirs, tolerance, coverage) -> str:
-    h = hashlib.sha256(f"v{FIT_VERSION} tol={tolerance!r} cov={coverage!r} n={SURFACE_SAMPLES},{CANDIDATES}".encode())
+    h = hashlib.sha256(f"v{FIT_VERSION} tol={tolerance!r} cov={coverage!r} n={SURFACE_SAMPLES},{CANDIDATES},{REFINE_ROUNDS}".encode())
     for s in shapes:
         h.update(repr((s.kind, s.origin, s.size, s.scale)).encode())
         if s.kind == "mesh":
