@@ -1,0 +1,84 @@
+"""Cost of the differentiable planning layer per query: time, polish steps and backward memory.
+
+    python experiments/bench_layer.py [--out runs/bench_layer] [--batches 1 4 16] [--dtype float64]
+
+Random Intel queries (``torchsgfp.sample_queries``, seeded) in batches of each size: the forward
+(``torchsgfp.plan`` plus the Newton polish) and the backward of ``length.sum()`` to start, goal and
+the map's weights. "Saved for backward" sums every tensor autograd keeps from the forward (counted
+with ``torch.autograd.graph.saved_tensors_hooks``); the implicit backward keeps ``W*`` and its
+inputs only, so it does not grow with the number of iterations. "Backward working set" is the
+Hessian the backward solves, ``(M D)^2`` numbers per query. Writes ``result.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
+
+import torchsgfp  # noqa: E402
+
+
+def measure(layer, m, start, goal) -> dict:
+    saved = []
+
+    def pack(t):
+        saved.append(t.numel() * t.element_size())
+        return t
+
+    s, g = start.clone().requires_grad_(True), goal.clone().requires_grad_(True)
+    t0 = time.perf_counter()
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        out = layer(s, g)
+    t_fwd = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out.length.sum().backward()
+    t_bwd = time.perf_counter() - t0
+    B, M, D = out.weight.shape
+    finite = bool(torch.isfinite(g.grad).all() and torch.isfinite(m.weight.grad).all())
+    m.weight.grad = None
+    return {"batch": B, "forward_s": t_fwd, "backward_s": t_bwd, "forward_s_per_query": t_fwd / B,
+            "backward_s_per_query": t_bwd / B, "saved_for_backward_bytes": sum(saved),
+            "map_weight_bytes": m.weight.numel() * m.weight.element_size(),
+            "backward_hessian_bytes_per_query": (M * D) ** 2 * out.weight.element_size(),
+            "polish_steps_max": int(out.polish_steps.max()), "converged": int(out.converged.sum()),
+            "success": int(out.success.sum()), "planner_success": int(out.planned.success.sum()),
+            "gradients_finite": finite}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", help="output folder (default runs/bench_layer/)")
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16])
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    out = common.output_dir(args.out, "bench_layer")
+    m = copy.deepcopy(torchsgfp.load_map()).to(getattr(torch, args.dtype))
+    m.weight.requires_grad_(True)
+    layer = torchsgfp.PlanningLayer(m, seed=args.seed)
+    start, goal = torchsgfp.sample_queries(m, max(args.batches), generator=torch.Generator().manual_seed(args.seed),
+                                           min_distance=3.0)
+    layer(start[:1], goal[:1])  # warm caches (the coarse grid)
+    rows = []
+    for B in args.batches:
+        rows.append(measure(layer, m, start[:B], goal[:B]))
+        print(rows[-1])
+    per_query = [(r["saved_for_backward_bytes"] - r["map_weight_bytes"]) / r["batch"] for r in rows]
+    result = {"rows": rows, "saved_for_backward_bytes_per_query_excluding_map": per_query,
+              "timing_note": "shared 2-core CPU, other jobs running: times are pessimistic",
+              "run": common.run_info(args)}
+    common.write_json(os.path.join(out, "result.json"), result)
+    print(f"wrote {out}/result.json")
+
+
+if __name__ == "__main__":
+    main()

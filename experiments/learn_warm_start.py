@@ -1,0 +1,257 @@
+"""A small network learns to turn the crude route into the planned path; the planner starts from it.
+
+    python experiments/learn_warm_start.py [--out runs/learn_warm_start] [--train 512] [--heldout 64]
+
+1. Random queries: pairs of the log's robot poses (free for the 0.2 m disc, at least
+   ``--min-distance`` apart), split into training pairs and held-out pairs that share no pair.
+2. Targets: ``torchsgfp.plan`` (defaults, batches of 64) on the training queries; each safe path is
+   resampled by arc length at ``--waypoints`` points.
+3. The network (:class:`Proposer`): an MLP on the query's crude route (the planner's own
+   coarse-grid route, :func:`torchsgfp.problem.offset_waypoints`, resampled at the same points) that
+   moves the route's interior points towards where the planner ends up; trained by mean squared
+   error. Its last layer starts at zero: before training the proposal is the route itself.
+4. Held out, one query per call, default and learned interleaved: the default is
+   ``plan(map, start, goal)``; the learned pipeline searches the route, runs the network and plans
+   from its proposal (``plan(..., offset=proposal, lr=WARM_LR, max_iterations=WARM_ITERATIONS)``: a
+   proposal near the answer takes a 10x smaller first step, and gets a short budget); if that plan
+   is not a success it plans from the route with the default schedule, as the default does. Its time
+   and samples include the route search, the network and any fallback.
+
+Writes ``result.json`` (``heldout_queries``, ``default`` and ``learned``: success rate, median
+samples, median wall time; per-query rows; training figures) and ``learn_warm_start.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+
+import torch
+from torch import nn
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
+
+import torchsgfp  # noqa: E402
+from torchsgfp.maps import intel_log, read_carmen  # noqa: E402
+from torchsgfp.optim import RobbinsMonro  # noqa: E402
+from torchsgfp.problem import offset_waypoints, prepare_query  # noqa: E402
+from torchsgfp.viz import draw_map  # noqa: E402
+
+WARM_LR = RobbinsMonro(0.002, tau=50.0, kappa=0.6)  # the default schedule starts at 0.02
+WARM_ITERATIONS = 15  # budget of a plan from a proposal before falling back (300 samples)
+
+
+def log_poses(occupancy_map, robot, p_free: float = 0.3) -> torch.Tensor:
+    """The robot's position at the end of each scan of the Intel log where the disc is free, ``(P, 2)``."""
+    scans = read_carmen(intel_log())
+    poses = scans.origin[torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1]
+    poses = poses.to(occupancy_map.bounds())
+    with torch.no_grad():
+        return poses[occupancy_map(robot(poses)).amax(-1) <= p_free]
+
+
+def draw_pairs(poses: torch.Tensor, n_train: int, n_heldout: int, min_distance: float, generator):
+    """Disjoint training and held-out index pairs ``(n, 2)`` of distinct poses ``min_distance`` apart."""
+    seen, pairs = set(), []
+    while len(pairs) < n_train + n_heldout:
+        i, j = torch.randint(len(poses), (2,), generator=generator).tolist()
+        if i == j or (i, j) in seen or float((poses[i] - poses[j]).norm()) < min_distance:
+            continue
+        seen.add((i, j))
+        pairs.append((i, j))
+    pairs = torch.tensor(pairs)
+    return pairs[:n_train], pairs[n_train:]
+
+
+def resample(waypoints: torch.Tensor, num: int) -> torch.Tensor:
+    """``num`` points evenly spaced by arc length along polylines ``(B, K, D)`` -> ``(B, num, D)``."""
+    seg = (waypoints[:, 1:] - waypoints[:, :-1]).norm(dim=-1)
+    s = torch.cat([seg.new_zeros(len(seg), 1), seg.cumsum(-1)], -1)  # (B, K)
+    target = torch.linspace(0, 1, num, dtype=s.dtype, device=s.device) * s[:, -1:]
+    j = torch.searchsorted(s, target.contiguous(), right=True).clamp(1, s.shape[1] - 1)
+    s0, s1 = s.gather(1, j - 1), s.gather(1, j)
+    frac = ((target - s0) / (s1 - s0).clamp(min=1e-12)).unsqueeze(-1)
+    idx = j.unsqueeze(-1).expand(-1, -1, waypoints.shape[-1])
+    a, b = waypoints.gather(1, idx - 1), waypoints.gather(1, idx)
+    return a + frac * (b - a)
+
+
+class Proposer(nn.Module):
+    """A crude route ``(B, K, 2)`` (metres, from start to goal) -> a proposed path ``(B, K, 2)``.
+
+    The MLP sees the route's points relative to its start, scaled by the map's extent, and moves
+    its ``K - 2`` interior points (by at most ``reach`` metres each); the ends stay exact.
+    """
+
+    def __init__(self, bounds: torch.Tensor, num_waypoints: int, hidden: int = 256, reach: float = 1.0):
+        super().__init__()
+        self.num_waypoints, self.reach = num_waypoints, reach
+        self.register_buffer("scale", (bounds[1] - bounds[0]).max() / 2)
+        self.mlp = nn.Sequential(nn.Linear(2 * num_waypoints, hidden), nn.SiLU(), nn.Linear(hidden, hidden),
+                                 nn.SiLU(), nn.Linear(hidden, 2 * (num_waypoints - 2))).to(bounds.dtype)
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, route: torch.Tensor) -> torch.Tensor:
+        x = ((route - route[:, :1]) / self.scale).flatten(1)
+        move = self.reach * torch.tanh(self.mlp(x)).view(-1, self.num_waypoints - 2, 2)
+        return torch.cat([route[:, :1], route[:, 1:-1] + move, route[:, -1:]], 1)
+
+
+def crude_route(occupancy_map, robot, start, goal):
+    """The planner's coarse-grid route for queries ``(B, 2)``: waypoints ``(B, K', 2)``."""
+    query = prepare_query(occupancy_map, start, goal, robot, 0.45)
+    return offset_waypoints(occupancy_map, query, "search")[0]
+
+
+def planned_targets(occupancy_map, start, goal, num_waypoints: int, seed: int, batch: int = 64):
+    """Plan the training queries; keep the safe ones: ``(routes, paths)`` resampled, and the seconds."""
+    keep_r, keep_w = [], []
+    t0 = time.perf_counter()
+    for k in range(0, len(start), batch):
+        s, g = start[k:k + batch], goal[k:k + batch]
+        r = torchsgfp.plan(occupancy_map, s, g, seed=seed)
+        ok = r.success.to(start.device)
+        keep_r.append(resample(crude_route(occupancy_map, None, s, g)[ok], num_waypoints))
+        keep_w.append(resample(r.waypoints[ok], num_waypoints))
+        print(f"  planned training queries {k + len(ok)}/{len(start)}: {int(ok.sum())} safe")
+    return torch.cat(keep_r), torch.cat(keep_w), time.perf_counter() - t0
+
+
+def train(net: Proposer, routes, target, steps: int, lr: float, generator) -> list[float]:
+    """Adam on the mean squared waypoint error (m^2), mini-batches of 128; the loss every 100 steps."""
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    losses = []
+    for step in range(steps):
+        pick = torch.randint(len(routes), (128,), generator=generator)
+        loss = (net(routes[pick]) - target[pick]).square().sum(-1).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        if step % 100 == 0 or step == steps - 1:
+            losses.append(float(loss.detach()))
+    return losses
+
+
+def learned_plan(net, occupancy_map, robot, start, goal, seed: int):
+    """The learned pipeline for one query: ``(PlanResult, samples, proposal (1, K, 2), fell_back)``."""
+    route = crude_route(occupancy_map, robot, start, goal)
+    with torch.no_grad():
+        proposal = net(resample(route, net.num_waypoints))
+    warm = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=proposal, lr=WARM_LR,
+                          max_iterations=WARM_ITERATIONS)
+    if bool(warm.success[0]):
+        return warm, int(warm.samples[0]), proposal, False
+    r = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=route)
+    return r, int(warm.samples[0] + r.samples[0]), proposal, True
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def figures(occupancy_map, rows, heldout_s, heldout_g, proposals, finals, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 6))
+    draw_map(occupancy_map, ax, occupancy_map.bounds().cpu().double())
+    for b in range(min(6, len(proposals))):
+        p, f = proposals[b].cpu(), finals[b].cpu()
+        line, = ax.plot(p[:, 0], p[:, 1], "--", lw=1)
+        ax.plot(f[:, 0], f[:, 1], "-", lw=1.5, color=line.get_color())
+        ax.plot(*heldout_s[b].cpu(), "o", color=line.get_color())
+        ax.plot(*heldout_g[b].cpu(), "*", color=line.get_color(), ms=10)
+    ax.set_title("held-out queries: proposal (dashed), planned path (solid)")
+    d = [r["default"]["samples"] for r in rows]
+    l_ = [r["learned"]["samples"] for r in rows]
+    top = max(d + l_) * 1.05
+    bx.scatter(d, l_, s=14, c=["tab:red" if r["learned"]["fell_back"] else "tab:blue" for r in rows])
+    bx.plot([0, top], [0, top], "k:", lw=1)
+    bx.plot([0, top], [0, top / 2], "k--", lw=0.8)
+    bx.set_xlabel("samples, default offset")
+    bx.set_ylabel("samples, learned proposal (red: fell back)")
+    bx.set_title("time samples per held-out query (dashed: 0.5x)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def summary(rows, key: str) -> dict:
+    part = [r[key] for r in rows]
+    return {"success_rate": sum(p["success"] for p in part) / len(part),
+            "median_samples": statistics.median(p["samples"] for p in part),
+            "median_time_s": statistics.median(p["time_s"] for p in part)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", help="output folder (default runs/learn_warm_start/)")
+    parser.add_argument("--train", type=int, default=512, help="training queries (default 512)")
+    parser.add_argument("--heldout", type=int, default=64, help="held-out queries (default 64)")
+    parser.add_argument("--min-distance", type=float, default=3.0, help="least start-goal distance, m (default 3)")
+    parser.add_argument("--waypoints", type=int, default=48, help="waypoints of a proposal (default 48)")
+    parser.add_argument("--steps", type=int, default=2000, help="training steps (default 2000)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the queries, the network and the planner")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    out = common.output_dir(args.out, "learn_warm_start")
+    t_all = time.perf_counter()
+    gen = torch.Generator().manual_seed(args.seed)
+    m, robot = common.intel_setup()
+    poses = log_poses(m, robot)
+    train_pairs, held_pairs = draw_pairs(poses, args.train, args.heldout, args.min_distance, gen)
+    r_tr, w_tr, t_plan = planned_targets(m, poses[train_pairs[:, 0]], poses[train_pairs[:, 1]],
+                                         args.waypoints, args.seed)
+    net = Proposer(m.bounds().detach(), args.waypoints)
+    t0 = time.perf_counter()
+    losses = train(net, r_tr, w_tr, args.steps, 1e-3, gen)
+    t_train = time.perf_counter() - t0
+    print(f"trained on {len(r_tr)} paths in {t_train:.1f} s: loss {losses[0]:.2f} -> {losses[-1]:.3f} m^2")
+
+    s_ho, g_ho = poses[held_pairs[:, 0]], poses[held_pairs[:, 1]]
+    torchsgfp.plan(m, s_ho[0], g_ho[0], robot, seed=args.seed)  # warm caches (the coarse grid) for both
+    rows, proposals, finals = [], [], []
+    for b in range(len(s_ho)):
+        s, g = s_ho[b:b + 1], g_ho[b:b + 1]
+        default, t_d = timed(lambda: torchsgfp.plan(m, s, g, robot, seed=args.seed))
+        (learned, samples, proposal, fell_back), t_l = timed(lambda: learned_plan(net, m, robot, s, g, args.seed))
+        proposals.append(proposal[0])
+        finals.append(learned.waypoints[0])
+        rows.append({"start": s[0].tolist(), "goal": g[0].tolist(),
+                     "default": {"success": bool(default.success[0]), "samples": int(default.samples[0]),
+                                 "time_s": t_d, "reason": default.reason[0]},
+                     "learned": {"success": bool(learned.success[0]), "samples": samples,
+                                 "time_s": t_l, "fell_back": fell_back, "reason": learned.reason[0]}})
+        r = rows[-1]
+        print(f"held-out {b}: default {r['default']['samples']} samples {t_d:.3f} s {r['default']['success']}; "
+              f"learned {r['learned']['samples']} samples {t_l:.3f} s {r['learned']['success']}"
+              + (" (fell back)" if fell_back else ""))
+    result = {"heldout_queries": len(rows), "default": summary(rows, "default"), "learned": summary(rows, "learned"),
+              "fell_back": sum(r["learned"]["fell_back"] for r in rows),
+              "training": {"queries": args.train, "safe_paths_used": len(r_tr), "planning_s": t_plan,
+                           "training_s": t_train, "loss_m2": losses},
+              "warm_lr": repr(WARM_LR), "warm_iterations": WARM_ITERATIONS, "total_s": time.perf_counter() - t_all,
+              "timing_note": "one query per call, default and learned interleaved, on the shared 2-core CPU",
+              "run": common.run_info(args), "rows": rows}
+    for key in ("samples", "time_s"):
+        d, l_ = result["default"][f"median_{key}"], result["learned"][f"median_{key}"]
+        result[f"ratio_median_{key}"] = l_ / d if d else math.nan
+    common.write_json(os.path.join(out, "result.json"), result)
+    figures(m, rows, s_ho, g_ho, proposals, finals, os.path.join(out, "learn_warm_start.png"))
+    print({k: result[k] for k in ("heldout_queries", "default", "learned", "fell_back", "total_s")})
+    print(f"wrote {out}/result.json and learn_warm_start.png")
+
+
+if __name__ == "__main__":
+    main()
