@@ -1,0 +1,136 @@
+"""MovingAI grid benchmark: plan the bundled maps' scenarios for a point robot.
+
+    python experiments/bench_movingai.py [--per-bucket N] [--bucket-stride K ...] [--cell C] [--options JSON]
+
+Maps and scenarios: ``../shared/data/movingai/{arena,maze512-32-9}.map(.scen)`` (one cell = one
+unit; :func:`torchsgfp.maps.movingai.read_movingai_map`); ``--cell C`` plans on the same grid with cells
+of ``C`` metres instead (the planner's defaults are in metres, tuned on maps of 5-10 cm cells), and
+lengths are reported in cells either way. From each map's scenario file, every
+``bucket-stride``-th bucket is kept and ``per-bucket`` of its scenarios are drawn (seeded). Each
+scenario is planned by :func:`torchsgfp.plan` for a :class:`~torchsgfp.robots.PointRobot` from the
+start cell's centre to the goal cell's centre, in batches of ``--batch`` queries. The figures are
+the success rate (the planner's own safety decision) and the ratio of our path length to the
+scenario's optimal octile length (a continuous path may cut the grid's corners, so it can be
+shorter), per map and over both. Targets: success >= 95%, median ratio <= 1.05.
+
+Writes ``runs/bench_movingai/result.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import output_dir, run_info, write_json  # noqa: E402
+
+import torchsgfp  # noqa: E402
+from torchsgfp.maps import OccupancyGrid  # noqa: E402
+from torchsgfp.maps.movingai import read_movingai_map, read_scenarios  # noqa: E402
+from torchsgfp.optim import RobbinsMonro  # noqa: E402
+from torchsgfp.robots import PointRobot  # noqa: E402
+
+DATA = os.path.join(os.environ.get("TORCHSGFP_SHARED_DATA", os.path.join(
+    os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data")), "movingai")
+MAPS = ("arena", "maze512-32-9")
+
+
+def pick(scenarios, per_bucket: int, stride: int, generator: torch.Generator) -> torch.Tensor:
+    """Indices of ``per_bucket`` scenarios (drawn without replacement) of every ``stride``-th bucket."""
+    chosen = []
+    for bucket in torch.unique(scenarios.bucket)[::stride]:
+        rows = torch.nonzero(scenarios.bucket == bucket).flatten()
+        chosen.append(rows[torch.randperm(len(rows), generator=generator)[:per_bucket]].sort().values)
+    return torch.cat(chosen)
+
+
+def plan_options(cell: float, text: str | None) -> dict:
+    """The coarse grid of the offset search at one map cell (``grid_cell``; plan()'s 0.1 m default
+    would rasterise the 512 x 512 maze of one-unit cells at 0.05 units), updated by a JSON object;
+    ``"eta0"`` becomes ``lr=RobbinsMonro(eta0, tau=50, kappa=0.6)``."""
+    options = {"grid_cell": cell}
+    options.update(json.loads(text) if text else {})
+    if "eta0" in options:
+        options["lr"] = RobbinsMonro(options.pop("eta0"), tau=50.0, kappa=0.6)
+    return options
+
+
+def bench_map(name: str, per_bucket: int, stride: int, batch: int, cell: float, options: dict, seed: int) -> dict:
+    unit = read_movingai_map(os.path.join(DATA, f"{name}.map"))
+    grid = unit if cell == 1 else OccupancyGrid(unit.grid, cell)
+    scenarios = read_scenarios(os.path.join(DATA, f"{name}.map.scen"))
+    rows = pick(scenarios, per_bucket, stride, torch.Generator().manual_seed(seed))
+    robot = PointRobot(2)
+    records = []
+    for part in rows.split(batch):
+        t0 = time.perf_counter()
+        result = torchsgfp.plan(grid, scenarios.start[part] * cell, scenarios.goal[part] * cell, robot, seed=seed,
+                                **options)
+        wall = time.perf_counter() - t0
+        for k, i in enumerate(part.tolist()):
+            optimal = float(scenarios.optimal[i])
+            length = float(result.length[k]) / cell  # cells
+            records.append({"scenario": i, "bucket": int(scenarios.bucket[i]), "optimal": optimal,
+                            "start": scenarios.start[i].tolist(), "goal": scenarios.goal[i].tolist(),
+                            "success": bool(result.success[k]), "length": length,
+                            "ratio": length / optimal if optimal > 0 else None,
+                            "max_occupancy": float(result.max_occupancy[k]), "reason": result.reason[k],
+                            "batch_time_s": wall, "batch_size": len(part)})
+        done = sum(r["success"] for r in records)
+        print(f"{name}: {len(records)}/{len(rows)} planned, {done} safe, last batch {wall:.1f} s", flush=True)
+    return {"map": name, "cells": list(grid.grid.shape[::-1]), "scenarios_in_file": len(scenarios),
+            "buckets_in_file": int(torch.unique(scenarios.bucket).numel()), "planned": len(records),
+            **summary(records), "records": records}
+
+
+def summary(records: list[dict]) -> dict:
+    """Success rate and the ratio of length to optimal over the safe plans (median, mean, max)."""
+    ratios = [r["ratio"] for r in records if r["success"] and r["ratio"] is not None]
+    return {"success_rate": sum(r["success"] for r in records) / len(records),
+            "median_ratio": statistics.median(ratios) if ratios else None,
+            "mean_ratio": statistics.fmean(ratios) if ratios else None,
+            "max_ratio": max(ratios) if ratios else None,
+            "time_s": sum(r["batch_time_s"] / r["batch_size"] for r in records)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--maps", nargs="+", default=list(MAPS), choices=MAPS)
+    parser.add_argument("--per-bucket", type=int, default=1, help="scenarios drawn per bucket (default 1)")
+    parser.add_argument("--bucket-stride", type=int, nargs="+", default=[1, 20],
+                        help="keep every k-th bucket, one k per map in --maps order (default 1 20)")
+    parser.add_argument("--batch", type=int, default=16, help="queries per plan() call (default 16)")
+    parser.add_argument("--cell", type=float, default=1.0, help="cell side to plan at (default 1: MovingAI's units)")
+    parser.add_argument("--options", help="plan() options as JSON over the grid options, e.g. "
+                                          "'{\"smoothness\": 1e-5}' (\"eta0\": first step size)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", help="output folder (default runs/bench_movingai/)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    strides = args.bucket_stride * len(args.maps) if len(args.bucket_stride) == 1 else args.bucket_stride
+    if len(strides) != len(args.maps):
+        parser.error("give one --bucket-stride, or one per map")
+    options = plan_options(args.cell, args.options)
+    maps = [bench_map(name, args.per_bucket, k, args.batch, args.cell, options, args.seed)
+            for name, k in zip(args.maps, strides)]
+    everything = [r for m in maps for r in m["records"]]
+    out = {"run": run_info(args), "robot": "PointRobot(2)", "p_safe": 0.45, "cell": args.cell,
+           "options": {k: repr(v) if isinstance(v, RobbinsMonro) else v for k, v in options.items()},
+           "targets": {"success_rate": 0.95, "median_ratio": 1.05}, "total": summary(everything),
+           "maps": {m["map"]: m for m in maps}}
+    folder = output_dir(args.out, "bench_movingai")
+    write_json(os.path.join(folder, "result.json"), out)
+    for m in maps + [{"map": "both", **out["total"], "planned": len(everything)}]:
+        print(f"{m['map']:>14}: {m['planned']} scenarios, success {m['success_rate']:.3f}, median ratio "
+              f"{m['median_ratio'] if m['median_ratio'] is None else round(m['median_ratio'], 4)}")
+    print(f"wrote {os.path.join(folder, 'result.json')}")
+
+
+if __name__ == "__main__":
+    main()
