@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from torchsgfp.cli import main
 from torchsgfp.errors import RobotDescriptionError
+from torchsgfp.robots import load_robot
 from torchsgfp.robots.spheres import fit_link, fit_spheres
 from torchsgfp.robots.urdf_model import Origin, Shape, read_urdf
 
@@ -113,3 +115,32 @@ def test_missing_and_unreadable_meshes_are_named(tmp_path):
     bare.write_text("<robot name='r'><link name='a'/></robot>")
     with pytest.raises(RobotDescriptionError, match="no link has collision geometry"):
         fit_spheres(read_urdf(bare))
+
+
+def test_spheres_command_writes_a_loadable_description_and_picture(tmp_path, capsys):
+    out = tmp_path / "desc" / "arm.yaml"
+    assert main(["spheres", str(ROBOTS / "planar_3link.urdf"), "--out", str(out), "--tolerance", "0.05"]) == 0
+    robot = load_robot(out)  # the urdf path is written relative to the description
+    model = read_urdf(ROBOTS / "planar_3link.urdf")
+    expected = sum(len(fit_link(shapes, model.path, tolerance=0.05)) for shapes in model.links.values() if shapes)
+    assert robot.num_spheres == expected
+    assert robot.self_collision_ignore is not None
+    assert out.with_suffix(".png").stat().st_size > 10_000
+    assert "spheres" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--fixed-joint", "joint1"], "NAME=VALUE"),
+        (["--tolerance", "0"], "--tolerance"),
+        (["--fixed-joint", "nojoint=0.1"], "nojoint"),
+    ],
+)
+def test_spheres_command_refuses_bad_input_in_one_line(tmp_path, capsys, extra, match):
+    args = ["spheres", str(ROBOTS / "planar_3link.urdf"), "--out", str(tmp_path / "a.yaml"), *extra]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert match in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert main(["spheres", str(tmp_path / "none.urdf"), "--out", str(tmp_path / "a.yaml")]) == 2
+    assert main(["spheres", str(ROBOTS / "planar_3link.urdf"), "--out", str(tmp_path)]) == 2

@@ -1,4 +1,4 @@
-"""The ``torchsgfp`` command line: ``torchsgfp plan``, ``torchsgfp map`` and ``torchsgfp sweep``.
+"""The ``torchsgfp`` command line: ``torchsgfp plan``, ``map``, ``sweep`` and ``spheres``.
 
 Exit codes: 0 success, 1 no safe path found, 2 bad input (one line on stderr, no traceback).
 """
@@ -67,6 +67,14 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, help="Ray actors (default: one per CPU of the cluster)")
     sw.add_argument("--retry-failed", action="store_true", help="plan the tasks recorded as failed again")
     sw.add_argument("--quiet", action="store_true")
+    sp = sub.add_parser("spheres", help="fit body spheres to a URDF's collision meshes; write an editable robot YAML")
+    sp.add_argument("urdf", help="robot URDF (meshes: STL, OBJ, DAE; package:// paths through --package-dir)")
+    sp.add_argument("--out", required=True, help="robot description to write (.yaml); a .png picture goes beside it")
+    sp.add_argument("--tolerance", type=float, default=0.01, help="most a sphere may stick out of its link, metres")
+    sp.add_argument("--package-dir", action="append", default=[], help="folder holding ROS packages (repeatable)")
+    sp.add_argument("--fixed-joint", action="append", default=[], metavar="NAME=VALUE", help="hold a joint still")
+    sp.add_argument("--end-link", help="keep only the chain from the root to this link")
+    sp.add_argument("--quiet", action="store_true")
     mp = sub.add_parser("map", help="train a Hilbert map from a CARMEN log, save and render it")
     mp.add_argument("log", help="CARMEN log (plain or gzipped)")
     mp.add_argument("--out", required=True, help="where to save the map (.pt); a .png is written beside it")
@@ -216,6 +224,10 @@ def main(argv: list[str] | None = None) -> int:
         args = _parser().parse_args(argv)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "spheres":
+            from .robots.describe import spheres_command
+
+            return spheres_command(args)
         return _plan(args) if args.command == "plan" else _map(args)
     except TorchSGFPError as exc:
         print(f"torchsgfp: error: {exc}", file=sys.stderr)

@@ -24,6 +24,7 @@ import torch
 
 DEFAULT_SAMPLES = 20000  # random configurations of :func:`default_ignore`
 HOME_MARGIN = 0.0  # metres: a pair overlapping by more than this at home is ignored
+PAIR_BUDGET = 4_000_000  # sphere pairs x configurations evaluated at once by default_ignore
 
 
 def adjacent_links(robot) -> set[frozenset[str]]:
@@ -106,10 +107,11 @@ def random_configurations(robot, count: int, generator: torch.Generator) -> torc
     return lo + (hi - lo) * torch.rand(count, robot.dof, generator=generator, dtype=torch.float64)
 
 
-def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0, chunk: int = 2048) -> list[tuple[str, str]]:
+def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list[tuple[str, str]]:
     """MoveIt-style ignore list: link pairs overlapping at home, and pairs never overlapping in
     ``samples`` random configurations (``torch.Generator`` seeded with ``seed``); sorted."""
     pairs = candidate_pairs(robot)
+    chunk = max(16, PAIR_BUDGET // max(pairs.shape[0], 1))  # configurations per batch: bounded memory
     links = [(robot.spheres[i].link, robot.spheres[j].link) for i, j in pairs.tolist()]
     with torch.no_grad():
         home = pair_depths(robot, home_configuration(robot).to(robot.radii), pairs) > HOME_MARGIN

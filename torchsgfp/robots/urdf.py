@@ -116,6 +116,7 @@ class URDFRobot(Robot):
         self.joint_names = tree.dofs
         self.dof = len(tree.dofs)
         self.link_bodies = {link: body for link, (body, _) in tree.bodies.items()}  # link -> body, -1: base
+        self._link_frames = {link: pose for link, (_, pose) in tree.bodies.items()}  # (4, 4) in its body
         self.body_parents = [m.parent for m in tree.motions]  # parent body of each body; -1: the base
         motions = tree.motions
 
@@ -261,6 +262,18 @@ class URDFRobot(Robot):
         k = self._offsets.shape[1]
         jac = jac.unsqueeze(-3).expand(*jac.shape[:-2], k, *jac.shape[-2:])
         return jac.reshape(*jac.shape[:-4], -1, self.workspace_dim, self.dof)
+
+    def link_poses(self, q: torch.Tensor) -> dict[str, torch.Tensor]:
+        """World pose ``(4, 4)`` (metres) of every link of the chain at one configuration ``q (D,)``."""
+        self._check(q)
+        flat = q.reshape(1, self.dof)
+        poses = self._body_poses(flat)
+        last = flat.new_tensor([[0.0, 0.0, 0.0, 1.0]])
+        out = {}
+        for link, body in self.link_bodies.items():
+            world = self.base_pose.to(flat) if body < 0 else torch.cat([poses[body][0], last])
+            out[link] = world @ self._link_frames[link].to(flat)
+        return out
 
     # --- self-collision -----------------------------------------------------------------------
     def self_collision(self, q: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,131 @@
+"""Panda sphere sets against the collision meshes: fitted ones, the hand-placed one, VAMP's.
+
+    python experiments/fit_spheres.py [--out runs/fit_spheres] [--tolerances 0.01 0.02] [--samples 20000]
+
+For each set and each link of ``robots/franka_panda/panda.urdf`` (pybullet_data's Panda and its
+collision meshes): the number of spheres; coverage, the fraction of ``--samples`` points drawn
+uniformly on the link's collision surface (``trimesh.sample``) that lie inside a sphere of the
+link; protrusion, how far points drawn uniformly on the boundary of the union of the link's spheres
+lie outside the mesh (``trimesh.proximity.signed_distance``; 95th percentile and maximum, 0 for
+points inside); and the union's volume (Monte Carlo, 200 000 points in its bounding box) against
+the mesh's. Totals: coverage and protrusion pooled over links by surface area, volumes summed.
+Sets: ``fitted@TOL`` (``torchsgfp.robots.spheres.fit_spheres``, cached), ``hand-placed``
+(``robots/panda.yaml``), ``vamp`` (``robots/reference/vamp_panda_spheres.yaml``).
+Writes ``result.json`` (per set: totals, per link rows, fit time).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
+
+from torchsgfp.robots.description import read_yaml  # noqa: E402
+from torchsgfp.robots.spheres import fit_spheres, shape_mesh  # noqa: E402
+from torchsgfp.robots.urdf_model import read_urdf  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+URDF = ROOT / "robots" / "franka_panda" / "panda.urdf"
+
+
+def union_boundary(centres: np.ndarray, radii: np.ndarray, count: int, rng) -> np.ndarray:
+    """About ``count`` points uniform by area on the boundary of a union of spheres: ``(N, 3)``."""
+    area = 4 * np.pi * radii**2
+    per = np.maximum(1, np.round(count * area / area.sum())).astype(int)
+    out = []
+    for c, r, n in zip(centres, radii, per):
+        d = rng.normal(size=(n, 3))
+        p = c + r * d / np.linalg.norm(d, axis=1, keepdims=True)
+        buried = (np.linalg.norm(p[:, None] - centres[None], axis=-1) < radii - 1e-9).any(1)
+        out.append(p[~buried])
+    return np.concatenate(out)
+
+
+def union_volume(centres: np.ndarray, radii: np.ndarray, rng, count: int = 200_000) -> float:
+    """Monte Carlo volume (m^3) of a union of spheres."""
+    lo, hi = (centres - radii[:, None]).min(0), (centres + radii[:, None]).max(0)
+    p = lo + (hi - lo) * rng.random((count, 3))
+    inside = np.zeros(count, dtype=bool)
+    for c, r in zip(centres, radii):
+        inside |= np.linalg.norm(p - c, axis=1) <= r
+    return float(inside.mean() * np.prod(hi - lo))
+
+
+def measure(spheres: list[dict], meshes: dict[str, trimesh.Trimesh], samples: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    rows, weights = [], []
+    for link, mesh in meshes.items():
+        mine = [s for s in spheres if s["link"] == link]
+        row = {"link": link, "spheres": len(mine), "mesh_area_m2": float(mesh.area), "mesh_volume_m3": float(mesh.volume)}
+        if mine:
+            centres = np.array([s["centre"] for s in mine], dtype=float)
+            radii = np.array([s["radius"] for s in mine], dtype=float)
+            surface, _ = trimesh.sample.sample_surface(mesh, samples, seed=int(rng.integers(2**31)))
+            inside = (np.linalg.norm(surface[:, None] - centres[None], axis=-1) <= radii).any(1)
+            boundary = union_boundary(centres, radii, samples // 4, rng)
+            out = np.maximum(-trimesh.proximity.signed_distance(mesh, boundary), 0)  # trimesh: + inside
+            row.update(coverage=float(inside.mean()), protrusion_p95_m=float(np.percentile(out, 95)),
+                       protrusion_max_m=float(out.max()), union_volume_m3=union_volume(centres, radii, rng))
+        else:
+            row.update(coverage=0.0, protrusion_p95_m=0.0, protrusion_max_m=0.0, union_volume_m3=0.0)
+        rows.append(row)
+        weights.append(mesh.area)
+    w = np.array(weights) / np.sum(weights)
+    total = {
+        "spheres": sum(r["spheres"] for r in rows),
+        "coverage": float(sum(wi * r["coverage"] for wi, r in zip(w, rows))),
+        "worst_link_coverage": min(r["coverage"] for r in rows),
+        "protrusion_p95_m_mean": float(sum(wi * r["protrusion_p95_m"] for wi, r in zip(w, rows))),
+        "worst_link_protrusion_p95_m": max(r["protrusion_p95_m"] for r in rows),
+        "protrusion_max_m": max(r["protrusion_max_m"] for r in rows),
+        "union_volume_m3": sum(r["union_volume_m3"] for r in rows),
+        "mesh_volume_m3": sum(r["mesh_volume_m3"] for r in rows),
+    }
+    return {"total": total, "links": rows}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out")
+    parser.add_argument("--tolerances", type=float, nargs="+", default=[0.01, 0.02])
+    parser.add_argument("--samples", type=int, default=20000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    out = common.output_dir(args.out, "fit_spheres")
+    model = read_urdf(URDF)
+    meshes = {}
+    for link, shapes in model.links.items():
+        if shapes:
+            meshes[link] = trimesh.util.concatenate([shape_mesh(s, URDF) for s in shapes])
+    sets, fit_time = {}, {}
+    for tol in args.tolerances:
+        start = time.perf_counter()
+        fitted = fit_spheres(model, tolerance=tol)
+        fit_time[f"fitted@{tol}"] = time.perf_counter() - start
+        sets[f"fitted@{tol}"] = [{"link": s.link, "centre": s.centre, "radius": s.radius} for s in fitted]
+    sets["hand-placed"] = read_yaml(ROOT / "robots" / "panda.yaml")["spheres"]
+    sets["vamp"] = read_yaml(ROOT / "robots" / "reference" / "vamp_panda_spheres.yaml")["spheres"]
+    result = {"urdf": str(URDF.relative_to(ROOT)), "samples": args.samples, "seed": args.seed,
+              "fit_seconds": fit_time, "git": common.git_state(), "sets": {}}
+    for name, spheres in sets.items():
+        result["sets"][name] = measure(spheres, meshes, args.samples, args.seed)
+        t = result["sets"][name]["total"]
+        print(f"{name:>13}: {t['spheres']:4d} spheres, coverage {t['coverage']:.4f} (worst link "
+              f"{t['worst_link_coverage']:.3f}), protrusion p95 {100 * t['worst_link_protrusion_p95_m']:.2f} cm "
+              f"(worst link), max {100 * t['protrusion_max_m']:.2f} cm, union volume "
+              f"{1e3 * t['union_volume_m3']:.2f} L vs mesh {1e3 * t['mesh_volume_m3']:.2f} L")
+    common.write_json(os.path.join(out, "result.json"), result)
+
+
+if __name__ == "__main__":
+    main()
