@@ -56,6 +56,7 @@ def write_spec(folder, data) -> str:
     ({"batch": 1.5}, "batch"),
     ({"p_safe": 1.0}, "p_safe"),
     ({"colour": "red"}, "colour"),
+    ({"device": "tpu:x"}, "device"),
 ])
 def test_a_malformed_spec_names_its_key(changes, named):
     with pytest.raises(InvalidInputError, match=r"\b" + named.replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):

@@ -101,7 +101,8 @@ def test_a_killed_worker_is_replaced_and_its_task_planned_once(sweep):
                         "a worker running a task")
         done_at_kill = len(SweepStore(out).finished())
         os.kill(busy[0], signal.SIGKILL)
-        assert driver.wait(timeout=300) == 0, log.seek(0) or log.read()
+        rc = driver.wait(timeout=300)
+        assert rc == 0, f"driver exit {rc}: " + (log.seek(0) or log.read())
     finally:
         kill_all(children(driver.pid) + [driver.pid])
     assert done_at_kill < len(expected)
@@ -125,7 +126,8 @@ def test_a_killed_driver_restarts_with_only_the_remaining_tasks(sweep):
     assert 2 <= len(before) < len(expected)
     again = start_driver(spec_path, out, log)
     try:
-        assert again.wait(timeout=300) == 0, log.seek(0) or log.read()
+        rc = again.wait(timeout=300)
+        assert rc == 0, f"driver exit {rc}: " + (log.seek(0) or log.read())
     finally:
         kill_all(children(again.pid))
     after = {f: os.stat(os.path.join(out, "shards", f)).st_mtime_ns for f in before}

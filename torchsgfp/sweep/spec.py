@@ -17,6 +17,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 import yaml
 
 from ..errors import InvalidInputError
@@ -170,14 +171,17 @@ def _unique(where: str, entries: tuple) -> tuple:
     return entries
 
 
-def _maps(raw, base: str) -> tuple[MapEntry, ...]:
+def _items(raw, key: str, string_key: str):
+    """``(where, item)`` of the non-empty list ``raw`` (spec key ``key``); a string item ``s`` -> ``{string_key: s}``."""
     if not isinstance(raw, list) or not raw:
-        _fail("maps", "must be a non-empty list")
-    out = []
+        _fail(key, "must be a non-empty list")
     for i, item in enumerate(raw):
-        where = f"maps[{i}]"
-        if isinstance(item, str):
-            item = {"path": item}
+        yield f"{key}[{i}]", ({string_key: item} if isinstance(item, str) else item)
+
+
+def _maps(raw, base: str) -> tuple[MapEntry, ...]:
+    out = []
+    for where, item in _items(raw, "maps", "path"):
         if not isinstance(item, dict) or "path" not in item or set(item) - {"path", "name", "seed", "options"}:
             _fail(where, f"must be a path, '{BUNDLED_MAP}' or {{path, name, seed, options}}, got {item!r}")
         options = item.get("options", {})
@@ -191,17 +195,11 @@ def _maps(raw, base: str) -> tuple[MapEntry, ...]:
 
 
 def _robots(raw, base: str) -> tuple[RobotEntry, ...]:
-    raw = ["default"] if raw is None else raw
-    if not isinstance(raw, list) or not raw:
-        _fail("robots", "must be a non-empty list")
     out = []
-    for i, item in enumerate(raw):
-        where = f"robots[{i}]"
-        if item == "default":
+    for where, item in _items(["default"] if raw is None else raw, "robots", "file"):
+        if item == {"file": "default"}:
             out.append(RobotEntry("default", "default"))
             continue
-        if isinstance(item, str):
-            item = {"file": item}
         kinds = set(item) & {"disc", "ball", "file"} if isinstance(item, dict) else set()
         if len(kinds) != 1 or set(item) - {"disc", "ball", "file", "name"}:
             _fail(where, f"must be 'default', a robot YAML path, {{disc: R}}, {{ball: R}} or {{file: PATH}}, got {item!r}")
@@ -258,13 +256,8 @@ def _check_options(where: str, planner: str, options: dict) -> None:
 
 
 def _planners(raw) -> tuple[PlannerEntry, ...]:
-    if not isinstance(raw, list) or not raw:
-        _fail("planners", "must be a non-empty list")
     out = []
-    for i, item in enumerate(raw):
-        where = f"planners[{i}]"
-        if isinstance(item, str):
-            item = {"planner": item}
+    for where, item in _items(raw, "planners", "planner"):
         if not isinstance(item, dict) or item.get("planner") not in PLANNER_FUNCTIONS or \
                 set(item) - {"planner", "name", "options", "grid"}:
             _fail(where, f"must be {{planner: one of {sorted(PLANNER_FUNCTIONS)}, name, options, grid}}, got {item!r}")
@@ -320,6 +313,11 @@ def parse_spec(raw: Any, base: str = ".", where: str = "spec") -> SweepSpec:
         worker = raw.get("worker", {})
         if not isinstance(worker, dict) or set(worker) - {"num_cpus", "num_gpus", "threads"}:
             _fail("worker", f"must be a mapping of num_cpus, num_gpus, threads, got {worker!r}")
+        device = str(raw.get("device", "cpu"))
+        try:
+            torch.device(device)
+        except RuntimeError:
+            _fail("device", f"must be a torch device such as cpu or cuda:0, got {device!r}")
         p_safe = raw.get("p_safe", 0.45)
         if not (isinstance(p_safe, (int, float)) and 0 < p_safe < 1):
             _fail("p_safe", f"must be a probability in (0, 1), got {p_safe!r}")
@@ -327,7 +325,7 @@ def parse_spec(raw: Any, base: str = ".", where: str = "spec") -> SweepSpec:
             name=str(raw.get("name", "sweep")), maps=_maps(raw["maps"], base), robots=_robots(raw.get("robots"), base),
             queries=_queries(raw["queries"]), planners=_planners(raw["planners"]), seeds=_seeds(raw.get("seeds", 1)),
             batch=_number("batch", raw.get("batch", 16), 1, True), p_safe=float(p_safe),
-            waypoints=_number("waypoints", raw.get("waypoints", 64), 2, True), device=str(raw.get("device", "cpu")),
+            waypoints=_number("waypoints", raw.get("waypoints", 64), 2, True), device=device,
             num_cpus=float(_number("worker.num_cpus", worker.get("num_cpus", 1), 0)),
             num_gpus=float(_number("worker.num_gpus", worker.get("num_gpus", 0), 0)),
             threads=_number("worker.threads", worker.get("threads", 1), 1, True))
