@@ -13,6 +13,7 @@ pytest.importorskip("ray")
 pytest.importorskip("pyarrow")
 
 import torchsgfp  # noqa: E402
+import torchsgfp.sweep  # noqa: E402
 from torchsgfp import DiscRobot, InvalidInputError, InvalidQueryError  # noqa: E402
 from torchsgfp.check import path_length  # noqa: E402
 from torchsgfp.cli import main  # noqa: E402
@@ -215,3 +216,13 @@ def test_ray_sweep_records_a_bad_map_goes_on_and_a_rerun_skips_everything(tmp_pa
     again = run_sweep(path, tmp_path / "out")  # nothing left to do: no Ray start, nothing written twice
     assert (again.skipped, again.finished, again.workers) == (2, 0, 0)
     assert read_sweep(tmp_path / "out").num_rows == 2
+
+
+def test_a_yaml_spec_reads_exponents_as_numbers_and_paths_relative_to_itself(tmp_path):
+    (tmp_path / "maps").mkdir()
+    path = tmp_path / "spec.yaml"
+    path.write_text("maps: [intel, maps/a.yaml]\nqueries: {sample: {count: 2}}\n"
+                    "planners: [{planner: ours, options: {smoothness: 1e-3, lr: {eta0: 2E-2, tau: 50, kappa: 0.6}}}]\n")
+    spec = torchsgfp.sweep.load_spec(str(path))
+    assert spec.planners[0].options == {"smoothness": 0.001, "lr": {"eta0": 0.02, "tau": 50, "kappa": 0.6}}
+    assert spec.maps[0].path is None and spec.maps[1].path == str(tmp_path / "maps" / "a.yaml")

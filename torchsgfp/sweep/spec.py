@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -333,6 +334,14 @@ def parse_spec(raw: Any, base: str = ".", where: str = "spec") -> SweepSpec:
         raise InvalidInputError(f"{where}: {exc}") from None
 
 
+class _SpecLoader(yaml.SafeLoader):
+    """YAML's safe loader, reading ``1e-3`` as a number too (YAML 1.1 wants ``1.0e-3``)."""
+
+
+_SpecLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9]+(\.[0-9]*)?[eE][-+]?[0-9]+$"),
+                                  list("-+0123456789"))
+
+
 def load_spec(path: str) -> SweepSpec:
     """Read and parse a YAML sweep spec (paths in it are relative to its folder).
 
@@ -342,7 +351,7 @@ def load_spec(path: str) -> SweepSpec:
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as fh:
-            raw = yaml.safe_load(fh)
+            raw = yaml.load(fh, Loader=_SpecLoader)
     except OSError as exc:
         raise InvalidInputError(f"sweep spec {path}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
