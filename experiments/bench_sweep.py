@@ -9,7 +9,8 @@ pairs drawn on the bundled Intel map (0.2 m disc, at least 3 m apart), planned b
 the sweep's execution (``SweepReport.wall_s``: from the first task sent to the last shard written,
 actor start-up and each worker's map load included; Ray's own start-up excluded). Runs alternate
 1, 2, 1, 2, ... ``--repeats`` times; the best of each is compared, and the machine's load average
-is recorded around every run (the machine is shared: a busy neighbour slows either run).
+and the share of idle CPU time are recorded around every run (the machine is shared: a busy
+neighbour slows either run, and 2 workers cannot use a second core that others keep busy).
 
 Writes ``bench_sweep.json`` (every run's report and load, the ratio).
 """
@@ -21,6 +22,25 @@ import tempfile
 
 import common
 from torchsgfp.sweep import parse_spec, run_sweep
+
+
+def cpu_ticks() -> tuple[int, int] | None:
+    """``(busy, idle)`` clock ticks of every CPU since boot, from /proc/stat (None off Linux)."""
+    try:
+        with open("/proc/stat") as fh:
+            values = [int(v) for v in fh.readline().split()[1:]]
+    except OSError:
+        return None
+    idle = values[3] + values[4]  # idle + iowait
+    return sum(values) - idle, idle
+
+
+def idle_fraction(before, after) -> float | None:
+    """Share of all CPU time that was idle between two :func:`cpu_ticks` readings."""
+    if before is None or after is None:
+        return None
+    busy, idle = after[0] - before[0], after[1] - before[1]
+    return idle / max(busy + idle, 1)
 
 
 def bench_spec(queries: int, batch: int):
@@ -42,14 +62,15 @@ def main(argv=None) -> dict:
     for r in range(args.repeats):
         for workers in (1, 2):
             with tempfile.TemporaryDirectory() as folder:
-                load_before = os.getloadavg()
+                load_before, ticks = os.getloadavg(), cpu_ticks()
                 report = run_sweep(spec, folder, workers=workers)
-                load_after = os.getloadavg()
+                load_after, idle = os.getloadavg(), idle_fraction(ticks, cpu_ticks())
             run = {"repeat": r, "workers": workers, **report.as_dict(), "queries_per_s": report.rows / report.wall_s,
-                   "loadavg_before": load_before, "loadavg_after": load_after}
+                   "loadavg_before": load_before, "loadavg_after": load_after, "cpu_idle_fraction": idle}
             runs.append(run)
             print(f"{workers} worker(s): {report.rows} queries in {report.wall_s:.1f} s = {run['queries_per_s']:.2f} "
-                  f"queries/s (load average {load_before[0]:.1f} -> {load_after[0]:.1f})")
+                  f"queries/s (load average {load_before[0]:.1f} -> {load_after[0]:.1f}, CPU idle "
+                  f"{'n/a' if idle is None else f'{idle:.0%}'})", flush=True)
     best = {w: max(r["queries_per_s"] for r in runs if r["workers"] == w) for w in (1, 2)}
     ratio = best[2] / best[1]
     print(f"2 workers / 1 worker: {ratio:.2f}x (target >= 1.8x)")
