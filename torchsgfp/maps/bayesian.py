@@ -21,11 +21,12 @@ from torch import nn
 
 from ..errors import InvalidInputError
 from ..features import SparseRBFFeatures
-from .base import OccupancyMap, check_points
+from .base import OccupancyMap, ball_radius, check_points
 from .hilbert import HilbertMap
 from .online import balanced_weights, grow_grid, newton_steps, regrid, scan_points
 
 HERMITE_NODES = 16  # Gauss-Hermite nodes for the moments of sigmoid(a), a Gaussian
+OBSERVED_SCALE = 0.5  # summed feature mass of data at which a point counts as 63 % observed
 
 
 class BayesianHilbertMap(OccupancyMap):
@@ -44,7 +45,7 @@ class BayesianHilbertMap(OccupancyMap):
         dtype, device: of the weights.
     """
 
-    def __init__(self, resolution: float = 0.1, lengthscale: float | None = None, prior_precision: float = 1.0,
+    def __init__(self, resolution: float = 0.1, lengthscale: float | None = None, prior_precision: float = 0.1,
                  steps: int = 3, margin: float = 4.0, free_spacing: float = 0.4,
                  dtype: torch.dtype | None = None, device: torch.device | str | None = None):
         super().__init__()
@@ -58,6 +59,10 @@ class BayesianHilbertMap(OccupancyMap):
         self.prior_precision, self.steps = float(prior_precision), steps
         self.margin, self.free_spacing = float(margin), float(free_spacing)
         self.register_buffer("precision", self.hilbert.weight.new_zeros(0))
+        self.register_buffer("evidence", self.hilbert.weight.new_zeros(0))  # (M,) sum of phi_k over data seen
+        # the data's bounding box; the mean map's own extent is its whole feature grid, so that its
+        # logit is exactly mu . phi(x) everywhere (no fade-out inside the grid, features vanish beyond)
+        self.register_buffer("data_extent", self.hilbert.weight.new_zeros(2, 0))
 
     @property
     def dim(self) -> int:
@@ -70,7 +75,7 @@ class BayesianHilbertMap(OccupancyMap):
     def bounds(self) -> torch.Tensor:
         """Extent of the data seen so far, ``(2, d)`` metres."""
         self._require_data()
-        return self.hilbert.bounds()
+        return self.data_extent
 
     def _require_data(self) -> None:
         if not self.fitted:
@@ -78,11 +83,11 @@ class BayesianHilbertMap(OccupancyMap):
 
     # ----------------------------------------------------------------------------------- learning
     def _set(self, features: SparseRBFFeatures, weight: torch.Tensor, precision: torch.Tensor,
-             extent: torch.Tensor) -> None:
+             evidence: torch.Tensor, extent: torch.Tensor) -> None:
         self.hilbert.features = features
         self.hilbert.weight = nn.Parameter(weight, requires_grad=False)
-        self.hilbert.extent = extent
-        self.precision = precision
+        self.hilbert.extent = torch.stack([features.origin, features.origin + (features.shape - 1) * features.spacing])
+        self.precision, self.evidence, self.data_extent = precision, evidence, extent
 
     def _cover(self, points: torch.Tensor) -> None:
         """Grow the extent and the feature grid so that they cover ``points (N, d)``."""
@@ -92,16 +97,16 @@ class BayesianHilbertMap(OccupancyMap):
             lower, upper = lo - pad - self.margin, hi + pad + self.margin
             feats = SparseRBFFeatures(lower, upper, self.resolution, pad).to(device=points.device)
             w = points.new_zeros(feats.num_features)
-            self._set(feats, w, torch.full_like(w, self.prior_precision), torch.stack([lo, hi]))
+            self._set(feats, w, torch.full_like(w, self.prior_precision), torch.zeros_like(w), torch.stack([lo, hi]))
             return
-        extent = torch.stack([torch.minimum(self.hilbert.extent[0], lo), torch.maximum(self.hilbert.extent[1], hi)])
+        extent = torch.stack([torch.minimum(self.data_extent[0], lo), torch.maximum(self.data_extent[1], hi)])
         feats, where = grow_grid(self.hilbert.features, extent[0] - pad, extent[1] + pad, self.margin)
         if where is None:
-            self.hilbert.extent = extent
+            self.data_extent = extent
             return
         n = feats.num_features
         self._set(feats, regrid(self.hilbert.weight.detach(), where, n, 0.0),
-                  regrid(self.precision, where, n, self.prior_precision), extent)
+                  regrid(self.precision, where, n, self.prior_precision), regrid(self.evidence, where, n, 0.0), extent)
 
     def _validate(self, points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor | None):
         if not isinstance(points, torch.Tensor) or points.ndim != 2 or points.shape[0] == 0:
@@ -132,10 +137,11 @@ class BayesianHilbertMap(OccupancyMap):
         the points. Returns self."""
         points, labels, c = self._validate(points, labels, sample_weight)
         self._cover(points)
-        w, curvature = newton_steps(self.hilbert.features, self.hilbert.weight.detach(), self.precision,
-                                    points, labels, c, self.steps)
+        w, curvature, density = newton_steps(self.hilbert.features, self.hilbert.weight.detach(), self.precision,
+                                             points, labels, c, self.steps)
         self.hilbert.weight.copy_(w)
         self.precision.add_(curvature)
+        self.evidence.add_(density)
         return self
 
     def update_scan(self, origin: torch.Tensor, angles: torch.Tensor, ranges: torch.Tensor, max_range: float,
@@ -152,33 +158,50 @@ class BayesianHilbertMap(OccupancyMap):
         points, labels, c = self._validate(points, labels, None)
         self.hilbert.fit(points, labels, generator=generator)
         feats, w = self.hilbert.features, self.hilbert.weight.detach()
-        precision = torch.full_like(w, self.prior_precision)
+        precision, evidence = torch.full_like(w, self.prior_precision), torch.zeros_like(w)
         with torch.no_grad():
             for x, cc in zip(points.split(chunk), c.split(chunk)):
                 values, index = feats.sparse(x)
                 p = torch.sigmoid((w[index] * values).sum(-1))
                 precision.index_add_(0, index.reshape(-1), (values.square() * (cc * p * (1 - p)).unsqueeze(-1)).reshape(-1))
-        self.precision = precision
+                evidence.index_add_(0, index.reshape(-1), values.reshape(-1))
+        self._set(feats, w, precision, evidence, self.hilbert.extent.clone())
         return self
 
     # ----------------------------------------------------------------------------------- queries
+    def posterior(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The logit's posterior at ``points (..., d)``, from one feature lookup: three ``(...)`` tensors,
+
+        - mean ``mu . phi(x)``;
+        - variance ``sum_k phi_k(x)^2 / lambda_k`` (0 off the feature grid);
+        - coverage in ``[0, 1)``: ``1 - exp(-sum_k phi_k(x) e_k / OBSERVED_SCALE)``, ``e_k`` the
+          summed feature values of all data seen (about the points within a kernel radius); 0
+          where no data came near.
+        """
+        self._require_data()
+        values, index = self.hilbert.features.sparse(points.to(self.precision.dtype))
+        mean = (self.hilbert.weight[index] * values).sum(-1)
+        variance = (values.square() / self.precision[index]).sum(-1)
+        coverage = 1 - torch.exp(-(values * self.evidence[index]).sum(-1) / OBSERVED_SCALE)
+        return mean.to(points.dtype), variance.to(points.dtype), coverage.to(points.dtype)
+
     def logit(self, points: torch.Tensor) -> torch.Tensor:
         """Posterior mean of the log-odds, ``points (..., d)`` -> ``(...)``."""
-        self._require_data()
-        return self.hilbert.logit(points)
+        return self.posterior(points)[0]
 
     def logit_variance(self, points: torch.Tensor) -> torch.Tensor:
-        """Posterior variance of ``w . phi(x)``, ``points (..., d)`` -> ``(...)``; 0 off the feature grid."""
-        self._require_data()
-        x = points.to(self.precision.dtype)
-        values, index = self.hilbert.features.sparse(x)
-        return (values.square() / self.precision[index]).sum(-1).to(points.dtype)
+        """Posterior variance of the log-odds ``w . phi(x)``, ``(...)``."""
+        return self.posterior(points)[1]
 
     def prior_logit_variance(self, points: torch.Tensor) -> torch.Tensor:
         """Variance of ``w . phi(x)`` under the prior alone (no data), ``(...)``."""
         self._require_data()
         values, _ = self.hilbert.features.sparse(points.to(self.precision.dtype))
         return (values.square().sum(-1) / self.prior_precision).to(points.dtype)
+
+    def observed(self, points: torch.Tensor) -> torch.Tensor:
+        """The coverage of :meth:`posterior`, ``(...)`` in ``[0, 1)``."""
+        return self.posterior(points)[2]
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
         """``sigmoid`` of the mean logit (the MAP map), ``(...)``."""
@@ -187,7 +210,7 @@ class BayesianHilbertMap(OccupancyMap):
     def occupancy_moments(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and variance of the occupancy ``sigmoid(a)``, ``a ~ N(mean, variance)`` of the logit,
         by Gauss-Hermite quadrature: ``points (..., d)`` -> two ``(...)`` tensors."""
-        mu, var = self.logit(points), self.logit_variance(points)
+        mu, var, _ = self.posterior(points)
         nodes, weights = np.polynomial.hermite.hermgauss(HERMITE_NODES)
         nodes = torch.as_tensor(nodes, dtype=mu.dtype, device=mu.device)
         weights = torch.as_tensor(weights / math.sqrt(math.pi), dtype=mu.dtype, device=mu.device)
@@ -195,15 +218,64 @@ class BayesianHilbertMap(OccupancyMap):
         mean = (p * weights).sum(-1)
         return mean, ((p - mean.unsqueeze(-1)).square() * weights).sum(-1)
 
-    def quantile_logit(self, points: torch.Tensor, k: float) -> torch.Tensor:
-        """``mean + k sigma`` of the logit, ``(...)``: ``sigmoid`` of it is an upper quantile of the
-        occupancy (``k = 1.645``: 95 %)."""
-        var = self.logit_variance(points)
-        return self.logit(points) + k * (var + torch.finfo(var.dtype).tiny).sqrt()
+    @staticmethod
+    def quantile(mean: torch.Tensor, variance: torch.Tensor, k: float) -> torch.Tensor:
+        """``mean + k sigma`` of a logit, ``(...)``: ``sigmoid`` of it is an upper quantile of the
+        occupancy (``k = 1.645``: 95 %). Differentiable where the variance is 0 too."""
+        return mean + k * (variance + torch.finfo(variance.dtype).tiny).sqrt()
+
+    def quantile_bound(self, centres: torch.Tensor, radius: torch.Tensor | float, k: float = 0.0,
+                       chunk: int = 1 << 20) -> torch.Tensor:
+        """An upper bound of ``mean + k sigma`` of the logit over each closed ball, ``(...)``.
+
+        ``centres (..., d)`` metres, ``radius`` float or ``(...)`` metres. The mean's bound is the
+        features' :meth:`~torchsgfp.features.SparseRBFFeatures.weighted_sum_bound`; ``sigma`` is
+        ``|diag(lambda)^(-1/2) phi(x)|``, so it moves by at most ``L r / sqrt(lambda_0)`` over the
+        ball (:func:`feature_lipschitz` ``L``; precisions never fall below the prior's). Both are
+        tight as the radius goes to 0, so a branch-and-bound certificate converges.
+        """
+        self._require_data()
+        feats, dt = self.hilbert.features, self.precision.dtype
+        x = centres.to(dt).reshape(-1, centres.shape[-1])
+        r = ball_radius(centres, radius).reshape(-1).to(dt)
+        slope = feature_lipschitz(feats) / math.sqrt(self.prior_precision)
+        out = []
+        for xc, rc in zip(x.split(chunk), r.split(chunk)):
+            bound = feats.weighted_sum_bound(xc, rc, self.hilbert.weight.detach())
+            if k:
+                bound = bound + k * (self.posterior(xc)[1].clamp(min=0).sqrt() + slope * rc)
+            out.append(bound)
+        return torch.cat(out).reshape(centres.shape[:-1]).to(centres.dtype) if out else centres.new_zeros(centres.shape[:-1])
+
+    def observed_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """An upper bound of :meth:`observed` over each closed ball, ``(...)`` (tight as the radius
+        goes to 0: the coverage grows with a non-negative weighted sum of the features)."""
+        self._require_data()
+        x = centres.to(self.evidence.dtype).reshape(-1, centres.shape[-1])
+        r = ball_radius(centres, radius).reshape(-1).to(x)
+        total = self.hilbert.features.weighted_sum_bound(x, r, self.evidence) if len(x) else r
+        return (1 - torch.exp(-total.clamp(min=0) / OBSERVED_SCALE)).reshape(centres.shape[:-1]).to(centres.dtype)
+
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """Upper bound of the (mean) occupancy over balls (:meth:`OccupancyMap.occupancy_bound`)."""
+        return torch.sigmoid(self.quantile_bound(centres, radius))
 
     def upper(self, k: float = 1.645) -> "QuantileMap":
         """An :class:`OccupancyMap` reading the ``k``-sigma upper quantile of this map's occupancy."""
         return QuantileMap(self, k)
+
+
+def feature_lipschitz(features: SparseRBFFeatures) -> float:
+    """``L`` with ``|phi(x) - phi(x')| <= L |x - x'|`` (Euclidean norms) for sparse Wendland features.
+
+    Each feature is a product over the ``d`` axes of ``psi(|x_i - c_i| / s)`` with ``psi <= 1`` and
+    ``|psi'(r)| = 20 r (1 - r)^3 <= 2.11`` (at a quarter of the support ``s``); a point
+    touches ``T`` centres per axis, so the squared Frobenius norm of the Jacobian is at most
+    ``d T^d max|psi'|^2 / s^2``.
+    """
+    slope = 20 * 0.25 * 0.75**3  # max over r of |d/dr (1 - r)^4 (4 r + 1)| = 20 r (1 - r)^3
+    taps = len(features.taps)
+    return math.sqrt(features.dim * taps**features.dim) * slope / features.support
 
 
 class QuantileMap(OccupancyMap):
@@ -228,4 +300,8 @@ class QuantileMap(OccupancyMap):
         return self.bayesian.bounds()
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
-        return torch.sigmoid(self.bayesian.quantile_logit(points, self.k))
+        mean, variance, _ = self.bayesian.posterior(points)
+        return torch.sigmoid(self.bayesian.quantile(mean, variance, self.k))
+
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        return torch.sigmoid(self.bayesian.quantile_bound(centres, radius, self.k))

@@ -81,7 +81,8 @@ def grow_grid(features: SparseRBFFeatures, lower: torch.Tensor, upper: torch.Ten
     above = torch.where(upper > top, torch.ceil((upper - top + margin) / s), torch.zeros_like(origin)).long()
     new_lower = origin - below.to(origin) * s
     new_shape = shape + below + above
-    grown = SparseRBFFeatures(new_lower, new_lower + (new_shape - 1).to(origin) * s, s, features.support)
+    # half a cell past the last centre: the grid's floor() then gives exactly new_shape centres
+    grown = SparseRBFFeatures(new_lower, new_lower + (new_shape.to(origin) - 0.5) * s, s, features.support)
     grown = grown.to(origin.device)
     old = torch.stack(torch.meshgrid(*[torch.arange(int(n), device=origin.device) for n in shape], indexing="ij"), -1)
     where = ((old.reshape(-1, len(shape)) + below) * grown.strides).sum(-1)
@@ -97,7 +98,7 @@ def regrid(values: torch.Tensor, where: torch.Tensor, size: int, fill: float) ->
 
 def newton_steps(features: SparseRBFFeatures, weight: torch.Tensor, precision: torch.Tensor,
                  points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor,
-                 steps: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+                 steps: int = 3) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Fit new labelled points starting from ``weight``, under the prior ``N(weight, diag(1/precision))``.
 
     Minimises ``sum_n c_n BCE(y_n, w . phi(x_n)) + 1/2 sum_k precision_k (w_k - weight_k)^2`` by
@@ -110,8 +111,10 @@ def newton_steps(features: SparseRBFFeatures, weight: torch.Tensor, precision: t
         points ``(N, d)`` metres, labels ``(N,)`` in {0, 1}, sample_weight ``(N,)`` (``c_n``).
 
     Returns:
-        ``(new weight (M,), curvature (M,))``: the curvature ``sum_n c_n p_n (1 - p_n) phi_nk^2`` at
-        the new weights is what these points add to the precision (a diagonal Laplace update).
+        ``(new weight (M,), curvature (M,), density (M,))``: the curvature
+        ``sum_n c_n p_n (1 - p_n) phi_nk^2`` at the new weights is what these points add to the
+        precision (a diagonal Laplace update); the density ``sum_n phi_nk`` counts the points each
+        feature saw.
     """
     values, index = features.sparse(points.to(weight))  # (N, K)
     flat = index.reshape(-1)
@@ -125,7 +128,7 @@ def newton_steps(features: SparseRBFFeatures, weight: torch.Tensor, precision: t
         w = w - (g + precision * (w - weight)) / h
     p = torch.sigmoid((w[index] * values).sum(-1))
     curvature = torch.zeros_like(w).index_add_(0, flat, (values.square() * (c * p * (1 - p)).unsqueeze(-1)).reshape(-1))
-    return w, curvature
+    return w, curvature, torch.zeros_like(w).index_add_(0, flat, values.reshape(-1))
 
 
 def balanced_weights(labels: torch.Tensor) -> torch.Tensor:

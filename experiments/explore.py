@@ -1,0 +1,191 @@
+"""Closed-loop exploration in two real buildings: the robot knows only what it has scanned.
+
+For each world (the Intel Research Lab and the ACES3 building, from their CARMEN logs):
+
+1. The ground truth: a 5 cm log-odds grid ray-cast from every scan of the log
+   (:class:`~torchsgfp.maps.raycast.LogOddsGrid`; no Hilbert map involved). Solid = occupied or
+   never observed. The simulated laser casts 180 exact rays over 180 degrees in it, up to 20 m,
+   with Gaussian range noise at the log's own level (measured against the grid,
+   :func:`~torchsgfp.maps.raycast.range_noise`).
+2. Random start/goal pairs: robot poses of the log at least 0.45 m from any solid cell, 5 to 20 m
+   apart, that the planner joins on the batch Hilbert map of the whole log (the full-map plan,
+   whose length is the reference).
+3. Each pair is driven twice (:func:`torchsgfp.exploration.explore`): planning on the online
+   Bayesian map's mean, and on its upper quantile ``mean + k sigma`` (a chance constraint).
+   The 0.2 m disc drives at 1 m/s, scanning and replanning every 0.1 s of simulated time.
+
+Collisions and near-misses (footprint closer than 5 cm) are judged on the ground truth.
+
+    python experiments/explore.py [--out DIR] [--pairs 20] [--worlds intel aces] [--k 1.645]
+
+Writes ``DIR/result.json`` and ``DIR/explore.gif`` (one run on Intel, upper-quantile planning);
+default ``runs/explore``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import time
+
+import torch
+
+import torchsgfp
+from common import output_dir, write_json
+from torchsgfp.exploration import SimulatedLaser, explore
+from torchsgfp.maps import carmen_map, intel_log, read_carmen
+from torchsgfp.maps.raycast import LogOddsGrid, range_noise
+
+SHARED = os.environ.get("TORCHSGFP_SHARED_DATA",
+                        os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data"))
+WORLDS = {"intel": intel_log, "aces": lambda: os.path.join(SHARED, "carmen", "aces-corrected.log.gz"),
+          "freiburg079": lambda: os.path.join(SHARED, "carmen", "freiburg-079-corrected.log.gz")}
+RADIUS, SPEED, PERIOD, MAX_RANGE = 0.2, 1.0, 0.1, 20.0
+CLEARANCE = 0.45  # m from solid cells, for a pose to be a start or goal
+CROP = 6.0  # m around the start-goal box: the region an episode may plan in
+
+
+def building_box(world: LogOddsGrid) -> torch.Tensor:
+    """``(2, 2)`` box of the occupied cells, metres."""
+    occ = torch.nonzero(world.occupied).double()
+    return torch.stack([world.lower + occ.amin(0) * world.cell, world.lower + (occ.amax(0) + 1) * world.cell])
+
+
+def pick_pairs(scans, walls, full_map, count: int, seed: int) -> list[dict]:
+    """``count`` start/goal pairs of log poses that the full-map plan joins; see the module doc."""
+    gen = torch.Generator().manual_seed(seed)
+    first = torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1
+    poses = torch.unique(scans.origin[first].float(), dim=0)
+    poses = poses[walls(poses) >= CLEARANCE]
+    pairs, tries = [], 0
+    while len(pairs) < count and tries < 50 * count:
+        tries += 1
+        i, j = torch.randint(len(poses), (2,), generator=gen).tolist()
+        start, goal = poses[i], poses[j]
+        if not 5.0 <= float((start - goal).norm()) <= 20.0:
+            continue
+        r = torchsgfp.plan(full_map, start, goal, seed=seed + tries)
+        if bool(r.success[0]):
+            pairs.append({"start": start, "goal": goal, "full_map_length": float(r.length[0])})
+    return pairs
+
+
+def episode_region(box: torch.Tensor, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    lo = torch.maximum(box[0], torch.minimum(start, goal).double() - CROP)
+    hi = torch.minimum(box[1], torch.maximum(start, goal).double() + CROP)
+    return torch.stack([lo, hi])
+
+
+def summarise(runs: list[dict]) -> dict:
+    latency = sorted(x for r in runs for x in r.pop("latency"))
+    reached = [r for r in runs if r["reached"]]
+    kinds = {k: sum(r["replans"][k] for r in runs) for k in runs[0]["replans"]} if runs else {}
+    return {
+        "episodes": len(runs), "reach_rate": len(reached) / max(1, len(runs)),
+        "collisions": sum(r["collisions"] for r in runs),
+        "episodes_with_collision": sum(r["collisions"] > 0 for r in runs),
+        "near_misses": sum(r["near_misses"] for r in runs),
+        "episodes_with_near_miss": sum(r["near_misses"] > 0 for r in runs),
+        "min_clearance_m": min((r["min_clearance"] for r in runs), default=math.nan),
+        "median_min_clearance_m": statistics.median(r["min_clearance"] for r in runs) if runs else math.nan,
+        "driven_over_full_map_length": {
+            "median": statistics.median(r["driven"] / r["full_map_length"] for r in reached) if reached else math.nan,
+            "mean": statistics.mean(r["driven"] / r["full_map_length"] for r in reached) if reached else math.nan},
+        "driven_m_mean": statistics.mean(r["driven"] for r in reached) if reached else math.nan,
+        "sim_time_s_mean": statistics.mean(r["sim_time_s"] for r in reached) if reached else math.nan,
+        "wall_time_s_mean": statistics.mean(r["wall_s"] for r in runs) if runs else math.nan,
+        "replans": kinds,
+        "replan_latency_ms": {"median": 1e3 * statistics.median(latency), "p95": 1e3 * latency[int(0.95 * (len(latency) - 1))],
+                              "mean": 1e3 * statistics.mean(latency), "count": len(latency)} if latency else {},
+        "replans_per_s": len(latency) / sum(latency) if latency else math.nan,
+    }
+
+
+def animate(world: LogOddsGrid, episode, region: torch.Tensor, goal: torch.Tensor, path: str) -> None:
+    """A GIF of ``episode``'s snapshots over the ground truth (matplotlib's PillowWriter)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import PillowWriter
+
+    ij = ((region - world.lower) / world.cell).long()
+    walls = world.solid()[ij[0, 0]:ij[1, 0], ij[0, 1]:ij[1, 1]].T.float().numpy()
+    extent = [float(region[0, 0]), float(region[1, 0]), float(region[0, 1]), float(region[1, 1])]
+    fig, ax = plt.subplots(figsize=(6, 6 * (extent[3] - extent[2]) / max(1e-6, extent[1] - extent[0]) + 0.5))
+    writer = PillowWriter(fps=8)
+    with writer.saving(fig, path, dpi=70):
+        for frame in episode.frames:
+            ax.clear()
+            ax.imshow(walls, origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.5)
+            if frame["path"] is not None:
+                ax.plot(frame["path"][:, 0], frame["path"][:, 1], "-", color="tab:blue", lw=1, label="plan")
+            ax.plot(frame["trajectory"][:, 0], frame["trajectory"][:, 1], "-", color="tab:red", lw=1.5, label="driven")
+            ax.add_patch(plt.Circle(frame["pose"].tolist(), RADIUS, color="tab:red", fill=False))
+            ax.plot(*goal.tolist(), "g*", ms=10)
+            ax.set_xlim(extent[:2]), ax.set_ylim(extent[2:]), ax.set_aspect("equal")
+            ax.set_title(f"t = {frame['time']:.1f} s")
+            writer.grab_frame()
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--pairs", type=int, default=20, help="start/goal pairs per world")
+    parser.add_argument("--worlds", nargs="+", default=["intel", "aces"], choices=sorted(WORLDS))
+    parser.add_argument("--k", type=float, default=1.645, help="sigmas of the upper quantile (1.645: 95 %%)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-gif", action="store_true")
+    args = parser.parse_args()
+    out = output_dir(args.out, "explore")
+    t_start = time.perf_counter()
+    result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "pairs_per_world": args.pairs,
+              "k": args.k, "robot_radius_m": RADIUS, "speed_m_s": SPEED, "period_s": PERIOD,
+              "laser_max_range_m": MAX_RANGE, "worlds": {}}
+    for name in args.worlds:
+        log = WORLDS[name]()
+        scans = read_carmen(log)
+        t0 = time.perf_counter()
+        world = LogOddsGrid.from_scans(scans)
+        truth_s = time.perf_counter() - t0
+        walls = world.wall_distance()
+        noise = range_noise(scans.select(torch.arange(0, scans.num_scans, 10)), world, MAX_RANGE)
+        laser = SimulatedLaser(world, max_range=MAX_RANGE, noise=noise)
+        full_map = carmen_map(log)
+        box = building_box(world)
+        pairs = pick_pairs(scans, walls, full_map, args.pairs, args.seed)
+        modes = {"mean": None, "upper_quantile": args.k}
+        runs = {m: [] for m in modes}
+        for p, pair in enumerate(pairs):
+            region = episode_region(box, pair["start"], pair["goal"])
+            limit = 30.0 + 3 * pair["full_map_length"] / SPEED
+            for mode, k in modes.items():
+                gif = not args.no_gif and name == args.worlds[0] and p == 0 and k is not None
+                t0 = time.perf_counter()
+                ep = explore(world, walls, laser, pair["start"], pair["goal"], region, quantile=k, radius=RADIUS,
+                             speed=SPEED, period=PERIOD, time_limit=limit, seed=args.seed + p, frame_every=5 if gif else 0)
+                wall = time.perf_counter() - t0
+                if gif:
+                    animate(world, ep, region, pair["goal"], os.path.join(out, "explore.gif"))
+                runs[mode].append({"pair": p, "start": pair["start"].tolist(), "goal": pair["goal"].tolist(),
+                                   "full_map_length": pair["full_map_length"], "reached": ep.reached,
+                                   "driven": ep.driven, "sim_time_s": ep.steps * PERIOD, "wall_s": wall,
+                                   "collisions": ep.collisions, "near_misses": ep.near_misses,
+                                   "min_clearance": ep.min_clearance, "stuck_steps": ep.stuck_steps,
+                                   "replans": ep.replans, "latency": ep.latency})
+                print(f"{name} pair {p} {mode}: reached {ep.reached}, {ep.driven:.1f} m driven "
+                      f"(full-map plan {pair['full_map_length']:.1f} m), {ep.collisions} collisions, "
+                      f"{ep.near_misses} near-misses, min clearance {ep.min_clearance:.3f} m, {wall:.0f} s", flush=True)
+        per_run = {m: [{k: v for k, v in r.items() if k != "latency"} for r in rs] for m, rs in runs.items()}
+        result["worlds"][name] = {"log": os.path.basename(log), "truth_cells": list(world.log_odds.shape),
+                                  "truth_build_s": truth_s, "laser_noise_m": noise, "pairs": len(pairs),
+                                  **{m: summarise(rs) for m, rs in runs.items()}, "runs": per_run}
+    result["total_wall_s"] = time.perf_counter() - t_start
+    write_json(os.path.join(out, "result.json"), result)
+    print(f"wrote {out}/result.json in {result['total_wall_s']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""Online map updates: one scan's labels, grid growth, the Newton steps, streaming the Intel log."""
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings, strategies as st
+
+from torchsgfp.errors import InvalidInputError
+from torchsgfp.features import SparseRBFFeatures
+from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
+from torchsgfp.maps.bayesian import BayesianHilbertMap
+from torchsgfp.maps.evaluation import roc_auc
+from torchsgfp.maps.online import balanced_weights, grow_grid, newton_steps, regrid, scan_points
+
+
+def wall_scan(distance=2.0, beams=31):
+    """A scan from (1, -1) facing a wall at x = 1 + distance; the outer beams are no-returns."""
+    angles = torch.linspace(-1.2, 1.2, beams, dtype=torch.float64)
+    ranges = distance / angles.cos()
+    max_range = 4.0
+    return torch.tensor([1.0, -1.0], dtype=torch.float64), angles, ranges.clamp(max=max_range), max_range
+
+
+def test_scan_points_put_hits_on_the_wall_and_free_points_before_it():
+    origin, angles, ranges, max_range = wall_scan()
+    points, labels = scan_points(origin, angles, ranges, max_range, free_spacing=0.25,
+                                 generator=torch.Generator().manual_seed(0))
+    hits = points[labels == 1]
+    returns = int((ranges < max_range).sum())
+    assert 0 < returns < len(ranges) and len(hits) == returns  # no-returns give no end point
+    assert torch.allclose(hits[:, 0], torch.full_like(hits[:, 0], 3.0), atol=1e-9)
+    free = points[labels == 0]
+    assert len(free) > 4 * returns
+    assert bool((free[:, 0] < 3.0).all())
+
+
+@pytest.mark.parametrize("bad", ["angles", "ranges", "origin", "max_range"])
+def test_scan_points_name_the_bad_argument(bad):
+    origin, angles, ranges, max_range = wall_scan()
+    args = dict(origin=origin, angles=angles, ranges=ranges, max_range=max_range)
+    args[bad] = {"angles": angles[:-1], "ranges": ranges.clone().fill_(float("nan")),
+                 "origin": origin[:1], "max_range": -1.0}[bad]
+    with pytest.raises(InvalidInputError, match=bad if bad != "angles" else "angles"):
+        scan_points(**args)
+
+
+@settings(max_examples=40, deadline=None)
+@given(ox=st.floats(-3, 3), oy=st.floats(-3, 3), w=st.integers(3, 12), h=st.integers(3, 12),
+       lo=st.tuples(st.floats(-8, 8), st.floats(-8, 8)), size=st.tuples(st.floats(0.0, 6), st.floats(0.0, 6)),
+       seed=st.integers(0, 1000))
+def test_growth_keeps_every_weight_on_its_centre(ox, oy, w, h, lo, size, seed):
+    spacing = 0.25
+    lower = torch.tensor([ox, oy], dtype=torch.float64)
+    feats = SparseRBFFeatures(lower, lower + torch.tensor([w - 0.5, h - 0.5], dtype=torch.float64) * spacing, spacing)
+    weight = torch.randn(feats.num_features, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    box_lo = torch.tensor(lo, dtype=torch.float64)
+    grown, where = grow_grid(feats, box_lo, box_lo + torch.tensor(size, dtype=torch.float64), margin=0.3)
+    top = grown.origin + (grown.shape - 1) * spacing
+    assert bool((grown.origin <= torch.minimum(box_lo, lower) + 1e-9).all())
+    assert bool((top >= torch.maximum(box_lo + torch.tensor(size, dtype=torch.float64),
+                                      lower + (feats.shape - 1) * spacing) - 1e-9).all())
+    if where is None:
+        assert grown is feats
+        return
+    new_weight = regrid(weight, where, grown.num_features, 0.0)
+    # the map is the same function wherever the old grid reached, and zero-weighted elsewhere
+    x = lower + torch.rand(500, 2, generator=torch.Generator().manual_seed(seed), dtype=torch.float64) \
+        * (feats.shape - 1) * spacing
+    assert torch.allclose(feats.weighted_sum(x, weight), grown.weighted_sum(x, new_weight), atol=1e-10)
+    assert math.isclose(float(new_weight.abs().sum()), float(weight.abs().sum()), rel_tol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), prior=st.floats(0.01, 10.0), steps=st.integers(1, 5))
+def test_newton_steps_never_increase_the_objective(seed, prior, steps):
+    gen = torch.Generator().manual_seed(seed)
+    feats = SparseRBFFeatures(torch.zeros(2, dtype=torch.float64), torch.full((2,), 2.0, dtype=torch.float64), 0.1)
+    points = torch.rand(400, 2, generator=gen, dtype=torch.float64) * 2
+    labels = (torch.rand(400, generator=gen, dtype=torch.float64) < 0.3).double()
+    c = balanced_weights(labels)
+    w0 = torch.randn(feats.num_features, generator=gen, dtype=torch.float64)
+    precision = torch.full_like(w0, prior)
+
+    def objective(w):
+        logit = feats.weighted_sum(points, w)
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, labels, weight=c, reduction="sum")
+        return float(bce + 0.5 * (precision * (w - w0).square()).sum())
+
+    before = objective(w0)
+    w, curvature, density = newton_steps(feats, w0, precision, points, labels, c, steps)
+    assert objective(w) <= before + 1e-9
+    assert bool((curvature >= 0).all()) and bool((density >= 0).all())
+    # the density counts feature mass: each point's feature values sum into it
+    assert math.isclose(float(density.sum()), float(feats.sparse(points)[0].sum()), rel_tol=1e-9)
+
+
+def test_streaming_intel_scans_matches_a_batch_fit():
+    """The first 300 scans of the Intel log, every 10th held out: the map streamed scan by scan
+    scores within 0.01 AUC of the batch fit on the same training scans."""
+    scans = read_carmen(intel_log()).select(torch.arange(300))
+    test_ids = torch.arange(5, 300, 10)
+    train = scans.select(torch.tensor([s for s in range(300) if s % 10 != 5]))
+    test_points, test_labels = training_points(scans.select(test_ids), generator=torch.Generator().manual_seed(1))
+    gen = torch.Generator().manual_seed(0)
+    batch = HilbertMap().fit(*training_points(train, generator=gen), generator=gen)
+    online = BayesianHilbertMap()
+    for s in torch.unique(train.scan).tolist():
+        keep = train.scan == s
+        online.update_scan(train.origin[keep][0], train.angle[keep], train.range[keep], train.max_range, gen)
+    with torch.no_grad():
+        auc_batch = roc_auc(batch(test_points.float()), test_labels)
+        auc_online = roc_auc(online(test_points), test_labels)
+    assert auc_batch > 0.9
+    assert auc_online >= auc_batch - 0.01
+    # the grid grew with the data; far from it the prior 0.5 remains
+    lo, hi = online.bounds()
+    assert bool((lo <= train.origin.amin(0).float()).all() and (hi >= train.origin.amax(0).float()).all())
+    far = hi + 50.0
+    assert float(online.occupancy(far.unsqueeze(0))) == pytest.approx(0.5, abs=1e-6)
+
+
+def test_update_rejects_bad_labels_and_shapes():
+    m = BayesianHilbertMap()
+    with pytest.raises(InvalidInputError, match="labels"):
+        m.update(torch.zeros(3, 2), torch.tensor([0.0, 2.0, 1.0]))
+    with pytest.raises(InvalidInputError, match="points"):
+        m.update(torch.zeros(0, 2), torch.zeros(0))
+    with pytest.raises(InvalidInputError, match="seen no data"):
+        m.bounds()
+    m.update(torch.zeros(3, 2), torch.tensor([0.0, 1.0, 1.0]))
+    with pytest.raises(InvalidInputError, match="points"):
+        m.update(torch.zeros(3, 3), torch.tensor([0.0, 1.0, 1.0]))

@@ -1,0 +1,137 @@
+"""Closed-loop exploration: a robot that sees a scan at a time, maps online, replans warm and drives.
+
+The world is a :class:`~torchsgfp.maps.raycast.LogOddsGrid` built from a whole log (the ground
+truth, independent of the Hilbert maps). :class:`SimulatedLaser` casts exact rays in it;
+:func:`explore` runs one start -> goal episode:
+
+1. scan at the current pose, update the :class:`BayesianHilbertMap`;
+2. :meth:`Replanner.replan` on an :class:`OptimisticMap` over the map (its mean, or an upper
+   quantile for a chance constraint);
+3. drive ``speed * period`` metres along the kept path, but only as far as :func:`safe_prefix`
+   allows on the map itself (unknown space is never driven into); a robot that cannot move turns
+   its laser a quarter turn and looks again.
+
+The driven trajectory is judged against the ground truth: collisions (a body point inside a wall
+cell) and the clearance of the footprint.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import torch
+
+from .errors import InvalidQueryError
+from .maps.bayesian import BayesianHilbertMap
+from .maps.raycast import LogOddsGrid, WallDistance
+from .replan import OptimisticMap, Replanner, reanchor, safe_prefix
+from .robots.base import DiscRobot
+
+
+@dataclass
+class SimulatedLaser:
+    """A planar laser in a :class:`LogOddsGrid` world: ``beams`` over ``fov`` radians centred on the
+    heading, exact ranges to the first solid cell plus Gaussian noise of ``noise`` metres; rays
+    meeting nothing within ``max_range`` (metres) read ``max_range`` (no-returns)."""
+
+    world: LogOddsGrid
+    max_range: float = 20.0
+    noise: float = 0.01
+    beams: int = 180
+    fov: float = math.pi
+
+    def __post_init__(self):
+        self._solid = self.world.solid()
+
+    def scan(self, pose: torch.Tensor, heading: float, generator: torch.Generator
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``pose (2,)`` metres, ``heading`` radians -> ``(angles (beams,), ranges (beams,))``, float64."""
+        angles = heading - self.fov / 2 + self.fov * (torch.arange(self.beams, dtype=torch.float64) + 0.5) / self.beams
+        exact = self.world.cast(pose, angles, self.max_range, solid=self._solid)
+        noisy = exact + self.noise * torch.randn(self.beams, generator=generator, dtype=torch.float64)
+        return angles, torch.where(exact >= self.max_range, torch.full_like(exact, self.max_range),
+                                   noisy.clamp(min=0.0, max=self.max_range - 1e-6))
+
+
+@dataclass
+class Episode:
+    """What one :func:`explore` run did. Distances in metres, times in seconds."""
+
+    reached: bool
+    steps: int  # control periods simulated
+    driven: float  # metres driven
+    trajectory: torch.Tensor  # (T, 2) configurations driven, at most 1 cm apart
+    latency: list[float]  # wall seconds of each replan
+    replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe)
+    stuck_steps: int  # control periods the robot could not move
+    min_clearance: float  # least distance from the footprint to a true wall cell
+    collisions: int  # driven configurations whose footprint overlaps a true wall cell
+    near_misses: int  # driven configurations whose footprint is within near_miss of one
+    frames: list[dict] = field(default_factory=list)  # snapshots for an animation, when asked for
+
+
+def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, start: torch.Tensor, goal: torch.Tensor,
+            region: torch.Tensor, *, quantile: float | None = None, radius: float = 0.2, speed: float = 1.0,
+            period: float = 0.1, time_limit: float = 120.0, seed: int = 0, near_miss: float = 0.05,
+            budget_s: float = 0.03, frame_every: int = 0, map_options: dict | None = None,
+            replan_options: dict | None = None) -> Episode:
+    """Drive a disc of ``radius`` from ``start (2,)`` to ``goal (2,)`` knowing only what it scans.
+
+    Args:
+        world, walls, laser: the ground truth, its wall distances and the simulated sensor.
+        region: ``(2, 2)`` box plans may use.
+        quantile: ``None`` plans on the map's mean; ``k`` on its ``mean + k sigma`` upper quantile.
+        speed, period: metres per second driven, seconds between scans and replans.
+        time_limit: simulated seconds before the episode is given up.
+        seed: seeds the laser noise, the scan labelling and every plan.
+        budget_s: time budget of each warm replan (:class:`Replanner`).
+        frame_every: keep a snapshot every that many steps (0: none).
+    """
+    gen = torch.Generator().manual_seed(seed)
+    robot = DiscRobot(radius).to(dtype=torch.float32)
+    bhm = BayesianHilbertMap(**(map_options or {}))
+    planning = bhm if quantile is None else bhm.upper(quantile)
+    view = OptimisticMap(bhm, region.float(), quantile)
+    options = dict(replan_options or {})
+    p_safe = options.setdefault("p_safe", 0.45)
+    options.setdefault("grid_cell", 0.2)
+    pose, goal = start.float().clone(), goal.float()
+    heading = float(torch.atan2(goal[1] - pose[1], goal[0] - pose[0]))
+    replanner = Replanner(view, goal, robot, budget_s=budget_s, seed=seed, **options)
+    driven, latency, stuck, frames = [pose.unsqueeze(0)], [], 0, []
+    kinds = {"kept": 0, "warm": 0, "fresh": 0, "refused": 0}
+    steps, reached = 0, False
+    while steps * period < time_limit:
+        angles, ranges = laser.scan(pose.double(), heading, gen)
+        bhm.update_scan(pose.double(), angles, ranges, laser.max_range, gen)
+        if float((pose - goal).norm()) < 1e-3:
+            reached = True
+            break
+        t0 = time.perf_counter()
+        try:
+            kinds[replanner.replan(pose).kind] += 1
+        except InvalidQueryError:
+            kinds["refused"] += 1  # the robot's own spot reads unsafe now: drive only what is safe
+        latency.append(time.perf_counter() - t0)
+        steps += 1
+        moved = pose.unsqueeze(0)
+        if replanner.waypoints is not None:
+            moved = safe_prefix(planning, robot, reanchor(replanner.waypoints, pose), speed * period, p_safe)
+        if len(moved) > 1 and float((moved[-1] - pose).norm()) > 1e-4:
+            step = moved[-1] - moved[max(0, len(moved) - 6)]
+            heading = float(torch.atan2(step[1], step[0]))
+            pose = moved[-1].clone()
+            driven.append(moved[1:])
+        else:
+            stuck += 1
+            heading += math.pi / 2  # look around
+        if frame_every and steps % frame_every == 1:
+            frames.append({"time": steps * period, "pose": pose.clone(), "path": None if replanner.waypoints is None else replanner.waypoints.clone(),
+                           "trajectory": torch.cat(driven)})
+    trajectory = torch.cat(driven)
+    clearance = walls(trajectory) - radius
+    return Episode(reached=reached, steps=steps, driven=float((trajectory[1:] - trajectory[:-1]).norm(dim=-1).sum()),
+                   trajectory=trajectory, latency=latency, replans=kinds, stuck_steps=stuck,
+                   min_clearance=float(clearance.min()), collisions=int((clearance < 0).sum()),
+                   near_misses=int((clearance < near_miss).sum()), frames=frames)

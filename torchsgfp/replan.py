@@ -1,0 +1,219 @@
+"""Warm replanning on a map that grows while the robot drives.
+
+- :class:`OptimisticMap`: the planning view of a partly observed :class:`BayesianHilbertMap`,
+  where space no data came near reads ``p_unknown`` (below ``p_safe``: a route may be planned
+  through it), and observed space reads the map (its mean or an upper quantile).
+- :class:`Replanner`: keeps its path between calls. :meth:`Replanner.replan` re-anchors the path
+  at the robot's configuration, continues optimising it for a few iterations (the time budget),
+  and falls back to a fresh coarse-grid search when the warm path does not come out safe.
+- :func:`safe_prefix`: how far along a path the robot may drive, judged on the map itself
+  (unknown space reads 0.5, above ``p_safe``): what the robot executes is never the optimism.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import torch
+
+from .certify import certify_path
+from .check import check_step, dense_check, densify, path_length
+from .errors import InvalidInputError
+from .maps.base import OccupancyMap
+from .maps.bayesian import BayesianHilbertMap
+from .planner import plan
+from .problem import default_robot
+from .result import PlanResult
+from .robots.base import Robot
+
+
+class OptimisticMap(OccupancyMap):
+    """``s(x) p(x) + (1 - s(x)) p_unknown``: ``p`` the ``bayesian`` map's occupancy (mean, or its
+    ``k``-sigma upper quantile), ``s`` its coverage (:meth:`~BayesianHilbertMap.posterior`).
+
+    Args:
+        bayesian: the map, updated as scans arrive (the view follows it).
+        region: ``(2, d)`` metres, the box plans may use (e.g. the building's extent); it must
+            hold the goal, which may not have been seen yet.
+        k: ``None`` for the mean occupancy, else the quantile ``sigmoid(mean + k sigma)``.
+        p_unknown: the occupancy assumed where nothing was observed.
+    """
+
+    def __init__(self, bayesian: BayesianHilbertMap, region: torch.Tensor, k: float | None = None,
+                 p_unknown: float = 0.3):
+        super().__init__()
+        if not (isinstance(p_unknown, (int, float)) and 0 < p_unknown < 1):
+            raise InvalidInputError(f"p_unknown must be a probability in (0, 1), got {p_unknown!r}")
+        if k is not None and not (isinstance(k, (int, float)) and math.isfinite(k) and k >= 0):
+            raise InvalidInputError(f"k must be None or a finite number >= 0, got {k!r}")
+        region = torch.as_tensor(region)
+        if region.ndim != 2 or region.shape[0] != 2 or not bool((region[1] > region[0]).all()):
+            raise InvalidInputError(f"region must be (2, d) with its upper row above its lower, got {region.tolist()}")
+        self.bayesian, self.k, self.p_unknown = bayesian, k, float(p_unknown)
+        self.resolution = bayesian.resolution
+        self.register_buffer("region", region.to(bayesian.hilbert.weight.dtype))
+
+    @property
+    def dim(self) -> int:
+        return int(self.region.shape[1])
+
+    def bounds(self) -> torch.Tensor:
+        return self.region
+
+    def occupancy(self, points: torch.Tensor) -> torch.Tensor:
+        mean, variance, s = self.bayesian.posterior(points)
+        logit = mean if self.k is None else self.bayesian.quantile(mean, variance, self.k)
+        return s * torch.sigmoid(logit) + (1 - s) * self.p_unknown
+
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """``p_unknown + s (p - p_unknown)`` is at most ``p_unknown + s_max (p_max - p_unknown)^+``,
+        with the map's bounds over the ball (:meth:`BayesianHilbertMap.quantile_bound`,
+        :meth:`~BayesianHilbertMap.observed_bound`)."""
+        p_max = torch.sigmoid(self.bayesian.quantile_bound(centres, radius, self.k or 0.0))
+        s_max = self.bayesian.observed_bound(centres, radius)
+        return self.p_unknown + s_max * (p_max - self.p_unknown).clamp(min=0)
+
+
+def resample(waypoints: torch.Tensor, num: int) -> torch.Tensor:
+    """``num`` points evenly spaced by arc length along the polyline ``waypoints (K, D)`` -> ``(num, D)``."""
+    seg = (waypoints[1:] - waypoints[:-1]).norm(dim=-1)
+    s = torch.cat([seg.new_zeros(1), seg.cumsum(0)])
+    if float(s[-1]) <= 0:
+        return waypoints[:1].expand(num, -1).clone()
+    u = torch.linspace(0, float(s[-1]), num, dtype=s.dtype, device=s.device)
+    i = torch.searchsorted(s, u, right=True).clamp(1, len(s) - 1)
+    frac = ((u - s[i - 1]) / (s[i] - s[i - 1]).clamp(min=1e-12)).unsqueeze(-1)
+    out = waypoints[i - 1] + frac * (waypoints[i] - waypoints[i - 1])
+    out[0], out[-1] = waypoints[0], waypoints[-1]
+    return out
+
+
+def reanchor(waypoints: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """The rest of the path ``waypoints (K, D)`` from its point nearest ``q (D,)``, starting at ``q``."""
+    nearest = int((waypoints - q).norm(dim=-1).argmin())
+    return torch.cat([q.unsqueeze(0), waypoints[nearest + 1:]]) if nearest + 1 < len(waypoints) else \
+        torch.stack([q, waypoints[-1]])
+
+
+def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor, distance: float,
+                p_safe: float, tries: int = 4) -> torch.Tensor:
+    """How far the robot may drive along ``waypoints (K, D)``: at most ``distance`` metres
+    (configuration units), stopping before the first dense configuration with a body point above
+    ``p_safe`` on ``occupancy_map``, and certified (:func:`torchsgfp.certify.certify_path`: the
+    whole footprint, swept, stays at or under ``p_safe``), halving the stretch up to ``tries``
+    times until it is.
+
+    Returns ``(K', D)`` configurations from ``waypoints[0]``, no body point moving more than the
+    map's check step between two; just ``waypoints[:1]`` when no stretch is safe.
+    """
+    dense = densify(waypoints.unsqueeze(0), robot, check_step(occupancy_map))[0]
+    s = torch.cat([dense.new_zeros(1), (dense[1:] - dense[:-1]).norm(dim=-1).cumsum(0)])
+    dense = dense[s <= distance]
+    with torch.no_grad():
+        occ = occupancy_map.occupancy(robot(dense)).amax(-1)
+    bad = torch.nonzero(occ > p_safe).flatten()
+    end = int(bad[0]) if len(bad) else len(dense)
+    for _ in range(tries):
+        if end < 2:
+            break
+        if bool(certify_path(occupancy_map, robot, dense[:end].unsqueeze(0), p_safe).certified[0]):
+            return dense[:end]
+        end = (end + 1) // 2
+    return dense[:1]
+
+
+@dataclass
+class Replan:
+    """One :meth:`Replanner.replan`: ``kind`` is ``"kept"`` (the kept path, re-anchored, still
+    passes the dense check: nothing to optimise), ``"warm"`` (optimised on from the kept path) or
+    ``"fresh"`` (a new coarse-grid search); ``success`` whether the path from the robot to the
+    goal is safe on the map now (``waypoints (K, D)`` it), ``reason`` why not, ``seconds`` wall time."""
+
+    kind: str
+    success: bool
+    waypoints: torch.Tensor | None
+    reason: str
+    seconds: float
+
+
+class Replanner:
+    """A path to ``goal`` kept between calls, replanned warm as the map changes.
+
+    Args:
+        occupancy_map: the map planned on; it may change between calls (e.g. an
+            :class:`OptimisticMap` over a :class:`BayesianHilbertMap` being updated).
+        goal: ``(D,)`` configuration.
+        robot: default the 0.2 m disc in 2D.
+        budget_s: time budget of a warm replan, seconds; turned into an iteration count from the
+            measured seconds per iteration of past warm replans (at least ``min_iterations``).
+        fresh_iterations: iteration limit of a fresh (coarse-grid search) plan.
+        num_waypoints: points the kept path is resampled to as the next warm start's offset.
+        seed: seeds every plan: call ``n`` uses ``seed + n``.
+        plan_options: passed to :func:`torchsgfp.plan` (``p_safe``, ``grid_cell``, ...).
+    """
+
+    def __init__(self, occupancy_map: OccupancyMap, goal, robot: Robot | None = None, *, budget_s: float = 0.03,
+                 min_iterations: int = 3, fresh_iterations: int = 300, num_waypoints: int = 48, seed: int = 0,
+                 **plan_options):
+        if not (isinstance(budget_s, (int, float)) and math.isfinite(budget_s) and budget_s > 0):
+            raise InvalidInputError(f"budget_s must be a finite number of seconds > 0, got {budget_s!r}")
+        for name, value in (("min_iterations", min_iterations), ("fresh_iterations", fresh_iterations),
+                            ("num_waypoints", num_waypoints)):
+            if not (isinstance(value, int) and value >= (2 if name == "num_waypoints" else 1)):
+                raise InvalidInputError(f"{name} must be an integer >= {2 if name == 'num_waypoints' else 1}, got {value!r}")
+        self.map, self.robot = occupancy_map, robot or default_robot(occupancy_map.dim)
+        self.goal = torch.as_tensor(goal, dtype=occupancy_map.bounds().dtype)
+        self.budget_s, self.min_iterations, self.fresh_iterations = float(budget_s), min_iterations, fresh_iterations
+        self.num_waypoints, self.seed, self.options = num_waypoints, seed, plan_options
+        self.waypoints: torch.Tensor | None = None  # (K, D) the kept path, from the last start to the goal
+        self.calls, self.fresh_plans = 0, 0
+        self.warm_failures: list[str] = []  # why each warm attempt that fell back failed
+        self._iteration_s = budget_s / 10  # until measured
+
+    @property
+    def p_safe(self) -> float:
+        return float(self.options.get("p_safe", 0.45))
+
+    def _plan(self, q: torch.Tensor, offset, iterations: int) -> PlanResult:
+        return plan(self.map, q, self.goal, self.robot, seed=self.seed + self.calls, offset=offset,
+                    max_iterations=iterations, record_samples=False, **self.options)
+
+    def replan(self, q) -> Replan:
+        """Plan from ``q (D,)`` to the goal, warm from the kept path when there is one.
+
+        The kept path, re-anchored at ``q``, is kept as it is when its dense check passes on the
+        map now (it was optimised and converged before). Otherwise it is optimised on for the time
+        budget; when that is not safe (or there is no kept path) a fresh plan from a coarse-grid
+        search follows. The kept path becomes the result's when that is safe; otherwise the old
+        one stays. Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe
+        on the map.
+        """
+        t0 = time.perf_counter()
+        q = torch.as_tensor(q, dtype=self.goal.dtype)
+        self.calls += 1
+        if self.waypoints is not None:
+            warm = reanchor(self.waypoints, q)
+            warm[-1] = self.goal
+            check = dense_check(self.map, self.robot, warm.unsqueeze(0))
+            if bool(torch.as_tensor(check.complete).all()) and float(check.max_occupancy[0]) <= self.p_safe:
+                self.waypoints = warm
+                return Replan("kept", True, warm, "", time.perf_counter() - t0)
+            iterations = max(self.min_iterations, int(self.budget_s / self._iteration_s))
+            t1 = time.perf_counter()
+            result = self._plan(q, resample(warm, self.num_waypoints).unsqueeze(0), iterations)
+            self._iteration_s = 0.7 * self._iteration_s + 0.3 * (time.perf_counter() - t1) / max(1, int(result.iterations[0]))
+            if bool(result.success[0]):
+                self.waypoints = result.waypoints[0]
+                return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0)
+            self.warm_failures.append(result.reason[0])
+        result = self._plan(q, "auto", self.fresh_iterations)
+        self.fresh_plans += 1
+        ok = bool(result.success[0])
+        if ok:
+            self.waypoints = result.waypoints[0]
+        return Replan("fresh", ok, result.waypoints[0] if ok else None, result.reason[0], time.perf_counter() - t0)
+
+    def remaining(self) -> float:
+        """Length of the kept path (configuration units), ``inf`` without one."""
+        return math.inf if self.waypoints is None else float(path_length(self.waypoints.unsqueeze(0))[0])
