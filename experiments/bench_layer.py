@@ -4,8 +4,8 @@
 
 Random Intel queries (``torchsgfp.sample_queries``, seeded) in batches of each size: the forward
 (``torchsgfp.plan`` plus the Newton polish) and the backward of ``length.sum()`` to start, goal and
-the map's weights. "Saved for backward" sums every tensor autograd keeps from the forward (counted
-with ``torch.autograd.graph.saved_tensors_hooks``); the implicit backward keeps ``W*`` and its
+the map's weights. "Saved for backward" sums the tensors autograd saved during the forward that are still
+alive after it (``torch.autograd.graph.saved_tensors_hooks``; the polish's own graphs are freed); the implicit backward keeps ``W*`` and its
 inputs only, so it does not grow with the number of iterations. "Backward working set" is the
 Hessian the backward solves, ``(M D)^2`` numbers per query. Writes ``result.json``.
 """
@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 import copy
+import gc
 import os
 import sys
 import time
+import weakref
 
 import torch
 
@@ -29,7 +31,7 @@ def measure(layer, m, start, goal) -> dict:
     saved = []
 
     def pack(t):
-        saved.append(t.numel() * t.element_size())
+        saved.append((weakref.ref(t), t.numel() * t.element_size()))
         return t
 
     s, g = start.clone().requires_grad_(True), goal.clone().requires_grad_(True)
@@ -37,6 +39,8 @@ def measure(layer, m, start, goal) -> dict:
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
         out = layer(s, g)
     t_fwd = time.perf_counter() - t0
+    gc.collect()  # the polish's own graphs are gone: what is left is kept for the backward
+    kept = sum({id(r()): n for r, n in saved if r() is not None}.values())
     t0 = time.perf_counter()
     out.length.sum().backward()
     t_bwd = time.perf_counter() - t0
@@ -44,7 +48,7 @@ def measure(layer, m, start, goal) -> dict:
     finite = bool(torch.isfinite(g.grad).all() and torch.isfinite(m.weight.grad).all())
     m.weight.grad = None
     return {"batch": B, "forward_s": t_fwd, "backward_s": t_bwd, "forward_s_per_query": t_fwd / B,
-            "backward_s_per_query": t_bwd / B, "saved_for_backward_bytes": sum(saved),
+            "backward_s_per_query": t_bwd / B, "saved_for_backward_bytes": kept,
             "map_weight_bytes": m.weight.numel() * m.weight.element_size(),
             "backward_hessian_bytes_per_query": (M * D) ** 2 * out.weight.element_size(),
             "polish_steps_max": int(out.polish_steps.max()), "converged": int(out.converged.sum()),

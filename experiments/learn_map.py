@@ -1,18 +1,18 @@
-"""A planner-in-the-loop loss fine-tunes the Intel Hilbert map to a "this corridor is blocked" label.
+"""A planner-in-the-loop loss fine-tunes the Intel Hilbert map to a "something blocks the way here" label.
 
-    python experiments/learn_map.py [--out runs/learn_map] [--steps 25]
+    python experiments/learn_map.py [--out runs/learn_map] [--steps 12]
 
 The default query (-2.0, -0.5) -> (12.0, -8.0) runs east along the lab's northern corridor. A user
-marks that corridor blocked at x = 4 m: occupied labels on a 0.2 m thick band across it (the kind
-of points a few new scans of a closed door give). The map's weights are then fine-tuned, in
-float64, by Adam on
+marks a box left in that corridor, on the path, at x = 6 m: occupied labels on a 0.8 m square (the
+kind of points a few new scans of it give). The map's weights are then fine-tuned, in float64, by
+Adam on
 
     BCE(new labels) + gamma / 2 |w - w_original|^2
         + beta * mean_k exp(-|xi_k - nearest label|^2 / (2 sigma^2))
 
 where ``xi_k`` are the waypoints of :class:`torchsgfp.layer.PlanningLayer`'s path: the last term
 reaches the map's weights only through the planner (its implicit gradient), and pushes occupancy
-up where the planned path still meets the blocked band. The proximal term keeps every weight that
+up where the planned path still meets the box. The proximal term keeps every weight that
 neither the labels nor the path touch where it was. Each step replans with the current map.
 
 "Judged on the updated data": the path before and after is checked against the fine-tuned map
@@ -41,15 +41,14 @@ from torchsgfp.maps import intel_log, read_carmen, training_points  # noqa: E402
 from torchsgfp.viz import draw_map  # noqa: E402
 
 START, GOAL = (-2.0, -0.5), (12.0, -8.0)
-BLOCK_X = 4.0  # m, where the northern corridor is marked blocked
-BLOCK_Y = (-2.0, 2.0)  # m, the band spans the corridor and runs into its walls
-BLOCK_THICKNESS = 0.2  # m
+BOX_CENTRE = (6.0, 0.4)  # m, on the default path in the northern corridor
+BOX_HALF = 0.4  # m, half the side of the square box
 
 
 def blocked_labels(dtype) -> torch.Tensor:
-    """Occupied label points ``(N, 2)`` on the band, 5 cm apart."""
-    xs = torch.arange(BLOCK_X - BLOCK_THICKNESS / 2, BLOCK_X + BLOCK_THICKNESS / 2 + 1e-9, 0.05, dtype=dtype)
-    ys = torch.arange(BLOCK_Y[0], BLOCK_Y[1] + 1e-9, 0.05, dtype=dtype)
+    """Occupied label points ``(N, 2)`` filling the box, 5 cm apart."""
+    side = torch.arange(-BOX_HALF, BOX_HALF + 1e-9, 0.05, dtype=dtype)
+    xs, ys = side + BOX_CENTRE[0], side + BOX_CENTRE[1]
     return torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1).reshape(-1, 2)
 
 
@@ -118,7 +117,7 @@ def main() -> None:
                         "after": float(F.binary_cross_entropy_with_logits(m.logit(points), old_labels))}
     result = {
         "query": {"start": START, "goal": GOAL, "robot": "DiscRobot(0.2)", "p_safe": 0.45},
-        "label": {"kind": "corridor blocked", "x_m": BLOCK_X, "y_m": BLOCK_Y, "thickness_m": BLOCK_THICKNESS,
+        "label": {"kind": "box in the corridor", "centre_m": BOX_CENTRE, "side_m": 2 * BOX_HALF,
                   "points": len(labels), "mean_occupancy": label_occupancy},
         "before": {"judged_on_updated_map": judge(m, robot, labels, before.waypoints.detach()),
                    "on_original_map": {"success": bool(before.success[0]), "max_occupancy": float(before.max_occupancy[0]),

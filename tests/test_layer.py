@@ -5,6 +5,8 @@ layer reruns the stochastic planner for each perturbed input, so these also test
 stationary point, not the planner's stopping point, is what the gradient describes.
 """
 import copy
+import gc
+import weakref
 
 import pytest
 import torch
@@ -165,3 +167,25 @@ def test_offset_weight_for_is_differentiable(map64):
     inner = wp[:, 1:-1].clone().requires_grad_(True)
     f = lambda x: path.offset_weight_for(torch.cat([wp[:, :1], x, wp[:, -1:]], 1))
     assert torch.autograd.gradcheck(f, (inner,))
+
+
+def test_backward_memory_does_not_grow_with_iterations(map64, query):
+    """What autograd keeps for backward is the same after 3 or 100 polish steps (nothing unrolled)."""
+    def kept_bytes(steps):
+        saved = []
+
+        def pack(t):
+            saved.append((weakref.ref(t), t.numel() * t.element_size()))
+            return t
+
+        goal = query[1].clone().requires_grad_(True)
+        with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+            out = PlanningLayer(map64, polish_steps=steps)(query[0], goal)
+        gc.collect()  # the polish's own graphs are gone: what is left is kept for the backward
+        alive = {id(r()): n for r, n in saved if r() is not None}
+        return sum(alive.values()), out
+
+    few, out_few = kept_bytes(3)
+    many, out_many = kept_bytes(100)
+    assert int(out_many.polish_steps) > int(out_few.polish_steps)
+    assert 0 < few == many
