@@ -38,7 +38,7 @@ def resample_by_arc_length(waypoints: torch.Tensor, num: int) -> torch.Tensor:
     s = torch.cat([torch.zeros_like(seg[:, :1]), seg.cumsum(1)], 1)  # (B, K)
     target = torch.linspace(0, 1, num, dtype=s.dtype, device=s.device) * s[:, -1:]
     i = (torch.searchsorted(s.detach().contiguous(), target.detach().contiguous(), right=True) - 1).clamp(0, seg.shape[1] - 1)
-    f = ((target - s.gather(1, i)) / seg.gather(1, i).clamp_min(1e-300)).clamp(0, 1).unsqueeze(-1)
+    f = ((target - s.gather(1, i)) / seg.gather(1, i).clamp_min(torch.finfo(seg.dtype).tiny)).clamp(0, 1).unsqueeze(-1)
     idx = i.unsqueeze(-1).expand(-1, -1, waypoints.shape[-1])
     out = (1 - f) * waypoints.gather(1, idx) + f * waypoints.gather(1, idx + 1)
     return torch.cat([waypoints[:, :1], out[:, 1:-1], waypoints[:, -1:]], 1)

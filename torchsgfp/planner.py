@@ -12,7 +12,7 @@ import torch
 from tqdm.auto import tqdm
 
 from . import rng, validate
-from .check import DenseCheck, check_step, dense_check, interpolate, subdivision
+from .check import DenseCheck, dense_check, interpolate, subdivision
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .objective import surrogate_cost
@@ -23,6 +23,8 @@ from .result import PlanResult
 from .robots.base import Robot
 
 CHECK_TIMES = 128  # times at which the convergence test reads each path
+WAYPOINT_STEP = 0.05  # metres: largest body-point move between returned waypoints (the dense check
+#                       interpolates the polyline further, to 1 cm)
 
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
@@ -150,8 +152,7 @@ def plan(
     loop = _Loop(occupancy_map, query, path, seeds, N, lr, smoothness, metric_inverse)
     active = query.valid & ~cut_off & ~still
     history = loop.run(active, max_iterations, check_every, tolerance, progress, record_samples)
-    waypoints = sample_path(path, query.robot, loop.step_m)  # each path's grid: the one its dense check used
-    final = loop.final_check(waypoints)
+    waypoints, final = loop.final_check(~query.valid | cut_off)
     accepted, rejected = loop.trail(query.batch_size) if record_samples else ([], [])
     failures = [why if cut else "" for why, cut in zip(notes, cut_off.tolist())]
     return finish(occupancy_map, query, waypoints, samples=loop.n * N, iterations=loop.n,
@@ -170,28 +171,40 @@ class _Loop:
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
         self.check_t = torch.linspace(0, 1, CHECK_TIMES, dtype=dtype, device=device)
-        self.step_m = check_step(occupancy_map)
         self.queries = 0
         self.records: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
         self.dense_occ = torch.full_like(path.start[:, 0], float("nan"))  # (B,) last dense check; nan: none yet
         self.dense_where = path.start.new_zeros(query.batch_size, occupancy_map.dim)
         self.dense_complete = torch.ones_like(self.n, dtype=torch.bool)
+        self.checked: list[tuple[torch.Tensor, torch.Tensor]] = []  # (rows, their waypoints) per dense check
 
     def dense(self, rows: torch.Tensor) -> torch.Tensor:
-        """Dense-check paths ``rows (R,)`` on their own grids and keep the verdicts; returns ``(R,)`` occupancy."""
-        check = dense_check(self.map, self.robot, sample_path(self.path, self.robot, self.step_m, rows))
+        """Dense-check paths ``rows (R,)``, each on its own waypoints, and keep waypoints and verdicts.
+        Returns their ``(R,)`` largest occupancy."""
+        waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP, rows)
+        check = dense_check(self.map, self.robot, waypoints)
         self.queries += check.map_queries
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
         self.dense_complete[rows] = check.complete
+        self.checked.append((rows, waypoints))
         return check.max_occupancy
 
-    def final_check(self, waypoints: torch.Tensor) -> DenseCheck:
-        """The dense check of every path, ``waypoints (B, K, D)`` from :func:`sample_path`: paths checked
-        when they stopped keep that verdict (same grid), the others (never optimised) are checked now."""
-        pending = torch.nonzero(torch.isnan(self.dense_occ)).flatten()
-        if len(pending):
-            self.dense(pending)
-        return DenseCheck(self.dense_occ, self.dense_where, waypoints.shape[1], 0, self.dense_complete)
+    def final_check(self, unplanned: torch.Tensor) -> tuple[torch.Tensor, DenseCheck]:
+        """Every path's waypoints ``(B, K, D)`` (each padded with its goal) and dense check: a path keeps
+        those of its last check; the others (never optimised) are checked now, except the ``unplanned
+        (B,)`` ones (invalid or cut off: they fail whatever their placeholder path reads)."""
+        pending = torch.isnan(self.dense_occ)
+        checked = torch.nonzero(pending & ~unplanned).flatten()
+        if len(checked):
+            self.dense(checked)
+        skipped = torch.nonzero(pending & unplanned).flatten()
+        if len(skipped):
+            self.checked.append((skipped, sample_path(self.path, self.robot, WAYPOINT_STEP, skipped, refinements=0)))
+        K = max(w.shape[1] for _, w in self.checked)
+        out = self.path.start.new_zeros(self.path.batch_size, K, self.path.dof)
+        for rows, w in self.checked:  # one entry per dense check (a few per call), later ones win
+            out[rows] = torch.cat([w, w[:, -1:].expand(-1, K - w.shape[1], -1)], 1)
+        return out, DenseCheck(self.dense_occ, self.dense_where, K, 0, self.dense_complete)
 
     def iterate(self, rows: torch.Tensor, live: torch.Tensor, record: bool) -> None:
         """One iteration for paths ``rows (R,)``; rows with ``live`` false keep their path. No host sync."""

@@ -18,7 +18,8 @@ class PlanResult:
 
     success: torch.Tensor  # (B,) bool
     path: nn.Module | None  # the optimised path module (None for waypoint planners)
-    waypoints: torch.Tensor  # (B, K, D) dense configurations from start to goal
+    waypoints: torch.Tensor  # (B, K, D) configurations from start to goal (no body point moves > 5 cm between
+    #                          two; shorter paths padded with their goal); success checks the polyline at 1 cm
     max_occupancy: torch.Tensor  # (B,) dense-check maximum over every body point
     length: torch.Tensor  # (B,) configuration-space length (metres for a mobile base)
     samples: torch.Tensor  # (B,) time samples drawn (validity checks for sampling planners)
