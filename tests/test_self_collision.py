@@ -96,7 +96,11 @@ def test_adjacent_and_same_body_links_are_never_paired(panda):
         assert frozenset((links[i], links[j])) not in adjacent
 
 
-@pytest.mark.parametrize("name", ["panda", "kuka_iiwa"])
+@pytest.mark.parametrize(
+    "name",
+    ["panda", "kuka_iiwa",
+     pytest.param("panda_fitted", marks=pytest.mark.slow), pytest.param("kuka_iiwa_fitted", marks=pytest.mark.slow)],
+)
 def test_shipped_ignore_lists_are_the_default_ones(name):
     robot = load_robot(ROBOTS / f"{name}.yaml").double()
     shipped = sorted(tuple(sorted(p)) for p in robot.self_collision_ignore)
@@ -119,3 +123,12 @@ def test_robot_without_a_list_computes_it_on_first_use():
 
 def test_rigid_robots_have_no_self_collision():
     assert DiscRobot(0.2).self_collision(torch.zeros(4, 2)) is None
+
+
+@pytest.mark.parametrize("name", ["panda_fitted", "kuka_iiwa_fitted"])
+def test_fitted_descriptions_are_free_at_home_and_see_the_fold(name):
+    robot = load_robot(ROBOTS / f"{name}.yaml").double()
+    assert robot.num_spheres > 100 and robot.self_collision_ignore
+    assert robot.self_collision(torch.zeros(robot.dof, dtype=torch.float64)).item() == 0.0
+    if name == "panda_fitted":
+        assert robot.self_collision(torch.tensor(FOLDED, dtype=torch.float64)).item() > 0.02

@@ -73,13 +73,12 @@ def spheres_command(args) -> int:
 
 
 def _yaml(robot: URDFRobot, urdf: Path, out: Path, desc: dict, ignore) -> str:
-    volume = sum(4 / 3 * np.pi * s.radius**3 for s in robot.spheres)
     lines = [
         f"# {robot.model.name}: {len(robot.spheres)} body spheres fitted to the collision geometry of",
         f"# {urdf.name} by `torchsgfp spheres` (sphere_tolerance {desc['sphere_tolerance']} m: no sphere sticks out",
-        f"# of its link by more than that; total sphere volume {volume * 1e3:.3f} litres). Edit freely: centres",
-        "# are in each link's frame, metres. self_collision_ignore: link pairs overlapping at the home",
-        "# configuration or never overlapping in random configurations (recompute after editing spheres).",
+        "# of its link by more than that). Edit freely: centres are in each link's frame, metres.",
+        "# self_collision_ignore: link pairs overlapping at the home configuration or never overlapping",
+        "# in random configurations (recompute after editing spheres).",
         "type: urdf",
         f"urdf: {os.path.relpath(urdf.resolve(), out.resolve().parent)}",
     ]
