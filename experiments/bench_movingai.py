@@ -1,6 +1,6 @@
 """MovingAI grid benchmark: plan the bundled maps' scenarios for a point robot.
 
-    python experiments/bench_movingai.py [--per-bucket N] [--bucket-stride K ...] [--cell C] [--options JSON]
+    python experiments/bench_movingai.py [--per-bucket N ...] [--bucket-stride K ...] [--cell C] [--options JSON]
 
 Maps and scenarios: ``../shared/data/movingai/{arena,maze512-32-9}.map(.scen)`` (one cell = one
 unit; :func:`torchsgfp.maps.movingai.read_movingai_map`); ``--cell C`` plans on the same grid with cells
@@ -101,7 +101,8 @@ def summary(records: list[dict]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--maps", nargs="+", default=list(MAPS), choices=MAPS)
-    parser.add_argument("--per-bucket", type=int, default=1, help="scenarios drawn per bucket (default 1)")
+    parser.add_argument("--per-bucket", type=int, nargs="+", default=[10, 1],
+                        help="scenarios drawn per bucket, one number or one per map (default 10 1: all of arena)")
     parser.add_argument("--bucket-stride", type=int, nargs="+", default=[1, 20],
                         help="keep every k-th bucket, one k per map in --maps order (default 1 20)")
     parser.add_argument("--batch", type=int, default=16, help="queries per plan() call (default 16)")
@@ -113,12 +114,12 @@ def main() -> None:
     parser.add_argument("--out", help="output folder (default runs/bench_movingai/)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    strides = args.bucket_stride * len(args.maps) if len(args.bucket_stride) == 1 else args.bucket_stride
-    if len(strides) != len(args.maps):
-        parser.error("give one --bucket-stride, or one per map")
+    strides, counts = (v * len(args.maps) if len(v) == 1 else v for v in (args.bucket_stride, args.per_bucket))
+    if len(strides) != len(args.maps) or len(counts) != len(args.maps):
+        parser.error("give one --bucket-stride and --per-bucket, or one per map")
     options = plan_options(args.cell, args.options)
-    maps = [bench_map(name, args.per_bucket, k, args.batch, args.cell, options, args.seed)
-            for name, k in zip(args.maps, strides)]
+    maps = [bench_map(name, n, k, args.batch, args.cell, options, args.seed)
+            for name, n, k in zip(args.maps, counts, strides)]
     everything = [r for m in maps for r in m["records"]]
     out = {"run": run_info(args), "robot": "PointRobot(2)", "p_safe": 0.45, "cell": args.cell,
            "options": {k: repr(v) if isinstance(v, RobbinsMonro) else v for k, v in options.items()},
