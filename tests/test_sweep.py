@@ -226,3 +226,8 @@ def test_a_yaml_spec_reads_exponents_as_numbers_and_paths_relative_to_itself(tmp
     spec = torchsgfp.sweep.load_spec(str(path))
     assert spec.planners[0].options == {"smoothness": 0.001, "lr": {"eta0": 0.02, "tau": 50, "kappa": 0.6}}
     assert spec.maps[0].path is None and spec.maps[1].path == str(tmp_path / "maps" / "a.yaml")
+
+
+def test_an_unreachable_address_is_bad_input(tmp_path):
+    with pytest.raises(InvalidInputError, match=r"--address 127\.0\.0\.1:1: no Ray cluster answers"):
+        run_sweep(write_spec(tmp_path, spec_dict()), tmp_path / "out", address="127.0.0.1:1")

@@ -11,6 +11,7 @@ is recorded in ``failures/`` and the sweep goes on.
 from __future__ import annotations
 
 import os
+import socket
 import sys
 import time
 from collections import defaultdict, deque
@@ -69,6 +70,18 @@ class _Queue:
         return left[key].popleft()
 
 
+def _reachable(address: str, timeout: float = 5.0) -> None:
+    """Raise :class:`InvalidInputError` unless ``HOST:PORT`` accepts a TCP connection (Ray's own
+    client retries an unreachable cluster for minutes). Other forms (``auto``, ``ray://...``) pass."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "/" in address:
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise InvalidInputError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc})") from None
+
+
 def _start_ray(address: str | None, workers: int | None):
     import ray
 
@@ -78,6 +91,7 @@ def _start_ray(address: str | None, workers: int | None):
         ray.init(address="local", num_cpus=max(workers or 0, os.cpu_count() or 1), include_dashboard=False,
                  log_to_driver=False, logging_level="WARNING")
     else:
+        _reachable(address)
         try:
             ray.init(address=address, log_to_driver=False, logging_level="WARNING")
         except (ConnectionError, ValueError) as exc:
