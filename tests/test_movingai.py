@@ -1,0 +1,68 @@
+import pytest
+import torch
+
+from conftest import shared_file
+from torchsgfp import MapFormatError, OccupancyGrid, load_map
+from torchsgfp.maps.movingai import cell_centres, read_movingai_map, read_scenarios
+
+
+def test_arena_cells_in_movingai_coordinates():
+    m = read_movingai_map(shared_file("movingai", "arena.map"))
+    assert isinstance(m, OccupancyGrid) and tuple(m.grid.shape) == (49, 49) and m.resolution == 1.0
+    # line 0 is all trees; line 1 is "TTT............TTTT.TTT..." (cells x = 0..2 trees, 3..14 free)
+    assert (m.grid[0] == 1).all()
+    assert m.grid[1, :3].tolist() == [1, 1, 1] and (m.grid[1, 3:15] == 0).all() and m.grid[1, 15] == 1
+    centre = cell_centres(torch.tensor([[3, 1], [2, 1], [24, 7]]))  # free, tree, tree ("T......TT" on line 7)
+    assert m(centre).tolist() == pytest.approx([0.0, 1.0, 1.0])
+    assert m.bounds().flatten().tolist() == [0.0, 0.0, 49.0, 49.0]
+
+
+def test_scenarios_of_the_real_files():
+    s = read_scenarios(shared_file("movingai", "arena.map.scen"))
+    assert len(s) == 160 and s.size == (49, 49) and s.map_name[0] == "maps/dao/arena.map"
+    # first line: bucket 0, start (1, 11), goal (1, 12), optimal 1
+    assert s.bucket[0] == 0 and s.start[0].tolist() == [1.5, 11.5] and s.goal[0].tolist() == [1.5, 12.5]
+    assert s.optimal[2].item() == pytest.approx(3.41421)
+    grid = read_movingai_map(shared_file("movingai", "arena.map"))
+    assert (grid(s.start) < 1e-9).all() and (grid(s.goal) < 1e-9).all()  # every scenario joins free cells
+    maze = read_scenarios(shared_file("movingai", "maze512-32-9.map.scen"))
+    assert len(maze) == 8010 and maze.size == (512, 512) and int(maze.bucket.max()) == 800
+    # octile lengths are at least the straight line between the cell centres
+    assert ((maze.goal - maze.start).norm(dim=-1) <= maze.optimal + 1e-4).all()
+
+
+def test_load_map_reads_map_files_by_suffix():
+    m = load_map(shared_file("movingai", "maze512-32-9.map"))
+    assert tuple(m.grid.shape) == (512, 512) and 0 < float(m.grid.mean()) < 0.1
+
+
+@pytest.mark.parametrize("text,message", [
+    ("type octile\nheight 2\nwidth 3\n...\n...\n", "no 'map' line"),
+    ("type tile\nheight 2\nwidth 3\nmap\n...\n...\n", "expected 'type octile'"),
+    ("type octile\nheight x\nwidth 3\nmap\n...\n...\n", "integer 'height' and 'width'"),
+    ("type octile\nheight 3\nwidth 3\nmap\n...\n...\n", "header says 3 lines of cells, found 2"),
+    ("type octile\nheight 2\nwidth 3\nmap\n...\n..\n", "line 1 of the map has 2 cells"),
+    ("type octile\nheight 2\nwidth 3\nmap\n...\n.X.\n", "unknown terrain 'X'"),
+])
+def test_bad_map_files_are_named(tmp_path, text, message):
+    path = tmp_path / "bad.map"
+    path.write_text(text)
+    with pytest.raises(MapFormatError, match=rf"bad\.map: .*{message}"):
+        read_movingai_map(path)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("0\tm.map\t4\t4\t0\t0\t1\t1\t1.4\n", "first line must be 'version 1'"),
+    ("version 2\n", "unsupported scenario version '2'"),
+    ("version 1\n", "no scenarios"),
+    ("version 1\n0\tm.map\t4\t4\t0\t0\t1\n", "line 2: expected 9 fields"),
+    ("version 1\n0\tm.map\t4\t4\t0\t0\t1\t1\tlong\n", "line 2: bucket, sizes"),
+    ("version 1\n0\tm.map\t4\t4\t0\t0\t9\t1\t1.4\n", "line 2: start or goal outside the 4 x 4 map"),
+    ("version 1\n0\tm.map\t4\t4\t0\t0\t1\t1\tnan\n", "line 2: optimal length must be"),
+    ("version 1\n0\tm.map\t4\t4\t0\t0\t1\t1\t1.4\n0\tm.map\t5\t4\t0\t0\t1\t1\t1.4\n", "scenarios name maps of 2 different sizes"),
+])
+def test_bad_scenario_files_are_named(tmp_path, text, message):
+    path = tmp_path / "bad.scen"
+    path.write_text(text)
+    with pytest.raises(MapFormatError, match=rf"bad\.scen: {message}"):
+        read_scenarios(path)
