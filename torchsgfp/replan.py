@@ -97,12 +97,12 @@ def reanchor(waypoints: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
 
 
 def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor, distance: float,
-                p_safe: float, tries: int = 4) -> torch.Tensor:
+                p_safe: float, tries: int = 6) -> torch.Tensor:
     """How far the robot may drive along ``waypoints (K, D)``: at most ``distance`` metres
     (configuration units), stopping before the first dense configuration with a body point above
     ``p_safe`` on ``occupancy_map``, and certified (:func:`torchsgfp.certify.certify_path`: the
-    whole footprint, swept, stays at or under ``p_safe``), halving the stretch up to ``tries``
-    times until it is.
+    whole footprint, swept, stays at or under ``p_safe``), shortening the stretch by a fifth up to
+    ``tries`` times until it is.
 
     Returns ``(K', D)`` configurations from ``waypoints[0]``, no body point moving more than the
     map's check step between two; just ``waypoints[:1]`` when no stretch is safe.
@@ -119,7 +119,7 @@ def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tens
             break
         if bool(certify_path(occupancy_map, robot, dense[:end].unsqueeze(0), p_safe).certified[0]):
             return dense[:end]
-        end = (end + 1) // 2
+        end = int(0.8 * end)
     return dense[:1]
 
 

@@ -14,8 +14,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from ..errors import InvalidInputError
 from .carmen import LaserScans
@@ -157,21 +159,29 @@ class LogOddsGrid:
 
 
 class WallDistance:
-    """Distance from points to the nearest ``walls`` cell of a :class:`LogOddsGrid`, metres.
+    """Distance from points to the nearest ``walls (W, H)`` cell of a :class:`LogOddsGrid`, metres.
 
-    From the exact Euclidean distance transform between cell centres, less half a cell diagonal:
-    a lower bound of the distance to the wall cells' squares (so a collision is never missed).
+    The exact Euclidean distance to the nearest wall cell's centre (a k-d tree over the wall cells
+    that border a free one, the only ones that can be nearest from outside), less half a cell
+    diagonal: a lower bound of the distance to the wall squares, so no collision is missed.
+    Points inside a wall read 0.
     """
 
     def __init__(self, grid: LogOddsGrid, walls: torch.Tensor):
-        free = ~walls.numpy()
-        self.grid = grid
-        self.field = torch.from_numpy(ndimage.distance_transform_edt(free) * grid.cell - grid.cell * math.sqrt(0.5))
+        w = walls.numpy()
+        inner = ndimage.binary_erosion(w, structure=np.ones((3, 3), dtype=bool), border_value=1)
+        border = np.argwhere(w & ~inner)
+        self.grid, self.walls = grid, walls
+        self.tree = cKDTree(grid.lower.numpy() + (border + 0.5) * grid.cell)
 
     def __call__(self, points: torch.Tensor) -> torch.Tensor:
-        """``points (..., 2)`` -> ``(...)`` metres (off the grid: the nearest border cell's value)."""
-        ij, _ = self.grid.cells_of(points)
-        return self.field[ij[..., 0], ij[..., 1]].clamp(min=0)
+        """``points (..., 2)`` -> ``(...)`` metres, float64."""
+        flat = points.detach().double().reshape(-1, 2)
+        dist, _ = self.tree.query(flat.cpu().numpy())
+        out = (torch.from_numpy(dist) - self.grid.cell * math.sqrt(0.5)).clamp(min=0)
+        ij, inside = self.grid.cells_of(flat)
+        out[inside & self.walls[ij[:, 0], ij[:, 1]]] = 0.0
+        return out.reshape(points.shape[:-1])
 
 
 def range_noise(scans: LaserScans, grid: LogOddsGrid, max_range: float) -> float:

@@ -1,0 +1,175 @@
+"""Ground-truth ray casting, the optimistic view, warm replanning and a short exploration run."""
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings, strategies as st
+from scipy.spatial import cKDTree
+
+import torchsgfp
+from torchsgfp.check import dense_check
+from torchsgfp.errors import InvalidInputError
+from torchsgfp.exploration import SimulatedLaser, explore
+from torchsgfp.maps import OccupancyGrid, intel_log, read_carmen
+from torchsgfp.maps.bayesian import BayesianHilbertMap
+from torchsgfp.maps.raycast import LogOddsGrid, traverse
+from torchsgfp.replan import OptimisticMap, Replanner, reanchor, resample, safe_prefix
+
+
+@pytest.fixture(scope="module")
+def intel_start():
+    """The first 150 scans of the Intel log, their ground-truth grid and the robot poses."""
+    scans = read_carmen(intel_log()).select(torch.arange(150))
+    world = LogOddsGrid.from_scans(scans)
+    first = torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1
+    return scans, world, scans.origin[first]
+
+
+@settings(max_examples=40, deadline=None)
+@given(ox=st.floats(0.3, 2.7), oy=st.floats(0.3, 2.7), angle=st.floats(-math.pi, math.pi), length=st.floats(0.01, 2.5))
+def test_traverse_finds_exactly_the_cells_a_ray_crosses(ox, oy, angle, length):
+    cell, shape = 0.1, (30, 30)
+    origin = torch.tensor([[ox, oy]], dtype=torch.float64)
+    d = torch.tensor([[math.cos(angle), math.sin(angle)]], dtype=torch.float64)
+    _, index, enter, last = traverse(origin, d, torch.tensor([length], dtype=torch.float64),
+                                     torch.zeros(2, dtype=torch.float64), cell, shape)
+    t = torch.linspace(0, length, 20001, dtype=torch.float64)
+    p = origin + t[:, None] * d
+    ij = torch.floor(p / cell).long()
+    edge = ((p / cell - torch.round(p / cell)).abs() < 1e-6).any(-1)  # samples on a grid line: ambiguous
+    ok = ((ij >= 0) & (ij < 30)).all(-1) & ~edge
+    sampled = set((ij[ok, 0] * 30 + ij[ok, 1]).tolist())
+    found = index.tolist()
+    assert len(found) == len(set(found))  # no cell twice
+    assert sampled <= set(found)
+    assert all(math.isclose(a, b) or a < b for a, b in zip(enter.tolist(), enter.tolist()[1:]))
+    if ok[-1]:
+        assert int(index[last][0]) == int(ij[-1, 0] * 30 + ij[-1, 1])
+
+
+def test_cast_meets_a_wall_at_its_distance():
+    grid = LogOddsGrid(torch.full((40, 40), -1.0), torch.zeros(40, 40, dtype=torch.long),
+                       torch.ones(40, 40, dtype=torch.long), torch.zeros(2, dtype=torch.float64), 0.1)
+    grid.log_odds[30, :] = 2.0  # a wall of cells 3.0 <= x < 3.1
+    origin = torch.tensor([0.55, 2.0], dtype=torch.float64)
+    angles = torch.linspace(-0.6, 0.6, 13, dtype=torch.float64)
+    ranges = grid.cast(origin, angles, 10.0, solid=grid.occupied)
+    assert torch.allclose(ranges, (3.0 - 0.55) / angles.cos(), atol=1e-9)
+    away = grid.cast(origin, torch.tensor([math.pi], dtype=torch.float64), 10.0, solid=grid.occupied)
+    assert float(away) == 10.0  # leaves the grid without meeting anything
+
+
+def test_truth_grid_of_real_scans(intel_start):
+    scans, world, poses = intel_start
+    ij, inside = world.cells_of(scans.endpoints())
+    assert bool(inside.all())
+    assert float(world.occupied[ij[:, 0], ij[:, 1]].double().mean()) > 0.7  # most hit cells stay occupied (grazing beams clear some)
+    ij, _ = world.cells_of(poses)
+    assert not bool(world.occupied[ij[:, 0], ij[:, 1]].any())  # where the robot stood is free
+    walls = world.wall_distance()
+    solid = torch.nonzero(world.solid()).double()
+    centres = world.lower + (solid + 0.5) * world.cell
+    probe = poses[::7]
+    exact, _ = cKDTree(centres.numpy()).query(probe.numpy())
+    # the distance to the nearest solid square lies between centre distance less half a diagonal and it
+    assert torch.allclose(walls(probe), torch.from_numpy(exact) - world.cell * math.sqrt(0.5), atol=1e-9)
+    inside = centres[:5]
+    assert bool((walls(inside) == 0).all())
+
+
+def test_resample_and_reanchor():
+    wp = torch.tensor([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])
+    out = resample(wp, 8)
+    assert torch.equal(out[0], wp[0]) and torch.equal(out[-1], wp[-1])
+    steps = (out[1:] - out[:-1]).norm(dim=-1)
+    assert torch.allclose(steps, torch.full_like(steps, 1.0), atol=1e-5)
+    q = torch.tensor([2.9, 0.2])
+    tail = reanchor(out, q)
+    assert torch.equal(tail[0], q) and torch.equal(tail[-1], wp[-1]) and len(tail) < len(out)
+
+
+def test_safe_prefix_stops_before_a_wall():
+    p = torch.full((60, 60), 0.05, dtype=torch.float64)
+    p[:, 30:] = 0.95  # a wall from x = 3 m
+    grid = OccupancyGrid(p, 0.1)
+    robot = torchsgfp.DiscRobot(0.2).to(dtype=torch.float64)
+    wp = torch.tensor([[1.0, 3.0], [5.0, 3.0]], dtype=torch.float64)
+    prefix = safe_prefix(grid, robot, wp, 10.0, 0.45)
+    reach = float(prefix[-1, 0])
+    assert 2.2 < reach < 2.8
+    assert float(dense_check(grid, robot, prefix.unsqueeze(0)).max_occupancy[0]) <= 0.45
+    short = safe_prefix(grid, robot, wp, 0.5, 0.45)
+    assert float((short[-1] - wp[0]).norm()) <= 0.5 + 1e-9
+    blocked = safe_prefix(grid, robot, torch.tensor([[3.5, 3.0], [5.0, 3.0]], dtype=torch.float64), 1.0, 0.45)
+    assert len(blocked) == 1
+
+
+def streamed_map(scans, count):
+    m = BayesianHilbertMap()
+    gen = torch.Generator().manual_seed(0)
+    for s in range(count):
+        keep = scans.scan == s
+        m.update_scan(scans.origin[keep][0], scans.angle[keep], scans.range[keep], scans.max_range, gen)
+    return m
+
+
+def test_optimistic_view_reads_unknown_space_as_p_unknown(intel_start):
+    scans, _, poses = intel_start
+    m = streamed_map(scans, 40)
+    lo, hi = m.bounds()
+    region = torch.stack([lo - 10, hi + 10])
+    view = OptimisticMap(m, region, p_unknown=0.3)
+    far = (hi + 5).unsqueeze(0)
+    assert float(view.occupancy(far)) == pytest.approx(0.3)
+    seen = scans.endpoints()[:200].float()
+    assert torch.allclose(view.occupancy(seen), m.occupancy(seen), atol=0.05)
+    assert bool((view.occupancy_bound(seen, 0.1) >= view.occupancy(seen) - 1e-6).all())
+    with pytest.raises(InvalidInputError, match="p_unknown"):
+        OptimisticMap(m, region, p_unknown=1.5)
+    with pytest.raises(InvalidInputError, match="region"):
+        OptimisticMap(m, region.flip(0))
+
+
+def test_replanner_keeps_repairs_and_replans(intel_start):
+    scans, _, poses = intel_start
+    m = streamed_map(scans, 150)
+    robot = torchsgfp.DiscRobot(0.2)
+    safe = m.occupancy(robot(poses.float())).amax(-1) < 0.2
+    start, goal = poses[safe][0].float(), poses[safe][-1].float()
+    rp = Replanner(m, goal, robot, seed=0)
+    first = rp.replan(start)
+    assert first.kind == "fresh" and first.success, first.reason
+    along = first.waypoints[len(first.waypoints) // 4]
+    second = rp.replan(along)
+    assert second.kind == "kept" and torch.equal(second.waypoints[0], along)
+    # a wall appears across the rest of the path: the kept path no longer passes
+    mid = second.waypoints[len(second.waypoints) // 2]
+    tangent = second.waypoints[len(second.waypoints) // 2 + 5] - mid
+    normal = torch.stack([-tangent[1], tangent[0]]) / tangent.norm()
+    wall = mid + torch.linspace(-0.5, 0.5, 40)[:, None] * normal
+    for _ in range(5):
+        m.update(wall.double(), torch.ones(40, dtype=torch.float64))
+    third = rp.replan(along)
+    assert third.kind in ("warm", "fresh") and third.success, third.reason
+    assert float(dense_check(m, robot, third.waypoints.unsqueeze(0)).max_occupancy[0]) <= 0.45
+    assert rp.calls == 3
+
+
+def test_short_exploration_reaches_without_collision(intel_start):
+    scans, world, poses = intel_start
+    walls = world.wall_distance()
+    clear = poses[walls(poses) > 0.45]
+    start = clear[0]
+    gap = (clear - start).norm(dim=-1)
+    goal = clear[torch.nonzero((gap > 2.5) & (gap < 4.0)).flatten()[0]]
+    occ = torch.nonzero(world.occupied).double()
+    region = torch.stack([world.lower + occ.amin(0) * world.cell, world.lower + (occ.amax(0) + 1) * world.cell])
+    ep = explore(world, walls, SimulatedLaser(world, noise=0.02), start, goal, region, time_limit=20.0, seed=0)
+    assert ep.reached and ep.collisions == 0
+    assert ep.driven >= float((goal - start).norm()) - 1e-3
+    # independent clearance: every driven disc against the solid cells' squares
+    solid = torch.nonzero(world.solid()).double()
+    centres = world.lower + (solid + 0.5) * world.cell
+    dist, _ = cKDTree(centres.numpy()).query(ep.trajectory.double().numpy())
+    assert float(dist.min()) - world.cell * math.sqrt(0.5) >= 0.2
+    assert sum(ep.replans.values()) == ep.steps and len(ep.latency) == ep.steps
