@@ -144,3 +144,18 @@ def test_spheres_command_refuses_bad_input_in_one_line(tmp_path, capsys, extra, 
     assert match in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert main(["spheres", str(tmp_path / "none.urdf"), "--out", str(tmp_path / "a.yaml")]) == 2
     assert main(["spheres", str(ROBOTS / "planar_3link.urdf"), "--out", str(tmp_path)]) == 2
+
+
+def test_dae_meshes_are_read_through_package_paths():
+    from importlib import metadata
+
+    from torchsgfp.robots.spheres import shape_mesh
+
+    erd = Path(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data"))
+    urdf = next(erd.rglob("kinova.urdf"))
+    shape = read_urdf(urdf).links["j2s6s200_link_base"][0]
+    assert shape.filename.endswith(".dae") and shape.filename.startswith("package://")
+    mesh = shape_mesh(shape, urdf)
+    direct = trimesh.load(erd / "robots" / "kinova_description" / "meshes" / "base.dae", force="mesh")
+    assert mesh.is_watertight  # not watertight as shipped: fitted as its convex hull
+    np.testing.assert_allclose(mesh.bounds, direct.bounds, atol=1e-9)
