@@ -3,13 +3,14 @@
     python experiments/sweep_summary.py runs/sweep_table1_intel [--json FILE]
 
 Reads every shard under the sweep's output folder (``torchsgfp.sweep.read_sweep``) and prints, per
-planner label, max occupancy, length, samples and wall time (mean ± sample std over its rows,
+planner label (in the spec's order), max occupancy, length, samples and wall time (mean ± sample std over its rows,
 failed plans included) and the count of safe paths. Writes the same as JSON (default
 ``<sweep>/summary.json``).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 
 import common
@@ -19,11 +20,13 @@ METRICS = (("max_occupancy", "Max. occupancy", "{:.2f} ± {:.2f}"), ("length", "
            ("samples", "Samples", "{:.0f} ± {:.0f}"), ("time_s", "Wall time [s]", "{:.2f} ± {:.2f}"))
 
 
-def summarise(table) -> dict:
-    """``planner -> metric -> {mean, std, values}``, plus ``success_rate`` and ``rows``, in first-seen order."""
-    groups: dict[str, list[dict]] = {}
+def summarise(table, order: list[str]) -> dict:
+    """``planner -> metric -> {mean, std, values}``, plus ``success_rate`` and ``rows``; planners in
+    ``order`` first (the spec's), then any others."""
+    groups: dict[str, list[dict]] = {name: [] for name in order}
     for row in table.select(["planner", "success"] + [m for m, _, _ in METRICS]).to_pylist():
         groups.setdefault(row["planner"], []).append(row)
+    groups = {name: rows for name, rows in groups.items() if rows}
     return {name: {**common.summarise(rows, [m for m, _, _ in METRICS]), "rows": len(rows)}
             for name, rows in groups.items()}
 
@@ -47,7 +50,11 @@ def main(argv=None) -> dict:
     table = read_sweep(args.sweep)
     if table.num_rows == 0:
         parser.error(f"{args.sweep}: no rows yet")
-    summary = summarise(table)
+    order = []
+    if os.path.isfile(os.path.join(args.sweep, "spec.json")):
+        with open(os.path.join(args.sweep, "spec.json"), encoding="utf-8") as fh:
+            order = [p["planner"] for p in json.load(fh)["planners"]]
+    summary = summarise(table, order)
     text = markdown(summary)
     print(text)
     common.write_json(args.json or os.path.join(args.sweep, "summary.json"),
