@@ -15,6 +15,7 @@ from . import rng, validate
 from .check import DenseCheck, dense_check, interpolate, subdivision
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
+from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
@@ -87,6 +88,7 @@ def plan(
     grid_cell: float | None = None,
     progress: bool = False,
     record_samples: bool = False,
+    compile: bool = False,
 ) -> PlanResult:
     """Plan ``B`` paths from ``start`` to ``goal`` by stochastic functional-gradient descent.
 
@@ -125,6 +127,9 @@ def plan(
         grid_cell: cell of the coarse grid for ``offset="search"`` (metres; default 0.1 in 2D, 0.25 in 3D).
         record_samples: keep every sample's position for pictures (``accepted``/``rejected``);
             off by default, since it costs memory in proportion to batch x samples.
+        compile: run the map's occupancy query under ``torch.compile`` (:func:`torchsgfp.maps.compiled`,
+            dynamic shapes: compiled once per map and process, no recompiles across iterations or
+            batch sizes). Pays off for long runs and large batches; the first call compiles.
 
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
@@ -149,7 +154,8 @@ def plan(
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
         path.offset_weight[still] = 0.0
         path.fix_boundary()
-    loop = _Loop(occupancy_map, query, path, seeds, N, lr, smoothness, metric_inverse)
+    loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
+                 metric_inverse)
     active = query.valid & ~cut_off & ~still
     history = loop.run(active, max_iterations, check_every, tolerance, progress, record_samples)
     waypoints, final = loop.final_check(~query.valid | cut_off)

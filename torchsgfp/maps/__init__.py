@@ -1,5 +1,6 @@
 """Occupancy maps (differentiable ``nn.Module``s) and the readers that build them."""
 from .base import OccupancyMap, check_points
+from .compiled import CompiledMap, compiled
 from .carmen import LaserScans, read_carmen, training_points
 from .datasets import cache_dir, cached_hilbert_map, carmen_map, intel_log, load_map, octomap_map, scene_map
 from .grid import OccupancyGrid
@@ -8,7 +9,7 @@ from .octomap import OctoMapData, octomap_training_points, read_octomap
 from .rosmap import read_pgm, read_ros_map
 
 __all__ = [
-    "OccupancyMap", "check_points", "HilbertMap", "OccupancyGrid", "LaserScans", "read_carmen",
+    "OccupancyMap", "check_points", "CompiledMap", "compiled", "HilbertMap", "OccupancyGrid", "LaserScans", "read_carmen",
     "training_points", "read_ros_map", "read_pgm", "load_map", "carmen_map", "intel_log", "cache_dir",
     "OctoMapData", "read_octomap", "octomap_training_points", "octomap_map", "scene_map", "cached_hilbert_map",
 ]

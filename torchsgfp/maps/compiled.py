@@ -1,0 +1,56 @@
+"""A map whose occupancy query runs under ``torch.compile``: :func:`compiled`."""
+from __future__ import annotations
+
+import weakref
+
+import torch
+
+from .base import OccupancyMap
+
+_COMPILED: "weakref.WeakKeyDictionary[OccupancyMap, CompiledMap]" = weakref.WeakKeyDictionary()
+
+
+class CompiledMap(OccupancyMap):
+    """``inner`` with its :meth:`occupancy` compiled (dynamic shapes: one compilation serves every
+    batch and sample count; autograd runs through the compiled graph). Everything else (bounds,
+    bounds over balls, resolution) is the inner map's. The inner map is a submodule: ``.to()``,
+    ``state_dict()`` and gradients to its weights work as for the map itself.
+    """
+
+    def __init__(self, inner: OccupancyMap):
+        super().__init__()
+        self.inner = inner
+        self._query = torch.compile(inner.occupancy, dynamic=True)
+
+    @property
+    def dim(self) -> int:
+        return self.inner.dim
+
+    def __getattr__(self, name: str):
+        try:
+            return super().__getattr__(name)
+        except AttributeError:  # resolution, config, ...: the inner map's
+            return getattr(self._modules["inner"], name)
+
+    def occupancy(self, points: torch.Tensor) -> torch.Tensor:
+        return self._query(points)
+
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        return self.inner.occupancy_bound(centres, radius)
+
+    def bounds(self) -> torch.Tensor:
+        return self.inner.bounds()
+
+
+def compiled(occupancy_map: OccupancyMap) -> CompiledMap:
+    """``occupancy_map`` with a compiled occupancy query, built once per map and kept for the life of
+    the process (compiling takes tens of seconds on a CPU; every later query is faster:
+    ``experiments/bench_core.py``)."""
+    if isinstance(occupancy_map, CompiledMap):
+        return occupancy_map
+    if occupancy_map not in _COMPILED:
+        _COMPILED[occupancy_map] = CompiledMap(occupancy_map)
+    return _COMPILED[occupancy_map]
+
+
+__all__ = ["CompiledMap", "compiled"]
