@@ -64,10 +64,6 @@ class SweepWorker:
         self.queries: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
         self.version = code_version()
 
-    def pid(self) -> int:
-        """This worker's process id."""
-        return os.getpid()
-
     def map(self, entry: MapEntry, device: str) -> OccupancyMap:
         key = json.dumps([entry.path, entry.seed, entry.options, device], sort_keys=True, default=str)
         if key not in self.maps:
@@ -100,7 +96,7 @@ class SweepWorker:
         if key not in self.queries or self.queries[key][0].shape[0] < task.first + task.count:
             generator = torch.Generator().manual_seed(q.seed)
             self.queries[key] = sample_queries(occupancy_map, q.count, robot, generator=generator, p_safe=task.p_safe,
-                                                    clearance=q.clearance, min_distance=q.min_distance)
+                                               clearance=q.clearance, min_distance=q.min_distance)
         start, goal = self.queries[key]
         return start[task.first:task.first + task.count], goal[task.first:task.first + task.count]
 
