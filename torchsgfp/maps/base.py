@@ -11,15 +11,17 @@ class OccupancyMap(nn.Module):
     """A differentiable map ``x -> P(occupied | x)``.
 
     Subclasses implement :meth:`occupancy` for points ``(..., d)`` and set ``dim`` (``d``) and
-    :meth:`bounds`. Calling the module validates the input and returns probabilities ``(...)`` in
-    ``[0, 1]``; autograd through the call gives the spatial occupancy gradient. Unknown space
-    (far from any data, outside the map) returns the prior 0.5.
+    :meth:`bounds`. Calling the module checks the input's type and shape and returns probabilities
+    ``(...)`` in ``[0, 1]``; autograd through the call gives the spatial occupancy gradient. Unknown
+    space (far from any data, outside the map) returns the prior 0.5. The call makes no check of the
+    values (NaN in, NaN out), so it runs under ``torch.func`` transforms (``vmap``, ``grad``) and on the
+    ``meta`` device with no host synchronisation; planners check their inputs once, at entry.
     """
 
     dim: int
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
-        check_points(points, self.dim, "points")
+        check_points(points, self.dim, "points", values=False)
         return self.occupancy(points)
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
@@ -53,13 +55,14 @@ def ball_radius(centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Te
     return torch.as_tensor(radius, dtype=centres.dtype, device=centres.device).expand(centres.shape[:-1])
 
 
-def check_points(points: torch.Tensor, dim: int, name: str) -> None:
-    """Raise :class:`InvalidInputError` unless ``points`` is a finite float tensor ``(..., dim)``."""
+def check_points(points: torch.Tensor, dim: int, name: str, values: bool = True) -> None:
+    """Raise :class:`InvalidInputError` unless ``points`` is a float tensor ``(..., dim)``, and finite
+    when ``values`` (a check that reads the values: one host synchronisation)."""
     if not isinstance(points, torch.Tensor):
         raise InvalidInputError(f"{name} must be a torch.Tensor, got {type(points).__name__}")
     if not points.is_floating_point():
         raise InvalidInputError(f"{name} must be a floating-point tensor, got {points.dtype}")
     if points.ndim == 0 or points.shape[-1] != dim:
         raise InvalidInputError(f"{name} must have shape (..., {dim}), got {tuple(points.shape)}")
-    if not torch.isfinite(points).all():
+    if values and not torch.isfinite(points).all():
         raise InvalidInputError(f"{name} contains NaN or inf")
