@@ -152,7 +152,7 @@ def _plan(args) -> int:
     _numbers(args)
     device = _device(args.device)
     os.makedirs(args.out_dir, exist_ok=True)
-    occupancy_map = load_map(args.map, seed=args.seed, progress=not args.quiet).to(device)
+    occupancy_map = load_map(args.map, progress=not args.quiet).to(device)  # the map's own seed: one cache entry
     robot = _robot(args, occupancy_map.dim).to(device)
     default = occupancy_map.dim == 2 and robot.dof == 2
     if (args.start is None or args.goal is None) and not default:

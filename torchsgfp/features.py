@@ -180,6 +180,14 @@ def _axis_sum_range(unit: float, reach: int, samples: int = 4096) -> tuple[float
     return float(sigma.min()) - slack, float(sigma.max()) + slack
 
 
+def _outer_sum(keys: torch.Tensor) -> torch.Tensor:
+    """Per-axis integer keys ``(..., d, T)`` -> their sums over all ``T^d`` combinations ``(..., T^d)``."""
+    total = keys[..., 0, :]
+    for i in range(1, keys.shape[-2]):
+        total = (total.unsqueeze(-1) + keys[..., i, None, :]).flatten(-2)
+    return total
+
+
 class SparseRBFFeatures(FeatureMap):
     """Compactly supported RBF features on a regular grid of centres ("hinges").
 
@@ -188,35 +196,120 @@ class SparseRBFFeatures(FeatureMap):
     beyond ``support`` along any axis). A point touches only ``(2 ceil(support / spacing))^d``
     centres, whatever ``M`` is; outside the grid every feature is zero.
 
+    With ``block`` set, storage costs what was observed: centres come in blocks of ``block^d``,
+    and only *active* blocks (:meth:`activate`, :meth:`extend`: those near data) have features; a
+    dense grid of int32 slots, one per block, points into the compact feature table. Centres of
+    inactive blocks have no feature (a weighted sum reads 0 there: the prior). Without ``block``
+    every centre of the grid is a feature, indexed in row-major order (``strides``).
+
     Args:
         lower, upper: corners of the grid, ``(d,)`` metres.
         spacing: distance between neighbouring centres, metres.
         support: kernel radius, metres (default ``2 * spacing``).
+        block: centres per block side, or ``None`` for a dense grid.
     """
 
     def __init__(self, lower: torch.Tensor, upper: torch.Tensor, spacing: float,
-                 support: float | None = None):
+                 support: float | None = None, block: int | None = None):
         super().__init__()
         self.spacing = _positive(spacing, "spacing")
         self.support = _positive(support if support is not None else 2.0 * spacing, "support")
         lower, upper = torch.as_tensor(lower), torch.as_tensor(upper)
         self.dim = int(lower.numel())
         shape = torch.floor((upper - lower) / self.spacing).long() + 1
-        self.register_buffer("origin", lower.clone())
-        self.register_buffer("shape", shape)
-        self.num_features = int(shape.prod())
         reach = math.ceil(self.support / self.spacing)
         self.register_buffer("taps", torch.arange(-reach + 1, reach + 1))  # (T,) offsets per axis
+        self.block = None if block is None else int(block)
+        if self.block is not None and self.block < 1:
+            raise InvalidInputError(f"block must be >= 1 centres, got {block!r}")
+        if self.block is not None:  # whole blocks: the grid is a multiple of the block
+            shape = -(-shape // self.block) * self.block
+        self.register_buffer("origin", lower.clone())
+        self._set_shape(shape)
+        if self.block is not None:
+            blocks = shape // self.block
+            self.register_buffer("block_slot", torch.full((int(blocks.prod()),), -1, dtype=torch.int32))
+        self.axis_sum_range = _axis_sum_range(self.spacing / self.support, reach)
+        self._count()
+
+    def _set_shape(self, shape: torch.Tensor) -> None:
         strides = torch.ones(self.dim, dtype=torch.long)
         for i in range(self.dim - 2, -1, -1):
             strides[i] = strides[i + 1] * shape[i + 1]
+        self.register_buffer("shape", shape)
         self.register_buffer("strides", strides)
-        self.axis_sum_range = _axis_sum_range(self.spacing / self.support, reach)
+
+    def _count(self) -> None:
+        """Set ``num_features`` from the grid (dense) or the active blocks (blocked)."""
+        if self.block is None:
+            self.num_features = int(self.shape.prod())
+        else:
+            self.num_features = int(self.block_slot.max().clamp(min=-1) + 1) * self.block**self.dim
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        slots = state_dict.get(prefix + "block_slot")
+        if self.block is not None and slots is not None:  # the saved grid's size, not this one's
+            self.block_slot = torch.empty_like(slots)
+            self.shape = torch.empty_like(state_dict[prefix + "shape"])
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        if self.block is not None:
+            self._set_shape(self.shape)
+            self._count()
 
     @property
     def neighbours(self) -> int:
         """``K = T^d``: centres one point can touch."""
         return len(self.taps) ** self.dim
+
+    def activate(self, points: torch.Tensor, chunk: int = 1 << 20) -> int:
+        """Give features to the blocks holding a centre within ``support`` of some of ``points (N, d)``
+        (metres; those outside the grid are ignored: see :meth:`extend`). Existing features keep
+        their indices; new ones are appended. Returns the number of features added."""
+        if self.block is None:
+            raise InvalidInputError("a dense SparseRBFFeatures grid (block=None) has every feature already")
+        blocks = (self.shape // self.block).to(points.device)
+        reach = len(self.taps) // 2
+        span = torch.arange((2 * reach - 1) // self.block + 2, device=points.device)  # blocks per axis
+        touched = []
+        for part in points.split(chunk):
+            cell = torch.floor((part - self.origin.to(part)) / self.spacing).long()
+            lo = (cell - reach + 1).clamp(min=0) // self.block
+            hi = (cell + reach).minimum(self.shape.to(cell) - 1) // self.block
+            key = (lo.unsqueeze(-1) + span).minimum(hi.unsqueeze(-1))  # (n, d, span)
+            ok = (hi >= lo).all(-1)  # the point's window meets the grid
+            flat = key[:, 0]
+            for i in range(1, self.dim):
+                flat = (flat.unsqueeze(-1) * blocks[i] + key[:, i, None, :]).flatten(-2)
+            touched.append(torch.unique(flat[ok]))
+        new = torch.unique(torch.cat(touched)) if touched else points.new_zeros(0, dtype=torch.long)
+        new = new[self.block_slot.to(new.device)[new] < 0]
+        first = int(self.block_slot.max().clamp(min=-1)) + 1
+        self.block_slot[new.to(self.block_slot.device)] = torch.arange(
+            first, first + len(new), dtype=torch.int32, device=self.block_slot.device)
+        self._count()
+        return len(new) * self.block**self.dim
+
+    def extend(self, points: torch.Tensor) -> int:
+        """Grow the grid (by whole blocks, so features keep their centres and indices) to hold
+        ``points (N, d)`` metres and their windows, then :meth:`activate` them. Returns the number
+        of features added (they start at zero weight)."""
+        if self.block is None:
+            raise InvalidInputError("only a blocked SparseRBFFeatures grid (block set) can grow")
+        size = self.block * self.spacing
+        lo, hi = points.amin(0).to(self.origin) - self.support, points.amax(0).to(self.origin) + self.support
+        top = self.origin + self.shape.to(self.origin) * self.spacing
+        below = torch.ceil((self.origin - lo).clamp(min=0) / size).long()
+        above = torch.ceil((hi - top).clamp(min=0) / size).long()
+        if bool((below > 0).any() or (above > 0).any()):
+            old_blocks = self.shape // self.block
+            blocks = old_blocks + below + above
+            grown = torch.full(tuple(blocks.tolist()), -1, dtype=torch.int32, device=self.block_slot.device)
+            window = tuple(slice(int(b), int(b + n)) for b, n in zip(below, old_blocks))
+            grown[window] = self.block_slot.view(tuple(old_blocks.tolist()))
+            self.block_slot = grown.flatten()
+            self.origin = self.origin - below.to(self.origin) * size
+            self._set_shape(blocks * self.block)
+        return self.activate(points)
 
     def _axis_taps(self, rel: torch.Tensor, taps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Grid coordinates ``rel (..., d)`` and key offsets ``taps (T,)`` -> per-axis centre keys
@@ -225,20 +318,32 @@ class SparseRBFFeatures(FeatureMap):
         inside = (cell >= 0) & (cell < self.shape.unsqueeze(-1))
         return cell, (rel.unsqueeze(-1) - cell.to(rel)).abs(), inside
 
-    def _outer(self, axis_values: torch.Tensor, cell: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-axis values and keys ``(..., d, T)`` -> products and flat indices over all ``T^d`` taps."""
-        axis_index = cell.clamp(min=0) * self.strides.unsqueeze(-1)
-        values, index = axis_values[..., 0, :], axis_index[..., 0, :]
+    def _outer(self, axis_values: torch.Tensor, cell: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Per-axis values and keys ``(..., d, T)`` -> products, feature indices and whether each
+        centre has a feature, over all ``T^d`` taps (indices of centres without one are 0)."""
+        cell = cell.clamp(min=0)
+        values = axis_values[..., 0, :]
         for i in range(1, self.dim):
             values = (values.unsqueeze(-1) * axis_values[..., i, None, :]).flatten(-2)
-            index = (index.unsqueeze(-1) + axis_index[..., i, None, :]).flatten(-2)
-        return values, index.clamp(max=self.num_features - 1)
+        if self.block is None:
+            index = _outer_sum(cell * self.strides.unsqueeze(-1)).clamp(max=self.num_features - 1)
+            return values, index, torch.ones_like(index, dtype=torch.bool)
+        b, n = self.block, self.block**self.dim
+        block_strides = (self.strides // b ** torch.arange(self.dim - 1, -1, -1, device=cell.device))
+        local_strides = b ** torch.arange(self.dim - 1, -1, -1, device=cell.device)
+        slot = self.block_slot[_outer_sum((cell // b) * block_strides.unsqueeze(-1)).clamp(max=len(self.block_slot) - 1)]
+        local = _outer_sum((cell % b) * local_strides.unsqueeze(-1))
+        valid = slot >= 0
+        return values, torch.where(valid, slot.long() * n + local, 0), valid
 
     def sparse(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``x (..., d)`` -> ``(values (..., K), indices (..., K))``; out-of-grid entries are 0 at index 0."""
+        """``x (..., d)`` -> ``(values (..., K), indices (..., K))``; entries off the grid or
+        without a feature are 0 at index 0."""
         rel = (x - self.origin.to(x)) / self.spacing
         cell, dist, inside = self._axis_taps(rel, self.taps)
-        return self._outer(_wendland(dist * (self.spacing / self.support)) * inside, cell)
+        values, index, valid = self._outer(_wendland(dist * (self.spacing / self.support)) * inside, cell)
+        return values * valid, index
 
     def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         """Upper bound of ``w^T phi`` over the boxes ``|x'_i - x_i| <= radius``, which hold the balls.
@@ -265,9 +370,9 @@ class SparseRBFFeatures(FeatureMap):
         full = inside.all(-1)  # a full row of centres along this axis: the periodic extremes hold
         sum_low = torch.where(full, self.axis_sum_range[0], axis_low.sum(-1)).prod(-1)  # (...,)
         sum_high = torch.where(full, self.axis_sum_range[1], axis_high.sum(-1)).prod(-1)
-        high, index = self._outer(axis_high, cell)
-        low, _ = self._outer(axis_low, cell)
-        w, order = weight.to(x)[index].sort(-1)
+        high, index, valid = self._outer(axis_high, cell)
+        low = self._outer(axis_low, cell)[0]
+        w, order = (weight.to(x)[index] * valid).sort(-1)  # centres without a feature weigh 0
         high, low = high.gather(-1, order), low.gather(-1, order)
         split = torch.where(w > 0, w * high, w * low).sum(-1)
         # level a = w_m: weights above it take high, below it low (exclusive cumulative sums)

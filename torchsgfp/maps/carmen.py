@@ -32,6 +32,12 @@ class LaserScans:
     def num_scans(self) -> int:
         return int(self.scan.max()) + 1 if self.scan.numel() else 0
 
+    @property
+    def usable_range(self) -> float:
+        """The farthest reading that returned (m): how far this sensor saw in this log (0 if none did)."""
+        hits = self.range[self.hit]
+        return float(hits.max()) if hits.numel() else 0.0
+
     def endpoints(self) -> torch.Tensor:
         """End points of the beams that hit something, ``(H, 2)`` metres."""
         r, a, o = self.range[self.hit], self.angle[self.hit], self.origin[self.hit]
@@ -127,30 +133,50 @@ def training_points(
     scans: LaserScans,
     free_spacing: float = 0.4,
     hit_margin: float = 0.1,
-    max_free_range: float = 10.0,
+    max_free_range: float | None = None,
     generator: torch.Generator | None = None,
+    near_range: float = 5.0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Label a log's beams for a Hilbert map: end points occupied (1), points along beams free (0).
 
-    Free points are stratified along each beam, one per ``free_spacing`` metres, up to
-    ``hit_margin`` before the end point (or up to ``max_free_range`` for no-returns).
+    Free points cover the whole beam: up to ``hit_margin`` before the end point, and for
+    no-returns up to the usable range ``max_free_range`` (default: read from the log,
+    :attr:`LaserScans.usable_range`, the farthest reading that returned; a no-return says nothing
+    was hit within the range the sensor is seen to reach). Longer beams are cut there too. They are stratified (one drawn
+    uniformly in each interval): intervals of ``free_spacing`` metres up to ``near_range``, then
+    growing in proportion to the range (``r_{k+1} = r_k (1 + free_spacing / near_range)``), so a
+    beam of range ``R`` gets about ``near_range / free_spacing * (1 + ln(R / near_range))`` points
+    (48 for 80 m at the defaults): training stays linear in the number of beams.
 
     Returns:
         points ``(N, 2)`` metres, labels ``(N,)`` in {0, 1}; float64.
     """
-    if free_spacing <= 0 or hit_margin < 0 or max_free_range <= 0:
-        raise InvalidInputError("free_spacing and max_free_range must be > 0, hit_margin >= 0")
+    if free_spacing <= 0 or hit_margin < 0 or near_range <= 0 or (max_free_range is not None and max_free_range <= 0):
+        raise InvalidInputError("free_spacing, near_range and max_free_range must be > 0, hit_margin >= 0")
+    usable = scans.usable_range if max_free_range is None else float(max_free_range)
     occupied = scans.endpoints()
-    reach = torch.where(scans.hit, scans.range - hit_margin, scans.range.clamp(max=max_free_range))
-    reach = reach.clamp(min=0, max=max_free_range)
-    count = torch.floor(reach / free_spacing).long()
+    reach = torch.where(scans.hit, scans.range - hit_margin, scans.range).clamp(min=0, max=usable)
+    slots = _slot_of_range(reach, free_spacing, near_range)
+    count = torch.floor(slots).long()
     beam = torch.repeat_interleave(torch.arange(len(count)), count)
     first = torch.cumsum(count, 0) - count
     slot = torch.arange(len(beam)) - first[beam]
     jitter = torch.rand(len(beam), generator=generator, dtype=torch.float64)
-    dist = (slot + jitter) * free_spacing
+    dist = _range_of_slot(slot + jitter, free_spacing, near_range)
     a = scans.angle[beam]
     free = scans.origin[beam] + dist[:, None] * torch.stack([a.cos(), a.sin()], -1)
     points = torch.cat([occupied, free])
     labels = torch.cat([torch.ones(len(occupied), dtype=torch.float64), torch.zeros(len(free), dtype=torch.float64)])
     return points, labels
+
+
+def _range_of_slot(u: torch.Tensor, spacing: float, near: float) -> torch.Tensor:
+    """Range (m) at stratification coordinate ``u``: ``u * spacing`` up to ``near``, then geometric."""
+    n0 = near / spacing
+    return torch.where(u <= n0, u * spacing, near * torch.exp((u - n0) * math.log1p(spacing / near)))
+
+
+def _slot_of_range(r: torch.Tensor, spacing: float, near: float) -> torch.Tensor:
+    """Inverse of :func:`_range_of_slot`."""
+    n0 = near / spacing
+    return torch.where(r <= near, r / spacing, n0 + torch.log(r.clamp(min=near) / near) / math.log1p(spacing / near))

@@ -17,7 +17,7 @@ from .hilbert import HilbertMap
 CARMEN_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz", ".gfs", ".gz")
 OCTOMAP_SUFFIXES = (".bt",)
 SCENE_SUFFIXES = (".json",)
-CACHE_VERSION = 1  # part of every cache key: bump when training changes for the same options
+CACHE_VERSION = 2  # part of every cache key: bump when training changes for the same options
 
 #: Defaults of :func:`train_octomap`: 0.16 m sparse features (2 voxels of an 0.08 m OctoMap,
 #: lengthscale 0.32 m) on 300 000 voxel centres, half occupied, 3 epochs of 65 536-point batches.
@@ -211,5 +211,86 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
                          f"a ROS map .yaml, a MovingAI .map or a saved .pt)")
 
 
+def campus_scene(size: float = 300.0, block: float = 50.0, road: float = 12.0, seed: int = 0):
+    """A campus-scale 2D world (:class:`torchsgfp.worlds.Scene`), ``size`` metres square.
+
+    Roads ``road`` metres wide run every ``block`` metres both ways (the outer ones along the
+    edges); each block between them holds one to three buildings (rectangles) and the roads are
+    lined with trees (discs of 0.3 to 0.6 m) every 15 to 25 m. Drawn from ``seed``.
+    """
+    from ..worlds import Circle, Rectangle, Scene
+
+    gen = torch.Generator().manual_seed(seed)
+    rand = lambda *shape: torch.rand(*shape, generator=gen, dtype=torch.float64)  # noqa: E731
+    lines = torch.arange(0.0, size + 1e-9, block)
+    half = road / 2
+    shapes = []
+    for x0, x1 in zip(lines[:-1].tolist(), lines[1:].tolist()):
+        for y0, y1 in zip(lines[:-1].tolist(), lines[1:].tolist()):
+            lo, hi = torch.tensor([x0 + half + 2, y0 + half + 2]), torch.tensor([x1 - half - 2, y1 - half - 2])
+            count = 1 + int(rand(1) * 3)
+            for k in range(count):  # buildings side by side along x, random depth and set-back
+                a = lo[0] + (hi[0] - lo[0]) * k / count
+                b = lo[0] + (hi[0] - lo[0]) * (k + 1) / count
+                w = (b - a) * (0.55 + 0.35 * float(rand(1)))
+                h = (hi[1] - lo[1]) * (0.4 + 0.5 * float(rand(1)))
+                cx = float(a + (b - a - w) * rand(1) + w / 2)
+                cy = float(lo[1] + (hi[1] - lo[1] - h) * rand(1) + h / 2)
+                shapes.append(Rectangle((cx, cy), (float(w), float(h))))
+    for line in lines.tolist():  # trees along both sides of every road
+        for side in (-1, 1):
+            offset = line + side * (half - 1.0)
+            if not 0 < offset < size:
+                continue
+            t = float(5 + 10 * rand(1))
+            while t < size - 5:
+                r = 0.3 + 0.3 * float(rand(1))
+                shapes.append(Circle((t, offset), r))
+                shapes.append(Circle((offset, t), r))
+                t += 15 + 10 * float(rand(1))
+    return Scene(shapes, bounds=[[0.0, 0.0], [size, size]])
+
+
+def write_campus_log(path: str, size: float = 300.0, spacing: float = 3.0, beams: int = 180,
+                     max_range: float = 80.0, noise: float = 0.02, seed: int = 0) -> str:
+    """Drive every road of :func:`campus_scene` and write the laser scans as a CARMEN log.
+
+    The robot runs along the middle of each road (all of one direction, then the other), one scan
+    every ``spacing`` metres: ``beams`` FLASER readings over 180 degrees about the heading, cast in
+    the scene (:meth:`torchsgfp.worlds.Scene.ray_cast`) with Gaussian range noise ``noise`` m;
+    nothing within ``max_range`` reads ``max_range + 1.9`` (a no-return code, as SICK logs do).
+    ``path`` ending in ``.gz`` is gzipped. Returns ``path``.
+    """
+    import gzip
+    import math
+
+    scene = campus_scene(size, seed=seed)
+    lines = torch.arange(0.0, size + 1e-9, 50.0).clamp(6.0, size - 6.0)
+    t = torch.arange(6.0, size - 6.0, spacing, dtype=torch.float64)
+    poses = []
+    for i, line in enumerate(lines.tolist()):  # alternate directions, lawn-mower style
+        run = t if i % 2 == 0 else t.flip(0)
+        heading = 0.0 if i % 2 == 0 else math.pi
+        poses.append(torch.stack([run, torch.full_like(run, line), torch.full_like(run, heading)], -1))
+        poses.append(torch.stack([torch.full_like(run, line), run, torch.full_like(run, heading + math.pi / 2)], -1))
+    pose = torch.cat(poses)
+    angle = pose[:, 2:3] - math.pi / 2 + torch.arange(beams, dtype=torch.float64) * (math.pi / beams)  # (S, n)
+    origins = pose[:, None, :2].expand(-1, beams, -1).reshape(-1, 2)
+    directions = torch.stack([angle.cos(), angle.sin()], -1).reshape(-1, 2)
+    gen = torch.Generator().manual_seed(seed)
+    ranges = scene.ray_cast(origins, directions, max_range)
+    ranges = ranges + noise * torch.randn(ranges.shape, generator=gen, dtype=ranges.dtype)
+    ranges = torch.where(torch.isfinite(ranges), ranges.clamp(min=0.0), max_range + 1.9).view(-1, beams)
+    opener = gzip.open if path.endswith(".gz") else open
+    with opener(path, "wt") as fh:
+        for k, (p, r) in enumerate(zip(pose.tolist(), ranges.tolist())):
+            x, y, th = p
+            readings = " ".join(f"{v:.2f}" for v in r)
+            fh.write(f"FLASER {beams} {readings} {x:.4f} {y:.4f} {th:.5f} {x:.4f} {y:.4f} {th:.5f} "
+                     f"{k * 0.2:.3f} sim {k * 0.2:.3f}\n")
+    return path
+
+
 __all__ = ["intel_log", "cache_dir", "cached_hilbert_map", "carmen_map", "train_octomap", "octomap_map",
-           "train_scene", "scene_map", "load_map", "OCTOMAP_DEFAULTS"]
+           "train_scene", "scene_map", "load_map", "OCTOMAP_DEFAULTS", "campus_scene",
+           "write_campus_log"]

@@ -33,6 +33,9 @@ class HilbertMap(OccupancyMap):
         lengthscale: kernel lengthscale (metres); sparse features use it as the kernel radius.
             Default ``2 * resolution``.
         num_features: ``M`` for Fourier and Nystroem features.
+        block: sparse features come in blocks of ``block^d`` centres, and only blocks near the
+            training points get weights (storage and memory grow with the observed area, not the
+            bounding box); ``None``: every centre of the box.
         regularisation: L2 penalty on the weights (per training point).
         epochs, batch_size, lr: Adam training schedule of :meth:`fit`.
         dtype, device: of the weights and features.
@@ -40,8 +43,8 @@ class HilbertMap(OccupancyMap):
 
     def __init__(self, features: str = "sparse", resolution: float = 0.1, lengthscale: float | None = None,
                  num_features: int = 2000, regularisation: float = 1e-6, epochs: int = 3,
-                 batch_size: int = 65536, lr: float = 0.5, dtype: torch.dtype | None = None,
-                 device: torch.device | str | None = None):
+                 batch_size: int = 65536, lr: float = 0.5, block: int | None = 8,
+                 dtype: torch.dtype | None = None, device: torch.device | str | None = None):
         super().__init__()
         if features not in FEATURES:
             raise InvalidInputError(f"features must be one of {FEATURES}, got {features!r}")
@@ -53,7 +56,8 @@ class HilbertMap(OccupancyMap):
                            regularisation=validate.real(regularisation, "regularisation", ge=0),
                            epochs=validate.integer(epochs, "epochs", ge=1),
                            batch_size=validate.integer(batch_size, "batch_size", ge=1),
-                           lr=validate.real(lr, "lr", gt=0))
+                           lr=validate.real(lr, "lr", gt=0),
+                           block=None if block is None else validate.integer(block, "block", ge=1))
         self.resolution = resolution
         self._factory = dict(dtype=dtype or torch.get_default_dtype(), device=device)
         self.features: FeatureMap | None = None
@@ -74,7 +78,9 @@ class HilbertMap(OccupancyMap):
         pad = cfg["lengthscale"]
         lower, upper = extent[0] - pad, extent[1] + pad
         if cfg["features"] == "sparse":
-            feats = SparseRBFFeatures(lower, upper, cfg["resolution"], cfg["lengthscale"])
+            feats = SparseRBFFeatures(lower, upper, cfg["resolution"], cfg["lengthscale"], cfg.get("block"))
+            if cfg.get("block") is not None and points is not None:
+                feats.activate(points.to(lower.dtype))
         elif cfg["features"] == "fourier":
             feats = FourierFeatures(d, cfg["num_features"], cfg["lengthscale"], generator, extent.dtype)
         else:
@@ -142,6 +148,29 @@ class HilbertMap(OccupancyMap):
         points, labels = training_points(read_carmen(path, max_range), free_spacing, generator=gen)
         return cls(**kwargs).fit(points, labels, generator=gen, progress=progress)
 
+    def extend(self, points: torch.Tensor) -> int:
+        """Give features, at zero weight (the prior), to the cells near ``points (N, d)`` metres,
+        growing the grid and the data extent as needed; existing weights keep their meaning.
+
+        For online updates: call it with a new scan's labelled points before fitting them. Needs
+        blocked sparse features (the default). Returns the number of features added.
+
+        Raises:
+            InvalidInputError: an unfitted map, other features, or malformed points.
+        """
+        if not self.fitted:
+            raise InvalidInputError("HilbertMap is not fitted: call fit() or load a saved map")
+        check_points(points, self.dim, "points")
+        if not isinstance(self.features, SparseRBFFeatures) or self.features.block is None:
+            raise InvalidInputError("extend() needs blocked sparse features (features='sparse', block set)")
+        points = points.to(self.extent).reshape(-1, self.dim)
+        added = self.features.extend(points)
+        self.extent = torch.stack([torch.minimum(self.extent[0], points.amin(0)),
+                                   torch.maximum(self.extent[1], points.amax(0))])
+        grown = torch.cat([self.weight.detach(), self.weight.new_zeros(added)])
+        self.weight = nn.Parameter(grown, requires_grad=self.weight.requires_grad)
+        return added
+
     # ----------------------------------------------------------------------------------- queries
     def logit(self, points: torch.Tensor) -> torch.Tensor:
         """``points (..., d)`` -> log-odds of occupancy ``(...)``."""
@@ -199,7 +228,7 @@ class HilbertMap(OccupancyMap):
         return dict(self.config)
 
     def set_extra_state(self, state: dict) -> None:
-        self.config = dict(state)
+        self.config = {"block": None, **state}  # maps saved before blocks were dense grids
         self.resolution = self.config["resolution"]
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
@@ -209,6 +238,9 @@ class HilbertMap(OccupancyMap):
         if cfg is not None and extent is not None:
             self.set_extra_state(cfg)
             self._build(extent, None, None)
+            if prefix + "weight" in state_dict:  # blocked features: as many as were saved
+                self.weight = nn.Parameter(torch.zeros_like(state_dict[prefix + "weight"]),
+                                           requires_grad=self.weight.requires_grad)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def save(self, path: str) -> None:
