@@ -44,7 +44,7 @@ def test_hessian_is_exact(map64, query):
     out = PlanningLayer(map64, polish_steps=0)(*query)
     p = out.path
     robot = torchsgfp.DiscRobot(0.2).double()
-    obj = _Objective(p, map64, robot, 1e-3, 1e-2, 128)
+    obj = _Objective(p, map64, robot, 1e-3, 1e-2, 128, barrier=10.0, p_barrier=0.05)  # the barrier active
     fixed = {"path.start": p.start, "path.goal": p.goal, "path.offset_weight": p.offset_weight}
     w = p.weight.detach().clone()
     structured = obj.hessian(fixed, w)[0]
@@ -116,6 +116,16 @@ def test_warm_start_gradient_matches_central_differences(map64, query):
     numeric = central(lambda e: float(layer(*query, warm_start=base + e * bend).length), 1e-4)
     assert abs(numeric) > 1e-6
     assert analytic == pytest.approx(numeric, rel=REL)
+
+
+def test_query_polished_alone_or_in_a_batch(map64, query):
+    """Each query's polish is its own: batched with another query it gives the path it gives alone."""
+    layer = PlanningLayer(map64)
+    other = (torch.tensor([[-6.0, 0.3]], dtype=torch.float64), torch.tensor([[10.5, -2.5]], dtype=torch.float64))
+    both = layer(torch.cat([other[0], query[0]]), torch.cat([other[1], query[1]]))
+    alone = layer(*query)
+    assert bool(both.converged.all()) and bool(alone.converged.all())
+    assert (both.waypoints[1] - alone.waypoints[0]).abs().max() < 1e-9
 
 
 def test_no_side_effects(map64, query):

@@ -9,12 +9,15 @@ goal, every parameter of the occupancy map and a warm start. What it differentia
 2. A deterministic polish moves the planner's weights ``W (B, M, D)`` to a stationary point
    ``W*`` of the deterministic objective, per query,
 
-       E(W) = U_obs + lambda U_dyn + rho / 2 |W|^2
+       E(W) = int sum_u c(p(x(xi(t), u))) dt + lambda U_dyn + rho / 2 |W|^2,
+       c(p) = p + kappa tau softplus((p - p_barrier) / tau)
 
-   (:func:`torchsgfp.objective.path_energy` on a fixed midpoint grid of ``num_times`` times, for the
-   path ``xi = line + psi (W0 + W)`` whose offset weights ``W0`` are fitted to the offset waypoints;
-   the ridge ``rho`` on ``W`` makes the offset matter and the Hessian well conditioned). The polish
-   is damped Newton (Levenberg-Marquardt per query) with exact Hessians.
+   (:func:`torchsgfp.objective.path_energy` with that cost, on a fixed midpoint grid of
+   ``num_times`` times, for the path ``xi = line + psi (W0 + W)`` whose offset weights ``W0`` are
+   fitted to the offset waypoints; the ridge ``rho`` on ``W`` makes the offset matter and the Hessian
+   well conditioned, and the smooth barrier ``kappa`` from ``p_barrier = p_safe - 0.2`` keeps the
+   ridge from pulling the path towards occupancy near ``p_safe``). The polish is damped Newton
+   (Levenberg-Marquardt per query) with exact Hessians.
 3. The gradient is that of ``W*`` as an implicit function of ``theta = (start, goal, W0, map
    parameters)``: ``grad_W E(W*, theta) = 0`` gives ``dW*/dtheta = -H^-1 d(grad_W E)/dtheta``. The
    backward pass solves ``H v = dL/dW*`` and takes one vector-Jacobian product of ``grad_W E`` with
@@ -73,13 +76,20 @@ class _Objective(nn.Module):
     path's start, goal and offset weights and the map's parameters substituted."""
 
     def __init__(self, path: KernelPath, occupancy_map: OccupancyMap, robot: Robot, smoothness: float,
-                 ridge: float, num_times: int):
+                 ridge: float, num_times: int, barrier: float = 0.0, p_barrier: float = 0.35, width: float = 0.02):
         super().__init__()
         self.path, self.map, self.robot = path, occupancy_map, robot
         self.smoothness, self.ridge, self.num_times = smoothness, ridge, num_times
+        self.barrier, self.p_barrier, self.width = barrier, p_barrier, width
+
+    def point_cost(self, occupancy: torch.Tensor) -> torch.Tensor:
+        """``c(p)`` of the module notes, elementwise (twice differentiable)."""
+        excess = torch.nn.functional.softplus((occupancy - self.p_barrier) / self.width)
+        return occupancy + self.barrier * self.width * excess
 
     def forward(self, weight: torch.Tensor) -> torch.Tensor:
-        energy = path_energy(self.path, self.map, self.robot, self.smoothness, self.num_times, weight=weight)
+        energy = path_energy(self.path, self.map, self.robot, self.smoothness, self.num_times, weight=weight,
+                             cost=self.point_cost)
         return energy + 0.5 * self.ridge * weight.square().sum(dim=(1, 2))
 
     def value_and_grad(self, overrides: dict, weight: torch.Tensor, create_graph: bool = False):
@@ -95,7 +105,7 @@ class _Objective(nn.Module):
 
         ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so the obstacle term's Hessian is
         ``1/T sum_t psi(t) psi(t)^T (x) H_c(q_t)`` with ``H_c`` the configuration-space Hessian of the
-        summed body-point occupancy at ``q_t = xi(t)`` (``D`` backward passes), and the dynamics term
+        summed body-point cost ``c(p)`` at ``q_t = xi(t)`` (``D`` backward passes), and the dynamics term
         gives ``lambda / T psi'^T psi' (x) I``.
         """
         path = self.path
@@ -105,7 +115,7 @@ class _Objective(nn.Module):
             q = torch.func.functional_call(path, path_values, (t,), {"weight": weight.detach()})
         with torch.enable_grad():
             q = q.requires_grad_(True)
-            cost = self.map.occupancy(self.robot(q)).sum()
+            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum()
             (gq,) = torch.autograd.grad(cost, q, create_graph=True)
             rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < q.shape[-1])[0]
                     for k in range(q.shape[-1])]
@@ -164,6 +174,7 @@ class PlanningLayer(nn.Module):
         backward: ``"implicit"`` (the only mode): implicit differentiation at the stationary point.
         smoothness: ``lambda`` of ``E`` (and of the stochastic planner).
         ridge: ``rho`` of ``E``, on the planner's weights ``W`` (not on the offset).
+        barrier: ``kappa`` of ``E``'s cost (0 for the paper's ``c = p``), from ``p_safe - 0.2``.
         num_times: ``T``, the fixed midpoint grid of ``E``.
         num_waypoints: ``K``, times of the returned ``waypoints`` (``linspace(0, 1, K)``).
         polish_steps: most Newton steps per query.
@@ -172,7 +183,7 @@ class PlanningLayer(nn.Module):
     """
 
     def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, *, backward: str = "implicit",
-                 seed: int = 0, p_safe: float = 0.45, smoothness: float = 1e-3, ridge: float = 1.0,
+                 seed: int = 0, p_safe: float = 0.45, smoothness: float = 1e-3, ridge: float = 1.0, barrier: float = 10.0,
                  num_times: int = 512, num_waypoints: int = 256, polish_steps: int = 100,
                  tolerance: float | None = None, offset: str = "auto", **plan_options):
         super().__init__()
@@ -184,6 +195,7 @@ class PlanningLayer(nn.Module):
         self.seed, self.p_safe, self.offset = seed, validate.real(p_safe, "p_safe", gt=0, lt=1), offset
         self.smoothness = validate.real(smoothness, "smoothness", ge=0)
         self.ridge = validate.real(ridge, "ridge", gt=0)
+        self.barrier = validate.real(barrier, "barrier", ge=0)
         self.num_times = validate.integer(num_times, "num_times", ge=2)
         self.num_waypoints = validate.integer(num_waypoints, "num_waypoints", ge=2)
         self.polish_steps = validate.integer(polish_steps, "polish_steps", ge=0)
@@ -213,7 +225,8 @@ class PlanningLayer(nn.Module):
                            **self.plan_options)
         path = KernelPath(start, goal, planned.path.features)  # start, goal (and so W0) keep their graph
         offset = path.offset_weight if waypoints is None else path.offset_weight_for(waypoints)
-        objective = _Objective(path, m, query.robot, self.smoothness, self.ridge, self.num_times)
+        objective = _Objective(path, m, query.robot, self.smoothness, self.ridge, self.num_times, self.barrier,
+                               self.p_safe - 0.2)
         init = (planned.path.offset_weight + planned.path.weight - offset).detach()
         names, theta = self._inputs(start, goal, offset)
         w_star, stats = self._polish(objective, {k: v.detach() for k, v in zip(names, theta)}, init)

@@ -9,6 +9,7 @@ so that each (time, body point) pair is one sample that can be accepted or rejec
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -71,7 +72,8 @@ def dynamics_energy(path: nn.Module, num: int = 512) -> torch.Tensor:
 
 
 def path_energy(path: nn.Module, occupancy_map: OccupancyMap, robot: Robot, smoothness: float,
-                num_times: int = 512, weight: torch.Tensor | None = None) -> torch.Tensor:
+                num_times: int = 512, weight: torch.Tensor | None = None,
+                cost: Callable[[torch.Tensor], torch.Tensor] | None = None) -> torch.Tensor:
     """The true objective ``U = U_obs + lambda U_dyn`` of each path, ``(B,)``, differentiable.
 
     ``U_obs = int_0^1 sum_u p(x(xi(t), u)) dt`` (occupancy summed over the ``U`` body points) and
@@ -79,11 +81,13 @@ def path_energy(path: nn.Module, occupancy_map: OccupancyMap, robot: Robot, smoo
     the midpoint rule on ``num_times`` fixed times (:func:`midpoint_times`); ``lambda = smoothness``.
     ``path`` is a :class:`~torchsgfp.KernelPath` (or any module with ``forward(t, order, weight=)``);
     ``weight (B, M, D)`` evaluates it with those weights instead of its own (a functional call).
-    Autograd flows to the path's weights, its start and goal, the map's parameters and ``weight``.
+    ``cost`` maps occupancy to the per-point obstacle cost (elementwise; default the occupancy
+    itself, the paper's ``c = p``). Autograd flows to the path's weights, its start and goal, the map's parameters and ``weight``.
     No side effects: nothing is written to ``.grad``.
     """
     t = midpoint_times(num_times, path.start)
     q = path(t, weight=weight)  # (B, T, D)
-    u_obs = occupancy_map.occupancy(robot(q)).sum(-1).mean(-1)
+    occupancy = occupancy_map.occupancy(robot(q))  # (B, T, U)
+    u_obs = (occupancy if cost is None else cost(occupancy)).sum(-1).mean(-1)
     u_dyn = 0.5 * path(t, order=1, weight=weight).square().sum(-1).mean(-1)
     return u_obs + smoothness * u_dyn
