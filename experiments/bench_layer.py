@@ -2,7 +2,7 @@
 
     python experiments/bench_layer.py [--out runs/bench_layer] [--batches 1 4 16] [--dtype float64]
 
-Random Intel queries (``torchsgfp.sample_queries``, seeded) in batches of each size: the forward
+Random Intel queries (pairs of the log's robot poses, as in ``learn_warm_start.py``) in batches of each size: the forward
 (``torchsgfp.plan`` plus the Newton polish) and the backward of ``length.sum()`` to start, goal and
 the map's weights. "Saved for backward" sums the tensors autograd saved during the forward that are still
 alive after it (``torch.autograd.graph.saved_tensors_hooks``; the polish's own graphs are freed); the implicit backward keeps ``W*`` and its
@@ -23,6 +23,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
+from learn_warm_start import draw_pairs, log_poses  # noqa: E402
 
 import torchsgfp  # noqa: E402
 
@@ -69,8 +70,9 @@ def main() -> None:
     m = copy.deepcopy(torchsgfp.load_map()).to(getattr(torch, args.dtype))
     m.weight.requires_grad_(True)
     layer = torchsgfp.PlanningLayer(m, seed=args.seed)
-    start, goal = torchsgfp.sample_queries(m, max(args.batches), generator=torch.Generator().manual_seed(args.seed),
-                                           min_distance=3.0)
+    poses = log_poses(m, torchsgfp.DiscRobot(0.2).to(m.weight.dtype))
+    pairs, _ = draw_pairs(poses, max(args.batches), 0, 3.0, torch.Generator().manual_seed(args.seed))
+    start, goal = poses[pairs[:, 0]], poses[pairs[:, 1]]
     layer(start[:1], goal[:1])  # warm caches (the coarse grid)
     rows = []
     for B in args.batches:
