@@ -12,6 +12,10 @@ actor start-up and each worker's map load included; Ray's own start-up excluded)
 and the share of idle CPU time are recorded around every run (the machine is shared: a busy
 neighbour slows either run, and 2 workers cannot use a second core that others keep busy).
 
+Ray starts its workers at nice 15, so that on a machine shared with other jobs they get a sliver of
+a core; this script sets ``RAY_worker_niceness=0`` (unless set), the priority of every other
+process, so that the comparison is not decided by the neighbours' jobs.
+
 Writes ``bench_sweep.json`` (every run's report and load, the ratio).
 """
 from __future__ import annotations
@@ -57,6 +61,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", help="output folder (default runs/bench_sweep/)")
     args = parser.parse_args(argv)
     out = common.output_dir(args.out, "bench_sweep")
+    os.environ.setdefault("RAY_worker_niceness", "0")  # read by the local Ray instance each run starts
     spec = bench_spec(args.queries, args.batch)
     runs = []
     for r in range(args.repeats):
@@ -75,7 +80,7 @@ def main(argv=None) -> dict:
     ratio = best[2] / best[1]
     print(f"2 workers / 1 worker: {ratio:.2f}x (target >= 1.8x)")
     data = {"experiment": "sweep throughput, 2 Ray workers vs 1", "spec": {"queries": args.queries, "batch": args.batch},
-            "cpus": os.cpu_count(), "runs": runs, "best_queries_per_s": best, "ratio": ratio, "target": 1.8,
+            "cpus": os.cpu_count(), "ray_worker_niceness": os.environ["RAY_worker_niceness"], "runs": runs, "best_queries_per_s": best, "ratio": ratio, "target": 1.8,
             "run": common.run_info(args)}
     common.write_json(os.path.join(out, "bench_sweep.json"), data)
     return data
