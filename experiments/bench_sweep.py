@@ -12,9 +12,9 @@ actor start-up and each worker's map load included; Ray's own start-up excluded)
 and the share of idle CPU time are recorded around every run (the machine is shared: a busy
 neighbour slows either run, and 2 workers cannot use a second core that others keep busy).
 
-Ray starts its workers at nice 15, so that on a machine shared with other jobs they get a sliver of
-a core; this script sets ``RAY_worker_niceness=0`` (unless set), the priority of every other
-process, so that the comparison is not decided by the neighbours' jobs.
+Ray starts its workers at nice 15 (its own daemons stay responsive); on a machine shared with other
+jobs they then get a sliver of a core. This script sets ``RAY_worker_niceness=0`` (unless set), the
+priority of every other process, so that the comparison is not decided by the neighbours' jobs.
 
 Writes ``bench_sweep.json`` (every run's report and load, the ratio).
 """
