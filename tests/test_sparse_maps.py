@@ -139,3 +139,22 @@ def test_the_map_cache_ignores_the_planner_seed(tmp_path):
                        env=env, check=False, capture_output=True, timeout=600)
     entries = [f for f in os.listdir(tmp_path / "cache") if f.startswith("hilbert-")]
     assert len(entries) == 1, entries
+
+
+@pytest.mark.slow
+def test_the_coarse_grid_is_cached_beside_a_cached_map(tmp_path, monkeypatch):
+    from torchsgfp import offset
+    from torchsgfp.maps import load_map
+
+    monkeypatch.setenv("TORCHSGFP_CACHE", str(tmp_path))
+    log = write_campus_log(str(tmp_path / "small.log"), size=60.0, spacing=10.0, beams=90)
+    first = load_map(log)
+    grid = offset.coarse_grid(first, 0.2, 0.45)
+    saved = [f for f in os.listdir(tmp_path) if f.startswith("coarse-")]
+    assert len(saved) == 1 and os.path.dirname(first.cache_file) == str(tmp_path)
+    offset.coarse_grid(HilbertMap.from_carmen(log), 0.2, 0.45)  # not from the cache: nothing written
+    assert len([f for f in os.listdir(tmp_path) if f.startswith("coarse-")]) == 1
+    again = load_map(log)  # a new map object, as in a second CLI call: read from disk, not rasterised
+    monkeypatch.setattr(offset, "_rasterise", lambda *a, **k: pytest.fail("rasterised again"))
+    read = offset.coarse_grid(again, 0.2, 0.45)
+    assert torch.equal(read.blocked, grid.blocked) and torch.equal(read.penalty, grid.penalty)

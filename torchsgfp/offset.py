@@ -8,8 +8,11 @@ so routes keep to the middle of corridors).
 """
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
+import os
+import pickle
 import weakref
 from dataclasses import dataclass
 
@@ -74,13 +77,65 @@ def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell
 
     A cell is blocked when the map exceeds ``p_block`` within ``radius`` of some point of the cell
     (a disc-shaped inflation, so doorways a robot fits through stay open). Cached per map (until its
-    tensors change), radius, threshold and cell size.
+    tensors change), radius, threshold and cell size: in memory, and for a map read from the map
+    cache (:func:`torchsgfp.maps.load_map` with ``cache=True``) also on disk beside it
+    (``coarse-<key>.pt``, keyed by the map's type and tensors), so another process reads it instead
+    of rasterising again.
     """
     key = (round(radius, 4), p_block, cell, clearance)
     entry = _CACHE.setdefault(occupancy_map, {})
     version = _version(occupancy_map)
     if key in entry and entry[key][0] == version:
         return entry[key][1]
+    disk = _disk_path(occupancy_map, key)
+    grid = _read_grid(disk, cell) if disk else None
+    if grid is None:
+        grid = _rasterise(occupancy_map, radius, p_block, cell, clearance, chunk)
+        if disk:
+            _write_grid(disk, grid)
+    entry[key] = (version, grid)
+    return grid
+
+
+def _disk_path(occupancy_map: OccupancyMap, key: tuple) -> str | None:
+    """``coarse-<sha256 of the map's type, tensors and key>.pt`` beside the map's cache file, or
+    None for a map that was not read from the cache."""
+    source = getattr(occupancy_map, "cache_file", None)
+    if not source:
+        return None
+    digest = hashlib.sha256(repr((type(occupancy_map).__qualname__, key)).encode())
+    for name, tensor in occupancy_map.state_dict().items():
+        if isinstance(tensor, torch.Tensor):
+            digest.update(name.encode())
+            digest.update(tensor.detach().cpu().contiguous().view(-1).view(torch.uint8).numpy().tobytes())
+    return os.path.join(os.path.dirname(source), f"coarse-{digest.hexdigest()[:24]}.pt")
+
+
+def _read_grid(path: str, cell: float) -> CoarseGrid | None:
+    """The grid saved at ``path``, or None when there is none (or it does not read)."""
+    if not os.path.isfile(path):
+        return None
+    try:
+        saved = torch.load(path, weights_only=True)
+        return CoarseGrid(saved["origin"], cell, saved["blocked"], saved["penalty"])
+    except (OSError, RuntimeError, KeyError, EOFError, pickle.UnpicklingError):
+        return None
+
+
+def _write_grid(path: str, grid: CoarseGrid) -> None:
+    """Save ``grid`` at ``path`` atomically; a read-only or missing cache folder is skipped."""
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = f"{path}.{os.getpid()}.tmp"
+        torch.save({"origin": grid.origin.cpu(), "blocked": grid.blocked.cpu(), "penalty": grid.penalty.cpu()}, tmp)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def _rasterise(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float, clearance: float,
+               chunk: int) -> CoarseGrid:
+    """:func:`coarse_grid`'s raster, inflation and pooling, uncached."""
     b = occupancy_map.bounds().double()
     d = b.shape[1]
     fine = cell / 2
@@ -96,9 +151,7 @@ def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell
     blocked = pool(_disc_dilate(occ, radius / fine), 2)[0, 0] > p_block
     k = math.ceil((radius + clearance) / cell)
     penalty = pool(pool(occ, 2), 2 * k + 1, stride=1, padding=k)[0, 0].clamp(0, 1)
-    grid = CoarseGrid(b[0].to(occ), cell, blocked, penalty)
-    entry[key] = (version, grid)
-    return grid
+    return CoarseGrid(b[0].to(occ), cell, blocked, penalty)
 
 
 def _neighbours(d: int) -> np.ndarray:

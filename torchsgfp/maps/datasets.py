@@ -46,7 +46,9 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
     The cache entry is ``<cache_dir()>/hilbert-<key>.pt``, the key a SHA-256 over the file's
     bytes, ``kind`` (the loader: ``"carmen"``, ``"octomap"``, ``"scene"``), ``options`` (JSON, any
     value ``str()``-ed), ``seed`` and :data:`CACHE_VERSION`. ``cache=False`` always trains and
-    writes nothing; an unreadable entry is retrained and overwritten. Writes are atomic.
+    writes nothing; an unreadable entry is retrained and overwritten. Writes are atomic. A cached
+    map's ``cache_file`` names its entry (the coarse grid of :mod:`torchsgfp.offset` is cached
+    beside it).
 
     Raises:
         MapFormatError: ``path`` is missing.
@@ -65,6 +67,7 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
     if cache and os.path.isfile(cached):
         try:
             m = HilbertMap.load(cached)
+            m.cache_file = cached  # derived caches (the planner's coarse grid) go beside it
             return m if options.get("device") is None else m.to(device=options["device"])
         except MapFormatError:
             pass  # a stale or partial cache entry: retrain below and overwrite it
@@ -74,6 +77,7 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
         tmp = f"{cached}.{os.getpid()}.tmp"
         m.save(tmp)
         os.replace(tmp, cached)
+        m.cache_file = cached
     return m
 
 
