@@ -12,6 +12,7 @@ Writes ``DIR/result.json`` (default ``runs/bench_online``).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -23,17 +24,18 @@ from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
 
 
-def stream(scans, seed: int, **options) -> tuple[BayesianHilbertMap, list[float]]:
-    """Feed ``scans`` one scan at a time into a new map; returns it and the seconds per scan."""
+def stream(scans, seed: int, **options) -> tuple[BayesianHilbertMap, list[float], list[float]]:
+    """Feed ``scans`` one scan at a time into a new map; returns it and the wall and CPU seconds per scan."""
     m = BayesianHilbertMap(**options)
     gen = torch.Generator().manual_seed(seed)
-    seconds = []
+    seconds, cpu = [], []
     for s in torch.unique(scans.scan).tolist():
         keep = scans.scan == s
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m.update_scan(scans.origin[keep][0], scans.angle[keep], scans.range[keep], scans.max_range, gen)
         seconds.append(time.perf_counter() - t0)
-    return m, seconds
+        cpu.append(time.process_time() - c0)
+    return m, seconds, cpu
 
 
 def main() -> None:
@@ -50,7 +52,7 @@ def main() -> None:
     t0 = time.perf_counter()
     batch = HilbertMap().fit(points, labels, generator=torch.Generator().manual_seed(args.seed))
     batch_s = time.perf_counter() - t0
-    online, seconds = stream(train, args.seed)
+    online, seconds, cpu = stream(train, args.seed)
     with torch.no_grad():
         auc_batch = roc_auc(batch(test_points), test_labels)
         auc_online = roc_auc(online(test_points), test_labels)
@@ -62,10 +64,13 @@ def main() -> None:
         "batch_fit_s": batch_s, "online_total_s": sum(seconds),
         "per_scan_ms": {"median": 1e3 * statistics.median(seconds),
                         "p95": 1e3 * sorted(seconds)[int(0.95 * len(seconds))], "max": 1e3 * max(seconds)},
+        "per_scan_cpu_ms": {"median": 1e3 * statistics.median(cpu), "p95": 1e3 * sorted(cpu)[int(0.95 * len(cpu))]},
+        "load_average_1min": os.getloadavg()[0],
         "features": online.hilbert.features.num_features,
     }
     print(f"AUC batch {auc_batch:.4f}, online {auc_online:.4f} (gap {auc_batch - auc_online:+.4f}); "
-          f"per scan median {result['per_scan_ms']['median']:.2f} ms, p95 {result['per_scan_ms']['p95']:.2f} ms")
+          f"per scan median {result['per_scan_ms']['median']:.2f} ms, p95 {result['per_scan_ms']['p95']:.2f} ms "
+          f"(CPU {result['per_scan_cpu_ms']['median']:.2f} ms; load average {result['load_average_1min']:.1f})")
     write_json(f"{out}/result.json", result)
 
 

@@ -77,8 +77,15 @@ def episode_region(box: torch.Tensor, start: torch.Tensor, goal: torch.Tensor) -
     return torch.stack([lo, hi])
 
 
+def stats_ms(seconds: list[float]) -> dict:
+    s = sorted(seconds)
+    return {"median": 1e3 * statistics.median(s), "p95": 1e3 * s[int(0.95 * (len(s) - 1))],
+            "mean": 1e3 * statistics.mean(s), "count": len(s)} if s else {}
+
+
 def summarise(runs: list[dict]) -> dict:
-    latency = sorted(x for r in runs for x in r.pop("latency"))
+    latency = [x for r in runs for x in r.pop("latency")]
+    cpu = [x for r in runs for x in r.pop("latency_cpu")]
     reached = [r for r in runs if r["reached"]]
     kinds = {k: sum(r["replans"][k] for r in runs) for k in runs[0]["replans"]} if runs else {}
     return {
@@ -96,9 +103,9 @@ def summarise(runs: list[dict]) -> dict:
         "sim_time_s_mean": statistics.mean(r["sim_time_s"] for r in reached) if reached else math.nan,
         "wall_time_s_mean": statistics.mean(r["wall_s"] for r in runs) if runs else math.nan,
         "replans": kinds,
-        "replan_latency_ms": {"median": 1e3 * statistics.median(latency), "p95": 1e3 * latency[int(0.95 * (len(latency) - 1))],
-                              "mean": 1e3 * statistics.mean(latency), "count": len(latency)} if latency else {},
+        "replan_latency_ms": stats_ms(latency), "replan_cpu_ms": stats_ms(cpu),
         "replans_per_s": len(latency) / sum(latency) if latency else math.nan,
+        "replans_per_cpu_s": len(cpu) / sum(cpu) if cpu else math.nan,
     }
 
 
@@ -155,7 +162,10 @@ def main() -> None:
         laser = SimulatedLaser(world, max_range=MAX_RANGE, noise=noise)
         full_map = carmen_map(log)
         box = building_box(world)
+        print(f"{name}: ground truth {tuple(world.log_odds.shape)} cells in {truth_s:.0f} s, laser noise "
+              f"{noise * 100:.1f} cm", flush=True)
         pairs = pick_pairs(scans, walls, full_map, args.pairs, args.seed)
+        print(f"{name}: {len(pairs)} start/goal pairs", flush=True)
         modes = {"mean": None, "upper_quantile": args.k}
         runs = {m: [] for m in modes}
         for p, pair in enumerate(pairs):
@@ -174,15 +184,16 @@ def main() -> None:
                                    "driven": ep.driven, "sim_time_s": ep.steps * PERIOD, "wall_s": wall,
                                    "collisions": ep.collisions, "near_misses": ep.near_misses,
                                    "min_clearance": ep.min_clearance, "stuck_steps": ep.stuck_steps,
-                                   "replans": ep.replans, "latency": ep.latency})
+                                   "replans": ep.replans, "latency": ep.latency, "latency_cpu": ep.latency_cpu})
                 print(f"{name} pair {p} {mode}: reached {ep.reached}, {ep.driven:.1f} m driven "
                       f"(full-map plan {pair['full_map_length']:.1f} m), {ep.collisions} collisions, "
                       f"{ep.near_misses} near-misses, min clearance {ep.min_clearance:.3f} m, {wall:.0f} s", flush=True)
-        per_run = {m: [{k: v for k, v in r.items() if k != "latency"} for r in rs] for m, rs in runs.items()}
+        per_run = {m: [{k: v for k, v in r.items() if not k.startswith("latency")} for r in rs] for m, rs in runs.items()}
         result["worlds"][name] = {"log": os.path.basename(log), "truth_cells": list(world.log_odds.shape),
                                   "truth_build_s": truth_s, "laser_noise_m": noise, "pairs": len(pairs),
                                   **{m: summarise(rs) for m, rs in runs.items()}, "runs": per_run}
     result["total_wall_s"] = time.perf_counter() - t_start
+    result["load_average_1min_at_end"] = os.getloadavg()[0]
     write_json(os.path.join(out, "result.json"), result)
     print(f"wrote {out}/result.json in {result['total_wall_s']:.0f} s")
 

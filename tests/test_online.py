@@ -75,7 +75,7 @@ def test_growth_keeps_every_weight_on_its_centre(ox, oy, w, h, lo, size, seed):
 def test_newton_steps_never_increase_the_objective(seed, prior, steps):
     gen = torch.Generator().manual_seed(seed)
     feats = SparseRBFFeatures(torch.zeros(2, dtype=torch.float64), torch.full((2,), 2.0, dtype=torch.float64), 0.1)
-    points = torch.rand(400, 2, generator=gen, dtype=torch.float64) * 2
+    points = torch.rand(400, 2, generator=gen, dtype=torch.float64) * 1.5  # leaves the grid's top corner untouched
     labels = (torch.rand(400, generator=gen, dtype=torch.float64) < 0.3).double()
     c = balanced_weights(labels)
     w0 = torch.randn(feats.num_features, generator=gen, dtype=torch.float64)
@@ -87,8 +87,14 @@ def test_newton_steps_never_increase_the_objective(seed, prior, steps):
         return float(bce + 0.5 * (precision * (w - w0).square()).sum())
 
     before = objective(w0)
-    w, curvature, density = newton_steps(feats, w0, precision, points, labels, c, steps)
+    touched, w_touched, curvature, density = newton_steps(feats, w0, precision, points, labels, c, steps)
+    w = w0.clone()
+    w[touched] = w_touched
     assert objective(w) <= before + 1e-9
+    # the features no point touches have no value at any point
+    untouched = torch.ones(feats.num_features, dtype=torch.bool)
+    untouched[touched] = False
+    assert bool(untouched.any()) and bool((feats(points)[:, untouched] == 0).all())
     assert bool((curvature >= 0).all()) and bool((density >= 0).all())
     # the density counts feature mass: each point's feature values sum into it
     assert math.isclose(float(density.sum()), float(feats.sparse(points)[0].sum()), rel_tol=1e-9)

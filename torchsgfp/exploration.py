@@ -63,6 +63,7 @@ class Episode:
     driven: float  # metres driven
     trajectory: torch.Tensor  # (T, 2) configurations driven, at most 1 cm apart
     latency: list[float]  # wall seconds of each replan
+    latency_cpu: list[float]  # CPU seconds of this process in each replan (all threads)
     replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe)
     stuck_steps: int  # control periods the robot could not move
     min_clearance: float  # least distance from the footprint to a true wall cell
@@ -99,7 +100,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     pose, goal = start.float().clone(), goal.float()
     heading = float(torch.atan2(goal[1] - pose[1], goal[0] - pose[0]))
     replanner = Replanner(view, goal, robot, budget_s=budget_s, seed=seed, **options)
-    driven, latency, stuck, frames = [pose.unsqueeze(0)], [], 0, []
+    driven, latency, cpu, stuck, frames = [pose.unsqueeze(0)], [], [], 0, []
     kinds = {"kept": 0, "warm": 0, "fresh": 0, "refused": 0}
     steps, reached = 0, False
     while steps * period < time_limit:
@@ -108,12 +109,13 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
         if float((pose - goal).norm()) < 1e-3:
             reached = True
             break
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             kinds[replanner.replan(pose).kind] += 1
         except InvalidQueryError:
             kinds["refused"] += 1  # the robot's own spot reads unsafe now: drive only what is safe
         latency.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         steps += 1
         moved = pose.unsqueeze(0)
         if replanner.waypoints is not None:
@@ -132,6 +134,6 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     trajectory = torch.cat(driven)
     clearance = walls(trajectory) - radius
     return Episode(reached=reached, steps=steps, driven=float((trajectory[1:] - trajectory[:-1]).norm(dim=-1).sum()),
-                   trajectory=trajectory, latency=latency, replans=kinds, stuck_steps=stuck,
+                   trajectory=trajectory, latency=latency, latency_cpu=cpu, replans=kinds, stuck_steps=stuck,
                    min_clearance=float(clearance.min()), collisions=int((clearance < 0).sum()),
                    near_misses=int((clearance < near_miss).sum()), frames=frames)

@@ -137,11 +137,11 @@ class BayesianHilbertMap(OccupancyMap):
         the points. Returns self."""
         points, labels, c = self._validate(points, labels, sample_weight)
         self._cover(points)
-        w, curvature, density = newton_steps(self.hilbert.features, self.hilbert.weight.detach(), self.precision,
-                                             points, labels, c, self.steps)
-        self.hilbert.weight.copy_(w)
-        self.precision.add_(curvature)
-        self.evidence.add_(density)
+        touched, w, curvature, density = newton_steps(self.hilbert.features, self.hilbert.weight.detach(),
+                                                      self.precision, points, labels, c, self.steps)
+        self.hilbert.weight[touched] = w
+        self.precision[touched] += curvature
+        self.evidence[touched] += density
         return self
 
     def update_scan(self, origin: torch.Tensor, angles: torch.Tensor, ranges: torch.Tensor, max_range: float,

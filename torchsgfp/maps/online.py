@@ -98,37 +98,43 @@ def regrid(values: torch.Tensor, where: torch.Tensor, size: int, fill: float) ->
 
 def newton_steps(features: SparseRBFFeatures, weight: torch.Tensor, precision: torch.Tensor,
                  points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor,
-                 steps: int = 3) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                 steps: int = 3) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Fit new labelled points starting from ``weight``, under the prior ``N(weight, diag(1/precision))``.
 
     Minimises ``sum_n c_n BCE(y_n, w . phi(x_n)) + 1/2 sum_k precision_k (w_k - weight_k)^2`` by
     ``steps`` majorise-minimise steps: the logistic curvature is bounded by 1/4 and the Hessian by
     its row sums (features are non-negative), so each step is a diagonal Newton step that cannot
-    increase the objective, however strongly neighbouring features overlap.
+    increase the objective, however strongly neighbouring features overlap. Only the features the
+    points touch change, and only they are computed: the cost is linear in the points, whatever
+    the size of the map.
 
     Args:
         features: the sparse grid; ``weight, precision (M,)``.
         points ``(N, d)`` metres, labels ``(N,)`` in {0, 1}, sample_weight ``(N,)`` (``c_n``).
 
     Returns:
-        ``(new weight (M,), curvature (M,), density (M,))``: the curvature
-        ``sum_n c_n p_n (1 - p_n) phi_nk^2`` at the new weights is what these points add to the
-        precision (a diagonal Laplace update); the density ``sum_n phi_nk`` counts the points each
-        feature saw.
+        ``(touched (T,), new weight (T,), curvature (T,), density (T,))`` for the touched feature
+        indices: the curvature ``sum_n c_n p_n (1 - p_n) phi_nk^2`` at the new weights is what
+        these points add to the precision (a diagonal Laplace update); the density
+        ``sum_n phi_nk`` counts the points each feature saw.
     """
     values, index = features.sparse(points.to(weight))  # (N, K)
-    flat = index.reshape(-1)
-    c = sample_weight.to(weight)
+    touched, local = torch.unique(index.reshape(-1), return_inverse=True)
+    local = local.view(index.shape)
+    flat = local.reshape(-1)
+    c, y = sample_weight.to(weight), labels.to(weight)
+    w0, lam = weight[touched], precision[touched]
+    empty = w0.new_zeros(len(touched))
     bound = values * (0.25 * c * values.sum(-1)).unsqueeze(-1)  # (N, K) majoriser rows
-    h = precision + torch.zeros_like(weight).index_add_(0, flat, bound.reshape(-1))
-    w = weight.clone()
+    h = lam + empty.index_add(0, flat, bound.reshape(-1))
+    w = w0
     for _ in range(steps):
-        p = torch.sigmoid((w[index] * values).sum(-1))
-        g = torch.zeros_like(w).index_add_(0, flat, (values * (c * (p - labels.to(w))).unsqueeze(-1)).reshape(-1))
-        w = w - (g + precision * (w - weight)) / h
-    p = torch.sigmoid((w[index] * values).sum(-1))
-    curvature = torch.zeros_like(w).index_add_(0, flat, (values.square() * (c * p * (1 - p)).unsqueeze(-1)).reshape(-1))
-    return w, curvature, torch.zeros_like(w).index_add_(0, flat, values.reshape(-1))
+        p = torch.sigmoid((w[local] * values).sum(-1))
+        g = empty.index_add(0, flat, (values * (c * (p - y)).unsqueeze(-1)).reshape(-1))
+        w = w - (g + lam * (w - w0)) / h
+    p = torch.sigmoid((w[local] * values).sum(-1))
+    curvature = empty.index_add(0, flat, (values.square() * (c * p * (1 - p)).unsqueeze(-1)).reshape(-1))
+    return touched, w, curvature, empty.index_add(0, flat, values.reshape(-1))
 
 
 def balanced_weights(labels: torch.Tensor) -> torch.Tensor:
