@@ -8,6 +8,8 @@
 2. The default query (-2.0, -0.5) -> (12.0, -8.0) with the map already built: max occupancy,
    length, samples and wall time over 5 seeds (after one warm-up call that fills the coarse-grid
    cache; the cold call is reported separately).
+   Then every log of ``bench_maps.py`` (Intel, ACES, Freiburg 079 and the simulated 300 x 300 m
+   campus), each in its own process: held-out AUC, training time, peak memory, feature storage.
 3. A batch of 64 random queries (robot poses from the log, so each lies in free space) in one call.
 """
 from __future__ import annotations
@@ -21,6 +23,7 @@ import time
 import torch
 
 import torchsgfp
+from bench_maps import LOGS, bench_logs
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
 
@@ -93,6 +96,8 @@ def bench_batch(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="runs/bench_core.json")
+    parser.add_argument("--logs", nargs="*", default=list(LOGS), choices=list(LOGS),
+                        help="logs for the per-log map benchmark (bench_maps.py)")
     args = parser.parse_args()
     variants = {
         "sparse": {},  # the default map
@@ -100,6 +105,7 @@ def main() -> None:
         "fourier": {"features": "fourier", "num_features": 2000, "lengthscale": 0.3},
     }
     result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "map": bench_map(variants)}
+    result["logs"] = bench_logs(args.logs)  # held-out AUC, fit time and peak memory of every log, campus too
     occupancy_map = torchsgfp.load_map()
     result["plan"] = bench_plan(occupancy_map)
     result["batch"] = bench_batch(occupancy_map)
