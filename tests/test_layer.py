@@ -199,3 +199,14 @@ def test_backward_memory_does_not_grow_with_iterations(map64, query):
     many, out_many = kept_bytes(100)
     assert int(out_many.polish_steps) > int(out_few.polish_steps)
     assert 0 < few == many
+
+
+def test_float32_polish_converges(intel_map, query):
+    """In float32 the polish reaches the dtype's tolerance and the gradient is finite."""
+    m = copy.deepcopy(intel_map).float()
+    goal = query[1].float().requires_grad_(True)
+    out = PlanningLayer(m)(query[0].float(), goal)
+    assert out.waypoints.dtype == torch.float32
+    assert bool(out.converged.all()) and bool(out.success.all())
+    out.length.sum().backward()
+    assert torch.isfinite(goal.grad).all() and goal.grad.abs().max() > 0
