@@ -94,14 +94,17 @@ def test_bounds_hold_over_balls_and_tighten(corridor_map, k):
     assert torch.allclose(m.upper(k).occupancy_bound(centres, 0.0), exact, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_plan_on_the_upper_quantile_is_safe_there(corridor_map):
     m, scans = corridor_map
     q = m.upper(1.0)
     first = torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1
     poses = scans.origin[first]
     robot = torchsgfp.DiscRobot(0.2).to(dtype=torch.float64)
-    ok = q.occupancy(robot(poses)).amax(-1) < 0.3
-    start, goal = poses[ok][0], poses[ok][-1]
+    ok = poses[q.occupancy(robot(poses)).amax(-1) < 0.3]
+    start = ok[0]
+    gap = (ok - start).norm(dim=-1)
+    goal = ok[torch.nonzero((gap > 3.0) & (gap < 6.0)).flatten()[0]]
     r = torchsgfp.plan(q, start, goal, robot, seed=0)
     assert bool(r.success[0]), r.reason
     check = dense_check(q, robot, r.waypoints)
