@@ -43,6 +43,7 @@ SCHEMA = pa.schema([
     ("batch_size", pa.int64()),  # queries planned by that call
     ("waypoints", pa.list_(pa.list_(pa.float64()))),  # (K, D) evenly spaced along the path; null if not planned
     ("code_version", pa.string()),
+    ("worker", pa.string()),  # host:pid of the worker process that planned the row
 ])
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import socket
 import subprocess
 import traceback
 
@@ -63,6 +64,7 @@ class SweepWorker:
         self.robots: dict[tuple, Robot] = {}
         self.queries: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
         self.version = code_version()
+        self.name = f"{socket.gethostname()}:{os.getpid()}"
 
     def map(self, entry: MapEntry, device: str) -> OccupancyMap:
         key = json.dumps([entry.path, entry.seed, entry.options, device], sort_keys=True, default=str)
@@ -133,7 +135,7 @@ class SweepWorker:
         row = {"task_id": task.id, "query": task.first + b, "map": task.map.key, "robot": task.robot.key,
                "planner": task.planner.name, "planner_function": PLANNER_FUNCTIONS[task.planner.planner],
                "options": json.dumps(task.planner.options, sort_keys=True), "seed": task.seed, "p_safe": task.p_safe,
-               "start": start.tolist(), "goal": goal.tolist(), "code_version": self.version}
+               "start": start.tolist(), "goal": goal.tolist(), "code_version": self.version, "worker": self.name}
         if i is None:
             return {**row, "success": False, "reason": refused, "max_occupancy": math.nan, "length": math.nan,
                     "samples": 0, "iterations": 0, "time_s": 0.0, "batch_size": 0, "waypoints": None}
