@@ -19,11 +19,16 @@ from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
+from .certify import certify_path
 from .problem import Query, finish, offset_waypoints, prepare_query
 from .result import PlanResult
 from .robots.base import Robot
 
 CHECK_TIMES = 128  # times at which the convergence test reads each path
+STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for this many tests stops
+STUCK_IMPROVEMENT = 1e-3  # ... by more than this
+STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
+              f"over {STUCK_TESTS} convergence tests")
 WAYPOINT_STEP = 0.05  # metres: largest body-point move between returned waypoints (the dense check
 #                       interpolates the polyline further, to 1 cm)
 
@@ -161,7 +166,9 @@ def plan(
     waypoints, final = loop.final_check(~query.valid | cut_off)
     accepted, rejected = loop.trail(query.batch_size) if record_samples else ([], [])
     failures = [why if cut else "" for why, cut in zip(notes, cut_off.tolist())]
-    return finish(occupancy_map, query, waypoints, samples=loop.n * N, iterations=loop.n,
+    stuck = [STUCK_NOTE.format(n=n) if s else "" for n, s in zip(loop.n.tolist(), loop.stuck.tolist())]
+    notes = ["; ".join(x for x in pair if x) for pair in zip(notes, stuck)]
+    return finish(occupancy_map, query, waypoints, samples=loop.n * N, iterations=loop.n, certified=loop.certified,
                   map_queries=loop.queries, path=path, failures=failures, notes=notes, history=history,
                   accepted=accepted, rejected=rejected, check=final)
 
@@ -183,6 +190,9 @@ class _Loop:
         self.dense_where = path.start.new_zeros(query.batch_size, occupancy_map.dim)
         self.dense_complete = torch.ones_like(self.n, dtype=torch.bool)
         self.checked: list[tuple[torch.Tensor, torch.Tensor]] = []  # (rows, their waypoints) per dense check
+        self.stuck = torch.zeros_like(self.n, dtype=torch.bool)  # (B,) stopped for making no progress
+        self.certified = torch.zeros_like(self.n, dtype=torch.bool)  # (B,) last check's footprint certified
+        self.certify = True  # until the map or robot turns out to have no bound
 
     def dense(self, rows: torch.Tensor) -> torch.Tensor:
         """Dense-check paths ``rows (R,)``, each on its own waypoints, and keep waypoints and verdicts.
@@ -193,6 +203,19 @@ class _Loop:
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
         self.dense_complete[rows] = check.complete
         self.checked.append((rows, waypoints))
+        passed = check.max_occupancy <= self.query.p_safe
+        self.certified[rows] = False
+        which = torch.nonzero(passed).flatten()
+        if self.certify and len(which):  # the sampled body points passed: does the whole footprint?
+            try:
+                cert = certify_path(self.map, self.robot, waypoints[which], self.query.p_safe)
+            except NotImplementedError:  # no bound for this map or robot: finish() says so, once
+                self.certify = False
+                return check.max_occupancy
+            self.certified[rows[which]] = cert.certified
+            failed = torch.zeros_like(passed)
+            failed[which] = ~cert.certified
+            return torch.where(failed, torch.ones_like(check.max_occupancy), check.max_occupancy)  # keep going
         return check.max_occupancy
 
     def final_check(self, unplanned: torch.Tensor) -> tuple[torch.Tensor, DenseCheck]:
@@ -239,6 +262,8 @@ class _Loop:
         with torch.no_grad():
             anchor = path(self.check_t)  # (B, 128, D): configurations at the last test
         worst = torch.ones_like(path.start[:, 0])
+        best = torch.full_like(worst, float("inf"))  # lowest max occupancy seen at a test
+        stale = torch.zeros_like(self.n)  # tests since it last fell by more than STUCK_IMPROVEMENT
         history = []
         bar = tqdm(total=max_iterations, desc="planning", disable=not progress, leave=False)
         active = active.clone()
@@ -255,7 +280,11 @@ class _Loop:
                 anchor[rows] = q
             self.queries += q.shape[0] * q.shape[1] * self.robot.num_body_points
             history.append(worst.clone())
-            capped = self.n[rows] >= max_iterations
+            improved = worst[rows] < best[rows] - STUCK_IMPROVEMENT
+            best[rows] = torch.minimum(best[rows], worst[rows])
+            stale[rows] = torch.where(improved, 0, stale[rows] + 1)
+            self.stuck[rows] = (worst[rows] > p_safe) & (stale[rows] >= STUCK_TESTS)
+            capped = (self.n[rows] >= max_iterations) | self.stuck[rows]
             stopped = ((worst[rows] <= p_safe) & (moved < tolerance)) | capped
             if progress:
                 bar.n = int(self.n[rows].max())

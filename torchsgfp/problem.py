@@ -227,6 +227,7 @@ def finish(
     accepted: list[torch.Tensor] | None = None,
     rejected: list[torch.Tensor] | None = None,
     check: DenseCheck | None = None,
+    certified: torch.Tensor | None = None,
 ) -> PlanResult:
     """Dense-check ``waypoints (B, K, D)`` and wrap everything into a :class:`PlanResult`.
 
@@ -236,7 +237,8 @@ def finish(
     is certified at or under it (:func:`torchsgfp.certify.footprint_verdict`), no waypoint leaves the joint
     limits and the robot never collides with itself (the rules of :func:`torchsgfp.plan`); otherwise
     ``reason[b]`` says every reason why not, after the planner's ``notes[b]`` (e.g. "no grid route
-    found"). ``check``: a dense check of these waypoints already made. The verdicts are computed for
+    found"). ``check``: a dense check of these waypoints already made; ``certified (B,)``: paths whose
+    footprint along these waypoints is already certified (:func:`torchsgfp.certify.certify_path`). The verdicts are computed for
     the whole batch at once; only the reason strings are assembled per query, on the host.
     """
     waypoints = waypoints.detach()
@@ -256,8 +258,9 @@ def finish(
     collision = self_collision_depth(query.robot, safe_wp)  # (B,) metres, 0 when free
     planned = torch.tensor([not f for f in failures], device=waypoints.device)
     success = planned & finite & complete & ends_ok & (occ <= query.p_safe) & (excess <= LIMIT_TOLERANCE) & (collision <= 0)
-    certified, uncertified = footprint_verdict(occupancy_map, query.robot, safe_wp, query.p_safe, success)
-    success = success & certified
+    known = torch.zeros_like(success) if certified is None else certified.to(success.device) & finite
+    verdict, uncertified = footprint_verdict(occupancy_map, query.robot, safe_wp, query.p_safe, success & ~known)
+    success = success & (verdict | known)
     flags = torch.stack([finite, complete, ends_ok, occ <= query.p_safe, excess <= LIMIT_TOLERANCE, collision <= 0], -1)
     flags, occ_l, excess_l, depth_l = flags.tolist(), occ.tolist(), excess.tolist(), collision.tolist()
     where_l = check.worst_point.tolist()

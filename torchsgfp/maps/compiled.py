@@ -5,6 +5,7 @@ import weakref
 
 import torch
 
+from ..invariant import ALIGN
 from .base import OccupancyMap
 
 _COMPILED: "weakref.WeakKeyDictionary[OccupancyMap, CompiledMap]" = weakref.WeakKeyDictionary()
@@ -33,7 +34,12 @@ class CompiledMap(OccupancyMap):
             return getattr(self._modules["inner"], name)
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
-        return self._query(points)
+        # one graph per grad mode: every call sees (N, d) points with N a multiple of ALIGN, so neither
+        # the rank nor a size of 0 or 1 (which torch.compile specialises on) can trigger a recompile
+        flat = points.reshape(-1, points.shape[-1])
+        pad = ALIGN - flat.shape[0] % ALIGN
+        flat = torch.cat([flat, flat.new_zeros(pad, flat.shape[1])])
+        return self._query(flat)[: flat.shape[0] - pad].reshape(points.shape[:-1])
 
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         return self.inner.occupancy_bound(centres, radius)
