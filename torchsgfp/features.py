@@ -154,7 +154,7 @@ class NystroemFeatures(FeatureMap):
         shape = x.shape[:-1]
         flat, r = x.reshape(-1, self.dim), radius.reshape(-1, 1).to(x)
         alpha = self.whiten.to(flat) @ weight.to(flat)  # (C,)
-        dist = torch.cdist(flat, self.centres.to(flat))  # (n, C)
+        dist = torch.cdist(flat, self.centres.to(flat), compute_mode="donot_use_mm_for_euclid_dist")  # (n, C), as _kernel
         near = torch.exp(-0.5 * ((dist - r).clamp(min=0) / self.lengthscale).square())
         far = torch.exp(-0.5 * ((dist + r) / self.lengthscale).square())
         return torch.where(alpha > 0, alpha * near, alpha * far).sum(-1).reshape(shape)
