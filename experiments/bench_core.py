@@ -11,6 +11,10 @@
    Then every log of ``bench_maps.py`` (Intel, ACES, Freiburg 079 and the simulated 300 x 300 m
    campus), each in its own process: held-out AUC, training time, peak memory, feature storage.
 3. A batch of 64 random queries (robot poses from the log, so each lies in free space) in one call.
+4. ``compile``: the map query eager and under ``torch.compile``, and that batch with ``plan(compile=True)``.
+5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
+
+``--sections`` runs some of them (default all).
 """
 from __future__ import annotations
 
@@ -73,7 +77,8 @@ def bench_plan(occupancy_map, seeds: int = 5) -> dict:
     return {"cold_first_call_s": cold, "all_success": all(r["success"] for r in rows), "per_seed": rows, **stats}
 
 
-def bench_batch(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
+def batch_queries(occupancy_map, batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """``batch`` random pairs of distinct robot poses of the log (each in free space), ``(batch, 2)`` each."""
     gen = torch.Generator().manual_seed(seed)
     scans = read_carmen(intel_log())
     poses = scans.origin[torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1].float()
@@ -82,7 +87,11 @@ def bench_batch(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
         safe = occupancy_map(robot(poses)).amax(-1) <= 0.3
     poses = poses[safe]
     pick = torch.randperm(len(poses), generator=gen)[: 2 * batch]
-    start, goal = poses[pick[:batch]], poses[pick[batch:]]
+    return poses[pick[:batch]], poses[pick[batch:]]
+
+
+def bench_batch(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
+    start, goal = batch_queries(occupancy_map, batch, seed)
     t0 = time.perf_counter()
     r = torchsgfp.plan(occupancy_map, start, goal, seed=seed)
     wall = time.perf_counter() - t0
@@ -93,22 +102,77 @@ def bench_batch(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
             "failure_reasons": sorted({x for x in r.reason if x})}
 
 
+CUT_OFF = ((-4.69, -0.57), (15.52, -1.97))  # a goal in a 4.4 m^2 pocket that no route reaches (coarse grid)
+
+
+def bench_compile(occupancy_map, points: int = 200_000, batch: int = 64, seed: int = 0) -> dict:
+    """The map query eager and under ``torch.compile`` (``torchsgfp.maps.compiled``), and a batch of
+    random queries planned with ``plan(compile=False)`` and ``plan(compile=True)``."""
+    from torchsgfp.maps import compiled
+    fast = compiled(occupancy_map)
+    x = torch.rand(points, 2, generator=torch.Generator().manual_seed(seed)) * 30 - 15
+    t0 = time.perf_counter()
+    fast.occupancy(x)  # compiles
+    compile_s = time.perf_counter() - t0
+    rates = {}
+    for name, m in (("eager", occupancy_map), ("compiled", fast)):
+        with torch.no_grad():
+            m.occupancy(x)
+            t0 = time.perf_counter()
+            for _ in range(3):
+                m.occupancy(x)
+        rates[name] = 3 * points / (time.perf_counter() - t0)
+    start, goal = batch_queries(occupancy_map, batch, seed)
+    torchsgfp.plan(occupancy_map, start[:2], goal[:2], compile=True)  # the grad-mode graph
+    plans = {}
+    for flag in (False, True):
+        t0 = time.perf_counter()
+        r = torchsgfp.plan(occupancy_map, start, goal, seed=seed, compile=flag)
+        plans["compiled" if flag else "eager"] = {"time_s": time.perf_counter() - t0,
+                                                  "successes": int(r.success.sum()), "batch": batch}
+    out = {"compile_s": compile_s, "queries_per_s": rates, "query_speedup": rates["compiled"] / rates["eager"],
+           "plan": plans, "plan_speedup": plans["eager"]["time_s"] / plans["compiled"]["time_s"]}
+    print(f"compile: {compile_s:.1f} s; map query x{out['query_speedup']:.2f} "
+          f"({rates['eager'] / 1e6:.2f} -> {rates['compiled'] / 1e6:.2f} M/s); batch of {batch} x{out['plan_speedup']:.2f}")
+    return out
+
+
+def bench_fail_fast(occupancy_map) -> dict:
+    """A query whose goal no route reaches: how long until it fails, and the reason."""
+    torchsgfp.plan(occupancy_map, *CUT_OFF)  # warm: the coarse grid is cached per map
+    t0 = time.perf_counter()
+    r = torchsgfp.plan(occupancy_map, *CUT_OFF)
+    out = {"query": CUT_OFF, "time_s": time.perf_counter() - t0, "success": bool(r.success[0]),
+           "iterations": int(r.iterations[0]), "reason": r.reason[0]}
+    print(f"cut-off query: fails in {out['time_s']:.3f} s after {out['iterations']} iterations: {out['reason']}")
+    return out
+
+
+SECTIONS = ("map", "logs", "plan", "batch", "compile", "fail_fast")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="runs/bench_core.json")
     parser.add_argument("--logs", nargs="*", default=list(LOGS), choices=list(LOGS),
                         help="logs for the per-log map benchmark (bench_maps.py)")
+    parser.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=SECTIONS)
     args = parser.parse_args()
     variants = {
         "sparse": {},  # the default map
         "nystroem": {"features": "nystroem", "num_features": 1000, "lengthscale": 0.3},
         "fourier": {"features": "fourier", "num_features": 2000, "lengthscale": 0.3},
     }
-    result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "map": bench_map(variants)}
-    result["logs"] = bench_logs(args.logs)  # held-out AUC, fit time and peak memory of every log, campus too
+    result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "sections": args.sections}
+    if "map" in args.sections:
+        result["map"] = bench_map(variants)
+    if "logs" in args.sections:
+        result["logs"] = bench_logs(args.logs)  # held-out AUC, fit time and peak memory of every log, campus too
     occupancy_map = torchsgfp.load_map()
-    result["plan"] = bench_plan(occupancy_map)
-    result["batch"] = bench_batch(occupancy_map)
+    for name, fn in (("plan", bench_plan), ("batch", bench_batch), ("compile", bench_compile),
+                     ("fail_fast", bench_fail_fast)):
+        if name in args.sections:
+            result[name] = fn(occupancy_map)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as fh:
         json.dump(result, fh, indent=1)
