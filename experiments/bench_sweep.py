@@ -1,11 +1,13 @@
 """Sweep throughput: 2 Ray workers against 1 on this machine (target: at least 1.8x).
 
-    OMP_NUM_THREADS=1 python experiments/bench_sweep.py [--queries 48] [--batch 2] [--repeats 2]
+    OMP_NUM_THREADS=1 python experiments/bench_sweep.py [--queries 96] [--batch 1] [--max-iterations 100] [--repeats 2]
 
 One spec, run by :func:`torchsgfp.sweep.run_sweep` on a fresh local Ray instance each time, with 1
 and then 2 workers (one torch thread each), into fresh output folders: ``--queries`` free start/goal
 pairs drawn on the bundled Intel map (0.2 m disc, at least 3 m apart), planned by
-:func:`torchsgfp.plan` in tasks of ``--batch`` queries. Throughput is planned queries per second of
+:func:`torchsgfp.plan` (``--max-iterations``) in tasks of ``--batch`` queries. The budget bounds
+the few queries that never converge (a start cut off from the goal runs every iteration): one
+such task would otherwise hold one worker long after the other has finished. Throughput is planned queries per second of
 the sweep's execution (``SweepReport.wall_s``: from the first task sent to the last shard written,
 actor start-up and each worker's map load included; Ray's own start-up excluded), and again once
 every worker has finished its first task (from the shards' completion times). Runs alternate
@@ -69,22 +71,38 @@ def steady_throughput(folder: str) -> dict:
             "queries_per_s": rows / (end - start) if end > start else None}
 
 
-def bench_spec(queries: int, batch: int):
+def autogroup() -> str | None:
+    """This process's scheduling group, ``/proc/self/autogroup`` (Linux with autogroup scheduling).
+
+    With autogroup on, the kernel shares the CPUs between sessions, not processes: a local Ray
+    instance and all its workers sit in the driver's session, so while other sessions keep the
+    cores busy, 2 workers share the CPU time that 1 worker would get."""
+    try:
+        with open("/proc/self/autogroup") as fh:
+            return fh.read().strip()
+    except OSError:
+        return None
+
+
+def bench_spec(queries: int, batch: int, max_iterations: int):
     return parse_spec({"name": "bench", "maps": ["intel"], "robots": [{"disc": 0.2}],
                        "queries": {"sample": {"count": queries, "seed": 0, "min_distance": 3.0}},
-                       "planners": [{"planner": "ours", "name": "ours"}], "seeds": 1, "batch": batch})
+                       "planners": [{"planner": "ours", "name": "ours", "options": {"max_iterations": max_iterations}}],
+                       "seeds": 1, "batch": batch})
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--queries", type=int, default=48)
-    parser.add_argument("--batch", type=int, default=2)
+    parser.add_argument("--queries", type=int, default=96)
+    parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--max-iterations", type=int, default=100,
+                        help="plan()'s budget (default 100): bounds the few queries that never converge")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--out", help="output folder (default runs/bench_sweep/)")
     args = parser.parse_args(argv)
     out = common.output_dir(args.out, "bench_sweep")
     os.environ.setdefault("RAY_worker_niceness", "0")  # read by the local Ray instance each run starts
-    spec = bench_spec(args.queries, args.batch)
+    spec = bench_spec(args.queries, args.batch, args.max_iterations)
     runs = []
     for r in range(args.repeats):
         for workers in (1, 2):
@@ -105,8 +123,10 @@ def main(argv=None) -> dict:
     best_steady = {w: max(r["steady"]["queries_per_s"] or 0.0 for r in runs if r["workers"] == w) for w in (1, 2)}
     ratio, ratio_steady = best[2] / best[1], best_steady[2] / max(best_steady[1], 1e-12)
     print(f"2 workers / 1 worker: {ratio:.2f}x end to end, {ratio_steady:.2f}x after the first tasks (target >= 1.8x)")
-    data = {"experiment": "sweep throughput, 2 Ray workers vs 1", "spec": {"queries": args.queries, "batch": args.batch},
-            "cpus": os.cpu_count(), "ray_worker_niceness": os.environ["RAY_worker_niceness"], "runs": runs,
+    data = {"experiment": "sweep throughput, 2 Ray workers vs 1", "spec": {"queries": args.queries, "batch": args.batch,
+                                                                     "max_iterations": args.max_iterations},
+            "cpus": os.cpu_count(), "ray_worker_niceness": os.environ["RAY_worker_niceness"],
+            "autogroup": autogroup(), "runs": runs,
             "best_queries_per_s": best, "ratio": ratio, "best_steady_queries_per_s": best_steady,
             "ratio_steady": ratio_steady, "target": 1.8, "run": common.run_info(args)}
     common.write_json(os.path.join(out, "bench_sweep.json"), data)
