@@ -13,6 +13,8 @@
 3. A batch of 64 random queries (robot poses from the log, so each lies in free space) in one call.
 4. ``compile``: the map query eager and under ``torch.compile``, and that batch with ``plan(compile=True)``.
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
+6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``), at the default time features and
+   at the earlier ones.
 
 ``--sections`` runs some of them (default all).
 """
@@ -148,7 +150,36 @@ def bench_fail_fast(occupancy_map) -> dict:
     return out
 
 
-SECTIONS = ("map", "logs", "plan", "batch", "compile", "fail_fast")
+def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
+    """Wiggle (``torchsgfp.smoothness``) of the default query's plan and of a batch of random queries'
+    safe plans, at the default time features and at the earlier ones (64 features, lengthscale 0.05)."""
+    from torchsgfp.smoothness import sign_changes_per_10m, turning_ratio
+    start, goal = batch_queries(occupancy_map, batch, seed)
+    out = {}
+    for name, options in (("default", {}), ("before (64 features, lengthscale 0.05)",
+                                            {"num_features": 64, "lengthscale": 0.05})):
+        one = torchsgfp.plan(occupancy_map, START, GOAL, seed=seed, **options)
+        r = torchsgfp.plan(occupancy_map, start, goal, seed=seed, **options)
+        safe = [w for w, ok in zip(r.waypoints, r.success.tolist()) if ok]
+        ratio = [turning_ratio(w) for w in safe]
+        changes = [sign_changes_per_10m(w) for w in safe]
+        out[name] = {"default_query": {"turning_ratio": turning_ratio(one.waypoints[0]),
+                                       "sign_changes_per_10m": sign_changes_per_10m(one.waypoints[0]),
+                                       "success": bool(one.success[0]), "length": float(one.length[0])},
+                     "batch": {"queries": batch, "successes": len(safe),
+                               "turning_ratio": {"median": statistics.median(ratio), "max": max(ratio),
+                                                 "share_at_most_1.3": sum(x <= 1.3 for x in ratio) / len(ratio)},
+                               "sign_changes_per_10m": {"median": statistics.median(changes), "max": max(changes),
+                                                        "share_at_most_2": sum(x <= 2 for x in changes) / len(changes)},
+                               "mean_length": statistics.mean(float(x) for x in r.length[r.success])}}
+        b = out[name]["batch"]
+        print(f"smoothness, {name}: default query ratio {out[name]['default_query']['turning_ratio']:.2f}, "
+              f"{out[name]['default_query']['sign_changes_per_10m']:.1f} sign changes/10 m; {len(safe)}/{batch} safe, "
+              f"ratio median {b['turning_ratio']['median']:.2f}, sign changes median {b['sign_changes_per_10m']['median']:.1f}")
+    return out
+
+
+SECTIONS = ("map", "logs", "plan", "batch", "compile", "fail_fast", "smooth")
 
 
 def main() -> None:
@@ -170,7 +201,7 @@ def main() -> None:
         result["logs"] = bench_logs(args.logs)  # held-out AUC, fit time and peak memory of every log, campus too
     occupancy_map = torchsgfp.load_map()
     for name, fn in (("plan", bench_plan), ("batch", bench_batch), ("compile", bench_compile),
-                     ("fail_fast", bench_fail_fast)):
+                     ("fail_fast", bench_fail_fast), ("smooth", bench_smooth)):
         if name in args.sections:
             result[name] = fn(occupancy_map)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
