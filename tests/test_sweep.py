@@ -203,10 +203,11 @@ def test_ray_sweep_records_a_bad_map_goes_on_and_a_rerun_skips_everything(tmp_pa
     spec = spec_dict(maps=["intel", {"path": str(broken), "name": "broken"}],
                      queries={"sample": {"count": 2, "seed": 0, "min_distance": 2.0}})
     path = write_spec(tmp_path, spec)
-    report = run_sweep(path, tmp_path / "out", workers=2)
+    assert main(["sweep", path, "--out", str(tmp_path / "out"), "--workers", "2", "--quiet"]) == 1  # a task failed
+    report = json.loads((tmp_path / "out" / "last_run.json").read_text())
     store = SweepStore(tmp_path / "out")
     failed = store.failed()
-    assert report.tasks == 2 and report.finished == 1 and len(report.failed) == 1 == len(failed)
+    assert report["tasks"] == 2 and report["finished"] == 1 and report["failed"] == list(failed) and len(failed) == 1
     assert all(f["map"] == "broken" and f["type"] == "MapFormatError" and "nowhere.pgm" in f["message"]
                for f in failed.values())
     table = read_sweep(tmp_path / "out")
