@@ -10,9 +10,11 @@ For each world (the Intel Research Lab and the ACES3 building, from their CARMEN
 2. Random start/goal pairs: robot poses of the log at least 0.45 m from any solid cell, 5 to 20 m
    apart, that the planner joins on the batch Hilbert map of the whole log (the full-map plan,
    whose length is the reference).
-3. Each pair is driven twice (:func:`torchsgfp.exploration.explore`): planning on the online
-   Bayesian map's mean, and on its upper quantile ``mean + k sigma`` (a chance constraint).
-   The 0.2 m disc drives at 1 m/s, scanning and replanning every 0.1 s of simulated time.
+3. Each pair is driven twice (:func:`torchsgfp.exploration.explore`), routes planned on the
+   online Bayesian map's mean with unobserved space optimistic: driving where the mean is safe,
+   and driving only where its upper quantile ``mean + k sigma`` is (a chance constraint on what
+   is executed). The 0.2 m disc drives at 1 m/s, scanning and replanning every 0.1 s of
+   simulated time.
 
 Collisions and near-misses (footprint closer than 5 cm) are judged on the ground truth.
 
@@ -84,8 +86,8 @@ def stats_ms(seconds: list[float]) -> dict:
 
 
 def summarise(runs: list[dict]) -> dict:
-    latency = [x for r in runs for x in r.pop("latency")]
-    cpu = [x for r in runs for x in r.pop("latency_cpu")]
+    latency = [x for r in runs for x in r["latency"]]
+    cpu = [x for r in runs for x in r["latency_cpu"]]
     reached = [r for r in runs if r["reached"]]
     kinds = {k: sum(r["replans"][k] for r in runs) for k in runs[0]["replans"]} if runs else {}
     return {
@@ -188,13 +190,15 @@ def main() -> None:
                 print(f"{name} pair {p} {mode}: reached {ep.reached}, {ep.driven:.1f} m driven "
                       f"(full-map plan {pair['full_map_length']:.1f} m), {ep.collisions} collisions, "
                       f"{ep.near_misses} near-misses, min clearance {ep.min_clearance:.3f} m, {wall:.0f} s", flush=True)
-        per_run = {m: [{k: v for k, v in r.items() if not k.startswith("latency")} for r in rs] for m, rs in runs.items()}
-        result["worlds"][name] = {"log": os.path.basename(log), "truth_cells": list(world.log_odds.shape),
-                                  "truth_build_s": truth_s, "laser_noise_m": noise, "pairs": len(pairs),
-                                  **{m: summarise(rs) for m, rs in runs.items()}, "runs": per_run}
-    result["total_wall_s"] = time.perf_counter() - t_start
-    result["load_average_1min_at_end"] = os.getloadavg()[0]
-    write_json(os.path.join(out, "result.json"), result)
+            # after every pair: result.json always holds every finished pair
+            per_run = {m: [{k: v for k, v in r.items() if not k.startswith("latency")} for r in rs] for m, rs in runs.items()}
+            result["worlds"][name] = {"log": os.path.basename(log), "truth_cells": list(world.log_odds.shape),
+                                      "truth_build_s": truth_s, "laser_noise_m": noise, "pairs": len(pairs),
+                                      "pairs_done": p + 1, **{m: summarise(rs) for m, rs in runs.items()},
+                                      "runs": per_run}
+            result["total_wall_s"] = time.perf_counter() - t_start
+            result["load_average_1min"] = os.getloadavg()[0]
+            write_json(os.path.join(out, "result.json"), result)
     print(f"wrote {out}/result.json in {result['total_wall_s']:.0f} s")
 
 

@@ -5,11 +5,11 @@ truth, independent of the Hilbert maps). :class:`SimulatedLaser` casts exact ray
 :func:`explore` runs one start -> goal episode:
 
 1. scan at the current pose, update the :class:`BayesianHilbertMap`;
-2. :meth:`Replanner.replan` on an :class:`OptimisticMap` over the map (its mean, or an upper
-   quantile for a chance constraint);
+2. :meth:`Replanner.replan` on an :class:`OptimisticMap` over the map's mean;
 3. drive ``speed * period`` metres along the kept path, but only as far as :func:`safe_prefix`
-   allows on the map itself (unknown space is never driven into); a robot that cannot move turns
-   its laser a quarter turn and looks again.
+   allows on the map itself (its mean, or its upper quantile for a chance constraint; unknown
+   space is never driven into); a robot that cannot move turns its laser a quarter turn and
+   looks again.
 
 The driven trajectory is judged against the ground truth: collisions (a body point inside a wall
 cell) and the clearance of the footprint.
@@ -82,7 +82,8 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     Args:
         world, walls, laser: the ground truth, its wall distances and the simulated sensor.
         region: ``(2, 2)`` box plans may use.
-        quantile: ``None`` plans on the map's mean; ``k`` on its ``mean + k sigma`` upper quantile.
+        quantile: ``None`` drives where the map's mean is safe; ``k`` where its ``mean + k sigma``
+            upper quantile is (a chance constraint on what is executed; routes are planned on the mean).
         speed, period: metres per second driven, seconds between scans and replans.
         time_limit: simulated seconds before the episode is given up.
         seed: seeds the laser noise, the scan labelling and every plan.
@@ -92,8 +93,10 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     gen = torch.Generator().manual_seed(seed)
     robot = DiscRobot(radius).to(dtype=torch.float32)
     bhm = BayesianHilbertMap(**(map_options or {}))
-    planning = bhm if quantile is None else bhm.upper(quantile)
-    view = OptimisticMap(bhm, region.float(), quantile)
+    # routes are planned optimistically on the mean; what is driven must be safe on the mean or,
+    # for a chance constraint, on the upper quantile (partly observed space then waits for more scans)
+    driving = bhm if quantile is None else bhm.upper(quantile)
+    view = OptimisticMap(bhm, region.float())
     options = dict(replan_options or {})
     p_safe = options.setdefault("p_safe", 0.45)
     options.setdefault("grid_cell", 0.2)
@@ -119,7 +122,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
         steps += 1
         moved = pose.unsqueeze(0)
         if replanner.waypoints is not None:
-            moved = safe_prefix(planning, robot, reanchor(replanner.waypoints, pose), speed * period, p_safe)
+            moved = safe_prefix(driving, robot, reanchor(replanner.waypoints, pose), speed * period, p_safe)
         if len(moved) > 1 and float((moved[-1] - pose).norm()) > 1e-4:
             step = moved[-1] - moved[max(0, len(moved) - 6)]
             heading = float(torch.atan2(step[1], step[0]))
