@@ -7,9 +7,9 @@ For each world (the Intel Research Lab and the ACES3 building, from their CARMEN
    never observed. The simulated laser casts 180 exact rays over 180 degrees in it, up to 20 m,
    with Gaussian range noise at the log's own level (measured against the grid,
    :func:`~torchsgfp.maps.raycast.range_noise`).
-2. Random start/goal pairs: robot poses of the log at least 0.45 m from any solid cell, 5 to 20 m
-   apart, that the planner joins on the batch Hilbert map of the whole log (the full-map plan,
-   whose length is the reference).
+2. Random start/goal pairs: robot poses of the log at least 0.45 m from any solid cell (and
+   whose disc reads at most 0.3 on the full map), 5 to 20 m apart, that the planner joins on the
+   batch Hilbert map of the whole log (the full-map plan, whose length is the reference).
 3. Each pair is driven twice (:func:`torchsgfp.exploration.explore`), routes planned on the
    online Bayesian map's mean with unobserved space optimistic: driving where the mean is safe,
    and driving only where its upper quantile ``mean + k sigma`` is (a chance constraint on what
@@ -59,7 +59,9 @@ def pick_pairs(scans, walls, full_map, count: int, seed: int) -> list[dict]:
     gen = torch.Generator().manual_seed(seed)
     first = torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1
     poses = torch.unique(scans.origin[first].float(), dim=0)
-    poses = poses[walls(poses) >= CLEARANCE]
+    with torch.no_grad():  # clear of the true walls, and free on the full map too
+        free = full_map(torchsgfp.DiscRobot(RADIUS)(poses)).amax(-1) <= 0.3
+    poses = poses[(walls(poses) >= CLEARANCE) & free]
     pairs, tries = [], 0
     while len(pairs) < count and tries < 50 * count:
         tries += 1
