@@ -36,8 +36,9 @@ length (rad), and the smoothness (:func:`smoothness`). A query is a ``success`` 
 reports success *and* the measured path is clear (clearance > 0), self-collision-free and inside the
 limits; ``claimed`` counts the planner's own verdicts.
 
-Writes ``result.json`` (per robot and planner: the summary and every query) under ``--out`` and
-prints a table. Times are wall-clock seconds on this machine (``--threads`` torch threads).
+Writes ``result.json`` (per robot and planner: the summary and every query; rewritten after every
+pair, with ``pairs_done``) under ``--out`` and prints a table. Times are wall-clock seconds on this
+machine (``--threads`` torch threads).
 """
 from __future__ import annotations
 
@@ -291,12 +292,14 @@ def main() -> None:
                 row = run_query(planner, exact, occupancy_map, map_robot, start, goal, args, args.seed + k)
                 queries[name][planner].append({"start": start.tolist(), "goal": goal.tolist(), **row})
                 print(f"{name} pair {k} {planner}: success {row['success']} in {row['time_s']:.3f} s", flush=True)
-        summary[name] = {p: summarise(rows) for p, rows in queries[name].items()}
-    common.write_json(os.path.join(out, "result.json"), {
-        "scene": str(SCENE_FILE.relative_to(ROOT)), "robots": {n: str(ROBOTS[n].relative_to(ROOT)) for n in args.robots},
-        "pairs": args.pairs, "workspace_m": workspace.tolist(), "time_limit_s": args.time_limit, "offset": args.offset,
-        "edge_step_m": EDGE_STEP, "measure_step_m": MEASURE_STEP, "smoothness_points": SMOOTHNESS_POINTS,
-        "summary": summary, "queries": queries, "run": common.run_info(args)})
+            summary[name] = {p: summarise(rows) for p, rows in queries[name].items()}
+            common.write_json(os.path.join(out, "result.json"), {  # after every pair: a long run keeps its part
+                "scene": str(SCENE_FILE.relative_to(ROOT)),
+                "robots": {n: str(ROBOTS[n].relative_to(ROOT)) for n in args.robots}, "pairs": args.pairs,
+                "pairs_done": {n: len(next(iter(r.values()))) for n, r in queries.items()},
+                "workspace_m": workspace.tolist(), "time_limit_s": args.time_limit, "offset": args.offset,
+                "edge_step_m": EDGE_STEP, "measure_step_m": MEASURE_STEP, "smoothness_points": SMOOTHNESS_POINTS,
+                "summary": summary, "queries": queries, "run": common.run_info(args)})
     print(table(summary))
     print(f"wrote {out}/result.json")
 
