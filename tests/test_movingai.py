@@ -1,3 +1,5 @@
+import re
+
 import pytest
 import torch
 
@@ -36,22 +38,15 @@ def test_load_map_reads_map_files_by_suffix():
     assert tuple(m.grid.shape) == (512, 512) and 0 < float(m.grid.mean()) < 0.1
 
 
-@pytest.mark.parametrize("text,message", [
+MAP_CASES = [
     ("type octile\nheight 2\nwidth 3\n...\n...\n", "no 'map' line"),
     ("type tile\nheight 2\nwidth 3\nmap\n...\n...\n", "expected 'type octile'"),
     ("type octile\nheight x\nwidth 3\nmap\n...\n...\n", "integer 'height' and 'width'"),
     ("type octile\nheight 3\nwidth 3\nmap\n...\n...\n", "header says 3 lines of cells, found 2"),
     ("type octile\nheight 2\nwidth 3\nmap\n...\n..\n", "line 1 of the map has 2 cells"),
     ("type octile\nheight 2\nwidth 3\nmap\n...\n.X.\n", "unknown terrain 'X'"),
-])
-def test_bad_map_files_are_named(tmp_path, text, message):
-    path = tmp_path / "bad.map"
-    path.write_text(text)
-    with pytest.raises(MapFormatError, match=rf"bad\.map: .*{message}"):
-        read_movingai_map(path)
-
-
-@pytest.mark.parametrize("text,message", [
+]
+SCENARIO_CASES = [
     ("0\tm.map\t4\t4\t0\t0\t1\t1\t1.4\n", "first line must be 'version 1'"),
     ("version 2\n", "unsupported scenario version '2'"),
     ("version 1\n", "no scenarios"),
@@ -60,9 +55,13 @@ def test_bad_map_files_are_named(tmp_path, text, message):
     ("version 1\n0\tm.map\t4\t4\t0\t0\t9\t1\t1.4\n", "line 2: start or goal outside the 4 x 4 map"),
     ("version 1\n0\tm.map\t4\t4\t0\t0\t1\t1\tnan\n", "line 2: optimal length must be"),
     ("version 1\n0\tm.map\t4\t4\t0\t0\t1\t1\t1.4\n0\tm.map\t5\t4\t0\t0\t1\t1\t1.4\n", "scenarios name maps of 2 different sizes"),
-])
-def test_bad_scenario_files_are_named(tmp_path, text, message):
-    path = tmp_path / "bad.scen"
+]
+
+
+@pytest.mark.parametrize("name,reader,text,message", [("bad.map", read_movingai_map, *c) for c in MAP_CASES]
+                         + [("bad.scen", read_scenarios, *c) for c in SCENARIO_CASES])
+def test_bad_files_are_named(tmp_path, name, reader, text, message):
+    path = tmp_path / name
     path.write_text(text)
-    with pytest.raises(MapFormatError, match=rf"bad\.scen: {message}"):
-        read_scenarios(path)
+    with pytest.raises(MapFormatError, match=rf"{re.escape(name)}: .*{message}"):
+        reader(path)
