@@ -225,8 +225,8 @@ def run_query(planner: str, exact: ExactScene, occupancy_map, map_robot: Robot, 
 
 
 def summarise(rows: list[dict]) -> dict:
-    """Success rate, median time (all queries), and over the successes: median length, smoothness,
-    least and median clearance; self-collision-free rate over the paths returned."""
+    """Success rate, median time (all queries), and over the successes: median time, length,
+    smoothness, least and median clearance; self-collision-free rate over the paths returned."""
     ok = [r for r in rows if r["success"]]
     paths = [r for r in rows if "clearance_m" in r]
 
@@ -235,7 +235,8 @@ def summarise(rows: list[dict]) -> dict:
 
     return {"queries": len(rows), "success_rate": len(ok) / len(rows),
             "claimed_rate": sum(r["claimed"] for r in rows) / len(rows),
-            "median_time_s": median("time_s", rows), "median_length_rad": median("length_rad", ok),
+            "median_time_s": median("time_s", rows), "median_success_time_s": median("time_s", ok),
+            "median_length_rad": median("length_rad", ok),
             "min_clearance_m": min((r["clearance_m"] for r in ok), default=math.nan),
             "median_clearance_m": median("clearance_m", ok), "median_smoothness": median("smoothness", ok),
             "self_collision_free_rate": (sum(r["self_collision_free"] for r in paths) / len(paths)
@@ -244,13 +245,13 @@ def summarise(rows: list[dict]) -> dict:
 
 def table(summary: dict) -> str:
     """The printed table: one line per robot and planner."""
-    head = (f"{'robot':6} {'planner':11} {'success':>8} {'claimed':>8} {'t_med s':>8} {'len rad':>8} "
+    head = (f"{'robot':6} {'planner':11} {'success':>8} {'claimed':>8} {'t_med s':>8} {'t_ok s':>8} {'len rad':>8} "
             f"{'clr_min m':>9} {'clr_med m':>9} {'smooth':>9} {'self-free':>9}")
     lines = [head]
     for robot, planners in summary.items():
         for name, s in planners.items():
             lines.append(f"{robot:6} {name:11} {s['success_rate']:8.0%} {s['claimed_rate']:8.0%} "
-                         f"{s['median_time_s']:8.3f} {s['median_length_rad']:8.2f} {s['min_clearance_m']:9.3f} "
+                         f"{s['median_time_s']:8.3f} {s['median_success_time_s']:8.3f} {s['median_length_rad']:8.2f} {s['min_clearance_m']:9.3f} "
                          f"{s['median_clearance_m']:9.3f} {s['median_smoothness']:9.1f} "
                          f"{s['self_collision_free_rate']:9.0%}")
     return "\n".join(lines)

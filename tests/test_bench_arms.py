@@ -107,6 +107,6 @@ def test_summary_counts_only_measured_successes():
             {"success": False, "claimed": False, "time_s": 5.0}]
     s = bench_arms.summarise(rows)
     assert s["success_rate"] == pytest.approx(1 / 3) and s["claimed_rate"] == pytest.approx(2 / 3)
-    assert s["median_time_s"] == 3.0  # over every query, failures included
+    assert s["median_time_s"] == 3.0 and s["median_success_time_s"] == 1.0  # every query; the successes
     assert s["min_clearance_m"] == 0.05 and s["median_length_rad"] == 2.0  # over the successes only
     assert s["self_collision_free_rate"] == 0.5  # over the two paths returned
