@@ -24,6 +24,9 @@ from .errors import InvalidInputError
 from .invariant import aligned, ordered_sum
 
 
+_EPS_TERMS = 4.0  # bounds add this many machine epsilons per summed term (the map's own float rounding)
+
+
 def _positive(value: float, name: str) -> float:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
@@ -97,7 +100,9 @@ class FourierFeatures(FeatureMap):
         value = arg.cos() @ a
         grad = -(arg.sin() * a) @ omega.T  # (..., d)
         curvature = (a.abs() * omega.square().sum(0)).sum()
-        return value + grad.norm(dim=-1) * radius + 0.5 * curvature * radius.square()
+        # float rounding of the map's own sum: M terms of size |a_j|, cosines of arguments up to |arg|
+        rounding = _EPS_TERMS * torch.finfo(x.dtype).eps * a.abs().sum() * (self.num_features + arg.abs().amax(-1))
+        return value + grad.norm(dim=-1) * radius + 0.5 * curvature * radius.square() + rounding
 
 
 class NystroemFeatures(FeatureMap):
@@ -157,7 +162,10 @@ class NystroemFeatures(FeatureMap):
         dist = torch.cdist(flat, self.centres.to(flat), compute_mode="donot_use_mm_for_euclid_dist")  # (n, C), as _kernel
         near = torch.exp(-0.5 * ((dist - r).clamp(min=0) / self.lengthscale).square())
         far = torch.exp(-0.5 * ((dist + r) / self.lengthscale).square())
-        return torch.where(alpha > 0, alpha * near, alpha * far).sum(-1).reshape(shape)
+        # float rounding of the map's own products k(x, C) V L^-1/2 w: terms bounded by |V L^-1/2| |w|
+        magnitude = (self.whiten.to(flat).abs() @ weight.to(flat).abs()).sum()
+        rounding = _EPS_TERMS * torch.finfo(flat.dtype).eps * magnitude * (self.whiten.shape[0] + self.num_features)
+        return (torch.where(alpha > 0, alpha * near, alpha * far).sum(-1) + rounding).reshape(shape)
 
 
 def _wendland(r: torch.Tensor) -> torch.Tensor:
@@ -382,7 +390,9 @@ class SparseRBFFeatures(FeatureMap):
         below = low.cumsum(-1) - low
         level = torch.where(w < 0, w * sum_low[..., None], w * sum_high[..., None])
         pivot = level + above_w - w * above + below_w - w * below
-        return torch.minimum(split, pivot.amin(-1))
+        # float rounding of the map's own sum of K terms, each at most max |w| (features are <= 1)
+        rounding = _EPS_TERMS * torch.finfo(x.dtype).eps * self.neighbours * w.abs().amax(-1)
+        return torch.minimum(split, pivot.amin(-1)) + rounding
 
     def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:
         """Dense ``phi (..., M)``: for inspection and small inputs only (use :meth:`weighted_sum`)."""
