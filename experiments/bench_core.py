@@ -14,7 +14,7 @@
 4. ``compile``: the map query eager and under ``torch.compile``, and that batch with ``plan(compile=True)``.
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
 6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``), at the default time features and
-   at the earlier ones.
+   at smoother ones.
 
 ``--sections`` runs some of them (default all).
 """
@@ -152,12 +152,12 @@ def bench_fail_fast(occupancy_map) -> dict:
 
 def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
     """Wiggle (``torchsgfp.smoothness``) of the default query's plan and of a batch of random queries'
-    safe plans, at the default time features and at the earlier ones (64 features, lengthscale 0.05)."""
+    safe plans, at the default time features and at smoother ones (24 features, lengthscale 0.15)."""
     from torchsgfp.smoothness import sign_changes_per_10m, turning_ratio
     start, goal = batch_queries(occupancy_map, batch, seed)
     out = {}
-    for name, options in (("default", {}), ("before (64 features, lengthscale 0.05)",
-                                            {"num_features": 64, "lengthscale": 0.05})):
+    for name, options in (("default", {}), ("24 features, lengthscale 0.15",
+                                            {"num_features": 24, "lengthscale": 0.15})):
         one = torchsgfp.plan(occupancy_map, START, GOAL, seed=seed, **options)
         r = torchsgfp.plan(occupancy_map, start, goal, seed=seed, **options)
         safe = [w for w, ok in zip(r.waypoints, r.success.tolist()) if ok]

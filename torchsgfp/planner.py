@@ -81,8 +81,8 @@ def plan(
     p_safe: float = 0.45,
     offset: str | torch.Tensor = "auto",
     features: str = "nystroem",
-    num_features: int = 24,
-    lengthscale: float = 0.15,
+    num_features: int = 64,
+    lengthscale: float = 0.05,
     samples_per_iteration: int = 20,
     lr: RobbinsMonro | float = RobbinsMonro(0.02, tau=50.0, kappa=0.6),
     smoothness: float = 1e-3,
@@ -124,8 +124,8 @@ def plan(
             bases only, whose first ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
             waypoints ``(B, K, D)`` of your own (a warm start, e.g. a network's proposal).
-        features, num_features, lengthscale: the path's time features (lengthscale in path time; the
-            defaults, 24 features of lengthscale 0.15, halve the wiggle of 64 at 0.05: README).
+        features, num_features, lengthscale: the path's time features (lengthscale in path time; 24
+            features of lengthscale 0.15 wiggle far less but fail more often: README).
         smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``.
         metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.features.num_features``),
             identity by default.
