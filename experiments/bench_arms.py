@@ -22,7 +22,8 @@ Planners:
   in joint space (``--offset line``) or from ``via_offset``'s via configurations (``--offset via``,
   whose search counts in the time).
 * ``rrtconnect``: OMPL RRT-Connect, then OMPL's path simplification, within ``--time-limit``
-  seconds (planning and simplification each get that limit).
+  seconds each (OMPL tests the limit between simplification passes, so a slow pass can overrun it;
+  the time reported is the whole wall time).
 * ``rrtstar``: OMPL RRT* with path length as objective, run for ``--time-limit`` seconds.
 
 OMPL's state validity checker is :meth:`ExactScene.valid`; its motion validator checks an edge at
