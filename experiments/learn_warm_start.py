@@ -122,6 +122,21 @@ def planned_targets(occupancy_map, start, goal, num_waypoints: int, seed: int, b
     return torch.cat(keep_r), torch.cat(keep_w), time.perf_counter() - t0
 
 
+def sweep_targets(folder: str, occupancy_map, num_waypoints: int, planner: str = "ours"):
+    """The safe paths of a sweep's output (``torchsgfp.sweep.PlanDataset``) as training targets:
+    ``(routes, paths)`` resampled, and 0 seconds of planning here (the sweep did it)."""
+    from torchsgfp.sweep import PlanDataset
+    data = PlanDataset(folder, planner=planner, success_only=True, dtype=occupancy_map.weight.dtype)
+    if len(data) == 0:
+        raise SystemExit(f"{folder}: no safe '{planner}' paths to train on")
+    items = [data[i] for i in range(len(data))]
+    start, goal = torch.stack([x["start"] for x in items]), torch.stack([x["goal"] for x in items])
+    paths = torch.stack([x["waypoints"] for x in items])
+    print(f"  {len(items)} safe paths from the sweep in {folder}")
+    return (resample(crude_route(occupancy_map, None, start, goal), num_waypoints),
+            resample(paths, num_waypoints), 0.0)
+
+
 def train(net: Proposer, routes, target, steps: int, lr: float, generator) -> list[float]:
     """Adam on the mean squared waypoint error (m^2), mini-batches of 128; the loss every 100 steps."""
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -203,6 +218,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000, help="training steps (default 2000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the queries, the network and the planner")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--train-from", metavar="SWEEP_DIR",
+                        help="train on a sweep's safe paths (experiments/sweeps/warm_start_intel.yaml) "
+                             "instead of planning --train queries here")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     out = common.output_dir(args.out, "learn_warm_start")
@@ -211,8 +229,11 @@ def main() -> None:
     m, robot = common.intel_setup()
     poses = log_poses(m, robot)
     train_pairs, held_pairs = draw_pairs(poses, args.train, args.heldout, args.min_distance, gen)
-    r_tr, w_tr, t_plan = planned_targets(m, poses[train_pairs[:, 0]], poses[train_pairs[:, 1]],
-                                         args.waypoints, args.seed)
+    if args.train_from:
+        r_tr, w_tr, t_plan = sweep_targets(args.train_from, m, args.waypoints)
+    else:
+        r_tr, w_tr, t_plan = planned_targets(m, poses[train_pairs[:, 0]], poses[train_pairs[:, 1]],
+                                             args.waypoints, args.seed)
     net = Proposer(m.bounds().detach(), args.waypoints)
     t0 = time.perf_counter()
     losses = train(net, r_tr, w_tr, args.steps, 1e-3, gen)
