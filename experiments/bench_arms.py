@@ -58,7 +58,7 @@ import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.arm_offset import ARM_OPTIONS, resample, via_offset  # noqa: E402
-from torchsgfp.baselines.rrtstar import _motion_validator, _quiet_seed, import_ompl  # noqa: E402
+from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  # noqa: E402
 from torchsgfp.check import densify, path_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402
 from torchsgfp.robots import Robot, load_robot  # noqa: E402
@@ -181,23 +181,7 @@ def plan_ompl(exact: ExactScene, planner: str, start: torch.Tensor, goal: torch.
     ou.setLogLevel(ou.LOG_WARN)  # OMPL logs every start and simplification at INFO
     D = start.shape[0]
     lo, hi = exact.robot.joint_limits.double().tolist()
-    space = ob.RealVectorStateSpace(D)
-    bounds = ob.RealVectorBounds(D)
-    for i in range(D):
-        bounds.setLow(i, lo[i])
-        bounds.setHigh(i, hi[i])
-    space.setBounds(bounds)
-    si = ob.SpaceInformation(space)
-    si.setStateValidityChecker(lambda s: exact.state(s, D))
-    validator = _motion_validator(ob, si, exact, D)  # referenced here until the query is done
-    si.setMotionValidator(validator)
-    si.setup()
-    setup = og.SimpleSetup(si)
-    s, g = space.allocState(), space.allocState()
-    for i in range(D):
-        s[i], g[i] = float(start[i]), float(goal[i])
-    setup.setStartAndGoalStates(s, g)
-    setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    setup, si, validator = simple_setup(ob, og, exact, start, goal, lo, hi)  # validator: kept alive here
     setup.setPlanner(og.RRTConnect(si) if planner == "rrtconnect" else og.RRTstar(si))
     _quiet_seed(ou, seed + 1)  # OMPL seeds must be > 0
     status = setup.solve(ob.timedPlannerTerminationCondition(time_limit))

@@ -183,9 +183,11 @@ def _solve_all(ob, og, ou, occupancy_map, query, gen, lo, hi, max_iterations, ti
     return paths, failures, samples, iterations, queries
 
 
-def _solve_one(ob, og, validity, start, goal, lo, hi, max_iterations, time_limit_s, range_m,
-               goal_bias, rewire_factor, simplify, num_waypoints):
-    """One RRT* query ``start, goal (D,)`` -> ``(path (n, D) or None, failure str, iterations)``."""
+def simple_setup(ob, og, validity, start, goal, lo, hi):
+    """An OMPL ``SimpleSetup`` for one query ``start, goal (D,)`` in the box ``[lo, hi]`` (``D`` floats
+    each), states checked by ``validity.state`` and motions by ``validity`` (see :func:`_motion_validator`),
+    minimising path length. Returns ``(setup, si, validator)``: keep ``validator`` referenced until the
+    query is done (OMPL holds it only weakly through SWIG)."""
     D = start.shape[0]
     space = ob.RealVectorStateSpace(D)
     bounds = ob.RealVectorBounds(D)
@@ -204,6 +206,14 @@ def _solve_one(ob, og, validity, start, goal, lo, hi, max_iterations, time_limit
         s[i], g[i] = float(start[i]), float(goal[i])
     setup.setStartAndGoalStates(s, g)
     setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    return setup, si, validator
+
+
+def _solve_one(ob, og, validity, start, goal, lo, hi, max_iterations, time_limit_s, range_m,
+               goal_bias, rewire_factor, simplify, num_waypoints):
+    """One RRT* query ``start, goal (D,)`` -> ``(path (n, D) or None, failure str, iterations)``."""
+    D = start.shape[0]
+    setup, si, validator = simple_setup(ob, og, validity, start, goal, lo, hi)  # validator: kept alive here
     planner = og.RRTstar(si)
     planner.setGoalBias(goal_bias)
     planner.setRewireFactor(rewire_factor)
@@ -240,4 +250,4 @@ def _resample(points: torch.Tensor, K: int) -> torch.Tensor:
     return torch.stack(pts)
 
 
-__all__ = ["plan_rrtstar", "import_ompl", "INSTALL_HINT"]
+__all__ = ["plan_rrtstar", "import_ompl", "simple_setup", "INSTALL_HINT"]
