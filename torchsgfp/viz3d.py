@@ -86,7 +86,8 @@ def draw_arm(ax, robot: Robot, q: torch.Tensor, color="tab:blue", alpha: float =
         ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=3, c=[color], label=label)
 
 
-def _equal_aspect(ax, lo: np.ndarray, hi: np.ndarray) -> None:
+def equal_aspect(ax, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Axes limits ``lo, hi (3,)`` metres, with equal scale on all three, and labelled."""
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
@@ -137,7 +138,7 @@ def plot_arm_plan_3d(result: PlanResult, robot: Robot, scene: Scene | None = Non
             draw_arm(ax, robot, wp[i], color=colour, alpha=0.15, spheres=k % sphere_every == 0 or k == poses - 1,
                      label=which)
         ax.plot(trace[:, 0], trace[:, 1], trace[:, 2], "-", color="k", lw=1.5, label="hand trace")
-        _equal_aspect(ax, lo, hi)
+        equal_aspect(ax, lo, hi)
         ax.view_init(elev=elev, azim=azim)
         if k == 0:
             ax.legend(loc="upper left", fontsize=7)

@@ -108,7 +108,7 @@ def draw_fit(robot: URDFRobot, package_dirs: Sequence[str | Path] = ()):
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from ..viz3d import draw_arm
+    from ..viz3d import draw_arm, equal_aspect
 
     home = home_configuration(robot).to(robot.radii)
     poses = robot.link_poses(home)
@@ -129,13 +129,7 @@ def draw_fit(robot: URDFRobot, package_dirs: Sequence[str | Path] = ()):
     radii = robot.radii.detach().cpu().numpy()[:, None]
     corners.append(np.stack([(centres - radii).min(0), (centres + radii).max(0)]))
     lo, hi = np.min([c[0] for c in corners], 0), np.max([c[1] for c in corners], 0)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(hi - lo))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+    equal_aspect(ax, lo, hi)
     ax.set_title(f"{robot.model.name}: {len(robot.spheres)} spheres over the collision meshes")
     return fig
 
