@@ -12,6 +12,7 @@ import torch
 from tqdm.auto import tqdm
 
 from . import rng, validate
+from .certify import certify_path
 from .check import DenseCheck, dense_check, interpolate, subdivision
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
@@ -19,7 +20,6 @@ from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
-from .certify import certify_path
 from .problem import Query, finish, offset_waypoints, prepare_query
 from .result import PlanResult
 from .robots.base import Robot
@@ -53,22 +53,22 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
         return q
 
 
-def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, p_safe,
-             metric_inverse, num_features):
-    """Validate plan()'s numeric options; returns them as plain numbers and a schedule."""
+def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
+             num_features):
+    """Validate plan()'s numeric options (``p_safe`` is the query's: :func:`prepare_query`); returns
+    them as plain numbers and a schedule."""
     samples_per_iteration = validate.integer(samples_per_iteration, "samples_per_iteration", ge=1)
     max_iterations = validate.integer(max_iterations, "max_iterations", ge=1)
     check_every = validate.integer(check_every, "check_every", ge=1)
     tolerance = validate.real(tolerance, "tolerance", gt=0)
     smoothness = validate.real(smoothness, "smoothness", ge=0)
     lr = lr if isinstance(lr, RobbinsMonro) else RobbinsMonro(validate.real(lr, "lr", gt=0))
-    p_safe = validate.real(p_safe, "p_safe", gt=0, lt=1)
     if metric_inverse is not None:
         if not isinstance(metric_inverse, torch.Tensor) or metric_inverse.shape != (num_features, num_features):
             shape = tuple(metric_inverse.shape) if isinstance(metric_inverse, torch.Tensor) else type(metric_inverse).__name__
             raise InvalidInputError(f"metric_inverse must be ({num_features}, {num_features}) (the path's "
                                     f"features kept), got {shape}")
-    return samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, p_safe
+    return samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr
 
 
 def plan(
@@ -139,7 +139,7 @@ def plan(
 
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
-        under ``p_safe``.
+        under ``p_safe`` and its whole swept footprint is certified so (:mod:`torchsgfp.certify`).
 
     Raises:
         InvalidInputError: malformed arguments. InvalidQueryError: a single query whose start or goal
@@ -150,8 +150,8 @@ def plan(
     feature_gen = torch.Generator(device=query.start.device).manual_seed(0)  # the time features: one fixed draw
     path = KernelPath(query.start, query.goal, time_features(features, num_features, lengthscale, feature_gen,
                                                              query.start.dtype))
-    N, max_iterations, check_every, tolerance, smoothness, lr, p_safe = _options(
-        samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, p_safe, metric_inverse,
+    N, max_iterations, check_every, tolerance, smoothness, lr = _options(
+        samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
         path.features.num_features)
     waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell)
     if waypoints is not None:
