@@ -24,8 +24,12 @@ def corridor_map():
 
 
 def probe_points(m, n=64, seed=0):
+    """``n`` random points of the data's box where the map has features (elsewhere the logit is 0)."""
     lo, hi = m.bounds()
-    return lo + torch.rand(n, 2, generator=torch.Generator().manual_seed(seed), dtype=torch.float64) * (hi - lo)
+    x = lo + torch.rand(20 * n, 2, generator=torch.Generator().manual_seed(seed), dtype=torch.float64) * (hi - lo)
+    x = x[m.prior_logit_variance(x) > 0][:n]
+    assert len(x) == n
+    return x
 
 
 def weight_samples(m, x, draws=20000, seed=1):

@@ -10,7 +10,7 @@ from torchsgfp.features import SparseRBFFeatures
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.evaluation import roc_auc
-from torchsgfp.maps.online import balanced_weights, grow_grid, newton_steps, regrid, scan_points
+from torchsgfp.maps.online import balanced_weights, newton_steps, scan_points
 
 
 def wall_scan(distance=2.0, beams=31):
@@ -44,30 +44,36 @@ def test_scan_points_name_the_bad_argument(bad):
         scan_points(**args)
 
 
-@settings(max_examples=40, deadline=None)
-@given(ox=st.floats(-3, 3), oy=st.floats(-3, 3), w=st.integers(3, 12), h=st.integers(3, 12),
-       lo=st.tuples(st.floats(-8, 8), st.floats(-8, 8)), size=st.tuples(st.floats(0.0, 6), st.floats(0.0, 6)),
-       seed=st.integers(0, 1000))
-def test_growth_keeps_every_weight_on_its_centre(ox, oy, w, h, lo, size, seed):
-    spacing = 0.25
-    lower = torch.tensor([ox, oy], dtype=torch.float64)
-    feats = SparseRBFFeatures(lower, lower + torch.tensor([w - 0.5, h - 0.5], dtype=torch.float64) * spacing, spacing)
-    weight = torch.randn(feats.num_features, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-    box_lo = torch.tensor(lo, dtype=torch.float64)
-    grown, where = grow_grid(feats, box_lo, box_lo + torch.tensor(size, dtype=torch.float64), margin=0.3)
-    top = grown.origin + (grown.shape - 1) * spacing
-    assert bool((grown.origin <= torch.minimum(box_lo, lower) + 1e-9).all())
-    assert bool((top >= torch.maximum(box_lo + torch.tensor(size, dtype=torch.float64),
-                                      lower + (feats.shape - 1) * spacing) - 1e-9).all())
-    if where is None:
-        assert grown is feats
-        return
-    new_weight = regrid(weight, where, grown.num_features, 0.0)
-    # the map is the same function wherever the old grid reached, and zero-weighted elsewhere
-    x = lower + torch.rand(500, 2, generator=torch.Generator().manual_seed(seed), dtype=torch.float64) \
-        * (feats.shape - 1) * spacing
-    assert torch.allclose(feats.weighted_sum(x, weight), grown.weighted_sum(x, new_weight), atol=1e-10)
-    assert math.isclose(float(new_weight.abs().sum()), float(weight.abs().sum()), rel_tol=1e-12)
+def test_hilbert_update_learns_new_ground_and_leaves_the_old_alone():
+    """A map fitted on one wall, updated online with a scan of another wall 20 m away: the new
+    wall is learned by growing the map (new features at the prior), the old one reads as before."""
+    origin, angles, ranges, max_range = wall_scan()
+    gen = torch.Generator().manual_seed(0)
+    points, labels = scan_points(origin, angles, ranges, max_range, free_spacing=0.25, generator=gen)
+    m = HilbertMap(dtype=torch.float64).fit(points, labels, generator=gen)
+    probe = points[::7]
+    before = m(probe)
+    n_before = len(m.weight)
+    far_points, far_labels = scan_points(origin + 20.0, angles, ranges, max_range, free_spacing=0.25, generator=gen)
+    touched, curvature, density = m.update(far_points, far_labels, precision=0.1)
+    assert len(m.weight) == m.features.num_features > n_before
+    assert bool((touched >= n_before).all())  # only new features: the old wall is out of reach
+    torch.testing.assert_close(m(probe), before, atol=1e-12, rtol=0)
+    p = m(far_points)
+    assert float(p[far_labels == 1].min()) > 0.5 > float(p[far_labels == 0].max())
+    assert bool((curvature > 0).any()) and bool((density >= 0).all())
+    with pytest.raises(InvalidInputError, match="precision"):
+        m.update(far_points, far_labels, precision=torch.ones(3))
+    with pytest.raises(InvalidInputError, match="sample_weight"):
+        m.update(far_points, far_labels, sample_weight=-torch.ones(len(far_labels)))
+
+
+def test_hilbert_update_builds_an_unfitted_map_and_refuses_dense_features():
+    m = HilbertMap()
+    m.update(torch.tensor([[0.0, 0.0], [0.5, 0.0]]), torch.tensor([1.0, 0.0]))
+    assert m.fitted and float(m(torch.tensor([[0.0, 0.0]]))) > 0.5 > float(m(torch.tensor([[0.5, 0.0]])))
+    with pytest.raises(InvalidInputError, match="blocked sparse"):
+        HilbertMap(features="fourier").update(torch.zeros(2, 2), torch.tensor([1.0, 0.0]))
 
 
 @settings(max_examples=30, deadline=None)

@@ -17,13 +17,12 @@ import math
 
 import numpy as np
 import torch
-from torch import nn
 
 from ..errors import InvalidInputError
 from ..features import SparseRBFFeatures
-from .base import OccupancyMap, ball_radius, check_points
+from .base import OccupancyMap, ball_radius
 from .hilbert import HilbertMap
-from .online import balanced_weights, grow_grid, newton_steps, regrid, scan_points
+from .online import balanced_weights, scan_points
 
 HERMITE_NODES = 16  # Gauss-Hermite nodes for the moments of sigmoid(a), a Gaussian
 OBSERVED_SCALE = 0.5  # summed feature mass of data at which a point counts as 63 % observed
@@ -33,36 +32,34 @@ class BayesianHilbertMap(OccupancyMap):
     """Occupancy ``sigmoid(mu . phi(x))`` with a Gaussian posterior over the weights.
 
     The mean map is a sparse-feature :class:`HilbertMap` (``self.hilbert``, usable and savable on
-    its own); ``precision (M,)`` is the diagonal posterior precision of its weights. Space no
-    data touched keeps the prior: mean 0.5 and the prior's variance.
+    its own); ``precision (M,)`` is the diagonal posterior precision of its weights. Features
+    exist only in blocks near data seen (:meth:`HilbertMap.extend`); new ones start at the prior
+    ``N(0, 1 / lambda_0)``. Far from all data the occupancy is the prior's 0.5 exactly, with
+    variance 0: no weight is represented there.
 
     Args:
         resolution: feature grid spacing, metres; lengthscale: kernel radius (default 2 x resolution).
         prior_precision: ``lambda_0`` of every weight's prior ``N(0, 1 / lambda_0)``.
         steps: Newton steps per :meth:`update`.
-        margin: metres the feature grid grows by beyond new data, so that growth is rare.
+        block: features come in blocks of ``block^d`` centres (see :class:`HilbertMap`).
         free_spacing: spacing of free points along a beam in :meth:`update_scan`, metres.
         dtype, device: of the weights.
     """
 
     def __init__(self, resolution: float = 0.1, lengthscale: float | None = None, prior_precision: float = 0.1,
-                 steps: int = 3, margin: float = 4.0, free_spacing: float = 0.4,
+                 steps: int = 3, free_spacing: float = 0.4, block: int = 8,
                  dtype: torch.dtype | None = None, device: torch.device | str | None = None):
         super().__init__()
-        for name, value in (("prior_precision", prior_precision), ("margin", margin), ("free_spacing", free_spacing)):
+        for name, value in (("prior_precision", prior_precision), ("free_spacing", free_spacing)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"{name} must be a finite number > 0, got {value!r}")
         if not (isinstance(steps, int) and steps >= 1):
             raise InvalidInputError(f"steps must be an integer >= 1, got {steps!r}")
-        self.hilbert = HilbertMap("sparse", resolution, lengthscale, dtype=dtype, device=device)
+        self.hilbert = HilbertMap("sparse", resolution, lengthscale, block=block, dtype=dtype, device=device)
         self.resolution = self.hilbert.resolution
-        self.prior_precision, self.steps = float(prior_precision), steps
-        self.margin, self.free_spacing = float(margin), float(free_spacing)
+        self.prior_precision, self.steps, self.free_spacing = float(prior_precision), steps, float(free_spacing)
         self.register_buffer("precision", self.hilbert.weight.new_zeros(0))
         self.register_buffer("evidence", self.hilbert.weight.new_zeros(0))  # (M,) sum of phi_k over data seen
-        # the data's bounding box; the mean map's own extent is its whole feature grid, so that its
-        # logit is exactly mu . phi(x) everywhere (no fade-out inside the grid, features vanish beyond)
-        self.register_buffer("data_extent", self.hilbert.weight.new_zeros(2, 0))
 
     @property
     def dim(self) -> int:
@@ -75,71 +72,27 @@ class BayesianHilbertMap(OccupancyMap):
     def bounds(self) -> torch.Tensor:
         """Extent of the data seen so far, ``(2, d)`` metres."""
         self._require_data()
-        return self.data_extent
+        return self.hilbert.extent
 
     def _require_data(self) -> None:
         if not self.fitted:
             raise InvalidInputError("BayesianHilbertMap has seen no data: call update(), update_scan() or fit()")
 
     # ----------------------------------------------------------------------------------- learning
-    def _set(self, features: SparseRBFFeatures, weight: torch.Tensor, precision: torch.Tensor,
-             evidence: torch.Tensor, extent: torch.Tensor) -> None:
-        self.hilbert.features = features
-        self.hilbert.weight = nn.Parameter(weight, requires_grad=False)
-        self.hilbert.extent = torch.stack([features.origin, features.origin + (features.shape - 1) * features.spacing])
-        self.precision, self.evidence, self.data_extent = precision, evidence, extent
-
-    def _cover(self, points: torch.Tensor) -> None:
-        """Grow the extent and the feature grid so that they cover ``points (N, d)``."""
-        lo, hi = points.amin(0).detach(), points.amax(0).detach()
-        pad = self.hilbert.config["lengthscale"]
-        if not self.fitted:
-            lower, upper = lo - pad - self.margin, hi + pad + self.margin
-            feats = SparseRBFFeatures(lower, upper, self.resolution, pad).to(device=points.device)
-            w = points.new_zeros(feats.num_features)
-            self._set(feats, w, torch.full_like(w, self.prior_precision), torch.zeros_like(w), torch.stack([lo, hi]))
-            return
-        extent = torch.stack([torch.minimum(self.data_extent[0], lo), torch.maximum(self.data_extent[1], hi)])
-        feats, where = grow_grid(self.hilbert.features, extent[0] - pad, extent[1] + pad, self.margin)
-        if where is None:
-            self.data_extent = extent
-            return
-        n = feats.num_features
-        self._set(feats, regrid(self.hilbert.weight.detach(), where, n, 0.0),
-                  regrid(self.precision, where, n, self.prior_precision), regrid(self.evidence, where, n, 0.0), extent)
-
-    def _validate(self, points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor | None):
-        if not isinstance(points, torch.Tensor) or points.ndim != 2 or points.shape[0] == 0:
-            raise InvalidInputError(f"points must be a non-empty (N, d) tensor, got "
-                                    f"{getattr(points, 'shape', type(points).__name__)}")
-        check_points(points, points.shape[1] if not self.fitted else self.dim, "points")
-        if not isinstance(labels, torch.Tensor) or labels.shape != points.shape[:1]:
-            raise InvalidInputError(f"labels must be a tensor of shape ({points.shape[0]},), got "
-                                    f"{getattr(labels, 'shape', type(labels).__name__)}")
-        if not ((labels == 0) | (labels == 1)).all():
-            raise InvalidInputError("labels must be 0 (free) or 1 (occupied)")
-        like = self.hilbert.weight
-        points, labels = points.to(like), labels.to(like)
-        if sample_weight is None:
-            return points, labels, balanced_weights(labels)
-        if (not isinstance(sample_weight, torch.Tensor) or sample_weight.shape != labels.shape
-                or not torch.isfinite(sample_weight).all() or (sample_weight < 0).any()):
-            raise InvalidInputError(f"sample_weight must be finite, >= 0 and of shape ({len(labels)},)")
-        return points, labels, sample_weight.to(like)
-
     @torch.no_grad()
     def update(self, points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor | None = None
                ) -> "BayesianHilbertMap":
         """Take in labelled points ``(N, d)`` metres, ``labels (N,)`` in {0, 1}: the posterior so far
-        is the prior, :func:`~torchsgfp.maps.online.newton_steps` fits the points, and their
-        curvature is added to the precision. ``sample_weight (N,)`` defaults to equal total weight
-        for both classes (:func:`~torchsgfp.maps.online.balanced_weights`). Grows the map to cover
-        the points. Returns self."""
-        points, labels, c = self._validate(points, labels, sample_weight)
-        self._cover(points)
-        touched, w, curvature, density = newton_steps(self.hilbert.features, self.hilbert.weight.detach(),
-                                                      self.precision, points, labels, c, self.steps)
-        self.hilbert.weight[touched] = w
+        is the prior, :meth:`HilbertMap.update` fits the points under it (its :meth:`~HilbertMap.learn` after :meth:`~HilbertMap.extend` (growing the map by whole
+        blocks of features, which start at the prior), and their curvature is added to the
+        precision. ``sample_weight (N,)`` defaults to equal total weight for both classes
+        (:func:`~torchsgfp.maps.online.balanced_weights`). Returns self."""
+        points, labels = self.hilbert.labelled(points, labels)
+        added = self.hilbert.extend(points)
+        if added:
+            self.precision = torch.cat([self.precision, self.precision.new_full((added,), self.prior_precision)])
+            self.evidence = torch.cat([self.evidence, self.evidence.new_zeros(added)])
+        touched, curvature, density = self.hilbert.learn(points, labels, sample_weight, self.precision, self.steps)
         self.precision[touched] += curvature
         self.evidence[touched] += density
         return self
@@ -155,8 +108,9 @@ class BayesianHilbertMap(OccupancyMap):
         """Batch fit: the mean by :meth:`HilbertMap.fit` on all points, then the Laplace precision
         ``lambda_0 + sum_n c_n p_n (1 - p_n) phi_nk^2`` at that mean (class-balanced ``c_n``).
         Replaces whatever the map held. Returns self."""
-        points, labels, c = self._validate(points, labels, None)
         self.hilbert.fit(points, labels, generator=generator)
+        points, labels = self.hilbert.labelled(points, labels)
+        c = balanced_weights(labels)
         feats, w = self.hilbert.features, self.hilbert.weight.detach()
         precision, evidence = torch.full_like(w, self.prior_precision), torch.zeros_like(w)
         with torch.no_grad():
@@ -165,7 +119,7 @@ class BayesianHilbertMap(OccupancyMap):
                 p = torch.sigmoid((w[index] * values).sum(-1))
                 precision.index_add_(0, index.reshape(-1), (values.square() * (cc * p * (1 - p)).unsqueeze(-1)).reshape(-1))
                 evidence.index_add_(0, index.reshape(-1), values.reshape(-1))
-        self._set(feats, w, precision, evidence, self.hilbert.extent.clone())
+        self.precision, self.evidence = precision, evidence
         return self
 
     # ----------------------------------------------------------------------------------- queries
@@ -173,7 +127,7 @@ class BayesianHilbertMap(OccupancyMap):
         """The logit's posterior at ``points (..., d)``, from one feature lookup: three ``(...)`` tensors,
 
         - mean ``mu . phi(x)``;
-        - variance ``sum_k phi_k(x)^2 / lambda_k`` (0 off the feature grid);
+        - variance ``sum_k phi_k(x)^2 / lambda_k`` (0 where no feature is);
         - coverage in ``[0, 1)``: ``1 - exp(-sum_k phi_k(x) e_k / OBSERVED_SCALE)``, ``e_k`` the
           summed feature values of all data seen (about the points within a kernel radius); 0
           where no data came near.

@@ -13,6 +13,7 @@ from ..errors import InvalidInputError, MapFormatError
 from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFFeatures
 from ..invariant import aligned
 from .base import OccupancyMap, ball_radius, check_points
+from .online import balanced_weights, newton_steps
 
 FEATURES = ("sparse", "fourier", "nystroem")
 
@@ -94,25 +95,29 @@ class HilbertMap(OccupancyMap):
         self.extent = extent.to(**self._factory)
         self.weight = nn.Parameter(torch.zeros(feats.num_features, **self._factory))
 
+    def labelled(self, points: torch.Tensor, labels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Checked ``points (N, d)`` and ``labels (N,)`` in {0, 1}, in the map's dtype and device."""
+        if not isinstance(points, torch.Tensor) or points.ndim != 2 or points.shape[0] == 0:
+            raise InvalidInputError(f"points must be a non-empty (N, d) tensor, got "
+                                    f"{getattr(points, 'shape', type(points).__name__)}")
+        check_points(points, self.dim if self.fitted else points.shape[1], "points")
+        if not isinstance(labels, torch.Tensor) or labels.shape != points.shape[:1]:
+            raise InvalidInputError(f"labels must be a tensor of shape ({points.shape[0]},), got "
+                                    f"{getattr(labels, 'shape', type(labels).__name__)}")
+        if not ((labels == 0) | (labels == 1)).all():
+            raise InvalidInputError("labels must be 0 (free) or 1 (occupied)")
+        dev, dt = self._factory["device"], self._factory["dtype"]
+        return points.to(device=dev, dtype=dt), labels.to(device=dev, dtype=dt)
+
     def fit(self, points: torch.Tensor, labels: torch.Tensor, generator: torch.Generator | None = None,
             progress: bool = False) -> "HilbertMap":
         """Train on labelled points: ``points (N, d)`` metres, ``labels (N,)`` 1 occupied / 0 free.
 
         The map's extent is inferred from the points. Classes are weighted equally. Returns self.
         """
-        if not isinstance(points, torch.Tensor) or points.ndim != 2 or points.shape[0] == 0:
-            raise InvalidInputError(f"points must be a non-empty (N, d) tensor, got "
-                                    f"{getattr(points, 'shape', type(points).__name__)}")
-        check_points(points, points.shape[1], "points")
-        if not isinstance(labels, torch.Tensor) or labels.shape != points.shape[:1]:
-            raise InvalidInputError(f"labels must be a tensor of shape ({points.shape[0]},), got "
-                                    f"{getattr(labels, 'shape', type(labels).__name__)}")
-        if not ((labels == 0) | (labels == 1)).all():
-            raise InvalidInputError("labels must be 0 (free) or 1 (occupied)")
+        points, labels = self.labelled(points, labels)
         if labels.min() == labels.max():
             raise InvalidInputError("labels must contain both occupied (1) and free (0) points")
-        dev, dt = self._factory["device"], self._factory["dtype"]
-        points, labels = points.to(device=dev, dtype=dt), labels.to(device=dev, dtype=dt)
         self._build(torch.stack([points.amin(0), points.amax(0)]).detach(), points, generator)
         cfg = self.config
         frac = labels.mean()
@@ -150,26 +155,73 @@ class HilbertMap(OccupancyMap):
 
     def extend(self, points: torch.Tensor) -> int:
         """Give features, at zero weight (the prior), to the cells near ``points (N, d)`` metres,
-        growing the grid and the data extent as needed; existing weights keep their meaning.
+        growing the grid and the data extent as needed; existing weights keep their meaning. An
+        unfitted map is built around the points (all weights zero).
 
-        For online updates: call it with a new scan's labelled points before fitting them. Needs
-        blocked sparse features (the default). Returns the number of features added.
+        For online updates (:meth:`update` calls it). Needs blocked sparse features (the default).
+        Returns the number of features added.
 
         Raises:
-            InvalidInputError: an unfitted map, other features, or malformed points.
+            InvalidInputError: other features, or malformed points.
         """
-        if not self.fitted:
-            raise InvalidInputError("HilbertMap is not fitted: call fit() or load a saved map")
-        check_points(points, self.dim, "points")
-        if not isinstance(self.features, SparseRBFFeatures) or self.features.block is None:
+        cfg = self.config
+        if cfg["features"] != "sparse" or cfg.get("block") is None:
             raise InvalidInputError("extend() needs blocked sparse features (features='sparse', block set)")
-        points = points.to(self.extent).reshape(-1, self.dim)
+        check_points(points, self.dim if self.fitted else points.shape[-1], "points")
+        points = points.to(**self._factory).reshape(-1, points.shape[-1])
+        if not self.fitted:
+            self._build(torch.stack([points.amin(0), points.amax(0)]).detach(), points, None)
+            self.weight.requires_grad_(False)
+            return self.features.num_features
         added = self.features.extend(points)
         self.extent = torch.stack([torch.minimum(self.extent[0], points.amin(0)),
                                    torch.maximum(self.extent[1], points.amax(0))])
         grown = torch.cat([self.weight.detach(), self.weight.new_zeros(added)])
         self.weight = nn.Parameter(grown, requires_grad=self.weight.requires_grad)
         return added
+
+    def update(self, points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor | None = None,
+               precision: torch.Tensor | float = 1.0, steps: int = 3) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Learn from new labelled points online: ``points (N, d)`` metres, ``labels (N,)`` in {0, 1}.
+
+        :meth:`extend` the map to cover them, then take ``steps`` majorise-minimise Newton steps
+        (:func:`~torchsgfp.maps.online.newton_steps`) on them alone, pulled towards the current
+        weights by a Gaussian of ``precision`` (a float; for one per feature, ``(M,)`` as a
+        Bayesian map's posterior, call :meth:`extend` and then :meth:`learn`). Cost and memory are
+        linear in ``N``, whatever the map's size; nothing of the points is kept.
+        ``sample_weight (N,)`` defaults to equal total weight for both classes.
+
+        Returns ``(touched (T,), curvature (T,), density (T,))`` of
+        :func:`~torchsgfp.maps.online.newton_steps`, for the features the points touch.
+
+        Raises:
+            InvalidInputError: malformed points, labels, weights or precision; features other
+                than blocked sparse ones.
+        """
+        points, labels = self.labelled(points, labels)
+        self.extend(points)
+        return self.learn(points, labels, sample_weight, precision, steps)
+
+    @torch.no_grad()
+    def learn(self, points: torch.Tensor, labels: torch.Tensor, sample_weight: torch.Tensor | None,
+              precision: torch.Tensor | float, steps: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`update` on points the map already covers (checked by :meth:`labelled`, after
+        :meth:`extend`): the Newton steps alone."""
+        if sample_weight is None:
+            c = balanced_weights(labels)
+        elif (isinstance(sample_weight, torch.Tensor) and sample_weight.shape == labels.shape
+              and bool(torch.isfinite(sample_weight).all()) and not bool((sample_weight < 0).any())):
+            c = sample_weight.to(labels)
+        else:
+            raise InvalidInputError(f"sample_weight must be finite, >= 0 and of shape ({len(labels)},)")
+        weight = self.weight.detach()
+        lam = precision.to(weight) if isinstance(precision, torch.Tensor) else torch.full_like(weight, float(precision))
+        if lam.shape != weight.shape or not bool((lam > 0).all()):
+            raise InvalidInputError(f"precision must be a float > 0 or have one entry > 0 per feature "
+                                    f"({len(weight)}), got shape {tuple(lam.shape)}")
+        touched, w, curvature, density = newton_steps(self.features, weight, lam, points, labels, c, steps)
+        self.weight[touched] = w
+        return touched, curvature, density
 
     # ----------------------------------------------------------------------------------- queries
     def logit(self, points: torch.Tensor) -> torch.Tensor:

@@ -1,17 +1,17 @@
 """Maps that learn while the robot drives: one laser scan at a time.
 
-Three pieces, each small:
+The pieces, each small:
 
 - :func:`scan_points`: one scan (origin, beam angles, ranges, max range) -> labelled points, with
   the same labelling as a whole log (:func:`~torchsgfp.maps.carmen.training_points`).
-- :func:`grow_grid`: enlarge a sparse feature grid so that it covers new data, keeping every
-  existing weight on its centre (the grid's origin only moves by whole cells).
 - :func:`newton_steps`: a few steps of diagonally preconditioned Newton (majorise-minimise) on
   new labelled points, starting from the current weights and pulled towards them by a Gaussian
   prior of given precision. Cost and memory are linear in the new points; nothing of past scans
   is kept but the weights and their precision.
 
-:class:`~torchsgfp.maps.bayesian.BayesianHilbertMap` puts them together into an online map.
+:meth:`HilbertMap.update <torchsgfp.maps.HilbertMap.update>` grows the map by whole blocks of
+features (:meth:`~torchsgfp.maps.HilbertMap.extend`) and takes the Newton steps;
+:class:`~torchsgfp.maps.bayesian.BayesianHilbertMap` adds the precision.
 """
 from __future__ import annotations
 
@@ -60,40 +60,6 @@ def scan_points(origin: torch.Tensor, angles: torch.Tensor, ranges: torch.Tensor
     scans = LaserScans(origin.double().cpu().expand(len(r), 2), angles.double().cpu(), r,
                        (r < max_range) & (r > 0), torch.zeros(len(r), dtype=torch.long), float(max_range))
     return training_points(scans, free_spacing, generator=generator, **labelling)
-
-
-def grow_grid(features: SparseRBFFeatures, lower: torch.Tensor, upper: torch.Tensor,
-              margin: float) -> tuple[SparseRBFFeatures, torch.Tensor | None]:
-    """A grid of the same spacing covering ``features``' grid and ``[lower, upper]`` (``(d,)`` m).
-
-    When the box already lies inside, returns ``(features, None)``. Otherwise the grid grows by at
-    least ``margin`` metres on each side that needs to (so growth is rare), and the second value
-    is ``where (M_old,)``: the flat index in the new grid of every old centre, for carrying
-    per-centre tensors over (:func:`regrid`).
-    """
-    s = features.spacing
-    origin, shape = features.origin, features.shape
-    top = origin + (shape - 1).to(origin) * s
-    lower, upper = lower.to(origin), upper.to(origin)
-    if bool((lower >= origin).all() and (upper <= top).all()):
-        return features, None
-    below = torch.where(lower < origin, torch.ceil((origin - lower + margin) / s), torch.zeros_like(origin)).long()
-    above = torch.where(upper > top, torch.ceil((upper - top + margin) / s), torch.zeros_like(origin)).long()
-    new_lower = origin - below.to(origin) * s
-    new_shape = shape + below + above
-    # half a cell past the last centre: the grid's floor() then gives exactly new_shape centres
-    grown = SparseRBFFeatures(new_lower, new_lower + (new_shape.to(origin) - 0.5) * s, s, features.support)
-    grown = grown.to(origin.device)
-    old = torch.stack(torch.meshgrid(*[torch.arange(int(n), device=origin.device) for n in shape], indexing="ij"), -1)
-    where = ((old.reshape(-1, len(shape)) + below) * grown.strides).sum(-1)
-    return grown, where
-
-
-def regrid(values: torch.Tensor, where: torch.Tensor, size: int, fill: float) -> torch.Tensor:
-    """Per-centre ``values (M_old,)`` moved to a grown grid of ``size`` centres; new ones ``fill``."""
-    out = values.new_full((size,), fill)
-    out[where] = values
-    return out
 
 
 def newton_steps(features: SparseRBFFeatures, weight: torch.Tensor, precision: torch.Tensor,
