@@ -58,15 +58,54 @@ def _ball_interval(o: torch.Tensor, u: torch.Tensor, centre: torch.Tensor, radiu
     return t_in, t_out
 
 
+def _norm(parts: Sequence[torch.Tensor]) -> torch.Tensor:
+    """Euclidean norm of the vectors whose components are ``parts`` (tensors of one shape), with a
+    zero gradient (not NaN) at the zero vector."""
+    total = sum(p.square() for p in parts)
+    return total.clamp(min=torch.finfo(total.dtype).tiny).sqrt()
+
+
+def _box_distance(q: Sequence[torch.Tensor]) -> torch.Tensor:
+    """Signed distance of a centred box from ``q[i] = |p_i - centre_i| - half_size_i``, one tensor per axis."""
+    inside = q[0]
+    for qi in q[1:]:
+        inside = torch.maximum(inside, qi)
+    return _norm([qi.clamp(min=0) for qi in q]) + inside.clamp(max=0)
+
+
+def _columns(rows: torch.Tensor, coords: torch.Tensor) -> list[torch.Tensor]:
+    """The columns of ``rows (n, k)``, each shaped ``(n, 1, ...)`` to broadcast against one of
+    ``coords (d, ...)``'s components."""
+    shape = (rows.shape[0],) + (1,) * (coords.ndim - 1)
+    return [rows[:, j].reshape(shape) for j in range(rows.shape[1])]
+
+
 class Primitive:
-    """A convex obstacle. Subclasses are frozen dataclasses of floats with a JSON ``kind``."""
+    """A convex obstacle. Subclasses are frozen dataclasses of floats with a JSON ``kind``.
+
+    Each kind computes its signed distance for many primitives of that kind at once
+    (:meth:`distances`, from their :meth:`parameters` stacked into rows), so that a scene costs one
+    batched evaluation per kind, not one per primitive.
+    """
 
     kind: ClassVar[str]
     dim: ClassVar[int]
 
-    def signed_distance(self, points: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
-        """``points (..., d)`` -> exact signed distance ``(...)`` (m), negative inside."""
+    def parameters(self) -> tuple[float, ...]:  # pragma: no cover - abstract
+        """The primitive as one row of numbers for :meth:`distances` (metres)."""
         raise NotImplementedError
+
+    @staticmethod
+    def distances(coords: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        """Points given coordinate first, ``coords (d, ...)``, and ``rows (n, k)`` (:meth:`parameters`
+        of ``n`` primitives of this kind) -> exact signed distances ``(n, ...)`` (m), negative inside.
+        (Coordinate first, every operation runs over long contiguous rows of points.)"""
+        raise NotImplementedError
+
+    def signed_distance(self, points: torch.Tensor) -> torch.Tensor:
+        """``points (..., d)`` -> exact signed distance ``(...)`` (m), negative inside."""
+        rows = torch.tensor([self.parameters()], dtype=points.dtype, device=points.device)
+        return self.distances(points.movedim(-1, 0), rows)[0]
 
     def ray_interval(self, origins: torch.Tensor, directions: torch.Tensor):  # pragma: no cover - abstract
         """Rays ``(R, d)``, unit ``directions`` -> ``(t_in, t_out)`` ``(R,)``: the ray is inside for
@@ -103,10 +142,14 @@ class _AxisAlignedBox(Primitive):
         h = torch.tensor(self.size, dtype=like.dtype, device=like.device) / 2
         return c - h, c + h
 
-    def signed_distance(self, points: torch.Tensor) -> torch.Tensor:
-        lo, hi = self._corners(points)
-        q = (points - (lo + hi) / 2).abs() - (hi - lo) / 2
-        return q.clamp(min=0).norm(dim=-1) + q.amax(-1).clamp(max=0)
+    def parameters(self) -> tuple[float, ...]:
+        """Centre, then half sizes."""
+        return (*self.centre, *(s / 2 for s in self.size))
+
+    @staticmethod
+    def distances(coords: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        d, col = coords.shape[0], _columns(rows, coords)
+        return _box_distance([(coords[i] - col[i]).abs() - col[d + i] for i in range(d)])
 
     def ray_interval(self, origins: torch.Tensor, directions: torch.Tensor):
         return _slab_interval(origins, directions, *self._corners(origins))
@@ -144,9 +187,14 @@ class _Ball(Primitive):
         object.__setattr__(self, "centre", _vector(self.centre, self.dim, "centre"))
         object.__setattr__(self, "radius", _positive(self.radius, "radius"))
 
-    def signed_distance(self, points: torch.Tensor) -> torch.Tensor:
-        c = torch.tensor(self.centre, dtype=points.dtype, device=points.device)
-        return (points - c).norm(dim=-1) - self.radius
+    def parameters(self) -> tuple[float, ...]:
+        """Centre, then radius."""
+        return (*self.centre, self.radius)
+
+    @staticmethod
+    def distances(coords: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        col = _columns(rows, coords)
+        return _norm([coords[i] - col[i] for i in range(coords.shape[0])]) - col[-1]
 
     def ray_interval(self, origins: torch.Tensor, directions: torch.Tensor):
         c = torch.tensor(self.centre, dtype=origins.dtype, device=origins.device)
@@ -193,11 +241,14 @@ class Cylinder(Primitive):
         object.__setattr__(self, "radius", _positive(self.radius, "radius"))
         object.__setattr__(self, "height", _positive(self.height, "height"))
 
-    def signed_distance(self, points: torch.Tensor) -> torch.Tensor:
-        c = torch.tensor(self.centre, dtype=points.dtype, device=points.device)
-        rel = points - c
-        q = torch.stack([rel[..., :2].norm(dim=-1) - self.radius, rel[..., 2].abs() - self.height / 2], -1)
-        return q.clamp(min=0).norm(dim=-1) + q.amax(-1).clamp(max=0)
+    def parameters(self) -> tuple[float, ...]:
+        """Centre, radius, half height."""
+        return (*self.centre, self.radius, self.height / 2)
+
+    @staticmethod
+    def distances(coords: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        cx, cy, cz, radius, half = _columns(rows, coords)
+        return _box_distance([_norm([coords[0] - cx, coords[1] - cy]) - radius, (coords[2] - cz).abs() - half])
 
     def ray_interval(self, origins: torch.Tensor, directions: torch.Tensor):
         c = torch.tensor(self.centre, dtype=origins.dtype, device=origins.device)

@@ -53,6 +53,7 @@ class Scene:
         if not all(lo < hi for lo, hi in zip(self.lower, self.upper)):
             raise InvalidInputError(f"bounds need lower < upper on every axis, got {bounds!r}")
         self.primitives = tuple(primitives)
+        self._row_cache: dict[tuple, dict[type, torch.Tensor]] = {}
         for p in self.primitives:
             if not isinstance(p, Primitive) or p.dim != dim:
                 raise InvalidInputError(f"a {dim}D scene needs {dim}D primitives, got {p!r}")
@@ -76,10 +77,26 @@ class Scene:
         (exact unless primitives overlap). ``inf`` in a scene without obstacles.
         """
         check_points(points, self.dim, "points")
+        return self.distance(points)
+
+    def distance(self, points: torch.Tensor) -> torch.Tensor:
+        """:meth:`signed_distance` without the input check (no host synchronisation): one batched
+        evaluation per kind of primitive, differentiable in ``points (..., d)``."""
         sdf = torch.full(points.shape[:-1], math.inf, dtype=points.dtype, device=points.device)
-        for p in self.primitives:
-            sdf = torch.minimum(sdf, p.signed_distance(points))
+        coords = points.movedim(-1, 0).contiguous()  # (d, ...)
+        for kind, rows in self._rows(points).items():
+            sdf = torch.minimum(sdf, kind.distances(coords, rows).amin(0))
         return sdf
+
+    def _rows(self, like: torch.Tensor) -> dict[type, torch.Tensor]:
+        """The primitives' parameter rows ``(n, k)`` per kind, in ``like``'s dtype and device (cached)."""
+        key = (like.dtype, like.device)
+        if key not in self._row_cache:
+            kinds: dict[type, list[tuple[float, ...]]] = {}
+            for p in self.primitives:
+                kinds.setdefault(type(p), []).append(p.parameters())
+            self._row_cache[key] = {k: torch.tensor(v, dtype=like.dtype, device=like.device) for k, v in kinds.items()}
+        return self._row_cache[key]
 
     def contains(self, points: torch.Tensor) -> torch.Tensor:
         """``points (..., d)`` -> bool ``(...)``: strictly inside an obstacle."""
@@ -102,7 +119,7 @@ class Scene:
         """
         from ..baselines.costmap import CostMap  # baselines import the planner: keep worlds light
 
-        return CostMap.from_signed_distance(self.signed_distance, self.bounds(), epsilon)
+        return CostMap.from_signed_distance(self.distance, self.bounds(), epsilon)
 
     def path_clearance(self, robot, waypoints: torch.Tensor, step: float | None = None) -> PathClearance:
         """Ground truth for planned paths: the least signed distance of any body point along them.
