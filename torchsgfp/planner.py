@@ -20,7 +20,7 @@ from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
-from .problem import Query, finish, offset_waypoints, prepare_query
+from .problem import Query, finish, offset_waypoints, prepare_query, self_collision_depth
 from .result import PlanResult
 from .robots.base import Robot
 
@@ -204,7 +204,8 @@ class _Loop:
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
         self.dense_complete[rows] = check.complete
         self.checked.append((rows, waypoints))
-        passed = check.max_occupancy <= self.query.p_safe
+        colliding = self_collision_depth(self.robot, waypoints) > 0  # finish() would refuse it: keep going
+        passed = (check.max_occupancy <= self.query.p_safe) & ~colliding
         self.certified[rows] = False
         which = torch.nonzero(passed).flatten()
         if self.certify and len(which):  # the sampled body points passed: does the whole footprint?
@@ -214,10 +215,10 @@ class _Loop:
                 self.certify = False
                 return check.max_occupancy
             self.certified[rows[which]] = cert.certified
-            failed = torch.zeros_like(passed)
+            failed = colliding.clone()
             failed[which] = ~cert.certified
             return torch.where(failed, torch.ones_like(check.max_occupancy), check.max_occupancy)  # keep going
-        return check.max_occupancy
+        return torch.where(colliding, torch.ones_like(check.max_occupancy), check.max_occupancy)
 
     def final_check(self, unplanned: torch.Tensor) -> tuple[torch.Tensor, DenseCheck]:
         """Every path's waypoints ``(B, K, D)`` (each padded with its goal) and dense check: a path keeps
