@@ -328,3 +328,29 @@ def test_cli_bad_robot_input_exits_2_with_one_line(tmp_path, capsys, planar_scen
     assert code == 2, (out, err)
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert match in err, err
+
+
+def test_segment_occupancy_counts_self_collision_as_blocked(panda):
+    empty = SceneMap(worlds.Scene([], bounds=[[-2, -2, -1], [2, 2, 2]]))  # nothing to hit: occupancy ~0
+    q = torch.rand(512, 7, generator=torch.Generator().manual_seed(0), dtype=F64)
+    lo, hi = panda.joint_limits
+    q = lo + (hi - lo) * q
+    colliding = panda.self_collision(q) > 0
+    assert 0 < int(colliding.sum()) < len(q)
+    occ = segment_occupancy(empty, panda, q, q, checks=1)
+    assert bool((occ[colliding] == 1).all()) and float(occ[~colliding].max()) < 0.01
+
+
+def test_via_offset_takes_a_start_that_reads_above_p_block(planar):
+    start, goal = torch.tensor(PLANAR_START, dtype=F64), torch.tensor(PLANAR_GOAL, dtype=F64)
+    with torch.no_grad():
+        tip = planar.sphere_centres(start)[-1, :2]
+    outward = tip / tip.norm()
+    disc = worlds.Circle(tuple((tip + (0.054 + 0.1 + float(planar.radii[-1])) * outward).tolist()), 0.1)
+    occupancy_map = SceneMap(worlds.Scene([disc], bounds=[[-1.8, -1.8], [1.8, 1.8]]), margin=0.05)
+    with torch.no_grad():
+        at_start = float(occupancy_map.occupancy(planar(start)).max())
+    assert 0.3 < at_start < 0.45  # above the default p_block, under p_safe: a valid start
+    waypoints, clear = via_offset(occupancy_map, planar, start, goal, seed=0)
+    assert bool(clear[0])
+    assert float(segment_occupancy(occupancy_map, planar, waypoints[0, :-1], waypoints[0, 1:], 8).max()) <= at_start + 0.05

@@ -8,7 +8,8 @@ pushes against a block for 500 iterations). :func:`via_offset` finds a few *via 
 instead, with a small lazy probabilistic roadmap in joint space:
 
 1. A segment ``a -> b`` in joint space is *clear* when no body point exceeds the occupancy
-   ``p_block`` at configurations spaced at most ``edge_step`` apart along it (both ends included).
+   ``p_block`` and the robot does not collide with itself at configurations spaced at most
+   ``edge_step`` apart along it (both ends included).
    A clear straight line from start to goal is returned as it is.
 2. Otherwise ``samples`` configurations are drawn, a fraction ``uniform`` of them uniformly within
    the joint limits (less a ``margin``, so that the smooth ``xi0`` fitted through them stays inside
@@ -61,12 +62,16 @@ def segment_occupancy(occupancy_map: OccupancyMap, robot: Robot, a: torch.Tensor
 
     Returns:
         ``(...)``, or ``(checks, ...)`` per configuration when not ``reduce``; ``1`` where some body
-        point leaves the map's bounds (unknown space counts as blocked).
+        point leaves the map's bounds (unknown space counts as blocked) or the robot collides with
+        itself.
     """
     s = torch.linspace(0, 1, checks, dtype=a.dtype, device=a.device).view(-1, *([1] * (a.ndim)))
     q = a + s * (b - a)  # (checks, ..., D)
     body = robot(q)  # (checks, ..., U, d)
     occ = occupancy_map.occupancy(body).masked_fill(~occupancy_map.contains(body), 1.0).amax(-1)
+    depth = robot.self_collision(q)  # (checks, ...) or None
+    if depth is not None:
+        occ = occ.masked_fill(depth > 0, 1.0)
     return occ.amax(0) if reduce else occ
 
 
@@ -160,7 +165,8 @@ def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_bloc
     Args:
         occupancy_map, robot: as for :func:`torchsgfp.plan`.
         start, goal: ``(D,)`` or ``(B, D)`` configurations (radians / metres).
-        p_block: a checked configuration is clear when none of its body points exceeds this occupancy.
+        p_block: a checked configuration is clear when none of its body points exceeds this occupancy
+            (or, for a query whose start or goal reads more, that occupancy).
         samples: configurations drawn per query (the roadmap's nodes are the clear ones).
         neighbours: each node's edges to its nearest nodes.
         uniform: the fraction of samples drawn uniformly within the joint limits (the rest near the
@@ -207,12 +213,14 @@ def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_bloc
     gen = torch.Generator(device=start.device).manual_seed(seed)
     out, clear = [], []
     for a, b in zip(start, goal):
+        with torch.no_grad():  # a start or goal near an obstacle must not block its own edges
+            limit = max(p_block, float(occupancy_map.occupancy(robot(torch.stack([a, b]))).max()))
         via: list[torch.Tensor] | None = []
-        if not bool(_clear(occupancy_map, robot, a, b, p_block, edge_step)):
-            via = _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, uniform, spread,
+        if not bool(_clear(occupancy_map, robot, a, b, limit, edge_step)):
+            via = _roadmap(occupancy_map, robot, a, b, lo, hi, limit, samples, neighbours, uniform, spread,
                            edge_step, rounds, gen)
         clear.append(via is not None)
-        chain = _shortcut(occupancy_map, robot, [a, *via, b], p_block, edge_step) if via else [a, b]
+        chain = _shortcut(occupancy_map, robot, [a, *via, b], limit, edge_step) if via else [a, b]
         out.append(resample(torch.stack(chain), points))
     return torch.stack(out), torch.tensor(clear)
 
