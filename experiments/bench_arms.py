@@ -1,26 +1,31 @@
-"""Arms side by side: ours against OMPL's RRT-Connect and RRT* on the exact tabletop scene.
+"""Arms side by side: ours against OMPL's RRT-Connect and RRT* on exact primitive scenes.
 
-    python experiments/bench_arms.py [--pairs 100] [--robots panda iiwa] [--time-limit 2.0]
-                                     [--offset line|via] [--seed 0] [--out runs/bench_arms]
+    python experiments/bench_arms.py [--pairs 100] [--robots panda iiwa ur5 mobile] [--time-limit 2.0]
+                                     [--offset via|line] [--seed 0] [--out runs/bench_arms]
 
-The scene is ``scenes/tabletop.json``: its primitives are the ground truth for every planner, and
-its Hilbert map (:func:`torchsgfp.load_map`, trained on the file's simulated depth cameras) is what
-ours plans in. Robots: the Panda (``robots/panda.yaml``) and the KUKA iiwa
-(``robots/kuka_iiwa.yaml``), the same body spheres for every planner.
+Tasks (:data:`TASKS`): the Panda (``robots/panda.yaml``), the KUKA iiwa (``robots/kuka_iiwa.yaml``)
+and the UR5 (``robots/ur5.yaml``, on a 5.2 cm mounting plate) on ``scenes/tabletop.json`` plus the
+floor it stands on (:func:`tabletop_scene`); the mobile manipulator ``robots/mobile_ur5.yaml`` (a
+box base on a planar joint carrying the UR5: 9 degrees of freedom) on a room with a doorway, a table
+and a shelf (:func:`floor_scene`). The primitives are the ground truth for every planner, with the
+same body spheres for every planner.
 
 Queries (:func:`draw_pairs`): ``--pairs`` start/goal pairs per robot, drawn uniformly in the joint
-limits from a ``torch.Generator(--seed)``, keeping configurations that are *valid* -- every body
-sphere clear of every primitive by exact sphere-to-primitive distance (:class:`ExactScene`), no
-self-collision (``torchsgfp.robots.self_collision.penetration``) -- and whose body points lie in
-the workspace: the scene's bounds cut to those of its Hilbert map, which ends where the cameras'
-data do (so that ours can take every query). Draws are
-sequential, so the first ``n`` pairs of a run are the first ``n`` of any larger run.
+limits (a mobile base's x, y and yaw in its task's ``base_box``) from a ``torch.Generator(--seed)``,
+keeping configurations that are *valid* -- every body sphere clear of every primitive by exact
+sphere-to-primitive distance (:class:`ExactScene`; the spheres fixed to an arm's base are checked
+once, and clear the floor by 1 cm), no self-collision
+(``torchsgfp.robots.self_collision.penetration``) -- with every body point inside the scene's
+bounds. Draws are sequential, so the first ``n`` pairs of a run are the first ``n`` of any larger run.
 
 Planners:
 
-* ``ours``: :func:`torchsgfp.plan` with ``ARM_OPTIONS`` on the Hilbert map, from the straight line
-  in joint space (``--offset line``) or from ``via_offset``'s via configurations (``--offset via``,
-  whose search counts in the time).
+* ``ours``: :func:`torchsgfp.plan` with ``ARM_OPTIONS`` and ``p_safe = 0.5`` on the scene's exact
+  cost map (:meth:`torchsgfp.worlds.Scene.cost_map`, ``epsilon`` :data:`EPSILON`, float32): its
+  occupancy is exactly 0.5 on obstacle surfaces, so ``p_safe = 0.5`` means "outside every obstacle",
+  the validity OMPL checks, and the footprint certificate proves it for the whole swept spheres.
+  From ``via_offset``'s via configurations (``--offset via``, the default; the search counts in
+  the time) or the straight line in joint space (``--offset line``).
 * ``rrtconnect``: OMPL RRT-Connect, then OMPL's path simplification, within ``--time-limit``
   seconds each (OMPL tests the limit between simplification passes, so a slow pass can overrun it;
   the time reported is the whole wall time).
@@ -28,14 +33,15 @@ Planners:
 
 OMPL's state validity checker is :meth:`ExactScene.valid`; its motion validator checks an edge at
 configurations no body point moves more than 1 cm between (``torchsgfp.check.densify``), in one
-batched call.
+batched call. OMPL's state space is the joint-limit box (a mobile base's: its ``base_box``).
 
 Every path is measured the same way (:func:`measure`), after linear interpolation so that no body
 point moves more than 5 mm: the exact minimum clearance (least sphere-surface distance to the
-primitives, metres, negative inside), self-collision-free, inside the joint limits, the joint-space
-length (rad), and the smoothness (:func:`smoothness`). A query is a ``success`` only when the planner
-reports success *and* the measured path is clear (clearance > 0), self-collision-free and inside the
-limits; ``claimed`` counts the planner's own verdicts.
+primitives over the spheres that move, metres, negative inside), self-collision-free, inside the
+joint limits, the joint-space length (rad; metres for a base's x, y), and the smoothness
+(:func:`smoothness`). A query is a ``success`` only when the planner reports success *and* the
+measured path is clear (clearance > 0), self-collision-free and inside the limits; ``claimed``
+counts the planner's own verdicts.
 
 Writes ``result.json`` (per robot and planner: the summary and every query; rewritten after every
 pair, with ``pairs_done``) under ``--out`` and prints a table. Times are wall-clock seconds on this
@@ -49,7 +55,9 @@ import os
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import torch
 
@@ -62,17 +70,70 @@ from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  
 from torchsgfp.check import densify, path_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402
 from torchsgfp.robots import Robot, load_robot  # noqa: E402
-from torchsgfp.robots.self_collision import penetration, random_configurations  # noqa: E402
-from torchsgfp.worlds import Scene, load_scene  # noqa: E402
+from torchsgfp.robots.self_collision import penetration  # noqa: E402
+from torchsgfp.worlds import Box, Cylinder, Scene, load_scene  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE_FILE = ROOT / "scenes" / "tabletop.json"
-ROBOTS = {"panda": ROOT / "robots" / "panda.yaml", "iiwa": ROOT / "robots" / "kuka_iiwa.yaml"}
 PLANNERS = ("ours", "rrtconnect", "rrtstar")
+EPSILON = 0.1  # m, reach of the cost map's cost outside obstacles (ours)
+P_SAFE = 0.5  # ours: the cost map's occupancy on obstacle surfaces
 EDGE_STEP = 0.01  # m, largest body-point move between configurations OMPL's motion validator checks
 MEASURE_STEP = 0.005  # m, the same for the measurements of every path
 SMOOTHNESS_POINTS = 101  # configurations of the arc-length resampling of smoothness()
 DRAW_BATCH = 512  # configurations drawn at once by draw_pairs
+
+
+def floor(size: float = 4.0) -> Box:
+    """The floor: a 10 cm slab whose top is the plane z = 0, ``size`` metres square about the origin."""
+    return Box((0.0, 0.0, -0.05), (size, size, 0.1))
+
+
+def tabletop_scene() -> Scene:
+    """``scenes/tabletop.json`` and the floor the arm and the table stand on."""
+    scene = load_scene(SCENE_FILE).scene
+    return Scene([*scene.primitives, floor()], [list(scene.lower), list(scene.upper)])
+
+
+def floor_scene() -> Scene:
+    """A 5 x 5 m room for the mobile manipulator: a wall across it with a 1.2 m doorway, a table
+    (top 0.75 m high on four legs) and a shelf, on the floor."""
+    wall = [Box((0.0, -1.6, 0.6), (0.1, 1.8, 1.2)), Box((0.0, 1.6, 0.6), (0.1, 1.8, 1.2))]
+    table = [Box((1.4, 1.0, 0.73), (1.0, 0.7, 0.04))] + [
+        Cylinder((1.4 + dx, 1.0 + dy, 0.355), 0.03, 0.71) for dx in (-0.45, 0.45) for dy in (-0.3, 0.3)]
+    shelf = [Box((-1.6, -1.9, z), (1.0, 0.4, 0.03)) for z in (0.4, 0.9)] + [
+        Box((-1.6 + dx, -1.9, 0.6), (0.03, 0.4, 1.2)) for dx in (-0.5, 0.5)]
+    return Scene([floor(6.0), *wall, *table, *shelf], [[-2.5, -2.5, 0.0], [2.5, 2.5, 1.6]])
+
+
+@dataclass(frozen=True)
+class Task:
+    """One robot on one scene; ``base_box``: the sampling box ``(2, D)`` of the degrees of freedom
+    without joint limits (a planar base's x, y, yaw), ``None`` where every joint has limits."""
+
+    robot: Path
+    scene: Callable[[], Scene]
+    base_box: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+
+TASKS = {
+    "panda": Task(ROOT / "robots" / "panda.yaml", tabletop_scene),
+    "iiwa": Task(ROOT / "robots" / "kuka_iiwa.yaml", tabletop_scene),
+    "ur5": Task(ROOT / "robots" / "ur5.yaml", tabletop_scene),
+    "mobile": Task(ROOT / "robots" / "mobile_ur5.yaml", floor_scene,
+                   ((-2.2, -2.2, -math.pi), (2.2, 2.2, math.pi))),
+}
+
+
+def sampling_box(robot: Robot, task: Task) -> torch.Tensor:
+    """``(2, D)`` float64: the joint limits, with the task's ``base_box`` for the unbounded degrees of
+    freedom (in order)."""
+    lo, hi = robot.joint_limits.double().clone()
+    free = ~(lo.isfinite() & hi.isfinite())
+    if bool(free.any()):
+        box = torch.tensor(task.base_box, dtype=torch.float64)
+        lo[free], hi[free] = box[0], box[1]
+    return torch.stack([lo, hi])
 
 
 class ExactScene:
@@ -86,10 +147,22 @@ class ExactScene:
     def __init__(self, scene: Scene, robot: Robot):
         self.scene, self.robot = scene, robot
         self.checks = 0  # configurations checked through state() and motion()
+        # spheres that move: those fixed to an arm's base never do, and their clearance is the same for every path
+        self.moving = torch.tensor([robot.link_bodies[s.link] >= 0 for s in robot.spheres])
 
     def clearance(self, q: torch.Tensor) -> torch.Tensor:
-        """``q (..., D)`` -> ``(...)`` m: least distance from a body sphere's surface to a primitive."""
-        return sphere_clearance(self.scene, self.robot.sphere_centres(q), self.robot.radii.to(q))
+        """``q (..., D)`` -> ``(...)`` m: least distance from a moving body sphere's surface to a primitive."""
+        centres = self.robot.sphere_centres(q)[..., self.moving, :]
+        return sphere_clearance(self.scene, centres, self.robot.radii.to(q)[self.moving])
+
+    def base_clearance(self) -> float:
+        """The least clearance of the spheres fixed to the base (m; inf when none are): the same at every
+        configuration, so checked once, when the task is set up."""
+        if bool(self.moving.all()):
+            return math.inf
+        q = self.robot.joint_limits.double().clamp(-1.0, 1.0).mean(0).to(self.robot.dtype)  # any configuration
+        centres = self.robot.sphere_centres(q)[~self.moving]
+        return float(sphere_clearance(self.scene, centres, self.robot.radii[~self.moving]))
 
     @torch.no_grad()
     def valid(self, q: torch.Tensor) -> torch.Tensor:
@@ -146,15 +219,19 @@ def measure(exact: ExactScene, waypoints: torch.Tensor) -> dict:
 
 
 @torch.no_grad()
-def draw_pairs(exact: ExactScene, count: int, seed: int, bounds: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``count`` valid start/goal pairs (module notes) whose body points lie in ``bounds (2, 3)`` m
-    -> ``starts, goals (count, D)`` in the robot's dtype."""
+def draw_pairs(exact: ExactScene, count: int, seed: int, bounds: torch.Tensor,
+               box: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """``count`` valid start/goal pairs (module notes) drawn uniformly in ``box (2, D)`` (default the
+    joint limits) whose body points lie in ``bounds (2, 3)`` m -> ``starts, goals (count, D)`` in the
+    robot's dtype."""
     robot = exact.robot
     gen = torch.Generator().manual_seed(seed)
     lower, upper = bounds.to(robot.dtype)
+    box = robot.joint_limits.double() if box is None else box
     found: list[torch.Tensor] = []
     while len(found) < 2 * count:
-        q = random_configurations(robot, DRAW_BATCH, gen).to(robot.dtype)
+        q = (box[0] + (box[1] - box[0]) * torch.rand(DRAW_BATCH, robot.dof, generator=gen, dtype=torch.float64))
+        q = q.to(robot.dtype)
         body = robot(q)  # (n, U, 3)
         in_bounds = ((body >= lower) & (body <= upper)).all(-1).all(-1)
         found.extend(q[exact.valid(q) & in_bounds])
@@ -163,24 +240,26 @@ def draw_pairs(exact: ExactScene, count: int, seed: int, bounds: torch.Tensor) -
 
 
 def plan_ours(occupancy_map, robot: Robot, start: torch.Tensor, goal: torch.Tensor, offset: str, seed: int):
-    """Ours on the Hilbert map -> ``(claimed, waypoints (K, D) or None, reason)``."""
+    """Ours on the scene's cost map -> ``(claimed, waypoints (K, D) or None, reason)``."""
     like = occupancy_map.bounds()
     start, goal = start.to(like), goal.to(like)
     try:
         waypoints = "line" if offset == "line" else via_offset(occupancy_map, robot, start, goal, seed=seed)[0]
-        result = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=waypoints, **ARM_OPTIONS)
+        result = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=waypoints, p_safe=P_SAFE,
+                                **ARM_OPTIONS)
     except TorchSGFPError as err:  # a start or goal the map deems unsafe: a failure, with its reason
         return False, None, str(err)
     return bool(result.success[0]), result.waypoints[0], result.reason[0]
 
 
 def plan_ompl(exact: ExactScene, planner: str, start: torch.Tensor, goal: torch.Tensor, time_limit: float,
-              seed: int):
-    """OMPL RRT-Connect (with simplification) or RRT* -> ``(claimed, waypoints (K, D) or None, reason)``."""
+              seed: int, box: torch.Tensor | None = None):
+    """OMPL RRT-Connect (with simplification) or RRT* in the state box ``box (2, D)`` (default the
+    joint limits) -> ``(claimed, waypoints (K, D) or None, reason)``."""
     ob, og, ou = import_ompl()
     ou.setLogLevel(ou.LOG_WARN)  # OMPL logs every start and simplification at INFO
     D = start.shape[0]
-    lo, hi = exact.robot.joint_limits.double().tolist()
+    lo, hi = (exact.robot.joint_limits if box is None else box).double().tolist()
     setup, si, validator = simple_setup(ob, og, exact, start, goal, lo, hi)  # validator: kept alive here
     setup.setPlanner(og.RRTConnect(si) if planner == "rrtconnect" else og.RRTstar(si))
     _quiet_seed(ou, seed + 1)  # OMPL seeds must be > 0
@@ -194,13 +273,14 @@ def plan_ompl(exact: ExactScene, planner: str, start: torch.Tensor, goal: torch.
     return True, waypoints, ""
 
 
-def run_query(planner: str, exact: ExactScene, occupancy_map, map_robot: Robot, start, goal, args, seed: int) -> dict:
-    """Plan one query with ``planner``, time it and measure its path."""
+def run_query(planner: str, exact: ExactScene, occupancy_map, map_robot: Robot, start, goal, args, seed: int,
+              box: torch.Tensor) -> dict:
+    """Plan one query with ``planner`` (OMPL in the state box ``box (2, D)``), time it and measure its path."""
     t0 = time.perf_counter()
     if planner == "ours":
         claimed, waypoints, reason = plan_ours(occupancy_map, map_robot, start, goal, args.offset, seed)
     else:
-        claimed, waypoints, reason = plan_ompl(exact, planner, start, goal, args.time_limit, seed)
+        claimed, waypoints, reason = plan_ompl(exact, planner, start, goal, args.time_limit, seed, box)
     row = {"time_s": time.perf_counter() - t0, "claimed": claimed, "reason": reason}
     if waypoints is not None:
         row.update(measure(exact, waypoints))
@@ -245,10 +325,10 @@ def table(summary: dict) -> str:
 def arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=100, help="start/goal pairs per robot (default 100)")
-    parser.add_argument("--robots", nargs="+", choices=tuple(ROBOTS), default=list(ROBOTS))
+    parser.add_argument("--robots", nargs="+", choices=tuple(TASKS), default=list(TASKS))
     parser.add_argument("--planners", nargs="+", choices=PLANNERS, default=list(PLANNERS))
     parser.add_argument("--time-limit", type=float, default=2.0, help="OMPL seconds per query (default 2.0)")
-    parser.add_argument("--offset", choices=("line", "via"), default="line", help="ours' offset (default line)")
+    parser.add_argument("--offset", choices=("via", "line"), default="via", help="ours' offset (default via)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the pairs and every planner (default 0)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     parser.add_argument("--out", help="output folder (default runs/bench_arms/)")
@@ -262,28 +342,29 @@ def main() -> None:
     args = arguments()
     torch.set_num_threads(args.threads)
     out = common.output_dir(args.out, "bench_arms")
-    scene = load_scene(SCENE_FILE).scene
-    occupancy_map = torchsgfp.load_map(str(SCENE_FILE))
-    like = scene.bounds()
-    workspace = torch.stack([torch.maximum(like[0], occupancy_map.bounds()[0].to(like)),
-                             torch.minimum(like[1], occupancy_map.bounds()[1].to(like))])
     summary, queries = {}, {}
     for name in args.robots:
-        exact = ExactScene(scene, load_robot(ROBOTS[name]).to(torch.float64))
-        map_robot = load_robot(ROBOTS[name]).to(occupancy_map.bounds().dtype)
-        starts, goals = draw_pairs(exact, args.pairs, args.seed, workspace)
+        task = TASKS[name]
+        scene = task.scene()
+        occupancy_map = scene.cost_map(EPSILON, torch.float32)
+        exact = ExactScene(scene, load_robot(task.robot).to(torch.float64))
+        if not exact.base_clearance() > 0:
+            raise SystemExit(f"{name}: the spheres fixed to the base touch the scene")
+        map_robot = load_robot(task.robot).to(torch.float32)
+        box = sampling_box(exact.robot, task)
+        starts, goals = draw_pairs(exact, args.pairs, args.seed, scene.bounds(), box)
         queries[name] = {p: [] for p in args.planners}
         for k, (start, goal) in enumerate(zip(starts, goals)):
             for planner in args.planners:
-                row = run_query(planner, exact, occupancy_map, map_robot, start, goal, args, args.seed + k)
+                row = run_query(planner, exact, occupancy_map, map_robot, start, goal, args, args.seed + k, box)
                 queries[name][planner].append({"start": start.tolist(), "goal": goal.tolist(), **row})
                 print(f"{name} pair {k} {planner}: success {row['success']} in {row['time_s']:.3f} s", flush=True)
             summary[name] = {p: summarise(rows) for p, rows in queries[name].items()}
             common.write_json(os.path.join(out, "result.json"), {  # after every pair: a long run keeps its part
-                "scene": str(SCENE_FILE.relative_to(ROOT)),
-                "robots": {n: str(ROBOTS[n].relative_to(ROOT)) for n in args.robots}, "pairs": args.pairs,
+                "robots": {n: str(TASKS[n].robot.relative_to(ROOT)) for n in args.robots}, "pairs": args.pairs,
+                "scenes": {n: TASKS[n].scene.__name__ for n in args.robots},
                 "pairs_done": {n: len(next(iter(r.values()))) for n, r in queries.items()},
-                "workspace_m": workspace.tolist(), "time_limit_s": args.time_limit, "offset": args.offset,
+                "time_limit_s": args.time_limit, "offset": args.offset, "epsilon_m": EPSILON, "p_safe": P_SAFE,
                 "edge_step_m": EDGE_STEP, "measure_step_m": MEASURE_STEP, "smoothness_points": SMOOTHNESS_POINTS,
                 "summary": summary, "queries": queries, "run": common.run_info(args)})
     print(table(summary))

@@ -15,7 +15,7 @@ import bench_arms  # noqa: E402
 from torchsgfp.check import densify  # noqa: E402
 from torchsgfp.robots import load_robot  # noqa: E402
 from torchsgfp.robots.self_collision import penetration  # noqa: E402
-from torchsgfp.worlds import Box, Cylinder, Scene, load_scene  # noqa: E402
+from torchsgfp.worlds import Box, Cylinder, Scene  # noqa: E402
 
 
 def test_sphere_clearance_matches_hand_computation():
@@ -48,8 +48,7 @@ def test_smoothness_of_a_line_and_an_arc():
 
 @pytest.fixture(scope="module")
 def panda_exact():
-    scene = load_scene(bench_arms.SCENE_FILE).scene
-    return bench_arms.ExactScene(scene, load_robot(bench_arms.ROBOTS["panda"]).to(torch.float64))
+    return bench_arms.ExactScene(bench_arms.tabletop_scene(), load_robot(bench_arms.TASKS["panda"].robot).to(torch.float64))
 
 
 def test_drawn_pairs_are_valid_and_reproducible(panda_exact):
@@ -110,3 +109,26 @@ def test_summary_counts_only_measured_successes():
     assert s["median_time_s"] == 3.0 and s["median_success_time_s"] == 1.0  # every query; the successes
     assert s["min_clearance_m"] == 0.05 and s["median_length_rad"] == 2.0  # over the successes only
     assert s["self_collision_free_rate"] == 0.5  # over the two paths returned
+
+
+def test_tabletop_has_its_floor_and_the_arms_bases_clear_it():
+    scene = bench_arms.tabletop_scene()
+    assert float(scene.signed_distance(torch.tensor([[1.5, 1.5, -0.01]], dtype=torch.float64))) < 0  # under the floor
+    for name in ("panda", "iiwa", "ur5"):
+        exact = bench_arms.ExactScene(scene, load_robot(bench_arms.TASKS[name].robot).to(torch.float64))
+        assert 0 < exact.base_clearance() < 0.02, name  # the base spheres stand just above the floor
+
+
+def test_mobile_pairs_move_the_base_within_its_box_and_are_valid():
+    task = bench_arms.TASKS["mobile"]
+    scene = task.scene()
+    exact = bench_arms.ExactScene(scene, load_robot(task.robot).to(torch.float64))
+    box = bench_arms.sampling_box(exact.robot, task)
+    assert box.shape == (2, 9) and bool(box.isfinite().all())
+    starts, goals = bench_arms.draw_pairs(exact, 4, 0, scene.bounds(), box)
+    q = torch.cat([starts, goals])
+    assert bool(((q >= box[0]) & (q <= box[1])).all())
+    assert float(q[:, :2].std(0).min()) > 0.3  # the base goes places: not all at the origin
+    centres = exact.robot.sphere_centres(q)
+    gaps = torch.stack([p.signed_distance(centres) for p in scene.primitives]).amin(0) - exact.robot.radii
+    assert bool((gaps > 0).all()) and bool((penetration(exact.robot, q) == 0).all())

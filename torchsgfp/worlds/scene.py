@@ -109,17 +109,18 @@ class Scene:
             raise InvalidInputError("outlines exist for 2D scenes only")
         return [p.outline(num) for p in self.primitives]
 
-    def cost_map(self, epsilon: float = 0.5):
+    def cost_map(self, epsilon: float = 0.5, dtype: torch.dtype = torch.float64):
         """The precomputed cost map of the scene: the CHOMP cost of its exact signed distance over its
         bounds, a :class:`~torchsgfp.baselines.CostMap` (an occupancy map that is exactly 0.5 on
         obstacle surfaces, so ``p_safe = 0.5`` means "no body point inside an obstacle").
 
         Args:
             epsilon: the cost's reach outside obstacles (m).
+            dtype: of the map's bounds, hence of the plans made on it.
         """
         from ..baselines.costmap import CostMap  # baselines import the planner: keep worlds light
 
-        return CostMap.from_signed_distance(self.distance, self.bounds(), epsilon)
+        return CostMap.from_signed_distance(self.distance, self.bounds(dtype), epsilon)
 
     def path_clearance(self, robot, waypoints: torch.Tensor, step: float | None = None) -> PathClearance:
         """Ground truth for planned paths: the least signed distance of any body point along them.
