@@ -278,8 +278,8 @@ class SparseRBFFeatures(FeatureMap):
         blocks = (self.shape // self.block).to(points.device)
         reach = len(self.taps) // 2
         span = torch.arange((2 * reach - 1) // self.block + 2, device=points.device)  # blocks per axis
-        touched = []
-        for part in points.split(chunk):
+        touched = torch.zeros(len(self.block_slot), dtype=torch.bool, device=self.block_slot.device)
+        for part in points.split(chunk):  # a mark per block, not a sort: linear in the points
             cell = torch.floor((part - self.origin.to(part)) / self.spacing).long()
             lo = (cell - reach + 1).clamp(min=0) // self.block
             hi = (cell + reach).minimum(self.shape.to(cell) - 1) // self.block
@@ -288,9 +288,8 @@ class SparseRBFFeatures(FeatureMap):
             flat = key[:, 0]
             for i in range(1, self.dim):
                 flat = (flat.unsqueeze(-1) * blocks[i] + key[:, i, None, :]).flatten(-2)
-            touched.append(torch.unique(flat[ok]))
-        new = torch.unique(torch.cat(touched)) if touched else points.new_zeros(0, dtype=torch.long)
-        new = new[self.block_slot.to(new.device)[new] < 0]
+            touched[flat[ok].to(touched.device)] = True
+        new = torch.nonzero(touched & (self.block_slot < 0)).squeeze(1)
         first = int(self.block_slot.max().clamp(min=-1)) + 1
         self.block_slot[new.to(self.block_slot.device)] = torch.arange(
             first, first + len(new), dtype=torch.int32, device=self.block_slot.device)
@@ -322,28 +321,32 @@ class SparseRBFFeatures(FeatureMap):
     def _axis_taps(self, rel: torch.Tensor, taps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Grid coordinates ``rel (..., d)`` and key offsets ``taps (T,)`` -> per-axis centre keys
         ``(..., d, T)``, their distances from ``rel`` in grid units and whether each is on the grid."""
-        cell = torch.floor(rel.detach()).long().unsqueeze(-1) + taps  # (..., d, T)
-        inside = (cell >= 0) & (cell < self.shape.unsqueeze(-1))
+        i32 = torch.int32  # keys fit (a grid of 2^31 centres would not fit in memory): faster than int64
+        cell = torch.floor(rel.detach()).to(i32).unsqueeze(-1) + taps.to(i32)  # (..., d, T)
+        inside = (cell >= 0) & (cell < self.shape.to(i32).unsqueeze(-1))
         return cell, (rel.unsqueeze(-1) - cell.to(rel)).abs(), inside
 
     def _outer(self, axis_values: torch.Tensor, cell: torch.Tensor
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per-axis values and keys ``(..., d, T)`` -> products, feature indices and whether each
         centre has a feature, over all ``T^d`` taps (indices of centres without one are 0)."""
-        cell = cell.clamp(min=0)
+        i32 = torch.int32
+        cell = torch.minimum(cell.clamp(min=0), self.shape.to(i32).unsqueeze(-1) - 1)  # keys on the grid, per axis
         values = axis_values[..., 0, :]
         for i in range(1, self.dim):
             values = (values.unsqueeze(-1) * axis_values[..., i, None, :]).flatten(-2)
         if self.block is None:
-            index = _outer_sum(cell * self.strides.unsqueeze(-1)).clamp(max=self.num_features - 1)
+            index = _outer_sum(cell.long() * self.strides.unsqueeze(-1))
             return values, index, torch.ones_like(index, dtype=torch.bool)
         b, n = self.block, self.block**self.dim
-        block_strides = (self.strides // b ** torch.arange(self.dim - 1, -1, -1, device=cell.device))
-        local_strides = b ** torch.arange(self.dim - 1, -1, -1, device=cell.device)
-        slot = self.block_slot[_outer_sum((cell // b) * block_strides.unsqueeze(-1)).clamp(max=len(self.block_slot) - 1)]
-        local = _outer_sum((cell % b) * local_strides.unsqueeze(-1))
-        valid = slot >= 0
-        return values, torch.where(valid, slot.long() * n + local, 0), valid
+        block_strides = (self.strides // b ** torch.arange(self.dim - 1, -1, -1, device=cell.device)).to(i32)
+        local_strides = (b ** torch.arange(self.dim - 1, -1, -1, device=cell.device)).to(i32)
+        block = cell // b
+        key = _outer_sum(block * block_strides.unsqueeze(-1))
+        slot = self.block_slot.index_select(0, key.reshape(-1)).view(key.shape)
+        local = _outer_sum((cell - block * b) * local_strides.unsqueeze(-1))
+        index = torch.add(local.long(), slot, alpha=n).clamp(min=0)  # no feature: slot -1, -n + local < 0 -> 0
+        return values, index, slot >= 0
 
     def sparse(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``x (..., d)`` -> ``(values (..., K), indices (..., K))``; entries off the grid or
@@ -394,6 +397,48 @@ class SparseRBFFeatures(FeatureMap):
         rounding = _EPS_TERMS * torch.finfo(x.dtype).eps * self.neighbours * w.abs().amax(-1)
         return torch.minimum(split, pivot.amin(-1)) + rounding
 
+    def grid_weights(self, weight: torch.Tensor) -> torch.Tensor:
+        """``weight (M,)`` -> the weight of every centre of the grid, of shape ``shape`` (axis 0
+        first); 0 at centres without a feature."""
+        shape = tuple(self.shape.tolist())
+        if self.block is None:
+            return weight.reshape(shape)
+        b, d = self.block, self.dim
+        blocks = (self.shape // b).tolist()
+        active = torch.nonzero(self.block_slot >= 0).squeeze(1)  # block keys, row-major over blocks
+        corner, rest = [], active.long()
+        for n in blocks[::-1]:
+            corner.append(rest % n)
+            rest = rest // n
+        corner = torch.stack(corner[::-1], -1) * b  # (A, d) first centre of each active block
+        local = torch.stack(torch.meshgrid(*[torch.arange(b, device=active.device)] * d, indexing="ij"), -1)
+        flat = ((corner[:, None, :] + local.reshape(1, -1, d)) * self.strides.to(active.device)).sum(-1)  # (A, b^d)
+        out = weight.new_zeros(int(self.shape.prod()))
+        out[flat.reshape(-1)] = weight.view(-1, b**d)[self.block_slot[active].long()].reshape(-1)
+        return out.view(shape)
+
+    def lattice_sum(self, weight: torch.Tensor, lower: torch.Tensor, step: float, counts: list[int]) -> torch.Tensor:
+        """``w^T phi`` at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts`` cells per
+        axis, ``(counts[0], ..., counts[d-1])``: :meth:`weighted_sum` at those points, up to float
+        rounding. The kernels are separable, so this is one banded product per axis over the dense
+        grid of weights (:meth:`grid_weights`): ``O(T (lattice + grid))`` per axis, against
+        ``O(T^d)`` per point."""
+        out = self.grid_weights(weight)
+        unit = self.spacing / self.support
+        for i, count in enumerate(counts):
+            x = lower[i].to(weight) + (torch.arange(count, dtype=weight.dtype, device=weight.device) + 0.5) * step
+            rel = (x - self.origin[i].to(x)) / self.spacing
+            cell = torch.floor(rel).long()[:, None] + self.taps.to(rel.device)  # (count, T)
+            inside = (cell >= 0) & (cell < int(self.shape[i]))
+            coef = _wendland((rel[:, None] - cell.to(rel)).abs() * unit) * inside
+            grid = out.movedim(i, 0)
+            acc = grid.new_zeros(count, *grid.shape[1:])
+            for t in range(cell.shape[1]):
+                rows = grid.index_select(0, cell[:, t].clamp(0, int(self.shape[i]) - 1))
+                acc += coef[:, t].view(-1, *[1] * (grid.ndim - 1)) * rows
+            out = acc.movedim(0, i)
+        return out
+
     def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:
         """Dense ``phi (..., M)``: for inspection and small inputs only (use :meth:`weighted_sum`)."""
         values, index = self.sparse(x)
@@ -402,4 +447,4 @@ class SparseRBFFeatures(FeatureMap):
 
     def weighted_sum(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         values, index = self.sparse(x)
-        return ordered_sum(weight[index] * values)
+        return ordered_sum(weight.index_select(0, index.reshape(-1)).view(index.shape) * values)

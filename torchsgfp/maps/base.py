@@ -1,6 +1,8 @@
 """The occupancy-map interface every map implements."""
 from __future__ import annotations
 
+import itertools
+
 import torch
 from torch import nn
 
@@ -39,6 +41,19 @@ class OccupancyMap(nn.Module):
             f"{type(self).__name__} has no occupancy_bound(centres, radius): its plans cannot be certified "
             "safe for the robot's whole footprint; implement one (an upper bound of the occupancy over a ball)"
         )
+
+    def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
+        """Occupancy at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts[i]`` cells
+        along axis ``i`` (``lower (d,)`` metres), in image order ``(counts[d-1], ..., counts[0])``
+        (``(H, W)`` in 2D), in the map's dtype and on its device. This default queries the points in
+        chunks of ``chunk``; maps with a faster way override it."""
+        like = next(itertools.chain(self.parameters(), self.buffers()))
+        axes = [lower[i].to(like) + (torch.arange(n, dtype=like.dtype, device=like.device) + 0.5) * step
+                for i, n in enumerate(counts)]
+        mesh = torch.stack(torch.meshgrid(*axes[::-1], indexing="ij")[::-1], -1)  # (..., d), axis order x, y, z
+        with torch.no_grad():
+            flat = mesh.reshape(-1, len(counts))
+            return torch.cat([self.occupancy(c) for c in flat.split(chunk)]).reshape(mesh.shape[:-1])
 
     def bounds(self) -> torch.Tensor:  # pragma: no cover - abstract
         """Axis-aligned extent of the map's data, ``(2, d)``: row 0 the lower corner, row 1 the upper."""

@@ -14,6 +14,7 @@ from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFF
 from ..invariant import aligned
 from .base import OccupancyMap, ball_radius, check_points
 from .online import balanced_weights, newton_steps
+from .training import LazyAdam, TouchedGradient, one_cycle
 
 FEATURES = ("sparse", "fourier", "nystroem")
 
@@ -38,7 +39,8 @@ class HilbertMap(OccupancyMap):
             training points get weights (storage and memory grow with the observed area, not the
             bounding box); ``None``: every centre of the box.
         regularisation: L2 penalty on the weights (per training point).
-        epochs, batch_size, lr: Adam training schedule of :meth:`fit`.
+        epochs, batch_size, lr: training schedule of :meth:`fit` (Adam on the weights each
+            minibatch touches, :mod:`torchsgfp.maps.training`; ``lr`` is the one-cycle peak).
         dtype, device: of the weights and features.
     """
 
@@ -120,25 +122,19 @@ class HilbertMap(OccupancyMap):
             raise InvalidInputError("labels must contain both occupied (1) and free (0) points")
         self._build(torch.stack([points.amin(0), points.amax(0)]).detach(), points, generator)
         cfg = self.config
-        frac = labels.mean()
-        sample_weight = torch.where(labels > 0, 0.5 / frac, 0.5 / (1 - frac))
-        opt = torch.optim.Adam([self.weight], lr=cfg["lr"])
+        sample_weight = balanced_weights(labels)
+        weight = self.weight.detach()  # trained in place; only the weights a minibatch touches change
+        gradient = TouchedGradient(self.features, weight, cfg["regularisation"])
+        opt = LazyAdam(weight)
         n, bs = len(points), cfg["batch_size"]
         steps = cfg["epochs"] * math.ceil(n / bs)
-        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg["lr"], total_steps=steps, pct_start=0.1)
         bar = tqdm(total=steps, desc="training Hilbert map", disable=not progress, leave=False)
-        for _ in range(cfg["epochs"]):
-            order = torch.randperm(n, generator=generator).to(points.device)
-            for idx in order.split(bs):
-                logit = self.features.weighted_sum(points[idx], self.weight)
-                loss = nn.functional.binary_cross_entropy_with_logits(
-                    logit, labels[idx], weight=sample_weight[idx]
-                ) + 0.5 * cfg["regularisation"] * self.weight.square().sum()
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sched.step()
-                bar.update()
+        batches = (idx for _ in range(cfg["epochs"]) for idx in torch.randperm(n, generator=generator).split(bs))
+        for step, idx in enumerate(batches):
+            idx = idx.to(points.device)
+            touched, grad = gradient(weight, points[idx], labels[idx], sample_weight[idx])
+            opt.step(weight, touched, grad, one_cycle(step, steps, cfg["lr"]))
+            bar.update()
         bar.close()
         self.weight.requires_grad_(False)
         return self
@@ -266,6 +262,23 @@ class HilbertMap(OccupancyMap):
                           for c, rc in zip(x.split(rows), r.split(rows))]) if len(x) else r
         logit = torch.where(wsum >= 0, torch.exp(scale * nearest) * wsum, torch.exp(scale * farthest) * wsum)
         return torch.sigmoid(logit).reshape(shape).to(centres.dtype)
+
+    def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
+        """:meth:`OccupancyMap.raster`; for sparse features by separable lattice sums
+        (:meth:`SparseRBFFeatures.lattice_sum`) times the (separable) envelope, not point queries."""
+        if not self.fitted:
+            raise InvalidInputError("HilbertMap is not fitted: call fit() or load a saved map")
+        if not isinstance(self.features, SparseRBFFeatures):
+            return super().raster(lower, step, counts, chunk)
+        with torch.no_grad():
+            logit = self.features.lattice_sum(self.weight, lower, step, counts)
+            for i, n in enumerate(counts):
+                x = lower[i].to(logit) + (torch.arange(n, dtype=logit.dtype, device=logit.device) + 0.5) * step
+                outside = (self.extent[0, i] - x).clamp(min=0) + (x - self.extent[1, i]).clamp(min=0)
+                shape = [1] * len(counts)
+                shape[i] = n
+                logit = logit * torch.exp(-0.5 * outside.square() / self.config["lengthscale"] ** 2).view(shape)
+            return torch.sigmoid(logit).permute(*range(len(counts) - 1, -1, -1)).contiguous()
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         if not self.fitted:

@@ -1,0 +1,124 @@
+"""Training that costs what a minibatch touches (torchsgfp.maps.training) and lattice rasters."""
+import math
+
+import pytest
+import torch
+
+from torchsgfp.features import SparseRBFFeatures
+from torchsgfp.maps import HilbertMap
+from torchsgfp.maps.base import OccupancyMap
+from torchsgfp.maps.training import LazyAdam, TouchedGradient, one_cycle
+
+
+def _blocked_features(generator):
+    """A blocked 2D grid with some blocks active (points in two clusters) and others not."""
+    f = SparseRBFFeatures(torch.tensor([0.0, 0.0], dtype=torch.float64), torch.tensor([6.0, 4.0], dtype=torch.float64),
+                          0.1, block=8)
+    cluster = torch.cat([torch.rand(300, 2, generator=generator, dtype=torch.float64) + 0.5,
+                         torch.rand(300, 2, generator=generator, dtype=torch.float64) * 0.5 + 4.0])
+    f.activate(cluster)
+    return f, cluster
+
+
+def test_lazy_adam_matches_adam_where_every_weight_is_touched():
+    gen = torch.Generator().manual_seed(0)
+    w0 = torch.randn(50, generator=gen, dtype=torch.float64)
+    grads = [torch.randn(50, generator=gen, dtype=torch.float64) for _ in range(6)]
+    ref = w0.clone().requires_grad_(True)
+    opt = torch.optim.Adam([ref], lr=0.05)
+    lazy, w = LazyAdam(w0), w0.clone()
+    for g in grads:
+        ref.grad = g.clone()
+        opt.step()
+        lazy.step(w, torch.arange(50), g, 0.05)
+    assert torch.allclose(w, ref.detach(), rtol=0, atol=1e-12)
+
+
+def test_lazy_adam_leaves_untouched_weights_and_counts_steps_per_weight():
+    w = torch.zeros(6, dtype=torch.float64)
+    opt = LazyAdam(w)
+    opt.step(w, torch.tensor([1, 3]), torch.tensor([1.0, -2.0], dtype=torch.float64), 0.1)
+    opt.step(w, torch.tensor([3]), torch.tensor([-2.0], dtype=torch.float64), 0.1)
+    assert w[[0, 2, 4, 5]].eq(0).all()
+    # Adam's first bias-corrected step is lr * sign(g) for each weight, whenever it comes
+    assert w[1].item() == pytest.approx(-0.1, rel=1e-6)
+    assert w[3].item() == pytest.approx(0.2, rel=1e-6)
+
+
+def test_lazy_adam_repeated_indices_update_once():
+    w1, w2 = torch.ones(4, dtype=torch.float64), torch.ones(4, dtype=torch.float64)
+    a, b = LazyAdam(w1), LazyAdam(w2)
+    g = torch.tensor([0.5, -1.0], dtype=torch.float64)
+    a.step(w1, torch.tensor([0, 2]), g, 0.1)
+    b.step(w2, torch.tensor([0, 2, 2, 0, 2]), g[[0, 1, 1, 0, 1]], 0.1)
+    assert torch.equal(w1, w2)
+
+
+@pytest.mark.parametrize("large", [False, True])
+def test_touched_gradient_is_the_loss_gradient(large):
+    gen = torch.Generator().manual_seed(1)
+    f, cluster = _blocked_features(gen)
+    w = torch.randn(f.num_features, generator=gen, dtype=torch.float64)
+    idx = torch.randperm(len(cluster), generator=gen)[: (40 if large else 600)]
+    x, y = cluster[idx], (torch.rand(len(idx), generator=gen) < 0.3).double()
+    c = torch.rand(len(idx), generator=gen, dtype=torch.float64) + 0.5
+    assert (f.num_features > len(idx) * f.neighbours) == large  # both ways of finding the touched weights
+    leaf = w.clone().requires_grad_(True)
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(f.weighted_sum(x, leaf), y, weight=c) \
+        + 0.5 * 1e-3 * leaf.square().sum()
+    (dense,) = torch.autograd.grad(loss, leaf)
+    index, grad = TouchedGradient(f, w, 1e-3)(w, x, y, c)
+    assert torch.allclose(grad, dense[index], atol=1e-12)
+    rest = torch.ones(len(w), dtype=torch.bool)
+    rest[index] = False
+    assert torch.allclose(dense[rest], 1e-3 * w[rest], atol=1e-12)  # untouched: the penalty only
+    assert rest.any()
+
+
+def test_one_cycle_schedule():
+    total, peak = 100, 0.5
+    lrs = [one_cycle(s, total, peak) for s in range(total)]
+    assert lrs[0] == pytest.approx(peak / 25)
+    assert max(lrs) == pytest.approx(peak)
+    assert lrs.index(max(lrs)) == 10
+    assert lrs[-1] == pytest.approx(peak / 25 / 1e4)
+    assert all(a >= b for a, b in zip(lrs[10:], lrs[11:]))
+
+
+def test_fit_leaves_weights_no_minibatch_touches_at_zero():
+    gen = torch.Generator().manual_seed(2)
+    points = torch.cat([torch.rand(2000, 2, generator=gen) * 2, torch.rand(2000, 2, generator=gen) * 2 + 10])
+    labels = (points.norm(dim=-1) % 1 < 0.3).float()
+    m = HilbertMap(batch_size=512).fit(points, labels, generator=gen)
+    assert not m.weight.requires_grad
+    assert m.occupancy(torch.tensor([[6.0, 6.0]])).item() == 0.5  # between the clusters: the prior
+
+
+@pytest.mark.parametrize("block", [8, None])
+def test_lattice_sum_and_raster_match_point_queries(block):
+    gen = torch.Generator().manual_seed(3)
+    f, cluster = _blocked_features(gen)
+    points = torch.cat([cluster, torch.rand(500, 2, generator=gen, dtype=torch.float64) * torch.tensor([6.0, 4.0])])
+    labels = (torch.rand(len(points), generator=gen) < 0.4).double()
+    m = HilbertMap(block=block, batch_size=256, dtype=torch.float64).fit(points, labels, generator=gen)
+    lower, step, counts = torch.tensor([-0.7, -0.3], dtype=torch.float64), 0.037, [190, 130]
+    fast = m.raster(lower, step, counts)
+    slow = OccupancyMap.raster(m, lower, step, counts)
+    assert fast.shape == (130, 190)
+    assert torch.allclose(fast, slow, rtol=0, atol=1e-12)
+    assert not torch.allclose(fast, torch.full_like(fast, 0.5))
+
+
+def test_grid_weights_places_each_feature_at_its_centre():
+    gen = torch.Generator().manual_seed(4)
+    f, _ = _blocked_features(gen)
+    w = torch.randn(f.num_features, generator=gen, dtype=torch.float64)
+    grid = f.grid_weights(w)
+    centres = torch.rand(200, 2, generator=gen, dtype=torch.float64) * torch.tensor([6.0, 4.0])
+    cell = torch.floor((centres - f.origin) / f.spacing + 0.5)
+    at_centre = f.origin + cell * f.spacing  # exactly on a centre: only that feature is 1 there
+    values, index = f.sparse(at_centre)
+    expect = (w[index] * (values == 1)).sum(-1)
+    got = grid[cell[:, 0].long(), cell[:, 1].long()]
+    assert torch.equal(got, expect)
+    assert math.isclose(float(grid.abs().sum()), float(w.abs().sum()))

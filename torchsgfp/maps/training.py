@@ -1,0 +1,115 @@
+"""Minibatch training of a Hilbert map's weights that costs what a minibatch touches.
+
+A minibatch of ``B`` points touches at most ``B K`` of a sparse map's ``M`` weights (``K`` centres
+per point), and on a campus-scale map ``M`` is millions while ``B K`` is about a million: a dense
+optimiser step over all ``M`` weights would cost more than the minibatch itself. Here
+
+- :func:`minibatch_gradient` returns the gradient of the weighted logistic loss on the touched
+  weights only (computed from the features' sparse rows, no dense gradient);
+- :class:`LazyAdam` updates only those weights, with its moments and bias correction per weight:
+  each weight's moments follow Adam over the minibatches that touched it (a weight a minibatch does
+  not touch keeps its value and moments, where dense Adam would keep moving it by its momentum);
+- :func:`one_cycle` is the learning-rate schedule (warm-up over the first tenth, then cosine decay).
+
+The L2 penalty is lazy too: it adds ``regularisation * w`` to the gradient of the touched weights.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..features import FeatureMap, SparseRBFFeatures
+from ..invariant import ordered_sum
+
+
+def one_cycle(step: int, total: int, peak: float, warm: float = 0.1, start: float = 25.0,
+              end: float = 1e4) -> float:
+    """Learning rate of step ``step`` of ``total``: cosine from ``peak / start`` up to ``peak`` over
+    the first ``warm`` of the steps, then cosine down to ``peak / start / end``."""
+    up = max(1, round(warm * total))
+    low, floor = peak / start, peak / start / end
+    if step < up:
+        return low + (peak - low) * 0.5 * (1 - math.cos(math.pi * step / up))
+    frac = (step - up) / max(1, total - 1 - up)
+    return floor + (peak - floor) * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0)))
+
+
+class LazyAdam:
+    """Adam on the entries of a weight vector ``(M,)`` that each step names.
+
+    ``step(weight, index, grad, lr)`` updates ``weight[index]`` in place from ``grad (U,)``, the
+    gradient of each named entry (indices may repeat, with equal gradients: every copy computes and
+    writes the same new value). Moment estimates and step counts are kept per weight, so bias
+    correction is exact for the steps each weight took.
+    """
+
+    def __init__(self, weight: torch.Tensor, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+        self.betas, self.eps = betas, eps
+        self.mean, self.square, self.steps = (torch.zeros_like(weight) for _ in range(3))
+
+    def step(self, weight: torch.Tensor, index: torch.Tensor, grad: torch.Tensor, lr: float) -> None:
+        b1, b2 = self.betas
+        mean = self.mean.index_select(0, index).mul_(b1).add_(grad, alpha=1 - b1)
+        square = self.square.index_select(0, index).mul_(b2).addcmul_(grad, grad, value=1 - b2)
+        t = self.steps.index_select(0, index).add_(1)
+        for table, new in ((self.mean, mean), (self.square, square), (self.steps, t)):
+            table.index_copy_(0, index, new)
+        denom = (square / (1 - b2**t)).sqrt_().add_(self.eps)
+        weight.index_copy_(0, index, weight.index_select(0, index) - lr * (mean / (1 - b1**t)) / denom)
+
+
+class TouchedGradient:
+    """Gradients of ``mean_n c_n BCE(y_n, w . phi(x_n)) + regularisation / 2 |w_touched|^2`` on the
+    touched weights of minibatches, for features of ``M`` weights.
+
+    Sparse features: a minibatch is taken in space order (by block of centres), so its reads and
+    writes of weights are nearly sequential; the minibatch's ``B K`` sparse entries are summed into a reused ``(M,)``
+    buffer, which is cleared on them after use. When ``M`` is below ``B K`` the touched weights are
+    the buffer's nonzero entries (distinct; a weight whose gradient sums to exactly 0 counts as
+    untouched); on larger maps, where finding them would scan all ``M``, they are the entries'
+    indices themselves, repeats included (each repeat carries the summed gradient, which
+    :class:`LazyAdam` allows). Entries of value 0 (no feature, or at a kernel's rim) touch nothing.
+    Other features touch every weight (autograd on a copy).
+    """
+
+    def __init__(self, features: FeatureMap, weight: torch.Tensor, regularisation: float):
+        self.features, self.regularisation = features, regularisation
+        self.sparse = isinstance(features, SparseRBFFeatures)
+        if self.sparse:
+            self.buffer = torch.zeros_like(weight)
+
+    def __call__(self, weight: torch.Tensor, x: torch.Tensor, y: torch.Tensor, c: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``weight (M,)``, points ``x (B, d)``, labels ``y (B,)``, sample weights ``c (B,)`` ->
+        ``(index (U,), grad (U,))``."""
+        if not self.sparse:
+            w = weight.detach().clone().requires_grad_(True)
+            with torch.enable_grad():
+                loss = torch.nn.functional.binary_cross_entropy_with_logits(
+                    self.features.weighted_sum(x, w), y, weight=c)
+                (grad,) = torch.autograd.grad(loss, w)
+            return torch.arange(len(weight), device=weight.device), grad + self.regularisation * weight
+        f = self.features
+        cell = torch.floor((x - f.origin.to(x)) / (f.spacing * (f.block or 1))).long()
+        key = cell[:, 0]
+        for i in range(1, f.dim):  # row-major over blocks (any order of keys would do)
+            key = key * (int(f.shape[i]) + 1) + cell[:, i]
+        order = torch.argsort(key)  # the minibatch in space order: nearly sequential reads and writes
+        x, y, c = x[order], y[order], c[order]
+        values, index = f.sparse(x)  # (B, K); entries without a feature are 0 at index 0
+        residual = c * (torch.sigmoid(ordered_sum(weight.index_select(0, index.reshape(-1)).view(index.shape) * values))
+                        - y) / len(x)
+        index, contribution = index.reshape(-1), (values * residual[:, None]).reshape(-1)
+        self.buffer.index_add_(0, index, contribution)
+        if len(weight) < len(index):
+            touched = self.buffer.nonzero().squeeze(1)
+        else:
+            live = values.reshape(-1) != 0
+            touched = index if bool(live.all()) else index[live]
+        grad = self.buffer.index_select(0, touched)
+        self.buffer.index_fill_(0, touched, 0)
+        return touched, grad + self.regularisation * weight.index_select(0, touched)
+
+
+__all__ = ["one_cycle", "LazyAdam", "TouchedGradient"]
