@@ -14,7 +14,7 @@ For each world (the Intel Research Lab and the ACES3 building, from their CARMEN
    online Bayesian map's mean with unobserved space optimistic: driving where the mean is safe,
    and driving only where its upper quantile ``mean + k sigma`` is (a chance constraint on what
    is executed). The 0.2 m disc drives at 1 m/s, scanning and replanning every 0.1 s of
-   simulated time.
+   simulated time; where its own spot comes to read unsafe it backs up the way it came.
 
 Collisions and near-misses (footprint closer than 5 cm) are judged on the ground truth.
 
@@ -106,7 +106,7 @@ def summarise(runs: list[dict]) -> dict:
         "driven_m_mean": statistics.mean(r["driven"] for r in reached) if reached else math.nan,
         "sim_time_s_mean": statistics.mean(r["sim_time_s"] for r in reached) if reached else math.nan,
         "wall_time_s_mean": statistics.mean(r["wall_s"] for r in runs) if runs else math.nan,
-        "replans": kinds,
+        "replans": kinds, "retreat_steps": sum(r["retreat_steps"] for r in runs),
         "replan_latency_ms": stats_ms(latency), "replan_cpu_ms": stats_ms(cpu),
         "replans_per_s": len(latency) / sum(latency) if latency else math.nan,
         "replans_per_cpu_s": len(cpu) / sum(cpu) if cpu else math.nan,
@@ -188,6 +188,7 @@ def main() -> None:
                                    "driven": ep.driven, "sim_time_s": ep.steps * PERIOD, "wall_s": wall,
                                    "collisions": ep.collisions, "near_misses": ep.near_misses,
                                    "min_clearance": ep.min_clearance, "stuck_steps": ep.stuck_steps,
+                                   "retreat_steps": ep.retreat_steps,
                                    "replans": ep.replans, "latency": ep.latency, "latency_cpu": ep.latency_cpu})
                 print(f"{name} pair {p} {mode}: reached {ep.reached}, {ep.driven:.1f} m driven "
                       f"(full-map plan {pair['full_map_length']:.1f} m), {ep.collisions} collisions, "

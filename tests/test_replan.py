@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 import torchsgfp
 from torchsgfp.check import dense_check
 from torchsgfp.errors import InvalidInputError
-from torchsgfp.exploration import SimulatedLaser, explore
+from torchsgfp.exploration import SimulatedLaser, explore, retreat
 from torchsgfp.maps import OccupancyGrid, intel_log, read_carmen
 from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.raycast import LogOddsGrid, traverse
@@ -173,3 +173,34 @@ def test_short_exploration_reaches_without_collision(intel_start):
     dist, _ = cKDTree(centres.numpy()).query(ep.trajectory.double().numpy())
     assert float(dist.min()) - world.cell * math.sqrt(0.5) >= 0.2
     assert sum(ep.replans.values()) == ep.steps and len(ep.latency) == ep.steps
+
+
+def test_retreat_backs_up_the_way_it_came_and_never_past_the_start():
+    t = torch.linspace(0, 1, 101, dtype=torch.float64)
+    trail = torch.stack([t, t.square()], -1)  # an L-ish curve, points about 1-2 cm apart
+    moved, left = retreat(trail, 0.1)
+    assert torch.equal(moved[0], trail[-1]) and torch.equal(moved[-1], left[-1])
+    assert torch.equal(moved, trail.flip(0)[: len(moved)])  # exactly the driven configurations, backwards
+    steps = (moved[1:] - moved[:-1]).norm(dim=-1)
+    assert 0.1 - float(steps.max()) < float(steps.sum()) <= 0.1
+    assert torch.equal(left, trail[: len(trail) - len(moved) + 1])
+    moved, left = retreat(trail[:3], 10.0)  # asked for more than the way back: stops at the start
+    assert torch.equal(moved, trail[:3].flip(0)) and torch.equal(left, trail[:1])
+    moved, left = retreat(trail[:1], 1.0)  # at the start: nowhere to go
+    assert len(moved) == 1 and torch.equal(left, trail[:1])
+
+
+def test_fresh_plan_falls_back_to_a_finer_grid_that_keeps_a_doorway_open():
+    cell = 0.05
+    occ = torch.full((120, 200), 0.05, dtype=torch.float64)  # 6 m x 10 m, rows are y
+    occ[:, 98:102] = 0.95  # a wall at x = 5 m ...
+    occ[53:67, 98:102] = 0.05  # ... with a 0.7 m doorway
+    grid = OccupancyGrid(occ, cell)
+    start, goal = torch.tensor([2.0, 1.0], dtype=torch.float64), torch.tensor([8.0, 5.0], dtype=torch.float64)
+    coarse = Replanner(grid, goal, grid_cell=0.6, seed=0).replan(start)
+    assert not coarse.success and "coarse grid" in coarse.reason  # 0.6 m cells close the doorway
+    fine = Replanner(grid, goal, grid_cell=0.6, fine_grid_cell=0.1, seed=0).replan(start)
+    assert fine.kind == "fresh" and fine.success, fine.reason
+    assert float(dense_check(grid, torchsgfp.DiscRobot(0.2), fine.waypoints.unsqueeze(0)).max_occupancy[0]) <= 0.45
+    with pytest.raises(InvalidInputError, match="fine_grid_cell"):
+        Replanner(grid, goal, fine_grid_cell=0.0)

@@ -9,7 +9,10 @@ truth, independent of the Hilbert maps). :class:`SimulatedLaser` casts exact ray
 3. drive ``speed * period`` metres along the kept path, but only as far as :func:`safe_prefix`
    allows on the map itself (its mean, or its upper quantile for a chance constraint; unknown
    space is never driven into); a robot that cannot move turns its laser a quarter turn and
-   looks again.
+   looks again;
+4. a robot whose own spot now reads unsafe (the replanner refuses it), or that could not move for
+   a whole turn, backs up along the way it came (:func:`retreat`): space its footprint has
+   physically occupied is free.
 
 The driven trajectory is judged against the ground truth: collisions (a body point inside a wall
 cell) and the clearance of the footprint.
@@ -54,6 +57,19 @@ class SimulatedLaser:
                                    noisy.clamp(min=0.0, max=self.max_range - 1e-6))
 
 
+def retreat(trail: torch.Tensor, distance: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Back up ``distance`` metres along ``trail (T, D)``, the way driven from the start to here
+    (last row: the robot now), without its earlier retreats.
+
+    Returns ``(moved (K, D), trail (T', D))``: the configurations passed, from here backwards, and
+    the trail that is left (its last row where the robot stops; the start is never left behind).
+    """
+    back = trail.flip(0)
+    s = torch.cat([back.new_zeros(1), (back[1:] - back[:-1]).norm(dim=-1).cumsum(0)])
+    k = max(1, int((s <= distance).sum()))
+    return back[:k], trail[: len(trail) - k + 1]
+
+
 @dataclass
 class Episode:
     """What one :func:`explore` run did. Distances in metres, times in seconds."""
@@ -66,6 +82,7 @@ class Episode:
     latency_cpu: list[float]  # CPU seconds of this process in each replan (all threads)
     replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe)
     stuck_steps: int  # control periods the robot could not move
+    retreat_steps: int  # control periods spent backing up (:func:`retreat`)
     min_clearance: float  # least distance from the footprint to a true wall cell
     collisions: int  # driven configurations whose footprint overlaps a true wall cell
     near_misses: int  # driven configurations whose footprint is within near_miss of one
@@ -75,8 +92,8 @@ class Episode:
 def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, start: torch.Tensor, goal: torch.Tensor,
             region: torch.Tensor, *, quantile: float | None = None, radius: float = 0.2, speed: float = 1.0,
             period: float = 0.1, time_limit: float = 120.0, seed: int = 0, near_miss: float = 0.05,
-            budget_s: float = 0.03, frame_every: int = 0, map_options: dict | None = None,
-            replan_options: dict | None = None) -> Episode:
+            budget_s: float = 0.03, fine_grid_cell: float | None = 0.1, frame_every: int = 0,
+            map_options: dict | None = None, replan_options: dict | None = None) -> Episode:
     """Drive a disc of ``radius`` from ``start (2,)`` to ``goal (2,)`` knowing only what it scans.
 
     Args:
@@ -87,7 +104,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
         speed, period: metres per second driven, seconds between scans and replans.
         time_limit: simulated seconds before the episode is given up.
         seed: seeds the laser noise, the scan labelling and every plan.
-        budget_s: time budget of each warm replan (:class:`Replanner`).
+        budget_s, fine_grid_cell: of the :class:`Replanner` (warm time budget, fallback coarse grid).
         frame_every: keep a snapshot every that many steps (0: none).
     """
     gen = torch.Generator().manual_seed(seed)
@@ -102,8 +119,9 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     options.setdefault("grid_cell", 0.2)
     pose, goal = start.float().clone(), goal.float()
     heading = float(torch.atan2(goal[1] - pose[1], goal[0] - pose[0]))
-    replanner = Replanner(view, goal, robot, budget_s=budget_s, seed=seed, **options)
+    replanner = Replanner(view, goal, robot, budget_s=budget_s, fine_grid_cell=fine_grid_cell, seed=seed, **options)
     driven, latency, cpu, stuck, frames = [pose.unsqueeze(0)], [], [], 0, []
+    trail, retreats, still = pose.unsqueeze(0), 0, 0  # the way back; periods in a row without moving
     kinds = {"kept": 0, "warm": 0, "fresh": 0, "refused": 0}
     steps, reached = 0, False
     while steps * period < time_limit:
@@ -114,22 +132,30 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
             break
         t0, c0 = time.perf_counter(), time.process_time()
         try:
-            kinds[replanner.replan(pose).kind] += 1
+            kind = replanner.replan(pose).kind
         except InvalidQueryError:
-            kinds["refused"] += 1  # the robot's own spot reads unsafe now: drive only what is safe
+            kind = "refused"  # the robot's own spot reads unsafe now
+        kinds[kind] += 1
         latency.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         steps += 1
         moved = pose.unsqueeze(0)
-        if replanner.waypoints is not None:
+        backing = (kind == "refused" or still >= 4) and len(trail) > 1
+        if backing:
+            moved, trail = retreat(trail, speed * period)
+            retreats += 1
+        elif replanner.waypoints is not None:
             moved = safe_prefix(driving, robot, reanchor(replanner.waypoints, pose), speed * period, p_safe)
+            trail = torch.cat([trail, moved[1:]])
         if len(moved) > 1 and float((moved[-1] - pose).norm()) > 1e-4:
             step = moved[-1] - moved[max(0, len(moved) - 6)]
             heading = float(torch.atan2(step[1], step[0]))
             pose = moved[-1].clone()
             driven.append(moved[1:])
+            still = 0
         else:
             stuck += 1
+            still += 1
             heading += math.pi / 2  # look around
         if frame_every and steps % frame_every == 1:
             frames.append({"time": steps * period, "pose": pose.clone(), "path": None if replanner.waypoints is None else replanner.waypoints.clone(),
@@ -138,5 +164,6 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     clearance = walls(trajectory) - radius
     return Episode(reached=reached, steps=steps, driven=float((trajectory[1:] - trajectory[:-1]).norm(dim=-1).sum()),
                    trajectory=trajectory, latency=latency, latency_cpu=cpu, replans=kinds, stuck_steps=stuck,
+                   retreat_steps=retreats,
                    min_clearance=float(clearance.min()), collisions=int((clearance < 0).sum()),
                    near_misses=int((clearance < near_miss).sum()), frames=frames)

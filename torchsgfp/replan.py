@@ -148,20 +148,26 @@ class Replanner:
         budget_s: time budget of a warm replan, seconds; turned into an iteration count from the
             measured seconds per iteration of past warm replans (at least ``min_iterations``).
         fresh_iterations: iteration limit of a fresh (coarse-grid search) plan.
+        fine_grid_cell: when a fresh plan on ``grid_cell`` (a plan option) fails, one more on this
+            finer coarse grid (metres; ``None``: none). A coarse grid whose cells are a large part
+            of a doorway's width closes it; the finer one costs more, so it is only the fallback.
         num_waypoints: points the kept path is resampled to as the next warm start's offset.
         seed: seeds every plan: call ``n`` uses ``seed + n``.
         plan_options: passed to :func:`torchsgfp.plan` (``p_safe``, ``grid_cell``, ...).
     """
 
     def __init__(self, occupancy_map: OccupancyMap, goal, robot: Robot | None = None, *, budget_s: float = 0.03,
-                 min_iterations: int = 3, fresh_iterations: int = 300, num_waypoints: int = 48, seed: int = 0,
-                 **plan_options):
+                 min_iterations: int = 3, fresh_iterations: int = 300, fine_grid_cell: float | None = None,
+                 num_waypoints: int = 48, seed: int = 0, **plan_options):
         if not (isinstance(budget_s, (int, float)) and math.isfinite(budget_s) and budget_s > 0):
             raise InvalidInputError(f"budget_s must be a finite number of seconds > 0, got {budget_s!r}")
         for name, value in (("min_iterations", min_iterations), ("fresh_iterations", fresh_iterations),
                             ("num_waypoints", num_waypoints)):
             if not (isinstance(value, int) and value >= (2 if name == "num_waypoints" else 1)):
                 raise InvalidInputError(f"{name} must be an integer >= {2 if name == 'num_waypoints' else 1}, got {value!r}")
+        if fine_grid_cell is not None and not (isinstance(fine_grid_cell, (int, float)) and fine_grid_cell > 0):
+            raise InvalidInputError(f"fine_grid_cell must be None or a cell size > 0 (metres), got {fine_grid_cell!r}")
+        self.fine_grid_cell = fine_grid_cell
         self.map, self.robot = occupancy_map, robot or default_robot(occupancy_map.dim)
         self.goal = torch.as_tensor(goal, dtype=occupancy_map.bounds().dtype)
         self.budget_s, self.min_iterations, self.fresh_iterations = float(budget_s), min_iterations, fresh_iterations
@@ -175,9 +181,10 @@ class Replanner:
     def p_safe(self) -> float:
         return float(self.options.get("p_safe", 0.45))
 
-    def _plan(self, q: torch.Tensor, offset, iterations: int) -> PlanResult:
+    def _plan(self, q: torch.Tensor, offset, iterations: int, **override) -> PlanResult:
+        options = {**self.options, **override}
         return plan(self.map, q, self.goal, self.robot, seed=self.seed + self.calls, offset=offset,
-                    max_iterations=iterations, record_samples=False, **self.options)
+                    max_iterations=iterations, record_samples=False, **options)
 
     def replan(self, q) -> Replan:
         """Plan from ``q (D,)`` to the goal, warm from the kept path when there is one.
@@ -185,9 +192,9 @@ class Replanner:
         The kept path, re-anchored at ``q``, is kept as it is when its dense check passes on the
         map now (it was optimised and converged before). Otherwise it is optimised on for the time
         budget; when that is not safe (or there is no kept path) a fresh plan from a coarse-grid
-        search follows. The kept path becomes the result's when that is safe; otherwise the old
-        one stays. Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe
-        on the map.
+        search follows (and one on the ``fine_grid_cell`` grid when that fails). The kept path
+        becomes the result's when that is safe; otherwise the old one stays. Raises
+        :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map.
         """
         t0 = time.perf_counter()
         q = torch.as_tensor(q, dtype=self.goal.dtype)
@@ -208,6 +215,8 @@ class Replanner:
                 return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0)
             self.warm_failures.append(result.reason[0])
         result = self._plan(q, "auto", self.fresh_iterations)
+        if not bool(result.success[0]) and self.fine_grid_cell is not None:
+            result = self._plan(q, "auto", self.fresh_iterations, grid_cell=self.fine_grid_cell)
         self.fresh_plans += 1
         ok = bool(result.success[0])
         if ok:
