@@ -25,8 +25,8 @@ def test_lazy_adam_matches_adam_where_every_weight_is_touched():
     w0 = torch.randn(50, generator=gen, dtype=torch.float64)
     grads = [torch.randn(50, generator=gen, dtype=torch.float64) for _ in range(6)]
     ref = w0.clone().requires_grad_(True)
-    opt = torch.optim.Adam([ref], lr=0.05)
-    lazy, w = LazyAdam(w0), w0.clone()
+    opt = torch.optim.Adam([ref], lr=0.05, weight_decay=0.01)
+    lazy, w = LazyAdam(w0, weight_decay=0.01), w0.clone()
     for g in grads:
         ref.grad = g.clone()
         opt.step()
@@ -67,8 +67,8 @@ def test_touched_gradient_is_the_loss_gradient(large):
     loss = torch.nn.functional.binary_cross_entropy_with_logits(f.weighted_sum(x, leaf), y, weight=c) \
         + 0.5 * 1e-3 * leaf.square().sum()
     (dense,) = torch.autograd.grad(loss, leaf)
-    index, grad = TouchedGradient(f, w, 1e-3)(w, x, y, c)
-    assert torch.allclose(grad, dense[index], atol=1e-12)
+    index, grad = TouchedGradient(f, w)(w, x, y, c)
+    assert torch.allclose(grad + 1e-3 * w[index], dense[index], atol=1e-12)
     rest = torch.ones(len(w), dtype=torch.bool)
     rest[index] = False
     assert torch.allclose(dense[rest], 1e-3 * w[rest], atol=1e-12)  # untouched: the penalty only

@@ -14,7 +14,7 @@ from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFF
 from ..invariant import aligned
 from .base import OccupancyMap, ball_radius, check_points
 from .online import balanced_weights, newton_steps
-from .training import LazyAdam, TouchedGradient, one_cycle
+from .training import LazyAdam, TouchedGradient, one_cycle, space_order
 
 FEATURES = ("sparse", "fourier", "nystroem")
 
@@ -123,15 +123,18 @@ class HilbertMap(OccupancyMap):
         self._build(torch.stack([points.amin(0), points.amax(0)]).detach(), points, generator)
         cfg = self.config
         sample_weight = balanced_weights(labels)
+        order = space_order(self.features, points)
+        if order is not None:
+            points, labels, sample_weight = points[order], labels[order], sample_weight[order]
         weight = self.weight.detach()  # trained in place; only the weights a minibatch touches change
-        gradient = TouchedGradient(self.features, weight, cfg["regularisation"])
-        opt = LazyAdam(weight)
+        gradient = TouchedGradient(self.features, weight)
+        opt = LazyAdam(weight, weight_decay=cfg["regularisation"])
         n, bs = len(points), cfg["batch_size"]
         steps = cfg["epochs"] * math.ceil(n / bs)
         bar = tqdm(total=steps, desc="training Hilbert map", disable=not progress, leave=False)
         batches = (idx for _ in range(cfg["epochs"]) for idx in torch.randperm(n, generator=generator).split(bs))
         for step, idx in enumerate(batches):
-            idx = idx.to(points.device)
+            idx = idx.sort().values.to(points.device)  # in space order
             touched, grad = gradient(weight, points[idx], labels[idx], sample_weight[idx])
             opt.step(weight, touched, grad, one_cycle(step, steps, cfg["lr"]))
             bar.update()

@@ -9,9 +9,12 @@ optimiser step over all ``M`` weights would cost more than the minibatch itself.
 - :class:`LazyAdam` updates only those weights, with its moments and bias correction per weight:
   each weight's moments follow Adam over the minibatches that touched it (a weight a minibatch does
   not touch keeps its value and moments, where dense Adam would keep moving it by its momentum);
+- :func:`space_order` sorts the training points by block, so that minibatches read and write their
+  weights nearly in order;
 - :func:`one_cycle` is the learning-rate schedule (warm-up over the first tenth, then cosine decay).
 
-The L2 penalty is lazy too: it adds ``regularisation * w`` to the gradient of the touched weights.
+The L2 penalty is lazy too (:class:`LazyAdam`'s ``weight_decay``): it adds ``regularisation * w``
+to the gradient of the touched weights only.
 """
 from __future__ import annotations
 
@@ -35,36 +38,54 @@ def one_cycle(step: int, total: int, peak: float, warm: float = 0.1, start: floa
     return floor + (peak - floor) * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0)))
 
 
+def space_order(features: FeatureMap, points: torch.Tensor) -> torch.Tensor | None:
+    """A permutation ``(N,)`` that sorts ``points (N, d)`` by the block of sparse features holding
+    them (row-major over blocks), or None for other features. A minibatch drawn from sorted points
+    and taken in index order reads and writes its weights nearly sequentially, which on a large map
+    is several times faster than in random order."""
+    if not isinstance(features, SparseRBFFeatures):
+        return None
+    cell = torch.floor((points - features.origin.to(points)) / (features.spacing * (features.block or 1))).long()
+    key = cell[:, 0]
+    for i in range(1, features.dim):
+        key = key * (int(features.shape[i]) + 1) + cell[:, i]
+    return torch.argsort(key)
+
+
 class LazyAdam:
     """Adam on the entries of a weight vector ``(M,)`` that each step names.
 
     ``step(weight, index, grad, lr)`` updates ``weight[index]`` in place from ``grad (U,)``, the
     gradient of each named entry (indices may repeat, with equal gradients: every copy computes and
     writes the same new value). Moment estimates and step counts are kept per weight, so bias
-    correction is exact for the steps each weight took.
+    correction is exact for the steps each weight took. ``weight_decay`` adds ``weight_decay * w``
+    to the gradient of the named weights (a lazy L2 penalty, as :class:`torch.optim.Adam`'s).
     """
 
-    def __init__(self, weight: torch.Tensor, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
-        self.betas, self.eps = betas, eps
+    def __init__(self, weight: torch.Tensor, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+                 weight_decay: float = 0.0):
+        self.betas, self.eps, self.weight_decay = betas, eps, weight_decay
         self.mean, self.square, self.steps = (torch.zeros_like(weight) for _ in range(3))
 
     def step(self, weight: torch.Tensor, index: torch.Tensor, grad: torch.Tensor, lr: float) -> None:
         b1, b2 = self.betas
+        old = weight.index_select(0, index)
+        grad = grad + self.weight_decay * old  # the L2 penalty's gradient, on these weights only
         mean = self.mean.index_select(0, index).mul_(b1).add_(grad, alpha=1 - b1)
         square = self.square.index_select(0, index).mul_(b2).addcmul_(grad, grad, value=1 - b2)
         t = self.steps.index_select(0, index).add_(1)
         for table, new in ((self.mean, mean), (self.square, square), (self.steps, t)):
             table.index_copy_(0, index, new)
-        denom = (square / (1 - b2**t)).sqrt_().add_(self.eps)
-        weight.index_copy_(0, index, weight.index_select(0, index) - lr * (mean / (1 - b1**t)) / denom)
+        # bias corrections 1 - b^t, as -expm1(t log b): a vector power of a scalar is slow on CPUs
+        denom = (square / -torch.expm1(t * math.log(b2))).sqrt_().add_(self.eps)
+        weight.index_copy_(0, index, old - lr * (mean / -torch.expm1(t * math.log(b1))) / denom)
 
 
 class TouchedGradient:
-    """Gradients of ``mean_n c_n BCE(y_n, w . phi(x_n)) + regularisation / 2 |w_touched|^2`` on the
-    touched weights of minibatches, for features of ``M`` weights.
+    """Gradients of ``mean_n c_n BCE(y_n, w . phi(x_n))`` on the touched weights of minibatches,
+    for features of ``M`` weights.
 
-    Sparse features: a minibatch is taken in space order (by block of centres), so its reads and
-    writes of weights are nearly sequential; the minibatch's ``B K`` sparse entries are summed into a reused ``(M,)``
+    Sparse features: the minibatch's ``B K`` sparse entries are summed into a reused ``(M,)``
     buffer, which is cleared on them after use. When ``M`` is below ``B K`` the touched weights are
     the buffer's nonzero entries (distinct; a weight whose gradient sums to exactly 0 counts as
     untouched); on larger maps, where finding them would scan all ``M``, they are the entries'
@@ -73,8 +94,8 @@ class TouchedGradient:
     Other features touch every weight (autograd on a copy).
     """
 
-    def __init__(self, features: FeatureMap, weight: torch.Tensor, regularisation: float):
-        self.features, self.regularisation = features, regularisation
+    def __init__(self, features: FeatureMap, weight: torch.Tensor):
+        self.features = features
         self.sparse = isinstance(features, SparseRBFFeatures)
         if self.sparse:
             self.buffer = torch.zeros_like(weight)
@@ -89,15 +110,8 @@ class TouchedGradient:
                 loss = torch.nn.functional.binary_cross_entropy_with_logits(
                     self.features.weighted_sum(x, w), y, weight=c)
                 (grad,) = torch.autograd.grad(loss, w)
-            return torch.arange(len(weight), device=weight.device), grad + self.regularisation * weight
-        f = self.features
-        cell = torch.floor((x - f.origin.to(x)) / (f.spacing * (f.block or 1))).long()
-        key = cell[:, 0]
-        for i in range(1, f.dim):  # row-major over blocks (any order of keys would do)
-            key = key * (int(f.shape[i]) + 1) + cell[:, i]
-        order = torch.argsort(key)  # the minibatch in space order: nearly sequential reads and writes
-        x, y, c = x[order], y[order], c[order]
-        values, index = f.sparse(x)  # (B, K); entries without a feature are 0 at index 0
+            return torch.arange(len(weight), device=weight.device), grad
+        values, index = self.features.sparse(x)  # (B, K); entries without a feature are 0 at index 0
         residual = c * (torch.sigmoid(ordered_sum(weight.index_select(0, index.reshape(-1)).view(index.shape) * values))
                         - y) / len(x)
         index, contribution = index.reshape(-1), (values * residual[:, None]).reshape(-1)
@@ -109,7 +123,7 @@ class TouchedGradient:
             touched = index if bool(live.all()) else index[live]
         grad = self.buffer.index_select(0, touched)
         self.buffer.index_fill_(0, touched, 0)
-        return touched, grad + self.regularisation * weight.index_select(0, touched)
+        return touched, grad
 
 
-__all__ = ["one_cycle", "LazyAdam", "TouchedGradient"]
+__all__ = ["one_cycle", "space_order", "LazyAdam", "TouchedGradient"]
