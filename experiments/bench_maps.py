@@ -7,7 +7,9 @@ blocks of 40 consecutive scans; ROC AUC on the hit and free points of the held-o
 as the training scans are: :func:`torchsgfp.maps.training_points` with its defaults), with the
 default map (:class:`torchsgfp.HilbertMap`). Each log runs in a fresh process, so its peak
 resident memory is its own. ``campus`` is a 300 x 300 m world driven and scanned by
-:func:`torchsgfp.maps.datasets.write_campus_log` (written once under the output folder).
+:func:`torchsgfp.maps.datasets.write_campus_log` (written once under the output folder). The fit is
+timed in wall and in CPU seconds (on a shared machine the CPU time is the quiet machine's wall time
+at the same thread count, to within memory contention), with the load average when it ends.
 Writes ``<out>/result.json`` (default ``runs/bench_maps``).
 """
 from __future__ import annotations
@@ -51,18 +53,19 @@ def one(path: str, seed: int = 0) -> dict:
     train, test = scan_block_split(scans, 0.1, 40, gen)
     points, labels = training_points(train, generator=gen)
     test_points, test_labels = training_points(test, generator=gen)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     m = HilbertMap().fit(points, labels, generator=torch.Generator().manual_seed(seed))
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     with torch.no_grad():
         scores = torch.cat([m(c.float()) for c in test_points.split(1 << 20)])
     extent = m.extent[1] - m.extent[0]
     return {"log": os.path.basename(path), "scans": scans.num_scans, "beams": len(scans.range),
             "usable_range_m": scans.usable_range, "train_points": len(points), "test_points": len(test_points),
-            "auc": roc_auc(scores, test_labels), "read_and_label_s": t1 - t0, "fit_s": t2 - t1,
+            "auc": roc_auc(scores, test_labels), "read_and_label_s": t1 - t0, "fit_s": t2 - t1, "fit_cpu_s": c2 - c1,
             "features": m.features.num_features, "box_m": extent.tolist(),
             "box_cells": int((extent / m.resolution + 1).prod()),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "load_average_1min": os.getloadavg()[0],
             "threads": torch.get_num_threads()}
 
 
@@ -80,7 +83,8 @@ def bench_logs(names=("intel", "aces", "freiburg", "campus"), out: str | None = 
         except (subprocess.SubprocessError, ValueError, IndexError) as exc:
             results[name] = {"error": str(exc)[-500:]}
         r = results[name]
-        print(f"{name}: " + (f"AUC {r['auc']:.4f}, fit {r['fit_s']:.1f} s, {r['features']} features "
+        print(f"{name}: " + (f"AUC {r['auc']:.4f}, fit {r['fit_s']:.1f} s ({r['fit_cpu_s']:.1f} s CPU), "
+                             f"{r['features']} features "
                              f"({r['box_cells']} cells in the box), peak {r['peak_rss_mb']:.0f} MB"
                              if "auc" in r else r["error"]), flush=True)
     return results
