@@ -21,7 +21,7 @@ bounds. Draws are sequential, so the first ``n`` pairs of a run are the first ``
 Planners:
 
 * ``ours``: :func:`torchsgfp.plan` with ``ARM_OPTIONS`` and ``p_safe = 0.5`` on the scene's exact
-  cost map (:meth:`torchsgfp.worlds.Scene.cost_map`, ``epsilon`` :data:`EPSILON`, float32): its
+  cost map (:func:`exact_map`, ``epsilon`` :data:`EPSILON`, float32): its
   occupancy is exactly 0.5 on obstacle surfaces, so ``p_safe = 0.5`` means "outside every obstacle",
   the validity OMPL checks, and the footprint certificate proves it for the whole swept spheres.
   From ``via_offset``'s via configurations (``--offset via``, the default; the search counts in
@@ -66,6 +66,7 @@ import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.arm_offset import ARM_OPTIONS, resample, via_offset  # noqa: E402
+from torchsgfp.baselines.costmap import CostMap  # noqa: E402
 from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  # noqa: E402
 from torchsgfp.check import densify, path_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402
@@ -78,6 +79,7 @@ SCENE_FILE = ROOT / "scenes" / "tabletop.json"
 PLANNERS = ("ours", "rrtconnect", "rrtstar")
 EPSILON = 0.1  # m, reach of the cost map's cost outside obstacles (ours)
 P_SAFE = 0.5  # ours: the cost map's occupancy on obstacle surfaces
+MAP_MARGIN = ((-1.0, -1.0, -0.2), (1.0, 1.0, 1.0))  # m, ours' map bounds beyond the scene's (lower, upper)
 EDGE_STEP = 0.01  # m, largest body-point move between configurations OMPL's motion validator checks
 MEASURE_STEP = 0.005  # m, the same for the measurements of every path
 SMOOTHNESS_POINTS = 101  # configurations of the arc-length resampling of smoothness()
@@ -123,6 +125,14 @@ TASKS = {
     "mobile": Task(ROOT / "robots" / "mobile_ur5.yaml", floor_scene,
                    ((-2.2, -2.2, -math.pi), (2.2, 2.2, math.pi))),
 }
+
+
+def exact_map(scene: Scene) -> CostMap:
+    """Ours' map: the scene's exact cost map (:meth:`Scene.cost_map`, float32), over the scene's bounds
+    grown by :data:`MAP_MARGIN` (the geometry is known everywhere, and an arm may swing past the
+    bounds its starts and goals were drawn in)."""
+    bounds = scene.bounds(torch.float32) + torch.tensor(MAP_MARGIN, dtype=torch.float32)
+    return CostMap.from_signed_distance(scene.distance, bounds, EPSILON)
 
 
 def sampling_box(robot: Robot, task: Task) -> torch.Tensor:
@@ -346,7 +356,7 @@ def main() -> None:
     for name in args.robots:
         task = TASKS[name]
         scene = task.scene()
-        occupancy_map = scene.cost_map(EPSILON, torch.float32)
+        occupancy_map = exact_map(scene)
         exact = ExactScene(scene, load_robot(task.robot).to(torch.float64))
         if not exact.base_clearance() > 0:
             raise SystemExit(f"{name}: the spheres fixed to the base touch the scene")

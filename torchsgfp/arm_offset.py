@@ -11,7 +11,8 @@ instead, with a small lazy probabilistic roadmap in joint space:
    ``p_block`` and the robot does not collide with itself at configurations spaced at most
    ``edge_step`` apart along it (both ends included).
    A clear straight line from start to goal is returned as it is.
-2. Otherwise ``samples`` configurations are drawn, a fraction ``uniform`` of them uniformly within
+2. Otherwise configurations are drawn in batches of ``samples`` (at most :data:`DRAW_ROUNDS` batches,
+   until ``samples`` of them are clear), a fraction ``uniform`` of them uniformly within
    the joint limits (less a ``margin``, so that the smooth ``xi0`` fitted through them stays inside
    the limits; where a joint has no limits, within the start-goal distance of both) and the rest
    around random points of the straight line (Gaussian, standard deviation ``spread`` times the
@@ -40,6 +41,8 @@ from .errors import InvalidInputError
 from .maps.base import OccupancyMap, check_points
 from .optim import RobbinsMonro
 from .robots.base import Robot
+
+DRAW_ROUNDS = 8  # batches of `samples` configurations the roadmap draws at most, to find `samples` clear ones
 
 ARM_OPTIONS = {"lr": RobbinsMonro(2e-4, tau=50.0, kappa=0.6), "lengthscale": 0.2}
 """``plan()`` options for arms (URDF robots), found on the Panda tabletop and planar 3-link tasks
@@ -94,12 +97,16 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
     box_lo = torch.where(torch.isfinite(lo), lo, torch.minimum(a, b) - length)
     box_hi = torch.where(torch.isfinite(hi), hi, torch.maximum(a, b) + length)
     n_far = int(samples * uniform)
-    far = box_lo + (box_hi - box_lo) * torch.rand(n_far, D, generator=gen, **like)
-    t = torch.rand(samples - n_far, 1, generator=gen, **like)
-    near = a + t * (b - a) + spread * length * torch.randn(samples - n_far, D, generator=gen, **like)
-    c = torch.minimum(torch.maximum(torch.cat([far, near]), lo), hi)
-    c = c[segment_occupancy(occupancy_map, robot, c, c, 1) <= p_block]
-    nodes = torch.cat([a[None], b[None], c])  # (n, D): 0 the start, 1 the goal
+    kept: list[torch.Tensor] = []
+    for _ in range(DRAW_ROUNDS):  # draw until `samples` clear nodes (or DRAW_ROUNDS batches)
+        far = box_lo + (box_hi - box_lo) * torch.rand(n_far, D, generator=gen, **like)
+        t = torch.rand(samples - n_far, 1, generator=gen, **like)
+        near = a + t * (b - a) + spread * length * torch.randn(samples - n_far, D, generator=gen, **like)
+        c = torch.minimum(torch.maximum(torch.cat([far, near]), lo), hi)
+        kept.append(c[segment_occupancy(occupancy_map, robot, c, c, 1) <= p_block])
+        if sum(len(k) for k in kept) >= samples:
+            break
+    nodes = torch.cat([a[None], b[None], *kept])[: samples + 2]  # (n, D): 0 the start, 1 the goal
     n = len(nodes)
     dist = torch.cdist(nodes.double(), nodes.double()).cpu().numpy()
     k = min(neighbours, n - 1)
@@ -167,7 +174,8 @@ def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_bloc
         start, goal: ``(D,)`` or ``(B, D)`` configurations (radians / metres).
         p_block: a checked configuration is clear when none of its body points exceeds this occupancy
             (or, for a query whose start or goal reads more, that occupancy).
-        samples: configurations drawn per query (the roadmap's nodes are the clear ones).
+        samples: clear configurations wanted per query, the roadmap's nodes (drawn in batches of
+            this size, at most :data:`DRAW_ROUNDS` batches).
         neighbours: each node's edges to its nearest nodes.
         uniform: the fraction of samples drawn uniformly within the joint limits (the rest near the
             straight line); far samples find detours such as folding an arm to pass an obstacle.
