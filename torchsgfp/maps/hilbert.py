@@ -231,8 +231,8 @@ class HilbertMap(OccupancyMap):
         lo, hi = self.extent[0], self.extent[1]
         outside = ((lo - x).clamp(min=0) + (x - hi).clamp(min=0)).square().sum(-1)
         envelope = aligned(torch.exp, -0.5 * outside / self.config["lengthscale"] ** 2)
-        # dense features hold an (n, M) matrix: bound it by querying in chunks
-        rows = len(x) if isinstance(self.features, SparseRBFFeatures) else max(1, (1 << 24) // self.features.num_features)
+        # chunks: dense features hold an (n, M) matrix; sparse ones an (n, K) one, fastest in cache-sized pieces
+        rows = 1 << 16 if isinstance(self.features, SparseRBFFeatures) else max(1, (1 << 24) // self.features.num_features)
         wsum = torch.cat([self.features.weighted_sum(c, self.weight) for c in x.split(rows)]) if len(x) else x[:, 0]
         return (wsum * envelope).reshape(points.shape[:-1]).to(points.dtype)
 
