@@ -13,7 +13,7 @@
 4. Held out, one query per call, default and learned interleaved: the default is
    ``plan(map, start, goal)``; the learned pipeline searches the route, runs the network and plans
    from its proposal (``plan(..., offset=proposal, lr=WARM_LR, max_iterations=WARM_ITERATIONS)``: a
-   proposal near the answer takes a 10x smaller first step, and gets a short budget); if that plan
+   proposal near the answer takes a 5x smaller first step, and gets a short budget); if that plan
    is not a success it plans from the route with the default schedule, as the default does. Its time
    and samples include the route search, the network and any fallback.
 
@@ -41,7 +41,7 @@ from torchsgfp.optim import RobbinsMonro  # noqa: E402
 from torchsgfp.problem import offset_waypoints, prepare_query  # noqa: E402
 from torchsgfp.viz import draw_map  # noqa: E402
 
-WARM_LR = RobbinsMonro(0.002, tau=50.0, kappa=0.6)  # the default schedule starts at 0.02
+WARM_LR = RobbinsMonro(0.002, tau=50.0, kappa=0.6)  # the default schedule starts at 0.01
 WARM_ITERATIONS = 15  # budget of a plan from a proposal before falling back (300 samples)
 
 

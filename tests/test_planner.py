@@ -37,13 +37,16 @@ def test_default_intel_query_is_safe_and_reasonable(intel_map, default_plan):
     assert r.map_queries > int(r.samples[0])
 
 
-def test_waypoints_are_dense_and_their_dense_check_denser(intel_map, default_plan):
+def test_waypoints_are_dense_and_max_occupancy_is_read_at_them(intel_map, default_plan):
     body = DiscRobot(0.2)(default_plan.waypoints[0])
     assert (body[1:] - body[:-1]).norm(dim=-1).max() <= torchsgfp.planner.WAYPOINT_STEP + 1e-6
-    # success is decided on the polyline through the waypoints, interpolated to 1 cm body moves
+    # max_occupancy is read at the waypoints' body points (the certificate covers the sweep between)
+    at = intel_map.occupancy(body).max()
+    assert float(at) == float(default_plan.max_occupancy[0])
+    # and a 1 cm re-check of the polyline between them stays under p_safe (the certificate's promise)
     again = torchsgfp.dense_check(intel_map, DiscRobot(0.2), default_plan.waypoints)
     assert again.configurations >= default_plan.length[0] / 0.01
-    assert torch.equal(again.max_occupancy, default_plan.max_occupancy)
+    assert float(again.max_occupancy[0]) <= default_plan.p_safe
 
 
 def test_same_seed_same_plan_other_seed_other_samples(intel_map, default_plan):

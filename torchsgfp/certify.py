@@ -12,10 +12,11 @@ between them. :func:`certify_path` instead bounds the occupancy over the robot's
    checked ones is then inside the inflated balls at one end or the other, so the continuous sweep
    is covered, not only the checked configurations.
 3. Runs of :data:`GROUP` consecutive balls of one body sphere are first bounded by one ball that
-   holds them all; a run at or under ``p_safe`` is certified at once. Otherwise each of its balls
-   is searched: a ball whose bound is at or under ``p_safe`` is certified; any other is covered by
-   a cube, which splits into ``2^d`` children (children outside the ball are dropped), each
-   bounded over its circumscribed ball, down to cubes of side ``floor``. A cube still above ``p_safe`` at the
+   holds them all; a run at or under ``p_safe`` is certified at once. Otherwise the run is searched
+   as one region (the union of its balls, so the space that consecutive balls share is bounded
+   once, not once per ball): its ball's bounding cube splits into ``2^d`` children (children that
+   meet none of the run's balls are dropped), each bounded over its circumscribed ball, down to
+   cubes of side ``floor``. A cube still above ``p_safe`` at the
    floor leaves the path uncertified; so does a cube centre inside the uninflated body whose
    occupancy itself exceeds ``p_safe`` (a counter-example: the path is unsafe, ``refuted``).
 
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .check import check_step, densify
+from .check import check_step, densify, distinct_length
 from .maps.base import OccupancyMap
 from .robots.base import Robot
 
@@ -72,6 +73,7 @@ def certify_path(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Ten
     with torch.no_grad():
         dense = densify(waypoints, robot, check_step(occupancy_map))
         B, K = dense.shape[:2]
+        length = distinct_length(dense)  # (B,): configurations past it repeat the goal's
         state = _Search(occupancy_map, p_safe, floor, chunk, dense)
         _, radii = robot.footprint_balls(dense[:1, :1])
         per_step = GROUP * max(1, chunk // (B * len(radii) * GROUP))
@@ -82,7 +84,8 @@ def certify_path(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Ten
             pad = move.new_zeros(B, 1, move.shape[-1])
             reach = 0.5 * CHORD_MARGIN * torch.maximum(torch.cat([pad, move], 1), torch.cat([move, pad], 1))
             own = slice(first - lo, first - lo + min(per_step, K - first))
-            state.run(centres[:, own], radii.to(dense).expand_as(reach[:, own]), reach[:, own])
+            real = torch.arange(first, first + reach[:, own].shape[1], device=dense.device) < length[:, None]
+            state.run(centres[:, own], radii.to(dense).expand_as(reach[:, own]), reach[:, own], real)
     return state.certificate(K)
 
 
@@ -131,15 +134,28 @@ class _Search:
     def certificate(self, configurations: int) -> Certificate:
         return Certificate(~self.failed, self.refuted, self.bound, self.where, self.evaluations, configurations)
 
-    def run(self, centres: torch.Tensor, radii: torch.Tensor, reach: torch.Tensor) -> None:
-        """Certify balls ``centres (B, k, S, d)`` of body radius ``radii (B, k, S)`` inflated by ``reach``."""
-        B, d = centres.shape[0], centres.shape[-1]
-        path = torch.arange(B, device=centres.device).view(B, 1, 1).expand(radii.shape).reshape(-1)
-        body, inflated = radii.reshape(-1), (radii + reach).reshape(-1)
-        root = centres.reshape(-1, d)
-        first = self._groups(centres, radii + reach).reshape(-1).nonzero().flatten()
-        # Items: (root index, cube centre, half side); a negative half side means "the ball itself".
-        stack = [(first, root[first], -torch.ones_like(body[first]))]
+    def run(self, centres: torch.Tensor, radii: torch.Tensor, reach: torch.Tensor, real: torch.Tensor) -> None:
+        """Certify balls ``centres (B, k, S, d)`` of body radius ``radii (B, k, S)`` inflated by ``reach``;
+        configurations where ``real (B, k)`` is false repeat a path's last one and are skipped."""
+        B, k, S, d = centres.shape
+        pad = (-k) % GROUP
+        if pad:  # repeat the last configuration: it adds nothing to a run
+            centres = torch.cat([centres, centres[:, -1:].expand(B, pad, S, d)], 1)
+            radii = torch.cat([radii, radii[:, -1:].expand(B, pad, S)], 1)
+            reach = torch.cat([reach, reach[:, -1:].expand(B, pad, S)], 1)
+            real = torch.cat([real, real.new_zeros(B, pad)], 1)
+        # runs: (path, run of GROUP configurations, sphere) -> (G, GROUP, ...), padding-only runs dropped
+        needed = real.view(B, -1, GROUP).any(-1).unsqueeze(-1).expand(-1, -1, S).reshape(-1)
+        members = centres.view(B, -1, GROUP, S, d).transpose(2, 3).reshape(-1, GROUP, d)[needed]
+        body = radii.view(B, -1, GROUP, S).transpose(2, 3).reshape(-1, GROUP)[needed]
+        inflated = body + reach.view(B, -1, GROUP, S).transpose(2, 3).reshape(-1, GROUP)[needed]
+        path = torch.arange(B, device=centres.device).view(B, 1, 1).expand(B, needed.numel() // (B * S), S)
+        path = path.reshape(-1)[needed]
+        mid = 0.5 * (members.amax(1) + members.amin(1))  # (G, d)
+        radius = ((members - mid[:, None]).norm(dim=-1) + inflated).amax(1)  # (G,): the run's ball
+        group = _Runs(path, members, body, inflated)
+        # Items: (run index, cube centre, half side); a negative half side means "the run's ball".
+        stack = [(torch.arange(len(path), device=path.device), mid, -torch.ones_like(radius))]
         while stack:
             index, centre, half = stack.pop()
             if len(index) > self.chunk:
@@ -150,8 +166,7 @@ class _Search:
             if len(index) == 0:
                 continue
             is_ball = half < 0
-            radius = torch.where(is_ball, inflated[index], half * math.sqrt(d))
-            bound = self.map.occupancy_bound(centre, radius)
+            bound = self.map.occupancy_bound(centre, torch.where(is_ball, radius[index], half * math.sqrt(d)))
             self.evaluations += len(index)
             done = bound <= self.p_safe
             self._record_certified(path[index[done]], bound[done], centre[done])
@@ -161,7 +176,7 @@ class _Search:
                 continue
             # A cube centre inside the uninflated body is a point of the robot: if it reads above
             # p_safe the path is unsafe, whatever the bound.
-            inside = (centre - root[index]).norm(dim=-1) <= body[index]
+            inside = group.inside(index, centre)
             value = torch.where(inside, self.map.occupancy(centre), torch.zeros_like(bound))
             self.evaluations += int(inside.sum())
             refute = inside & (value > self.p_safe)
@@ -170,38 +185,8 @@ class _Search:
             self._record_failure(path[index[stuck]], bound[stuck], centre[stuck], refuted=False)
             split = ~refute & ~stuck
             if split.any():
-                stack.append(self._children(index[split], centre[split], half[split], root, inflated))
-
-    def _groups(self, centres: torch.Tensor, outer: torch.Tensor) -> torch.Tensor:
-        """Bound each run of :data:`GROUP` consecutive balls by one ball holding them all; returns
-        ``(B, k, S)`` bool: the balls whose run was not certified (they are searched one by one)."""
-        B, k, S, d = centres.shape
-        pad = (-k) % GROUP
-        if pad:  # repeat the last configuration: it adds nothing to the run's ball
-            centres = torch.cat([centres, centres[:, -1:].expand(B, pad, S, d)], 1)
-            outer = torch.cat([outer, outer[:, -1:].expand(B, pad, S)], 1)
-        run = centres.view(B, -1, GROUP, S, d)
-        mid = 0.5 * (run.amax(2) + run.amin(2))  # (B, g, S, d)
-        radius = ((run - mid[:, :, None]).norm(dim=-1) + outer.view(B, -1, GROUP, S)).amax(2)  # (B, g, S)
-        bound = self.map.occupancy_bound(mid, radius)
-        self.evaluations += bound.numel()
-        done = bound <= self.p_safe
-        path = torch.arange(B, device=centres.device).view(B, 1, 1).expand_as(done)
-        self._record_certified(path[done], bound[done], mid[done])
-        return (~done).repeat_interleave(GROUP, 1)[:, :k]
-
-    def _children(self, index, centre, half, root, inflated):
-        """The ``2^d`` half-size children of each cube (a ball's first cube is its bounding cube),
-        keeping those that meet their root's inflated ball."""
-        d = centre.shape[-1]
-        half = torch.where(half < 0, inflated[index], half) / 2
-        signs = torch.tensor([[1.0 if c >> i & 1 else -1.0 for i in range(d)] for c in range(1 << d)],
-                             dtype=centre.dtype, device=centre.device)  # (2^d, d)
-        child = centre[:, None] + signs * half[:, None, None]  # (n, 2^d, d)
-        gap = ((child - root[index][:, None]).abs() - half[:, None, None]).clamp(min=0).norm(dim=-1)
-        keep = gap <= inflated[index][:, None]
-        n = keep.sum(-1)
-        return index.repeat_interleave(n), child[keep], half.repeat_interleave(n)
+                half = torch.where(half[split] < 0, radius[index[split]], half[split])  # a ball's first cube: its bounding cube
+                stack.append(group.children(index[split], centre[split], half))
 
     def _record_certified(self, path, bound, centre) -> None:
         """Keep, per path, the largest bound that certified a cube, and its centre."""
@@ -233,6 +218,32 @@ class _Search:
         pick[path[hit]] = torch.nonzero(hit).flatten()
         self.where = torch.where(better[:, None], centre[pick], self.where)
         self.bound = torch.where(better, best, self.bound)
+
+
+class _Runs:
+    """The swept balls of :data:`GROUP` consecutive configurations of one body sphere, searched together:
+    ``members (G, GROUP, d)`` centres, ``body (G, GROUP)`` radii, ``inflated (G, GROUP)`` radii plus the
+    motion margin, ``path (G,)`` the path each run belongs to."""
+
+    def __init__(self, path, members, body, inflated):
+        self.path, self.members, self.body, self.inflated = path, members, body, inflated
+
+    def inside(self, index: torch.Tensor, point: torch.Tensor) -> torch.Tensor:
+        """``(n,)``: ``point (n, d)`` lies in the uninflated body at some configuration of run ``index (n,)``."""
+        return ((point[:, None] - self.members[index]).norm(dim=-1) <= self.body[index]).any(-1)
+
+    def children(self, index, centre, half):
+        """The ``2^d`` half-size children of cubes ``(centre (n, d), half (n,))``, keeping those that meet
+        some inflated ball of their run."""
+        d = centre.shape[-1]
+        half = half / 2
+        signs = torch.tensor([[1.0 if c >> i & 1 else -1.0 for i in range(d)] for c in range(1 << d)],
+                             dtype=centre.dtype, device=centre.device)  # (2^d, d)
+        child = centre[:, None] + signs * half[:, None, None]  # (n, 2^d, d)
+        gap = ((child[:, :, None] - self.members[index][:, None]).abs() - half[:, None, None, None]).clamp(min=0)
+        keep = (gap.norm(dim=-1) <= self.inflated[index][:, None]).any(-1)  # (n, 2^d)
+        n = keep.sum(-1)
+        return index.repeat_interleave(n), child[keep], half.repeat_interleave(n)
 
 
 __all__ = ["Certificate", "certify_path", "footprint_verdict", "FLOOR_M", "CHORD_MARGIN"]

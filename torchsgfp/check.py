@@ -9,6 +9,8 @@ from .maps.base import OccupancyMap
 from .robots.base import Robot
 
 MAX_STEP_M = 0.01  # no body point moves further than this between two checked configurations
+WAYPOINT_STEP_M = 0.05  # planners' results: largest body-point move between returned waypoints, at which
+#                         PlanResult.max_occupancy is read (the footprint certificate covers the sweep between)
 MAX_CONFIGURATIONS = 200_000  # per dense check; more means the path has wandered off wildly
 
 
@@ -85,31 +87,47 @@ def densify_checked(waypoints: torch.Tensor, robot: Robot, step: float) -> tuple
     return waypoints, complete
 
 
+def distinct_length(configurations: torch.Tensor) -> torch.Tensor:
+    """``(B,)`` number of leading configurations of ``(B, K, D)`` that matter: up to the last one that
+    differs from the row's final configuration, plus that final one. Rows padded with their end point
+    (by :func:`subdivision`, to share a batch's tensor) lose the padding."""
+    differs = (configurations != configurations[:, -1:]).any(-1)  # (B, K)
+    index = torch.arange(1, configurations.shape[1] + 1, device=configurations.device)
+    return (differs * index).amax(-1) + 1
+
+
 def dense_check(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor,
-                points_per_chunk: int = 1 << 20) -> DenseCheck:
+                points_per_chunk: int = 1 << 20, step: float | None = None) -> DenseCheck:
     """Largest occupancy over every body point along ``waypoints (B, K, D)``, densely interpolated.
 
-    Consecutive checked configurations are close enough that no body point moves more than
-    :func:`check_step` (1 cm, or one map cell if finer); ``complete[b]`` is false when that would take
+    Consecutive checked configurations are close enough that no body point moves more than ``step``
+    (metres; default :func:`check_step`, 1 cm or one map cell if finer); ``complete[b]`` is false when that would take
     more than :data:`MAX_CONFIGURATIONS` configurations (a path that wanders off wildly).
-    Configurations are checked about ``points_per_chunk`` body points at a time, so memory stays
+    Each path's configurations are checked once (a short path padded to its batch's longest costs
+    nothing for the padding), about ``points_per_chunk`` body points at a time, so memory stays
     bounded whatever the batch.
     """
-    dense, complete = densify_checked(waypoints, robot, check_step(occupancy_map))
+    dense, complete = densify_checked(waypoints, robot, check_step(occupancy_map) if step is None else step)
     B, K = dense.shape[:2]
     U = robot.num_body_points
+    length = distinct_length(dense)
+    configurations = dense[torch.arange(K, device=dense.device) < length[:, None]]  # (N, D), path by path
+    owner = torch.repeat_interleave(torch.arange(B, device=dense.device), length)  # (N,)
     best = dense.new_full((B,), -1.0)
     worst = dense.new_zeros(B, robot.workspace_dim)
-    rows = torch.arange(B, device=dense.device)
     with torch.no_grad():
-        for part in dense.split(max(1, points_per_chunk // max(1, B * U)), dim=1):
-            body = robot(part)  # (B, k, U, d)
-            flat = body.reshape(B, -1, body.shape[-1])
-            occ, where = occupancy_map.occupancy(flat).max(dim=1)
-            better = occ > best
-            best = torch.where(better, occ, best)
-            worst = torch.where(better.unsqueeze(-1), flat[rows, where], worst)
-    return DenseCheck(best, worst, K, B * K * U, complete)
+        for part, who in zip(configurations.split(max(1, points_per_chunk // U)), owner.split(max(1, points_per_chunk // U))):
+            body = robot(part)  # (n, U, d)
+            occ, where = occupancy_map.occupancy(body).max(dim=-1)  # (n,)
+            top = best.scatter_reduce(0, who, occ, "amax")
+            # the first configuration of each path attaining its new maximum (deterministic)
+            position = torch.arange(len(who), device=who.device)
+            first = torch.full_like(length, len(who)).scatter_reduce(
+                0, who, torch.where(occ == top[who], position, len(who)), "amin")
+            better = top > best
+            point = body[first.clamp(max=len(who) - 1), where[first.clamp(max=len(who) - 1)]]  # (B, d)
+            best, worst = top, torch.where(better.unsqueeze(-1), point, worst)
+    return DenseCheck(best, worst, K, int(length.sum()) * U, complete)
 
 
 def path_length(waypoints: torch.Tensor) -> torch.Tensor:
@@ -117,5 +135,5 @@ def path_length(waypoints: torch.Tensor) -> torch.Tensor:
     return (waypoints[:, 1:] - waypoints[:, :-1]).norm(dim=-1).sum(-1)
 
 
-__all__ = ["DenseCheck", "dense_check", "densify", "densify_checked", "interpolate", "subdivision", "check_step", "path_length", "MAX_STEP_M",
+__all__ = ["DenseCheck", "dense_check", "distinct_length", "densify", "densify_checked", "interpolate", "subdivision", "check_step", "path_length", "MAX_STEP_M", "WAYPOINT_STEP_M",
            "MAX_CONFIGURATIONS"]

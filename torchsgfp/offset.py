@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
 
 from .maps.base import OccupancyMap
 from .robots.base import Robot
@@ -34,7 +35,7 @@ class CoarseGrid:
     cell: float  # metres
     blocked: torch.Tensor  # bool: some body point would exceed p_block with the robot centred here
     penalty: torch.Tensor  # [0, 1]: occupancy within a clearance band, steers routes to corridor middles
-    graph: tuple | None = None  # (penalty weight, free cells (F, d), sparse edge matrix), built on first use
+    graph: tuple | None = None  # (penalty weight, free cells (F, d), sparse edge matrix, k-d tree of the cells), built on first use
     components: np.ndarray | None = None  # (F,) connected component of each free cell, built on first use
 
     def centre(self, i: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
@@ -180,7 +181,7 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
         weights.append(np.linalg.norm(step) * grid.cell * 0.5 * (ci + cj))
     n = len(cells)
     matrix = csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-    return cells, matrix
+    return cells, matrix, cKDTree(cells) if n else None
 
 
 def _components(grid: CoarseGrid) -> np.ndarray:
@@ -190,12 +191,65 @@ def _components(grid: CoarseGrid) -> np.ndarray:
     return grid.components
 
 
+SEARCH_RADIUS = 8.0  # penalised metres: the first Dijkstra search radius, doubled until the start is reached
+GOALS_PER_SEARCH = 256  # distinct goals searched at once (memory: this many rows of the graph's nodes)
+
+
+def _routes(matrix, s_node: np.ndarray, g_node: np.ndarray, straight: np.ndarray, connected: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest routes from ``s_node (B,)`` to ``g_node (B,)`` over the graph ``matrix``: ``found (B,)``
+    and the node chains ``(B, K)`` (start's node ... goal's node, padded with the goal's node; a query
+    with no route gets its goal's node throughout).
+
+    Dijkstra from each distinct goal, stopped at a search radius of four times the straight distance
+    (at least :data:`SEARCH_RADIUS`) and widened by doubling for the queries it did not reach, the
+    last time without limit: distances within a radius are exact, so every route is a shortest one,
+    and a short query does not pay for a search of the whole map. The loop is over radii, not queries.
+    Queries whose ends are not ``connected (B,)`` (different components) are not searched.
+    """
+    B = len(s_node)
+    found = np.zeros(B, dtype=bool)
+    chains: list[tuple[np.ndarray, np.ndarray]] = []
+    level = np.ceil(np.log2(np.maximum(1.0, 4.0 * straight / SEARCH_RADIUS))).astype(np.int64)
+    last = int(level.max()) + 2  # the level searched without a limit
+    pending = connected.copy()
+    chains.append((np.nonzero(~connected)[0], g_node[~connected, None]))
+    while pending.any():
+        k = int(level[pending].min())
+        limit = np.inf if k >= last else SEARCH_RADIUS * 2.0**k
+        rows = np.nonzero(pending & (level <= k))[0]
+        goals, which = np.unique(g_node[rows], return_inverse=True)
+        which = which.reshape(-1)
+        for part in range(0, len(goals), GOALS_PER_SEARCH):
+            mine = (which >= part) & (which < part + GOALS_PER_SEARCH)
+            b, w = rows[mine], which[mine] - part
+            dist, pred = dijkstra(matrix, directed=False, indices=goals[part:part + GOALS_PER_SEARCH],
+                                  return_predecessors=True, limit=limit)
+            reached = np.isfinite(dist[w, s_node[b]])
+            done = reached | np.isinf(limit)
+            b, w, reached = b[done], w[done], reached[done]
+            found[b] = reached
+            chain = [np.where(reached, s_node[b], g_node[b])]  # walk the routes back towards their goals at once
+            while (chain[-1] != g_node[b]).any():
+                here = chain[-1]
+                chain.append(np.where(here == g_node[b], here, pred[w, here]))
+            chains.append((b, np.stack(chain, 1)))
+            pending[b] = False
+        level[rows[pending[rows]]] = k + 1
+    K = max(c.shape[1] for _, c in chains)
+    nodes = np.repeat(g_node[:, None], K, 1)
+    for b, c in chains:
+        nodes[b, : c.shape[1]] = c
+    return found, nodes
+
+
 def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
                penalty_weight: float = 3.0) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
     """Shortest penalised routes on ``grid`` for ``B`` queries: ``start, goal (B, d)`` metres.
 
-    Dijkstra over the free cells (SciPy, on the CPU) from each distinct goal; the routes are then read
-    back for the whole batch at once, one predecessor step per round. A start or goal whose own cell is
+    Dijkstra over the free cells (SciPy, on the CPU) from each distinct goal, within growing search
+    radii (:func:`_routes`); the routes are then read back for many queries at once, one predecessor
+    step per round. A start or goal whose own cell is
     blocked (the inflation is conservative) joins the route at its nearest free cell.
 
     Returns ``waypoints (B, K, d)`` (start, cell centres, goal; padded by repeating the goal), ``found
@@ -206,26 +260,20 @@ def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
     if grid.graph is None or grid.graph[0] != penalty_weight:
         grid.graph = (penalty_weight, *_graph(grid, penalty_weight))
         grid.components = None
-    _, cells, matrix = grid.graph
+    _, cells, matrix, tree = grid.graph
     B, d = start.shape
     line = start[:, None] + torch.linspace(0, 1, 2, dtype=start.dtype, device=start.device)[:, None] * (goal - start)[:, None]
     if len(cells) == 0:
         return line, torch.zeros(B, dtype=torch.bool, device=start.device), ["the coarse grid has no free cell"] * B
     centres = grid.centre(torch.from_numpy(cells), start.detach().cpu().double()).numpy()
 
-    def nearest(x: torch.Tensor) -> np.ndarray:
-        return ((centres[None] - x.detach().cpu().double().numpy()[:, None]) ** 2).sum(-1).argmin(1)
+    def nearest(x: torch.Tensor) -> np.ndarray:  # the free cell whose centre is nearest, in cell units
+        return tree.query((x.detach().cpu().double().numpy() - grid.origin.double().cpu().numpy()) / grid.cell - 0.5)[1]
 
     s_node, g_node = nearest(start), nearest(goal)
-    goals, which = np.unique(g_node, return_inverse=True)
-    which = which.reshape(-1)
-    dist, pred = dijkstra(matrix, directed=False, indices=goals, return_predecessors=True)
-    found = np.isfinite(dist[which, s_node])
-    chain = [np.where(found, s_node, g_node)]  # walk every route back towards its goal at once
-    while (chain[-1] != g_node).any():
-        here = chain[-1]
-        chain.append(np.where(here == g_node, here, pred[which, here]))
-    nodes = np.stack(chain, 1)  # (B, K-2): start's node ... goal's node, padded with the goal's node
+    component = _components(grid)
+    found, nodes = _routes(matrix, s_node, g_node, np.linalg.norm(centres[s_node] - centres[g_node], axis=-1),
+                           component[s_node] == component[g_node])
     route = torch.from_numpy(centres[nodes]).to(start)
     waypoints = torch.cat([start[:, None], route, goal[:, None]], 1)
     lost = torch.from_numpy(~found).to(start.device)
@@ -234,7 +282,6 @@ def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
     waypoints = torch.where(lost[:, None, None], straight, waypoints)
     why = [""] * B
     if not found.all():
-        component = _components(grid)
         sizes = np.bincount(component)
         area = grid.cell ** d
         for b in np.nonzero(~found)[0].tolist():

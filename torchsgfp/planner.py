@@ -13,7 +13,7 @@ from tqdm.auto import tqdm
 
 from . import rng, validate
 from .certify import certify_path
-from .check import DenseCheck, dense_check, interpolate, subdivision
+from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, interpolate, subdivision
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .maps.compiled import compiled
@@ -27,10 +27,11 @@ from .robots.base import Robot
 CHECK_TIMES = 128  # times at which the convergence test reads each path
 STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for this many tests stops
 STUCK_IMPROVEMENT = 1e-3  # ... by more than this
+RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh step schedule) this many times
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
-              f"over {STUCK_TESTS} convergence tests")
-WAYPOINT_STEP = 0.05  # metres: largest body-point move between returned waypoints (the dense check
-#                       interpolates the polyline further, to 1 cm)
+              f"over {STUCK_TESTS} convergence tests, {RESTARTS + 1} times (restarted from the offset)")
+WAYPOINT_STEP = WAYPOINT_STEP_M  # metres: largest body-point move between returned waypoints, where the
+#                                  dense check reads the map; the footprint certificate covers the sweep between
 
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
@@ -84,7 +85,7 @@ def plan(
     num_features: int = 64,
     lengthscale: float = 0.05,
     samples_per_iteration: int = 20,
-    lr: RobbinsMonro | float = RobbinsMonro(0.02, tau=50.0, kappa=0.6),
+    lr: RobbinsMonro | float = RobbinsMonro(0.01, tau=50.0, kappa=0.6),
     smoothness: float = 1e-3,
     metric_inverse: torch.Tensor | None = None,
     max_iterations: int = 500,
@@ -102,7 +103,9 @@ def plan(
     weights (Robbins-Monro steps ``lr``) and restores the boundary conditions. Every ``check_every``
     iterations the largest occupancy of each path at 128 times is recorded (``history``); a path stops
     when that is at or under ``p_safe`` and no configuration at those times moved more than
-    ``tolerance`` (configuration units: metres for a base) since the last test. A dense check then
+    ``tolerance`` (configuration units: metres for a base) since the last test. A path whose largest
+    occupancy stays above ``p_safe`` without progress for :data:`STUCK_TESTS` tests starts again from
+    its offset, with fresh samples and a fresh step schedule, up to :data:`RESTARTS` times, then stops. A dense check then
     decides success; a path it finds unsafe goes back to optimising while iterations remain. Only
     paths still optimising cost map queries.
 
@@ -184,6 +187,8 @@ class _Loop:
         self.metric_inverse = metric_inverse
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
+        self.begun = torch.zeros_like(self.n)  # (B,) iteration at which the current attempt began
+        self.restarts = torch.zeros_like(self.n)  # (B,) attempts abandoned as stuck
         self.check_t = torch.linspace(0, 1, CHECK_TIMES, dtype=dtype, device=device)
         self.queries = 0
         self.records: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
@@ -199,7 +204,7 @@ class _Loop:
         """Dense-check paths ``rows (R,)``, each on its own waypoints, and keep waypoints and verdicts.
         Returns their ``(R,)`` largest occupancy."""
         waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP, rows)
-        check = dense_check(self.map, self.robot, waypoints)
+        check = dense_check(self.map, self.robot, waypoints, step=WAYPOINT_STEP)
         self.queries += check.map_queries
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
         self.dense_complete[rows] = check.complete
@@ -245,7 +250,7 @@ class _Loop:
         with torch.enable_grad():
             s = surrogate_cost(path, self.map, self.robot, t, self.smoothness, rows=rows, weight=weight)
             (grad,), accepted = safe_gradient(s.cost, s.occupancy, self.query.p_safe, [weight])
-        eta = self.lr(n.to(path.start.dtype)) * live  # each path on its own schedule; 0 once it stopped
+        eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
             path.weight[rows] = functional_step(weight.detach(), grad, eta, self.metric_inverse)
             path.fix_boundary(rows)
@@ -285,7 +290,9 @@ class _Loop:
             improved = worst[rows] < best[rows] - STUCK_IMPROVEMENT
             best[rows] = torch.minimum(best[rows], worst[rows])
             stale[rows] = torch.where(improved, 0, stale[rows] + 1)
-            self.stuck[rows] = (worst[rows] > p_safe) & (stale[rows] >= STUCK_TESTS)
+            stuck = (worst[rows] > p_safe) & (stale[rows] >= STUCK_TESTS)
+            self.restart(rows, stuck & (self.restarts[rows] < RESTARTS) & (self.n[rows] < max_iterations), best, stale)
+            self.stuck[rows] = stuck & (self.restarts[rows] >= RESTARTS)
             capped = (self.n[rows] >= max_iterations) | self.stuck[rows]
             stopped = ((worst[rows] <= p_safe) & (moved < tolerance)) | capped
             if progress:
@@ -296,6 +303,19 @@ class _Loop:
                 active[done] = (self.dense(done) > p_safe) & ~capped[stopped]  # missed a spot: keep going
         bar.close()
         return history
+
+    def restart(self, rows: torch.Tensor, again: torch.Tensor, best: torch.Tensor, stale: torch.Tensor) -> None:
+        """Put the paths ``rows[again]`` back on their offset (``W = 0``) with a fresh step schedule;
+        their random stream goes on (the iteration count is kept), so the new attempt draws new
+        samples. Masked, not indexed: no host synchronisation."""
+        with torch.no_grad():
+            keep = (~again).to(self.path.weight.dtype).view(-1, 1, 1)
+            self.path.weight[rows] = self.path.weight[rows] * keep
+            self.path.fix_boundary(rows)
+        self.begun[rows] = torch.where(again, self.n[rows], self.begun[rows])
+        self.restarts[rows] += again.long()
+        stale[rows] = torch.where(again, 0, stale[rows])
+        best[rows] = torch.where(again, float("inf"), best[rows])
 
     def trail(self, batch: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         """Per query, the workspace centres of its accepted and of its rejected samples: ``(B,)`` lists."""

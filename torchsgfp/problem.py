@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .certify import footprint_verdict
-from .check import DenseCheck, dense_check, path_length
+from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, path_length
 from . import validate
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap, check_points
@@ -229,7 +229,8 @@ def finish(
     check: DenseCheck | None = None,
     certified: torch.Tensor | None = None,
 ) -> PlanResult:
-    """Dense-check ``waypoints (B, K, D)`` and wrap everything into a :class:`PlanResult`.
+    """Dense-check ``waypoints (B, K, D)`` (body points at most :data:`~torchsgfp.check.WAYPOINT_STEP_M`
+    apart) and wrap everything into a :class:`PlanResult`.
 
     ``success[b]`` is true only when the query was valid (``query.failures[b] == ""``), the planner
     reported no failure (``failures[b] == ""``), the waypoints are finite, they start and end at the
@@ -247,10 +248,12 @@ def finish(
     finite = torch.isfinite(waypoints).all(-1).all(-1)
     safe_wp = torch.where(finite.view(-1, 1, 1), waypoints, query.start.unsqueeze(1).expand_as(waypoints))
     if check is None or not bool(finite.all()):
-        check = dense_check(occupancy_map, query.robot, safe_wp)
+        check = dense_check(occupancy_map, query.robot, safe_wp, step=WAYPOINT_STEP_M)
     complete = torch.as_tensor(check.complete, device=waypoints.device).expand(B)
     occ = torch.where(finite, check.max_occupancy, torch.full_like(check.max_occupancy, float("nan")))
-    scale = 1e-6 * (1 + torch.maximum(query.start.abs(), query.goal.abs()).amax(-1))
+    # the ends are solved for in the path's dtype: allow its rounding (32 ulp), at least 1e-6 relative
+    tol = max(1e-6, 32 * torch.finfo(waypoints.dtype).eps)
+    scale = tol * (1 + torch.maximum(query.start.abs(), query.goal.abs()).amax(-1))
     ends_ok = ((waypoints[:, 0] - query.start).abs().amax(-1) <= scale) & (
         (waypoints[:, -1] - query.goal).abs().amax(-1) <= scale
     )

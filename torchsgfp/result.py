@@ -20,7 +20,7 @@ class PlanResult:
     path: nn.Module | None  # the optimised path module (None for waypoint planners)
     waypoints: torch.Tensor  # (B, K, D) configurations from start to goal (no body point moves > 5 cm between
     #                          two; shorter paths padded with their goal); success checks the polyline at 1 cm
-    max_occupancy: torch.Tensor  # (B,) dense-check maximum over every body point
+    max_occupancy: torch.Tensor  # (B,) over every body point at the waypoints (<= 5 cm apart); success needs the certificate too
     length: torch.Tensor  # (B,) configuration-space length (metres for a mobile base)
     samples: torch.Tensor  # (B,) time samples drawn (validity checks for sampling planners)
     map_queries: int  # occupancy queries made, dense checks included
