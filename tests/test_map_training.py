@@ -95,16 +95,18 @@ def test_fit_leaves_weights_no_minibatch_touches_at_zero():
 
 
 @pytest.mark.parametrize("block", [8, None])
-def test_lattice_sum_and_raster_match_point_queries(block):
+@pytest.mark.parametrize("step", [0.037, 0.05, 0.1])  # a spacing (0.1) over the step that is whole, or not
+def test_lattice_sum_and_raster_match_point_queries(block, step):
     gen = torch.Generator().manual_seed(3)
     f, cluster = _blocked_features(gen)
     points = torch.cat([cluster, torch.rand(500, 2, generator=gen, dtype=torch.float64) * torch.tensor([6.0, 4.0])])
     labels = (torch.rand(len(points), generator=gen) < 0.4).double()
     m = HilbertMap(block=block, batch_size=256, dtype=torch.float64).fit(points, labels, generator=gen)
-    lower, step, counts = torch.tensor([-0.7, -0.3], dtype=torch.float64), 0.037, [190, 130]
+    lower = torch.tensor([-0.7, -0.3], dtype=torch.float64)  # the lattice reaches past the grid of centres
+    counts = [round(7.0 / step), round(4.8 / step)]
     fast = m.raster(lower, step, counts)
     slow = OccupancyMap.raster(m, lower, step, counts)
-    assert fast.shape == (130, 190)
+    assert fast.shape == (counts[1], counts[0])
     assert torch.allclose(fast, slow, rtol=0, atol=1e-12)
     assert not torch.allclose(fast, torch.full_like(fast, 0.5))
 

@@ -424,19 +424,41 @@ class SparseRBFFeatures(FeatureMap):
         grid of weights (:meth:`grid_weights`): ``O(T (lattice + grid))`` per axis, against
         ``O(T^d)`` per point."""
         out = self.grid_weights(weight)
-        unit = self.spacing / self.support
         for i, count in enumerate(counts):
-            x = lower[i].to(weight) + (torch.arange(count, dtype=weight.dtype, device=weight.device) + 0.5) * step
-            rel = (x - self.origin[i].to(x)) / self.spacing
-            cell = torch.floor(rel).long()[:, None] + self.taps.to(rel.device)  # (count, T)
-            inside = (cell >= 0) & (cell < int(self.shape[i]))
-            coef = _wendland((rel[:, None] - cell.to(rel)).abs() * unit) * inside
-            grid = out.movedim(i, 0)
-            acc = grid.new_zeros(count, *grid.shape[1:])
-            for t in range(cell.shape[1]):
-                rows = grid.index_select(0, cell[:, t].clamp(0, int(self.shape[i]) - 1))
-                acc += coef[:, t].view(-1, *[1] * (grid.ndim - 1)) * rows
-            out = acc.movedim(0, i)
+            out = self._axis_product(out.movedim(i, 0), i, float(lower[i]), step, count).movedim(0, i)
+        return out
+
+    def _axis_product(self, grid: torch.Tensor, i: int, lower: float, step: float, count: int) -> torch.Tensor:
+        """``out[a] = sum_j psi(|x_a - c_j| / support) grid[j]`` along axis 0 of ``grid (n_i, ...)``,
+        the ``n_i`` centres along axis ``i``, at ``x_a = lower + (a + 1/2) step`` for ``a < count``.
+
+        Where ``spacing / step`` is a whole number ``R``, lattice points ``a = p + R q`` of one phase
+        ``p`` share their ``T`` coefficients, so each phase is ``T`` scaled, shifted views of the
+        grid added up (no gathers); otherwise each lattice point gathers its ``T`` rows."""
+        n, unit, T = int(self.shape[i]), self.spacing / self.support, len(self.taps)
+        ratio = self.spacing / step
+        phases = round(ratio) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) <= count else 0
+        first = torch.arange(phases or count, dtype=torch.float64)
+        rel = ((lower + (first + 0.5) * step) - float(self.origin[i])) / self.spacing
+        cell = torch.floor(rel).long()[:, None] + self.taps.cpu()  # (P, T)
+        coef = _wendland((rel[:, None] - cell.double()).abs() * unit)
+        out = grid.new_zeros(count, *grid.shape[1:])
+        if phases:
+            span = -(-count // phases)  # lattice points per phase (at most)
+            below, above = max(0, -int(cell.min())), max(0, int(cell.max()) + span - n)
+            padded = torch.cat([grid.new_zeros(below, *grid.shape[1:]), grid, grid.new_zeros(above, *grid.shape[1:])])
+            shift = below  # zero rows beyond the grid: centres there have no feature
+            for p in range(phases):
+                rows = len(range(p, count, phases))
+                acc = out[p::phases]
+                for t in range(T):
+                    acc.add_(padded.narrow(0, int(cell[p, t]) + shift, rows), alpha=float(coef[p, t]))
+            return out
+        inside = (cell >= 0) & (cell < n)
+        coef = (coef * inside).to(grid)
+        for t in range(T):
+            rows = grid.index_select(0, cell[:, t].clamp(0, n - 1).to(grid.device))
+            out += coef[:, t].view(-1, *[1] * (grid.ndim - 1)) * rows
         return out
 
     def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:
