@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from .maps.base import OccupancyMap
+from .maps.morphology import ball_max, box_max, pool2
 from .robots.base import Robot
 
 
@@ -54,22 +54,6 @@ def robot_radius(robot: Robot, q: torch.Tensor) -> float:
     with torch.no_grad():
         body = robot(q)
         return float((body - q[..., None, : body.shape[-1]]).norm(dim=-1).max())
-
-
-def _disc_dilate(grid: torch.Tensor, radius_cells: float) -> torch.Tensor:
-    """Grey dilation of ``grid (1, 1, ...)`` by a disc (ball in 3D) of ``radius_cells``."""
-    d = grid.ndim - 2
-    k = math.floor(radius_cells)
-    if k < 1:
-        return grid
-    pad = F.pad(grid, (k, k) * d, value=0.0)
-    out = grid.clone()
-    size = grid.shape[2:]
-    for step in itertools.product(range(-k, k + 1), repeat=d):
-        if any(step) and math.hypot(*step) <= radius_cells:
-            window = tuple(slice(k + s, k + s + n) for s, n in zip(step, size))
-            out = torch.maximum(out, pad[(slice(None), slice(None), *window)])
-    return out
 
 
 def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float = 0.1,
@@ -136,22 +120,14 @@ def _write_grid(path: str, grid: CoarseGrid) -> None:
 
 def _rasterise(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float, clearance: float,
                chunk: int) -> CoarseGrid:
-    """:func:`coarse_grid`'s raster, inflation and pooling, uncached."""
+    """:func:`coarse_grid`'s raster (:meth:`OccupancyMap.raster`), inflation and pooling, uncached;
+    linear in the raster's cells (:mod:`torchsgfp.maps.morphology`)."""
     b = occupancy_map.bounds().double()
-    d = b.shape[1]
     fine = cell / 2
-    counts = [max(2, math.ceil(float(b[1, i] - b[0, i]) / cell)) for i in range(d)]
-    axes = [b[0, i] + (torch.arange(2 * counts[i], dtype=torch.float64) + 0.5) * fine for i in range(d)]
-    mesh = torch.stack(torch.meshgrid(*axes[::-1], indexing="ij")[::-1], -1)  # (..., d) axis order x,y,z
-    dtype = next(itertools.chain(occupancy_map.parameters(), occupancy_map.buffers())).dtype
-    flat = mesh.reshape(-1, d).to(device=occupancy_map.bounds().device, dtype=dtype)
-    with torch.no_grad():
-        occ = torch.cat([occupancy_map.occupancy(c) for c in flat.split(chunk)]).reshape(mesh.shape[:-1])
-    occ = occ[None, None]
-    pool = F.max_pool2d if d == 2 else F.max_pool3d
-    blocked = pool(_disc_dilate(occ, radius / fine), 2)[0, 0] > p_block
-    k = math.ceil((radius + clearance) / cell)
-    penalty = pool(pool(occ, 2), 2 * k + 1, stride=1, padding=k)[0, 0].clamp(0, 1)
+    counts = [2 * max(2, math.ceil(float(b[1, i] - b[0, i]) / cell)) for i in range(b.shape[1])]
+    occ = occupancy_map.raster(b[0], fine, counts, chunk)  # (..., H, W) at half the cell
+    blocked = pool2(ball_max(occ > p_block, radius / fine))  # a disc's maximum above p_block: blocked
+    penalty = box_max(pool2(occ), math.ceil((radius + clearance) / cell)).clamp(0, 1)
     return CoarseGrid(b[0].to(occ), cell, blocked, penalty)
 
 
