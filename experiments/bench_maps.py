@@ -9,7 +9,9 @@ default map (:class:`torchsgfp.HilbertMap`). Each log runs in a fresh process, s
 resident memory is its own. ``campus`` is a 300 x 300 m world driven and scanned by
 :func:`torchsgfp.maps.datasets.write_campus_log` (written once under the output folder). The fit is
 timed in wall and in CPU seconds (on a shared machine the CPU time is the quiet machine's wall time
-at the same thread count, to within memory contention), with the load average when it ends.
+at the same thread count, to within memory contention), with the load average when it ends; so is
+the planner's coarse grid of the trained map (:func:`torchsgfp.offset.coarse_grid` for the CLI's
+default 0.2 m disc at ``p_safe`` 0.45 on 0.1 m cells: raster, inflation and pooling).
 Writes ``<out>/result.json`` (default ``runs/bench_maps``).
 """
 from __future__ import annotations
@@ -28,9 +30,11 @@ from common import output_dir, write_json
 from torchsgfp.maps import HilbertMap, read_carmen, training_points
 from torchsgfp.maps.datasets import intel_log, write_campus_log
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
+from torchsgfp.offset import coarse_grid
 
 SHARED = os.environ.get("TORCHSGFP_SHARED_DATA",
                         os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data"))
+GRID = {"radius": 0.2, "p_block": 0.45, "cell": 0.1}  # the CLI's default disc, p_safe and plan()'s 2D grid_cell
 LOGS = {"intel": lambda out: intel_log(),
         "aces": lambda out: os.path.join(SHARED, "carmen", "aces-corrected.log.gz"),
         "freiburg": lambda out: os.path.join(SHARED, "carmen", "freiburg-079-corrected.log.gz"),
@@ -58,6 +62,9 @@ def one(path: str, seed: int = 0) -> dict:
     t2, c2 = time.perf_counter(), time.process_time()
     with torch.no_grad():
         scores = torch.cat([m(c.float()) for c in test_points.split(1 << 20)])
+    t3, c3 = time.perf_counter(), time.process_time()
+    grid = coarse_grid(m, GRID["radius"], GRID["p_block"], GRID["cell"])
+    t4, c4 = time.perf_counter(), time.process_time()
     extent = m.extent[1] - m.extent[0]
     return {"log": os.path.basename(path), "scans": scans.num_scans, "beams": len(scans.range),
             "usable_range_m": scans.usable_range, "train_points": len(points), "test_points": len(test_points),
@@ -65,6 +72,7 @@ def one(path: str, seed: int = 0) -> dict:
             "features": m.features.num_features, "box_m": extent.tolist(),
             "box_cells": int((extent / m.resolution + 1).prod()),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "coarse_grid_s": t4 - t3, "coarse_grid_cpu_s": c4 - c3, "coarse_grid_cells": list(grid.blocked.shape),
             "load_average_1min": os.getloadavg()[0],
             "threads": torch.get_num_threads()}
 
@@ -84,6 +92,7 @@ def bench_logs(names=("intel", "aces", "freiburg", "campus"), out: str | None = 
             results[name] = {"error": str(exc)[-500:]}
         r = results[name]
         print(f"{name}: " + (f"AUC {r['auc']:.4f}, fit {r['fit_s']:.1f} s ({r['fit_cpu_s']:.1f} s CPU), "
+                             f"coarse grid {r['coarse_grid_s']:.1f} s ({r['coarse_grid_cpu_s']:.1f} s CPU), "
                              f"{r['features']} features "
                              f"({r['box_cells']} cells in the box), peak {r['peak_rss_mb']:.0f} MB"
                              if "auc" in r else r["error"]), flush=True)
