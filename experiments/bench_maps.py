@@ -6,7 +6,7 @@ For each log, under the protocol of the original Hilbert-map work (10% of the sc
 blocks of 40 consecutive scans; ROC AUC on the hit and free points of the held-out scans, labelled
 as the training scans are: :func:`torchsgfp.maps.training_points` with its defaults), with the
 default map (:class:`torchsgfp.HilbertMap`). Each log runs in a fresh process, so its peak
-resident memory is its own. ``campus`` is a 300 x 300 m world driven and scanned by
+resident memory is its own (after the fit, and after the coarse grid too). ``campus`` is a 300 x 300 m world driven and scanned by
 :func:`torchsgfp.maps.datasets.write_campus_log` (written once under the output folder). The fit is
 timed in wall and in CPU seconds (on a shared machine the CPU time is the quiet machine's wall time
 at the same thread count, to within memory contention), with the load average when it ends; so is
@@ -60,6 +60,7 @@ def one(path: str, seed: int = 0) -> dict:
     t1, c1 = time.perf_counter(), time.process_time()
     m = HilbertMap().fit(points, labels, generator=torch.Generator().manual_seed(seed))
     t2, c2 = time.perf_counter(), time.process_time()
+    fit_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     with torch.no_grad():
         scores = torch.cat([m(c.float()) for c in test_points.split(1 << 20)])
     t3, c3 = time.perf_counter(), time.process_time()
@@ -71,7 +72,7 @@ def one(path: str, seed: int = 0) -> dict:
             "auc": roc_auc(scores, test_labels), "read_and_label_s": t1 - t0, "fit_s": t2 - t1, "fit_cpu_s": c2 - c1,
             "features": m.features.num_features, "box_m": extent.tolist(),
             "box_cells": int((extent / m.resolution + 1).prod()),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "peak_rss_mb": fit_peak, "peak_rss_with_grid_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "coarse_grid_s": t4 - t3, "coarse_grid_cpu_s": c4 - c3, "coarse_grid_cells": list(grid.blocked.shape),
             "load_average_1min": os.getloadavg()[0],
             "threads": torch.get_num_threads()}
