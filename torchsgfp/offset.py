@@ -167,6 +167,26 @@ def _components(grid: CoarseGrid) -> np.ndarray:
     return grid.components
 
 
+def smooth_route(waypoints: torch.Tensor, window: float, num: int = 512) -> torch.Tensor:
+    """Routes ``(B, K, d)`` averaged over ``window`` metres of their own length: ``(B, num, d)``.
+
+    Each route is resampled at ``num`` points equally spaced along it, and each point replaced by the
+    mean of the points within ``window / 2`` of it along the route; near the ends the window shrinks
+    symmetrically, so the ends stay where they are. A grid route's 45-degree staircase becomes a line;
+    a corner is rounded over about ``window``. Each route on its own (padding does not matter).
+    """
+    from .path import resample_by_arc_length
+
+    xy = resample_by_arc_length(waypoints, num)
+    length = (xy[:, 1:] - xy[:, :-1]).norm(dim=-1).sum(-1)  # (B,)
+    spacing = (length / (num - 1)).clamp_min(torch.finfo(xy.dtype).tiny)
+    i = torch.arange(num, device=xy.device)
+    half = torch.minimum(torch.minimum(torch.round(0.5 * window / spacing).long()[:, None], i), num - 1 - i)
+    total = torch.cat([torch.zeros_like(xy[:, :1]), xy.cumsum(1)], 1)  # (B, num + 1, d)
+    hi, lo = (i + half + 1).unsqueeze(-1).expand(-1, -1, xy.shape[-1]), (i - half).unsqueeze(-1).expand(-1, -1, xy.shape[-1])
+    return (total.gather(1, hi) - total.gather(1, lo)) / (2 * half + 1).unsqueeze(-1).to(xy)
+
+
 SEARCH_RADIUS = 8.0  # penalised metres: the first Dijkstra search radius, doubled until the start is reached
 GOALS_PER_SEARCH = 256  # distinct goals searched at once (memory: this many rows of the graph's nodes)
 

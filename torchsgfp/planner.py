@@ -20,6 +20,7 @@ from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
+from .offset import smooth_route
 from .problem import Query, finish, offset_waypoints, prepare_query, self_collision_depth
 from .result import PlanResult
 from .robots.base import Robot
@@ -28,6 +29,8 @@ CHECK_TIMES = 128  # times at which the convergence test reads each path
 STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for this many tests stops
 STUCK_IMPROVEMENT = 1e-3  # ... by more than this
 RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh step schedule) this many times
+ROUTE_WINDOW_M = 1.0  # metres: a searched route is averaged over this much of its length before it is fitted,
+ROUTE_PASSES = 2  # this many times (a triangular window); a restart fits the route itself
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, {RESTARTS + 1} times (restarted from the offset)")
 WAYPOINT_STEP = WAYPOINT_STEP_M  # metres: largest body-point move between returned waypoints, where the
@@ -123,8 +126,10 @@ def plan(
         robot: configurations -> body points; default a disc of radius 0.2 m in 2D maps, a point in 3D.
         seed: an integer for every query, or ``B`` integers (one stream per query); the same seed
             gives the same plan.
-        offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map; mobile
-            bases only, whose first ``d`` coordinates are their position), ``"line"`` (straight line
+        offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
+            over :data:`ROUTE_WINDOW_M` of its length (:func:`~torchsgfp.offset.smooth_route`) to drop
+            the grid's staircase; a restart fits the route itself; mobile bases only, whose first
+            ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
             waypoints ``(B, K, D)`` of your own (a warm start, e.g. a network's proposal).
         features, num_features, lengthscale: the path's time features (lengthscale in path time; 24
@@ -157,14 +162,20 @@ def plan(
         samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
         path.features.num_features)
     waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell)
+    fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
     if waypoints is not None:
         path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))
+        if isinstance(offset, str):  # a searched route: fit its smoothed version, keep the route for restarts
+            fallback = path.offset_weight.clone()
+            for _ in range(ROUTE_PASSES):
+                waypoints = smooth_route(waypoints, ROUTE_WINDOW_M)
+            path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
         path.offset_weight[still] = 0.0
         path.fix_boundary()
     loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
-                 metric_inverse)
+                 metric_inverse, fallback)
     active = query.valid & ~cut_off & ~still
     history = loop.run(active, max_iterations, check_every, tolerance, progress, record_samples)
     waypoints, final = loop.final_check(~query.valid | cut_off)
@@ -181,10 +192,11 @@ class _Loop:
     """The state of one ``plan()`` call's iterations: per query, its iteration count and its last test."""
 
     def __init__(self, occupancy_map: OccupancyMap, query: Query, path: KernelPath, seeds: torch.Tensor,
-                 samples: int, lr: RobbinsMonro, smoothness: float, metric_inverse: torch.Tensor | None):
+                 samples: int, lr: RobbinsMonro, smoothness: float, metric_inverse: torch.Tensor | None,
+                 fallback: torch.Tensor | None = None):
         self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
         self.seeds, self.samples, self.lr, self.smoothness = seeds, samples, lr, smoothness
-        self.metric_inverse = metric_inverse
+        self.metric_inverse, self.fallback = metric_inverse, fallback
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
         self.begun = torch.zeros_like(self.n)  # (B,) iteration at which the current attempt began
@@ -305,12 +317,16 @@ class _Loop:
         return history
 
     def restart(self, rows: torch.Tensor, again: torch.Tensor, best: torch.Tensor, stale: torch.Tensor) -> None:
-        """Put the paths ``rows[again]`` back on their offset (``W = 0``) with a fresh step schedule;
-        their random stream goes on (the iteration count is kept), so the new attempt draws new
-        samples. Masked, not indexed: no host synchronisation."""
+        """Put the paths ``rows[again]`` back on their offset (``W = 0``; a searched route's own fit
+        rather than its smoothed one) with a fresh step schedule; their random stream goes on (the
+        iteration count is kept), so the new attempt draws new samples. Masked, not indexed: no host
+        synchronisation."""
         with torch.no_grad():
             keep = (~again).to(self.path.weight.dtype).view(-1, 1, 1)
             self.path.weight[rows] = self.path.weight[rows] * keep
+            if self.fallback is not None:
+                self.path.offset_weight[rows] = torch.where(again.view(-1, 1, 1), self.fallback[rows],
+                                                            self.path.offset_weight[rows])
             self.path.fix_boundary(rows)
         self.begun[rows] = torch.where(again, self.n[rows], self.begun[rows])
         self.restarts[rows] += again.long()
