@@ -278,9 +278,10 @@ class HilbertMap(OccupancyMap):
             for i, n in enumerate(counts):
                 x = lower[i].to(logit) + (torch.arange(n, dtype=logit.dtype, device=logit.device) + 0.5) * step
                 outside = (self.extent[0, i] - x).clamp(min=0) + (x - self.extent[1, i]).clamp(min=0)
-                shape = [1] * len(counts)
-                shape[i] = n
-                logit = logit * torch.exp(-0.5 * outside.square() / self.config["lengthscale"] ** 2).view(shape)
+                if bool((outside > 0).any()):  # the envelope is 1 within the data's extent
+                    shape = [1] * len(counts)
+                    shape[i] = n
+                    logit = logit * torch.exp(-0.5 * outside.square() / self.config["lengthscale"] ** 2).view(shape)
             return torch.sigmoid(logit).permute(*range(len(counts) - 1, -1, -1)).contiguous()
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
