@@ -410,12 +410,13 @@ class SparseRBFFeatures(FeatureMap):
         for n in blocks[::-1]:
             corner.append(rest % n)
             rest = rest // n
-        corner = torch.stack(corner[::-1], -1) * b  # (A, d) first centre of each active block
+        strides = self.strides.to(active.device)
+        corner = (torch.stack(corner[::-1], -1) * b * strides).sum(-1)  # (A,) first centre of each active block
         local = torch.stack(torch.meshgrid(*[torch.arange(b, device=active.device)] * d, indexing="ij"), -1)
-        flat = ((corner[:, None, :] + local.reshape(1, -1, d)) * self.strides.to(active.device)).sum(-1)  # (A, b^d)
+        flat = corner[:, None] + (local.reshape(-1, d) * strides).sum(-1)  # (A, b^d) in local (row-major) order
         out = weight.new_zeros(int(self.shape.prod()))
-        out[flat.reshape(-1)] = weight.view(-1, b**d)[self.block_slot[active].long()].reshape(-1)
-        return out.view(shape)
+        rows = weight.view(-1, b**d).index_select(0, self.block_slot[active].long())
+        return out.index_copy_(0, flat.reshape(-1), rows.reshape(-1)).view(shape)
 
     def lattice_sum(self, weight: torch.Tensor, lower: torch.Tensor, step: float, counts: list[int]) -> torch.Tensor:
         """``w^T phi`` at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts`` cells per
