@@ -4,13 +4,13 @@ A minibatch of ``B`` points touches at most ``B K`` of a sparse map's ``M`` weig
 per point), and on a campus-scale map ``M`` is millions while ``B K`` is about a million: a dense
 optimiser step over all ``M`` weights would cost more than the minibatch itself. Here
 
-- :func:`minibatch_gradient` returns the gradient of the weighted logistic loss on the touched
+- :class:`TouchedGradient` returns the gradient of the weighted logistic loss on the touched
   weights only (computed from the features' sparse rows, no dense gradient);
 - :class:`LazyAdam` updates only those weights, with its moments and bias correction per weight:
   each weight's moments follow Adam over the minibatches that touched it (a weight a minibatch does
   not touch keeps its value and moments, where dense Adam would keep moving it by its momentum);
-- :func:`space_order` sorts the training points by block, so that minibatches read and write their
-  weights nearly in order;
+- :func:`space_order` sorts the training points by block, so that a minibatch's reads and writes of
+  weights stay local in memory;
 - :func:`one_cycle` is the learning-rate schedule (warm-up over the first tenth, then cosine decay).
 
 The L2 penalty is lazy too (:class:`LazyAdam`'s ``weight_decay``): it adds ``regularisation * w``
@@ -41,8 +41,7 @@ def one_cycle(step: int, total: int, peak: float, warm: float = 0.1, start: floa
 def space_order(features: FeatureMap, points: torch.Tensor) -> torch.Tensor | None:
     """A permutation ``(N,)`` that sorts ``points (N, d)`` by the block of sparse features holding
     them (row-major over blocks), or None for other features. A minibatch drawn from sorted points
-    and taken in index order reads and writes its weights nearly sequentially, which on a large map
-    is several times faster than in random order."""
+    and taken in index order reads and writes its weights block by block, not at random."""
     if not isinstance(features, SparseRBFFeatures):
         return None
     cell = torch.floor((points - features.origin.to(points)) / (features.spacing * (features.block or 1))).long()
