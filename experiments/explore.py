@@ -18,7 +18,7 @@ For each world (the Intel Research Lab and the ACES3 building, from their CARMEN
 
 Collisions and near-misses (footprint closer than 5 cm) are judged on the ground truth.
 
-    python experiments/explore.py [--out DIR] [--pairs 20] [--worlds intel aces] [--k 1.645]
+    python experiments/explore.py [--out DIR] [--pairs 20] [--first 0] [--worlds intel aces] [--k 1.645]
 
 Writes ``DIR/result.json`` and ``DIR/explore.gif`` (one run on Intel, upper-quantile planning);
 default ``runs/explore``.
@@ -145,6 +145,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default=None)
     parser.add_argument("--pairs", type=int, default=20, help="start/goal pairs per world")
+    parser.add_argument("--first", type=int, default=0, help="drive the pairs from this one on (the same pairs: "
+                        "to split a run over processes)")
     parser.add_argument("--worlds", nargs="+", default=["intel", "aces"], choices=sorted(WORLDS))
     parser.add_argument("--k", type=float, default=1.645, help="sigmas of the upper quantile (1.645: 95 %%)")
     parser.add_argument("--seed", type=int, default=0)
@@ -173,6 +175,8 @@ def main() -> None:
         modes = {"mean": None, "upper_quantile": args.k}
         runs = {m: [] for m in modes}
         for p, pair in enumerate(pairs):
+            if p < args.first:
+                continue
             region = episode_region(box, pair["start"], pair["goal"])
             limit = 30.0 + 3 * pair["full_map_length"] / SPEED
             for mode, k in modes.items():
@@ -197,7 +201,7 @@ def main() -> None:
             per_run = {m: [{k: v for k, v in r.items() if not k.startswith("latency")} for r in rs] for m, rs in runs.items()}
             result["worlds"][name] = {"log": os.path.basename(log), "truth_cells": list(world.log_odds.shape),
                                       "truth_build_s": truth_s, "laser_noise_m": noise, "pairs": len(pairs),
-                                      "pairs_done": p + 1, **{m: summarise(rs) for m, rs in runs.items()},
+                                      "pairs_done": p + 1 - args.first, "first_pair": args.first, **{m: summarise(rs) for m, rs in runs.items()},
                                       "runs": per_run}
             result["total_wall_s"] = time.perf_counter() - t_start
             result["load_average_1min"] = os.getloadavg()[0]
