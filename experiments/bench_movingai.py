@@ -1,11 +1,10 @@
 """MovingAI grid benchmark: plan the bundled maps' scenarios for a point robot.
 
-    python experiments/bench_movingai.py [--per-bucket N ...] [--bucket-stride K ...] [--cell C] [--options JSON]
+    python experiments/bench_movingai.py [--per-bucket N ...] [--bucket-stride K ...] [--resolution R] [--options JSON]
 
-Maps and scenarios: ``../shared/data/movingai/{arena,maze512-32-9}.map(.scen)`` (one cell = one
-unit; :func:`torchsgfp.maps.movingai.read_movingai_map`); ``--cell C`` plans on the same grid with cells
-of ``C`` metres instead (the planner's defaults are in metres, tuned on maps of 5-10 cm cells), and
-lengths are reported in cells either way. From each map's scenario file, every
+Maps and scenarios: ``../shared/data/movingai/{arena,maze512-32-9}.map(.scen)``, read with cells of
+``--resolution`` metres (default the reader's, 0.1 m: :func:`torchsgfp.maps.movingai.read_movingai_map`),
+so that plan()'s metric defaults apply as on any metric map. From each map's scenario file, every
 ``bucket-stride``-th bucket is kept and ``per-bucket`` of its scenarios are drawn (seeded). Each
 scenario is planned by :func:`torchsgfp.plan` for a :class:`~torchsgfp.robots.PointRobot` from the
 start cell's centre to the goal cell's centre, in batches of ``--batch`` queries. The figures are
@@ -30,8 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import output_dir, run_info, write_json  # noqa: E402
 
 import torchsgfp  # noqa: E402
-from torchsgfp.maps import OccupancyGrid  # noqa: E402
-from torchsgfp.maps.movingai import read_movingai_map, read_scenarios  # noqa: E402
+from torchsgfp.maps.movingai import RESOLUTION, read_movingai_map, read_scenarios  # noqa: E402
 from torchsgfp.optim import RobbinsMonro  # noqa: E402
 from torchsgfp.robots import PointRobot  # noqa: E402
 
@@ -49,32 +47,30 @@ def pick(scenarios, per_bucket: int, stride: int, generator: torch.Generator) ->
     return torch.cat(chosen)
 
 
-def plan_options(cell: float, text: str | None) -> dict:
-    """The coarse grid of the offset search at one map cell (``grid_cell``; plan()'s 0.1 m default
-    would rasterise the 512 x 512 maze of one-unit cells at 0.05 units), updated by a JSON object;
-    ``"eta0"`` becomes ``lr=RobbinsMonro(eta0, tau=50, kappa=0.6)``."""
-    options = {"grid_cell": cell}
-    options.update(json.loads(text) if text else {})
+def plan_options(text: str | None) -> dict:
+    """plan() options from a JSON object (none: plan()'s defaults); ``"eta0"`` becomes
+    ``lr=RobbinsMonro(eta0, tau=50, kappa=0.6)``."""
+    options = json.loads(text) if text else {}
     if "eta0" in options:
         options["lr"] = RobbinsMonro(options.pop("eta0"), tau=50.0, kappa=0.6)
     return options
 
 
-def bench_map(name: str, per_bucket: int, stride: int, batch: int, cell: float, options: dict, seed: int) -> dict:
-    unit = read_movingai_map(os.path.join(DATA, f"{name}.map"))
-    grid = unit if cell == 1 else OccupancyGrid(unit.grid, cell)
-    scenarios = read_scenarios(os.path.join(DATA, f"{name}.map.scen"))
+def bench_map(name: str, per_bucket: int, stride: int, batch: int, resolution: float, options: dict,
+              seed: int) -> dict:
+    """Plan the picked scenarios of map ``name``; lengths in cells, per scenario and summed up."""
+    grid = read_movingai_map(os.path.join(DATA, f"{name}.map"), resolution)
+    scenarios = read_scenarios(os.path.join(DATA, f"{name}.map.scen"), resolution)
     rows = pick(scenarios, per_bucket, stride, torch.Generator().manual_seed(seed))
     robot = PointRobot(2)
     records = []
     for part in rows.split(batch):
         t0 = time.perf_counter()
-        result = torchsgfp.plan(grid, scenarios.start[part] * cell, scenarios.goal[part] * cell, robot, seed=seed,
-                                **options)
+        result = torchsgfp.plan(grid, scenarios.start[part], scenarios.goal[part], robot, seed=seed, **options)
         wall = time.perf_counter() - t0
         for k, i in enumerate(part.tolist()):
-            optimal = float(scenarios.optimal[i])
-            length = float(result.length[k]) / cell  # cells
+            optimal = float(scenarios.optimal[i]) / resolution  # cells
+            length = float(result.length[k]) / resolution
             records.append({"scenario": i, "bucket": int(scenarios.bucket[i]), "optimal": optimal,
                             "start": scenarios.start[i].tolist(), "goal": scenarios.goal[i].tolist(),
                             "success": bool(result.success[k]), "length": length,
@@ -106,7 +102,8 @@ def main() -> None:
     parser.add_argument("--bucket-stride", type=int, nargs="+", default=[1, 20],
                         help="keep every k-th bucket, one k per map in --maps order (default 1 20)")
     parser.add_argument("--batch", type=int, default=16, help="queries per plan() call (default 16)")
-    parser.add_argument("--cell", type=float, default=1.0, help="cell side to plan at (default 1: MovingAI's units)")
+    parser.add_argument("--resolution", type=float, default=RESOLUTION,
+                        help=f"metres per cell (default {RESOLUTION}, the reader's)")
     parser.add_argument("--options", help="plan() options as JSON over the grid options, e.g. "
                                           "'{\"smoothness\": 1e-5}' (\"eta0\": first step size)")
     parser.add_argument("--seed", type=int, default=0)
@@ -117,11 +114,11 @@ def main() -> None:
     strides, counts = (v * len(args.maps) if len(v) == 1 else v for v in (args.bucket_stride, args.per_bucket))
     if len(strides) != len(args.maps) or len(counts) != len(args.maps):
         parser.error("give one --bucket-stride and --per-bucket, or one per map")
-    options = plan_options(args.cell, args.options)
-    maps = [bench_map(name, n, k, args.batch, args.cell, options, args.seed)
+    options = plan_options(args.options)
+    maps = [bench_map(name, n, k, args.batch, args.resolution, options, args.seed)
             for name, n, k in zip(args.maps, counts, strides)]
     everything = [r for m in maps for r in m["records"]]
-    out = {"run": run_info(args), "robot": "PointRobot(2)", "p_safe": 0.45, "cell": args.cell,
+    out = {"run": run_info(args), "robot": "PointRobot(2)", "p_safe": 0.45, "resolution": args.resolution,
            "options": {k: repr(v) if isinstance(v, RobbinsMonro) else v for k, v in options.items()},
            "targets": {"success_rate": 0.95, "median_ratio": 1.05}, "total": summary(everything),
            "maps": {m["map"]: m for m in maps}}

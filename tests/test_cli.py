@@ -165,10 +165,11 @@ def test_map_command_refuses_a_folder_as_out_before_training(tmp_path, capsys):
 
 def test_movingai_map_plans_on_the_command_line(tmp_path, capsys):
     arena = os.path.join(SHARED, "movingai", "arena.map")
-    code, _, err = run(capsys, "plan", "--map", arena, "--start", "1.5", "11.5", "--goal", "20.5", "30.5",
-                       "--radius", "0.3", "--out-dir", str(tmp_path), "--quiet")
+    # cells (1, 11) and (20, 30) at the reader's 0.1 m a cell
+    code, _, err = run(capsys, "plan", "--map", arena, "--start", "0.15", "1.15", "--goal", "2.05", "3.05",
+                       "--radius", "0.03", "--out-dir", str(tmp_path), "--quiet")
     assert code == 0, err
     record = json.loads((tmp_path / "plan.json").read_text())
-    assert record["success"] and record["path"][-1] == pytest.approx([20.5, 30.5], abs=1e-4)
-    # cells are one unit: the straight line is 26.9 long, and no path can be shorter
-    assert 26.87 <= record["length"] < 40
+    assert record["success"] and record["path"][-1] == pytest.approx([2.05, 3.05], abs=1e-4)
+    # the straight line is 2.687 m long, and no path can be shorter
+    assert 2.687 <= record["length"] < 4.0

@@ -4,38 +4,52 @@ import pytest
 import torch
 
 from conftest import shared_file
-from torchsgfp import MapFormatError, OccupancyGrid, load_map
+from torchsgfp import InvalidInputError, MapFormatError, OccupancyGrid, load_map
 from torchsgfp.maps.movingai import cell_centres, read_movingai_map, read_scenarios
 
 
 def test_arena_cells_in_movingai_coordinates():
-    m = read_movingai_map(shared_file("movingai", "arena.map"))
+    m = read_movingai_map(shared_file("movingai", "arena.map"), resolution=1)
     assert isinstance(m, OccupancyGrid) and tuple(m.grid.shape) == (49, 49) and m.resolution == 1.0
     # line 0 is all trees; line 1 is "TTT............TTTT.TTT..." (cells x = 0..2 trees, 3..14 free)
     assert (m.grid[0] == 1).all()
     assert m.grid[1, :3].tolist() == [1, 1, 1] and (m.grid[1, 3:15] == 0).all() and m.grid[1, 15] == 1
-    centre = cell_centres(torch.tensor([[3, 1], [2, 1], [24, 7]]))  # free, tree, tree ("T......TT" on line 7)
+    centre = cell_centres(torch.tensor([[3, 1], [2, 1], [24, 7]]), 1)  # free, tree, tree ("T......TT" on line 7)
     assert m(centre).tolist() == pytest.approx([0.0, 1.0, 1.0])
     assert m.bounds().flatten().tolist() == [0.0, 0.0, 49.0, 49.0]
 
 
+def test_default_resolution_is_metric_and_scales_positions_and_lengths():
+    m = read_movingai_map(shared_file("movingai", "arena.map"))
+    assert m.resolution == 0.1 and m.bounds().flatten().tolist() == pytest.approx([0.0, 0.0, 4.9, 4.9])
+    # the same cells as above, now 0.1 m apart: cell (3, 1) is free, (2, 1) a tree
+    assert m(torch.tensor([[0.35, 0.15], [0.25, 0.15]])).tolist() == pytest.approx([0.0, 1.0], abs=1e-5)
+    s = read_scenarios(shared_file("movingai", "arena.map.scen"), resolution=0.25)
+    assert s.resolution == 0.25 and s.start[0].tolist() == pytest.approx([0.375, 2.875])
+    assert s.optimal[2].item() == pytest.approx(3.41421 * 0.25)
+    for reader in (read_movingai_map, read_scenarios):
+        with pytest.raises(InvalidInputError, match="resolution"):
+            reader(shared_file("movingai", "arena.map.scen"), resolution=0)
+
+
 def test_scenarios_of_the_real_files():
-    s = read_scenarios(shared_file("movingai", "arena.map.scen"))
+    s = read_scenarios(shared_file("movingai", "arena.map.scen"), resolution=1)
     assert len(s) == 160 and s.size == (49, 49) and s.map_name[0] == "maps/dao/arena.map"
     # first line: bucket 0, start (1, 11), goal (1, 12), optimal 1
     assert s.bucket[0] == 0 and s.start[0].tolist() == [1.5, 11.5] and s.goal[0].tolist() == [1.5, 12.5]
     assert s.optimal[2].item() == pytest.approx(3.41421)
-    grid = read_movingai_map(shared_file("movingai", "arena.map"))
+    grid = read_movingai_map(shared_file("movingai", "arena.map"), resolution=1)
     assert (grid(s.start) < 1e-9).all() and (grid(s.goal) < 1e-9).all()  # every scenario joins free cells
     maze = read_scenarios(shared_file("movingai", "maze512-32-9.map.scen"))
     assert len(maze) == 8010 and maze.size == (512, 512) and int(maze.bucket.max()) == 800
-    # octile lengths are at least the straight line between the cell centres
-    assert ((maze.goal - maze.start).norm(dim=-1) <= maze.optimal + 1e-4).all()
+    # octile lengths are at least the straight line between the cell centres (both in metres)
+    assert ((maze.goal - maze.start).norm(dim=-1) <= maze.optimal + 1e-5).all()
+    assert maze.optimal.max().item() == pytest.approx(320.370180205, abs=1e-6)  # 3203.70180205 cells
 
 
 def test_load_map_reads_map_files_by_suffix():
     m = load_map(shared_file("movingai", "maze512-32-9.map"))
-    assert tuple(m.grid.shape) == (512, 512) and 0 < float(m.grid.mean()) < 0.1
+    assert tuple(m.grid.shape) == (512, 512) and 0 < float(m.grid.mean()) < 0.1 and m.resolution == 0.1
 
 
 MAP_CASES = [

@@ -178,7 +178,7 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
     - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): a Hilbert map trained on
       simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`);
     - a ROS map_server ``.yaml``: an :class:`OccupancyGrid`;
-    - a MovingAI ``.map`` grid: an :class:`OccupancyGrid` of one unit a cell (:func:`read_movingai_map`);
+    - a MovingAI ``.map`` grid: an :class:`OccupancyGrid` of 0.1 m a cell (:func:`read_movingai_map`);
     - a ``.pt`` written by :meth:`HilbertMap.save`.
 
     ``seed``, ``cache``, ``progress`` and ``options`` (training options of the loader named

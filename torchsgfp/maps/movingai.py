@@ -1,12 +1,17 @@
 """MovingAI grid benchmarks (Sturtevant 2012): ``.map`` grids and their ``.scen`` scenario files.
 
 A ``.map`` file is a header (``type octile``, ``height H``, ``width W``, ``map``) and ``H`` lines of
-``W`` characters: ``.``, ``G`` and ``S`` are passable, ``@``, ``O``, ``T`` and ``W`` are not. One
-cell is one unit. Coordinates are MovingAI's own: cell ``(x, y)`` is column ``x`` of line ``y``
-(line 0 first, so ``y`` grows down the file) and covers ``[x, x + 1) x [y, y + 1)``. A ``.scen``
+``W`` characters: ``.``, ``G`` and ``S`` are passable, ``@``, ``O``, ``T`` and ``W`` are not. Cell
+``(x, y)`` is column ``x`` of line ``y`` (line 0 first, so ``y`` grows down the file). A ``.scen``
 file (``version 1``) lists one scenario a line: bucket, map name, map width and height, start
-``x y``, goal ``x y`` (cells) and the optimal octile length (straight moves 1, diagonal moves
-``sqrt(2)``, no cutting of blocked corners).
+``x y``, goal ``x y`` (cells) and the optimal octile length in cells (straight moves 1, diagonal
+moves ``sqrt(2)``, no cutting of blocked corners).
+
+The files carry no scale; the readers give the grid a metric ``resolution`` (metres per cell,
+default :data:`RESOLUTION`), as a map_server map states its own, so that a planner's metric
+settings (check steps, step sizes, clearances) mean the same on these maps as on any other:
+cell ``(x, y)`` covers ``[x r, (x + 1) r) x [y r, (y + 1) r)`` metres, and scenario positions and
+optimal lengths are scaled alike. ``resolution=1`` gives MovingAI's own units.
 """
 from __future__ import annotations
 
@@ -16,12 +21,14 @@ from dataclasses import dataclass
 
 import torch
 
+from .. import validate
 from ..errors import MapFormatError
 from .grid import OccupancyGrid
 
 PASSABLE = frozenset(".GS")
 BLOCKED = frozenset("@OTW")
 LIMIT = 2**31  # bound of buckets, sizes and cells in a scenario file
+RESOLUTION = 0.1  # metres per cell, unless the caller states another
 
 
 def _read_text(path: str, what: str) -> list[str]:
@@ -36,16 +43,19 @@ def _read_text(path: str, what: str) -> list[str]:
         raise MapFormatError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
 
 
-def read_movingai_map(path: str | os.PathLike, dtype: torch.dtype = torch.float64) -> OccupancyGrid:
-    """Read a MovingAI ``.map`` grid as an :class:`OccupancyGrid` of resolution 1 at the origin.
+def read_movingai_map(path: str | os.PathLike, resolution: float = RESOLUTION,
+                      dtype: torch.dtype = torch.float64) -> OccupancyGrid:
+    """Read a MovingAI ``.map`` grid as an :class:`OccupancyGrid` of ``resolution`` metres a cell at the origin.
 
     Grid row ``i`` is line ``i`` of the map (MovingAI's ``y``), so the scenario cell ``(x, y)`` has
-    its centre at ``(x + 0.5, y + 0.5)``: :func:`cell_centres`. Passable cells are 0, blocked 1.
+    its centre at ``((x + 0.5) r, (y + 0.5) r)``: :func:`cell_centres`. Passable cells are 0, blocked 1.
 
     Raises:
         MapFormatError: naming the file, for a missing file, a bad header, a wrong number of lines
             or characters, or an unknown terrain character.
+        InvalidInputError: ``resolution`` not a number > 0.
     """
+    resolution = validate.real(resolution, "resolution", gt=0)
     path = os.fspath(path)
     lines = _read_text(path, "map")
     header: dict[str, str] = {}
@@ -76,7 +86,7 @@ def read_movingai_map(path: str | os.PathLike, dtype: torch.dtype = torch.float6
         if unknown:
             raise MapFormatError(f"{path}: line {y} of the map holds unknown terrain {sorted(unknown)[0]!r}")
     blocked = torch.tensor([[c in BLOCKED for c in row] for row in rows], dtype=torch.bool)
-    return OccupancyGrid(blocked.to(dtype), 1.0, origin=[0.0, 0.0])
+    return OccupancyGrid(blocked.to(dtype), resolution, origin=[0.0, 0.0])
 
 
 @dataclass
@@ -87,8 +97,9 @@ class Scenarios:
         bucket: ``(N,)`` long, the file's difficulty bucket of each scenario.
         map_name: the map each line names (as written, e.g. ``maps/dao/arena.map``); one per line.
         size: ``(width, height)`` of the map, cells (the same on every line).
-        start, goal: ``(N, 2)`` float64, world positions of the start and goal cell centres.
-        optimal: ``(N,)`` float64, the optimal octile length, cells.
+        start, goal: ``(N, 2)`` float64, world positions of the start and goal cell centres, metres.
+        optimal: ``(N,)`` float64, the optimal octile length, metres.
+        resolution: metres per cell.
     """
 
     bucket: torch.Tensor
@@ -97,24 +108,29 @@ class Scenarios:
     start: torch.Tensor
     goal: torch.Tensor
     optimal: torch.Tensor
+    resolution: float
 
     def __len__(self) -> int:
         return int(self.bucket.numel())
 
 
-def cell_centres(cells: torch.Tensor) -> torch.Tensor:
-    """MovingAI cells ``(..., 2)`` (``x``, ``y`` integers) -> world positions of their centres ``(..., 2)``."""
-    return cells.double() + 0.5
+def cell_centres(cells: torch.Tensor, resolution: float = RESOLUTION) -> torch.Tensor:
+    """MovingAI cells ``(..., 2)`` (``x``, ``y`` integers) -> world positions of their centres ``(..., 2)``,
+    metres on a grid of ``resolution`` metres a cell."""
+    return (cells.double() + 0.5) * resolution
 
 
-def read_scenarios(path: str | os.PathLike) -> Scenarios:
-    """Read a MovingAI ``.scen`` file (``version 1``).
+def read_scenarios(path: str | os.PathLike, resolution: float = RESOLUTION) -> Scenarios:
+    """Read a MovingAI ``.scen`` file (``version 1``), positions and lengths in metres on a grid of
+    ``resolution`` metres a cell (that of :func:`read_movingai_map`).
 
     Raises:
+        InvalidInputError: ``resolution`` not a number > 0.
         MapFormatError: naming the file and line, for a missing file, a missing or unknown version
             line, a line without 9 fields, non-numeric fields, non-finite or negative lengths, or
             maps of different sizes, or values at or above :data:`LIMIT`.
     """
+    resolution = validate.real(resolution, "resolution", gt=0)
     path = os.fspath(path)
     lines = [line for line in _read_text(path, "scenario file") if line.strip()]
     if not lines or lines[0].split()[:1] != ["version"]:
@@ -147,9 +163,9 @@ def read_scenarios(path: str | os.PathLike) -> Scenarios:
         raise MapFormatError(f"{path}: no scenarios after the version line")
     if len(sizes) != 1:
         raise MapFormatError(f"{path}: scenarios name maps of {len(sizes)} different sizes")
-    xy = cell_centres(torch.tensor(cells, dtype=torch.long).view(-1, 2, 2))
+    xy = cell_centres(torch.tensor(cells, dtype=torch.long).view(-1, 2, 2), resolution)
     return Scenarios(torch.tensor(buckets), names, sizes.pop(), xy[:, 0], xy[:, 1],
-                     torch.tensor(optimal, dtype=torch.float64))
+                     torch.tensor(optimal, dtype=torch.float64) * resolution, resolution)
 
 
-__all__ = ["read_movingai_map", "read_scenarios", "cell_centres", "Scenarios", "PASSABLE", "BLOCKED"]
+__all__ = ["read_movingai_map", "read_scenarios", "cell_centres", "Scenarios", "PASSABLE", "BLOCKED", "RESOLUTION"]
