@@ -56,8 +56,11 @@ def robot_radius(robot: Robot, q: torch.Tensor) -> float:
         return float((body - q[..., None, : body.shape[-1]]).norm(dim=-1).max())
 
 
+ROUTE_CLEARANCE_M = 0.6  # metres past the robot's radius within which a route is penalised near obstacles
+
+
 def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float = 0.1,
-                clearance: float = 0.6, chunk: int = 1 << 18) -> CoarseGrid:
+                clearance: float = ROUTE_CLEARANCE_M, chunk: int = 1 << 18) -> CoarseGrid:
     """Rasterise ``occupancy_map`` at half the cell size, inflate by ``radius`` and max-pool to ``cell``.
 
     A cell is blocked when the map exceeds ``p_block`` within ``radius`` of some point of the cell

@@ -20,7 +20,7 @@ from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
-from .offset import smooth_route
+from .offset import ROUTE_CLEARANCE_M, smooth_route
 from .problem import Query, finish, offset_waypoints, prepare_query, self_collision_depth
 from .result import PlanResult
 from .robots.base import Robot
@@ -95,6 +95,7 @@ def plan(
     check_every: int = 3,
     tolerance: float = 0.05,
     grid_cell: float | None = None,
+    route_clearance: float = ROUTE_CLEARANCE_M,
     progress: bool = False,
     record_samples: bool = False,
     compile: bool = False,
@@ -139,6 +140,8 @@ def plan(
             identity by default.
         max_iterations, check_every, tolerance: the convergence test.
         grid_cell: cell of the coarse grid for ``offset="search"`` (metres; default 0.1 in 2D, 0.25 in 3D).
+        route_clearance: metres past the robot's radius within which the searched route pays for
+            nearing obstacles (keeping it to corridor middles); 0 for the shortest route.
         record_samples: keep every sample's position for pictures (``accepted``/``rejected``);
             off by default, since it costs memory in proportion to batch x samples.
         compile: run the map's occupancy query under ``torch.compile`` (:func:`torchsgfp.maps.compiled`,
@@ -161,7 +164,7 @@ def plan(
     N, max_iterations, check_every, tolerance, smoothness, lr = _options(
         samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
         path.features.num_features)
-    waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell)
+    waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell, route_clearance)
     fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
     if waypoints is not None:
         path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))

@@ -165,16 +165,21 @@ def prepare_query(
 OFFSETS = ("line", "search", "auto")
 
 
-def offset_waypoints(occupancy_map: OccupancyMap, query: Query, offset, grid_cell: float | None = None):
+def offset_waypoints(occupancy_map: OccupancyMap, query: Query, offset, grid_cell: float | None = None,
+                     route_clearance: float | None = None):
     """The starting (offset) path of every trajectory planner, as waypoints from start to goal.
 
     ``offset``: ``"line"`` (the straight line), ``"search"`` (the shortest route on a coarse grid of
-    the map, :mod:`torchsgfp.offset`; mobile bases only), ``"auto"`` (search for mobile bases, line
-    otherwise), or waypoints ``(K, D)`` / ``(B, K, D)`` from start to goal. Returns
+    the map, :mod:`torchsgfp.offset`, penalised within ``route_clearance`` metres past the robot's
+    radius of obstacles, default :data:`~torchsgfp.offset.ROUTE_CLEARANCE_M`; mobile bases only),
+    ``"auto"`` (search for mobile bases, line otherwise), or waypoints ``(K, D)`` / ``(B, K, D)``
+    from start to goal. Returns
     ``(waypoints (B, K, D), or None for the straight line; notes (B,) of str; cut_off (B,) bool)``:
     ``cut_off[b]`` when the search proved that no route joins query ``b``'s start and goal on the
     coarse grid, and ``notes[b]`` then says which side is cut off (that query gets the straight line).
     """
+    if route_clearance is not None:
+        route_clearance = validate.real(route_clearance, "route_clearance", ge=0)
     B, D = query.batch_size, query.dof
     notes = [""] * B
     none_cut = torch.zeros(B, dtype=torch.bool, device=query.start.device)
@@ -198,12 +203,13 @@ def offset_waypoints(occupancy_map: OccupancyMap, query: Query, offset, grid_cel
         return None, notes, none_cut
     if not robot.mobile_base:
         raise InvalidInputError("offset='search' needs a mobile base; use offset='line' or pass waypoints")
-    from .offset import coarse_grid, grid_route, robot_radius
+    from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
 
     d = occupancy_map.dim
     start, goal = query.start, query.goal
     cell = grid_cell or (0.1 if d == 2 else 0.25)  # a 3D raster at 5 cm would be millions of queries
-    grid = coarse_grid(occupancy_map, robot_radius(robot, torch.cat([start, goal])), query.p_safe, cell)
+    grid = coarse_grid(occupancy_map, robot_radius(robot, torch.cat([start, goal])), query.p_safe, cell,
+                       ROUTE_CLEARANCE_M if route_clearance is None else route_clearance)
     route, found, why = grid_route(grid, start[:, :d], goal[:, :d])
     u = torch.linspace(0, 1, route.shape[1], dtype=start.dtype, device=start.device).view(1, -1, 1)
     rest = start[:, None, d:] + u * (goal - start)[:, None, d:]  # the other coordinates: linear
