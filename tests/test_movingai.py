@@ -79,3 +79,21 @@ def test_bad_files_are_named(tmp_path, name, reader, text, message):
     path.write_text(text)
     with pytest.raises(MapFormatError, match=rf"{re.escape(name)}: .*{message}"):
         reader(path)
+
+
+def test_route_clearance_zero_gives_the_octile_shortest_route():
+    """The coarse search with no clearance band finds the scenario file's optimal octile routes; a
+    band keeps routes off the walls at a price in length; a negative band is refused."""
+    from torchsgfp.check import path_length
+    from torchsgfp.problem import offset_waypoints, prepare_query
+    from torchsgfp.robots import PointRobot
+
+    grid = read_movingai_map(shared_file("movingai", "arena.map"))
+    s = read_scenarios(shared_file("movingai", "arena.map.scen"))
+    query = prepare_query(grid, s.start[-40:], s.goal[-40:], PointRobot(2), 0.45)  # the 40 longest
+    shortest = path_length(offset_waypoints(grid, query, "search", route_clearance=0)[0]) / s.optimal[-40:]
+    assert shortest.tolist() == pytest.approx([1.0] * 40, abs=1e-3)
+    banded = path_length(offset_waypoints(grid, query, "search", route_clearance=0.15)[0]) / s.optimal[-40:]
+    assert (banded >= 1 - 1e-3).all() and banded.max() > 1.02
+    with pytest.raises(InvalidInputError, match="route_clearance"):
+        offset_waypoints(grid, query, "search", route_clearance=-1)
