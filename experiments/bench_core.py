@@ -14,7 +14,7 @@
 4. ``compile``: the map query eager and under ``torch.compile``, and that batch with ``plan(compile=True)``.
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
 6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``), at the default time features and
-   at smoother ones.
+   at smoother ones, on random queries of each of ``--smooth-logs`` (Intel, ACES, Freiburg 079).
 
 ``--sections`` runs some of them (default all).
 """
@@ -79,10 +79,11 @@ def bench_plan(occupancy_map, seeds: int = 5) -> dict:
     return {"cold_first_call_s": cold, "all_success": all(r["success"] for r in rows), "per_seed": rows, **stats}
 
 
-def batch_queries(occupancy_map, batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """``batch`` random pairs of distinct robot poses of the log (each in free space), ``(batch, 2)`` each."""
+def batch_queries(occupancy_map, batch: int, seed: int = 0, log: str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """``batch`` random pairs of distinct robot poses of the log (default Intel; each pose in free
+    space), ``(batch, 2)`` each."""
     gen = torch.Generator().manual_seed(seed)
-    scans = read_carmen(intel_log())
+    scans = read_carmen(log or intel_log())
     poses = scans.origin[torch.unique_consecutive(scans.scan, return_counts=True)[1].cumsum(0) - 1].float()
     robot = torchsgfp.DiscRobot(0.2)
     with torch.no_grad():
@@ -150,32 +151,40 @@ def bench_fail_fast(occupancy_map) -> dict:
     return out
 
 
-def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
-    """Wiggle (``torchsgfp.smoothness``) of the default query's plan and of a batch of random queries'
-    safe plans, at the default time features and at smoother ones (24 features, lengthscale 0.15)."""
+def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",)) -> dict:
+    """Wiggle (``torchsgfp.smoothness``) of the default query's plan (Intel) and of a batch of random
+    queries' safe plans on each of ``logs`` (names of ``bench_maps.LOGS``, their maps trained or read
+    from the cache with the default options), at the default time features and at smoother ones (24
+    features, lengthscale 0.15)."""
     from torchsgfp.smoothness import sign_changes_per_10m, turning_ratio
-    start, goal = batch_queries(occupancy_map, batch, seed)
     out = {}
-    for name, options in (("default", {}), ("24 features, lengthscale 0.15",
-                                            {"num_features": 24, "lengthscale": 0.15})):
-        one = torchsgfp.plan(occupancy_map, START, GOAL, seed=seed, **options)
-        r = torchsgfp.plan(occupancy_map, start, goal, seed=seed, **options)
-        safe = [w for w, ok in zip(r.waypoints, r.success.tolist()) if ok]
-        ratio = [turning_ratio(w) for w in safe]
-        changes = [sign_changes_per_10m(w) for w in safe]
-        out[name] = {"default_query": {"turning_ratio": turning_ratio(one.waypoints[0]),
-                                       "sign_changes_per_10m": sign_changes_per_10m(one.waypoints[0]),
-                                       "success": bool(one.success[0]), "length": float(one.length[0])},
-                     "batch": {"queries": batch, "successes": len(safe),
-                               "turning_ratio": {"median": statistics.median(ratio), "max": max(ratio),
-                                                 "share_at_most_1.3": sum(x <= 1.3 for x in ratio) / len(ratio)},
-                               "sign_changes_per_10m": {"median": statistics.median(changes), "max": max(changes),
-                                                        "share_at_most_2": sum(x <= 2 for x in changes) / len(changes)},
-                               "mean_length": statistics.mean(float(x) for x in r.length[r.success])}}
-        b = out[name]["batch"]
-        print(f"smoothness, {name}: default query ratio {out[name]['default_query']['turning_ratio']:.2f}, "
-              f"{out[name]['default_query']['sign_changes_per_10m']:.1f} sign changes/10 m; {len(safe)}/{batch} safe, "
-              f"ratio median {b['turning_ratio']['median']:.2f}, sign changes median {b['sign_changes_per_10m']['median']:.1f}")
+    for log in logs:
+        path = LOGS[log](None)
+        m = occupancy_map if log == "intel" else torchsgfp.load_map(path)
+        start, goal = batch_queries(m, batch, seed, path)
+        for name, options in (("default", {}), ("24 features, lengthscale 0.15",
+                                                {"num_features": 24, "lengthscale": 0.15})):
+            row = out.setdefault(log, {})[name] = {}
+            if log == "intel":
+                one = torchsgfp.plan(m, START, GOAL, seed=seed, **options)
+                row["default_query"] = {"turning_ratio": turning_ratio(one.waypoints[0]),
+                                        "sign_changes_per_10m": sign_changes_per_10m(one.waypoints[0]),
+                                        "success": bool(one.success[0]), "length": float(one.length[0])}
+            r = torchsgfp.plan(m, start, goal, seed=seed, **options)
+            safe = [w for w, ok in zip(r.waypoints, r.success.tolist()) if ok]
+            ratio = [turning_ratio(w) for w in safe]
+            changes = [sign_changes_per_10m(w) for w in safe]
+            row["batch"] = b = {
+                "queries": batch, "successes": len(safe),
+                "turning_ratio": {"median": statistics.median(ratio), "max": max(ratio),
+                                  "share_at_most_1.3": sum(x <= 1.3 for x in ratio) / len(ratio)},
+                "sign_changes_per_10m": {"median": statistics.median(changes), "max": max(changes),
+                                         "share_at_most_2": sum(x <= 2 for x in changes) / len(changes)},
+                "mean_length": statistics.mean(float(x) for x in r.length[r.success])}
+            one_line = (f"default query ratio {row['default_query']['turning_ratio']:.2f}, "
+                        f"{row['default_query']['sign_changes_per_10m']:.1f} sign changes/10 m; ") if "default_query" in row else ""
+            print(f"smoothness, {log}, {name}: {one_line}{len(safe)}/{batch} safe, "
+                  f"ratio median {b['turning_ratio']['median']:.2f}, sign changes median {b['sign_changes_per_10m']['median']:.1f}")
     return out
 
 
@@ -188,6 +197,8 @@ def main() -> None:
     parser.add_argument("--logs", nargs="*", default=list(LOGS), choices=list(LOGS),
                         help="logs for the per-log map benchmark (bench_maps.py)")
     parser.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=SECTIONS)
+    parser.add_argument("--smooth-logs", nargs="+", default=["intel", "aces", "freiburg"],
+                        choices=[k for k in LOGS if k != "campus"], help="logs of the smooth section")
     args = parser.parse_args()
     variants = {
         "sparse": {},  # the default map
@@ -201,9 +212,11 @@ def main() -> None:
         result["logs"] = bench_logs(args.logs)  # held-out AUC, fit time and peak memory of every log, campus too
     occupancy_map = torchsgfp.load_map()
     for name, fn in (("plan", bench_plan), ("batch", bench_batch), ("compile", bench_compile),
-                     ("fail_fast", bench_fail_fast), ("smooth", bench_smooth)):
+                     ("fail_fast", bench_fail_fast)):
         if name in args.sections:
             result[name] = fn(occupancy_map)
+    if "smooth" in args.sections:
+        result["smooth"] = bench_smooth(occupancy_map, logs=args.smooth_logs)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as fh:
         json.dump(result, fh, indent=1)
