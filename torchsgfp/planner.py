@@ -28,11 +28,13 @@ from .robots.base import Robot
 CHECK_TIMES = 128  # times at which the convergence test reads each path
 STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for this many tests stops
 STUCK_IMPROVEMENT = 1e-3  # ... by more than this
+STUCK_REFUSALS = 5  # ... or whose footprint certificate refused it this many times with no progress in its bound
 RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh step schedule) this many times
 ROUTE_WINDOW_M = 1.0  # metres: a searched route is averaged over this much of its length before it is fitted,
 ROUTE_PASSES = 2  # this many times (a triangular window); a restart fits the route itself
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
-              f"over {STUCK_TESTS} convergence tests, {RESTARTS + 1} times (restarted from the offset)")
+              f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
+              f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
 WAYPOINT_STEP = WAYPOINT_STEP_M  # metres: largest body-point move between returned waypoints, where the
 #                                  dense check reads the map; the footprint certificate covers the sweep between
 
@@ -108,9 +110,11 @@ def plan(
     iterations the largest occupancy of each path at 128 times is recorded (``history``); a path stops
     when that is at or under ``p_safe`` and no configuration at those times moved more than
     ``tolerance`` (configuration units: metres for a base) since the last test. A path whose largest
-    occupancy stays above ``p_safe`` without progress for :data:`STUCK_TESTS` tests starts again from
-    its offset, with fresh samples and a fresh step schedule, up to :data:`RESTARTS` times, then stops. A dense check then
-    decides success; a path it finds unsafe goes back to optimising while iterations remain. Only
+    occupancy stays above ``p_safe`` without progress for :data:`STUCK_TESTS` tests, or whose footprint
+    certificate refuses it :data:`STUCK_REFUSALS` times with no progress in its bound, starts again
+    from its offset, with fresh samples and a fresh step schedule, up to :data:`RESTARTS` times, then
+    stops. A dense check and the footprint certificate then decide success; a path they refuse goes
+    back to optimising while iterations remain. Only
     paths still optimising cost map queries.
 
     Queries are independent: each has its own random stream (``seed``, and its own iteration count),
@@ -213,6 +217,8 @@ class _Loop:
         self.checked: list[tuple[torch.Tensor, torch.Tensor]] = []  # (rows, their waypoints) per dense check
         self.stuck = torch.zeros_like(self.n, dtype=torch.bool)  # (B,) stopped for making no progress
         self.certified = torch.zeros_like(self.n, dtype=torch.bool)  # (B,) last check's footprint certified
+        self.refused_best = torch.full_like(path.start[:, 0], float("inf"))  # (B,) lowest refused bound
+        self.refused_stale = torch.zeros_like(self.n)  # (B,) refusals since that bound last fell
         self.certify = True  # until the map or robot turns out to have no bound
 
     def dense(self, rows: torch.Tensor) -> torch.Tensor:
@@ -235,6 +241,7 @@ class _Loop:
                 self.certify = False
                 return check.max_occupancy
             self.certified[rows[which]] = cert.certified
+            self.count_refusals(rows[which], cert.certified, cert.bound)
             failed = colliding.clone()
             failed[which] = ~cert.certified
             return torch.where(failed, torch.ones_like(check.max_occupancy), check.max_occupancy)  # keep going
@@ -305,7 +312,7 @@ class _Loop:
             improved = worst[rows] < best[rows] - STUCK_IMPROVEMENT
             best[rows] = torch.minimum(best[rows], worst[rows])
             stale[rows] = torch.where(improved, 0, stale[rows] + 1)
-            stuck = (worst[rows] > p_safe) & (stale[rows] >= STUCK_TESTS)
+            stuck = ((worst[rows] > p_safe) & (stale[rows] >= STUCK_TESTS)) | (self.refused_stale[rows] >= STUCK_REFUSALS)
             self.restart(rows, stuck & (self.restarts[rows] < RESTARTS) & (self.n[rows] < max_iterations), best, stale)
             self.stuck[rows] = stuck & (self.restarts[rows] >= RESTARTS)
             capped = (self.n[rows] >= max_iterations) | self.stuck[rows]
@@ -319,6 +326,14 @@ class _Loop:
         bar.close()
         return history
 
+    def count_refusals(self, rows: torch.Tensor, certified: torch.Tensor, bound: torch.Tensor) -> None:
+        """Track paths ``rows (R,)`` whose sampled points pass but whose footprint the certificate
+        refuses (``certified (R,)``, failing ``bound (R,)``): a refusal whose bound did not fall by
+        :data:`STUCK_IMPROVEMENT` counts towards :data:`STUCK_REFUSALS`; a certified path resets."""
+        improved = bound < self.refused_best[rows] - STUCK_IMPROVEMENT
+        self.refused_best[rows] = torch.where(certified, float("inf"), torch.minimum(self.refused_best[rows], bound))
+        self.refused_stale[rows] = torch.where(certified | improved, 0, self.refused_stale[rows] + 1)
+
     def restart(self, rows: torch.Tensor, again: torch.Tensor, best: torch.Tensor, stale: torch.Tensor) -> None:
         """Put the paths ``rows[again]`` back on their offset (``W = 0``; a searched route's own fit
         rather than its smoothed one) with a fresh step schedule; their random stream goes on (the
@@ -331,6 +346,8 @@ class _Loop:
                 self.path.offset_weight[rows] = torch.where(again.view(-1, 1, 1), self.fallback[rows],
                                                             self.path.offset_weight[rows])
             self.path.fix_boundary(rows)
+        self.refused_stale[rows] = torch.where(again, 0, self.refused_stale[rows])
+        self.refused_best[rows] = torch.where(again, float("inf"), self.refused_best[rows])
         self.begun[rows] = torch.where(again, self.n[rows], self.begun[rows])
         self.restarts[rows] += again.long()
         stale[rows] = torch.where(again, 0, stale[rows])
