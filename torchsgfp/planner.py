@@ -28,7 +28,7 @@ from .robots.base import Robot
 CHECK_TIMES = 128  # times at which the convergence test reads each path
 STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for this many tests stops
 STUCK_IMPROVEMENT = 1e-3  # ... by more than this
-STUCK_REFUSALS = 5  # ... or whose footprint certificate refused it this many times with no progress in its bound
+STUCK_REFUSALS = 20  # ... or whose footprint certificate refused it this many times with no progress in its bound
 RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh step schedule) this many times
 ROUTE_WINDOW_M = 1.0  # metres: a searched route is averaged over this much of its length before it is fitted,
 ROUTE_PASSES = 2  # this many times (a triangular window); a restart fits the route itself
