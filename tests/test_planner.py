@@ -39,7 +39,7 @@ def test_default_intel_query_is_safe_and_reasonable(intel_map, default_plan):
 
 def test_waypoints_are_dense_and_max_occupancy_is_read_at_them(intel_map, default_plan):
     body = DiscRobot(0.2)(default_plan.waypoints[0])
-    assert (body[1:] - body[:-1]).norm(dim=-1).max() <= torchsgfp.planner.WAYPOINT_STEP + 1e-6
+    assert (body[1:] - body[:-1]).norm(dim=-1).max() <= torchsgfp.check.WAYPOINT_STEP_M + 1e-6
     # max_occupancy is read at the waypoints' body points (the certificate covers the sweep between)
     at = intel_map.occupancy(body).max()
     assert float(at) == float(default_plan.max_occupancy[0])

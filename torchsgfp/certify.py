@@ -153,7 +153,7 @@ class _Search:
         path = path.reshape(-1)[needed]
         mid = 0.5 * (members.amax(1) + members.amin(1))  # (G, d)
         radius = ((members - mid[:, None]).norm(dim=-1) + inflated).amax(1)  # (G,): the run's ball
-        group = _Runs(path, members, body, inflated)
+        group = _Runs(members, body, inflated)
         # Items: (run index, cube centre, half side); a negative half side means "the run's ball".
         stack = [(torch.arange(len(path), device=path.device), mid, -torch.ones_like(radius))]
         while stack:
@@ -223,10 +223,10 @@ class _Search:
 class _Runs:
     """The swept balls of :data:`GROUP` consecutive configurations of one body sphere, searched together:
     ``members (G, GROUP, d)`` centres, ``body (G, GROUP)`` radii, ``inflated (G, GROUP)`` radii plus the
-    motion margin, ``path (G,)`` the path each run belongs to."""
+    motion margin."""
 
-    def __init__(self, path, members, body, inflated):
-        self.path, self.members, self.body, self.inflated = path, members, body, inflated
+    def __init__(self, members, body, inflated):
+        self.members, self.body, self.inflated = members, body, inflated
 
     def inside(self, index: torch.Tensor, point: torch.Tensor) -> torch.Tensor:
         """``(n,)``: ``point (n, d)`` lies in the uninflated body at some configuration of run ``index (n,)``."""

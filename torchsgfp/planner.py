@@ -35,8 +35,6 @@ ROUTE_PASSES = 2  # this many times (a triangular window); a restart fits the ro
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
-WAYPOINT_STEP = WAYPOINT_STEP_M  # metres: largest body-point move between returned waypoints, where the
-#                                  dense check reads the map; the footprint certificate covers the sweep between
 
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
@@ -224,8 +222,8 @@ class _Loop:
     def dense(self, rows: torch.Tensor) -> torch.Tensor:
         """Dense-check paths ``rows (R,)``, each on its own waypoints, and keep waypoints and verdicts.
         Returns their ``(R,)`` largest occupancy."""
-        waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP, rows)
-        check = dense_check(self.map, self.robot, waypoints, step=WAYPOINT_STEP)
+        waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP_M, rows)
+        check = dense_check(self.map, self.robot, waypoints, step=WAYPOINT_STEP_M)
         self.queries += check.map_queries
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
         self.dense_complete[rows] = check.complete
@@ -257,7 +255,7 @@ class _Loop:
             self.dense(checked)
         skipped = torch.nonzero(pending & unplanned).flatten()
         if len(skipped):
-            self.checked.append((skipped, sample_path(self.path, self.robot, WAYPOINT_STEP, skipped, refinements=0)))
+            self.checked.append((skipped, sample_path(self.path, self.robot, WAYPOINT_STEP_M, skipped, refinements=0)))
         K = max(w.shape[1] for _, w in self.checked)
         out = self.path.start.new_zeros(self.path.batch_size, K, self.path.dof)
         for rows, w in self.checked:  # one entry per dense check (a few per call), later ones win
