@@ -173,3 +173,36 @@ def test_movingai_map_plans_on_the_command_line(tmp_path, capsys):
     assert record["success"] and record["path"][-1] == pytest.approx([2.05, 3.05], abs=1e-4)
     # the straight line is 2.687 m long, and no path can be shorter
     assert 2.687 <= record["length"] < 4.0
+
+
+def test_map_resolution_scales_a_movingai_grid(tmp_path, capsys):
+    arena = os.path.join(SHARED, "movingai", "arena.map")
+    # cells (1, 11) and (20, 30) at 1 m a cell (MovingAI's own units)
+    code, _, err = run(capsys, "plan", "--map", arena, "--map-resolution", "1", "--start", "1.5", "11.5",
+                       "--goal", "20.5", "30.5", "--radius", "0.3", "--out-dir", str(tmp_path), "--quiet")
+    assert code == 0, err
+    record = json.loads((tmp_path / "plan.json").read_text())
+    assert record["success"] and record["path"][-1] == pytest.approx([20.5, 30.5], abs=1e-3)
+    assert 26.87 <= record["length"] < 40.0  # the straight line is 26.87 m long
+
+
+@pytest.mark.parametrize("value, match", [
+    ("0", r"--map-resolution must be a finite real number > 0, got 0"),
+    ("-0.1", r"--map-resolution must be a finite real number > 0, got -0.1"),
+    ("nan", r"--map-resolution must be .* got nan"),
+    ("inf", r"--map-resolution must be a finite real number > 0, got inf"),
+])
+def test_bad_map_resolution_exits_2_naming_the_flag(tmp_path, capsys, value, match):
+    arena = os.path.join(SHARED, "movingai", "arena.map")
+    code, _, err = run(capsys, "plan", "--map", arena, "--map-resolution", value, "--out-dir", str(tmp_path))
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert re.search(match, err), err
+
+
+def test_map_resolution_is_refused_for_maps_that_are_not_movingai_grids(tmp_path, capsys):
+    code, _, err = run(capsys, "plan", "--map-resolution", "0.05", "--out-dir", str(tmp_path))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "--map-resolution applies to MovingAI .map grids only, not to --map (the bundled Intel log)" in err
+    code, _, err = run(capsys, "plan", "--map", intel_log(), "--map-resolution", "0.05", "--out-dir", str(tmp_path))
+    assert code == 2 and f"not to --map {intel_log()}" in err
+    assert not (tmp_path / "plan.json").exists()

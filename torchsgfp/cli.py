@@ -43,6 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plan", help="plan a path (default: a query on the bundled Intel Research Lab map)")
     pl.add_argument("--map", help="CARMEN log, OctoMap .bt, scene .json, ROS map .yaml, MovingAI .map or saved "
                                   "map .pt (default: bundled Intel lab)")
+    pl.add_argument("--map-resolution", type=float, metavar="METRES",
+                    help="metres per cell of a MovingAI .map grid (default 0.1; 1 gives MovingAI's own units)")
     pl.add_argument("--robot", help="robot description YAML, e.g. robots/panda.yaml (default: a disc of --radius)")
     pl.add_argument("--start", nargs="+", type=float, metavar="Q", help=f"start configuration (default {DEFAULT_START})")
     pl.add_argument("--goal", nargs="+", type=float, metavar="Q", help=f"goal configuration (default {DEFAULT_GOAL})")
@@ -102,6 +104,22 @@ def _numbers(args) -> None:
     for flag, value in (("--lr", args.lr), ("--lengthscale", args.lengthscale)):
         if value is not None:
             validate.real(value, flag, gt=0, error=UsageError)
+    if args.map_resolution is not None:
+        validate.real(args.map_resolution, "--map-resolution", gt=0, error=UsageError)
+        if not (args.map or "").lower().endswith(".map"):
+            given = args.map or "(the bundled Intel log)"
+            raise UsageError(f"--map-resolution applies to MovingAI .map grids only, not to --map {given}")
+
+
+def _load_map(args):
+    """The map of ``--map`` (:func:`torchsgfp.maps.load_map`; a MovingAI grid at ``--map-resolution``)."""
+    from .maps import load_map
+
+    if args.map_resolution is not None:
+        from .maps.movingai import read_movingai_map
+
+        return read_movingai_map(args.map, args.map_resolution)
+    return load_map(args.map, progress=not args.quiet)  # the map's own seed: one cache entry
 
 
 def _robot(args, dim: int):
@@ -145,14 +163,13 @@ def _picture(args, result, occupancy_map, robot):
 
 
 def _plan(args) -> int:
-    from .maps import load_map
     from .planner import plan
     from .records import options_record, plan_record
 
     _numbers(args)
     device = _device(args.device)
     os.makedirs(args.out_dir, exist_ok=True)
-    occupancy_map = load_map(args.map, progress=not args.quiet).to(device)  # the map's own seed: one cache entry
+    occupancy_map = _load_map(args).to(device)
     robot = _robot(args, occupancy_map.dim).to(device)
     default = occupancy_map.dim == 2 and robot.dof == 2
     if (args.start is None or args.goal is None) and not default:
