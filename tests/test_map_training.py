@@ -23,35 +23,37 @@ def _blocked_features(generator):
 def test_lazy_adam_matches_adam_where_every_weight_is_touched():
     gen = torch.Generator().manual_seed(0)
     w0 = torch.randn(50, generator=gen, dtype=torch.float64)
-    grads = [torch.randn(50, generator=gen, dtype=torch.float64) for _ in range(6)]
+    grads = [torch.randn(50, generator=gen, dtype=torch.float64) for _ in range(40)]  # past the first corrections
     ref = w0.clone().requires_grad_(True)
     opt = torch.optim.Adam([ref], lr=0.05, weight_decay=0.01)
-    lazy, w = LazyAdam(w0, weight_decay=0.01), w0.clone()
+    lazy = LazyAdam(w0, weight_decay=0.01)
     for g in grads:
         ref.grad = g.clone()
         opt.step()
-        lazy.step(w, torch.arange(50), g, 0.05)
-    assert torch.allclose(w, ref.detach(), rtol=0, atol=1e-12)
+        lazy.step(torch.arange(50), g, 0.05)
+    assert torch.allclose(lazy.weight, ref.detach(), rtol=0, atol=1e-12)
 
 
 def test_lazy_adam_leaves_untouched_weights_and_counts_steps_per_weight():
-    w = torch.zeros(6, dtype=torch.float64)
-    opt = LazyAdam(w)
-    opt.step(w, torch.tensor([1, 3]), torch.tensor([1.0, -2.0], dtype=torch.float64), 0.1)
-    opt.step(w, torch.tensor([3]), torch.tensor([-2.0], dtype=torch.float64), 0.1)
+    opt = LazyAdam(torch.zeros(6, dtype=torch.float64))
+    opt.step(torch.tensor([1, 3]), torch.tensor([1.0, -2.0], dtype=torch.float64), 0.1)
+    opt.step(torch.tensor([3]), torch.tensor([-2.0], dtype=torch.float64), 0.1)
+    w = opt.weight
     assert w[[0, 2, 4, 5]].eq(0).all()
     # Adam's first bias-corrected step is lr * sign(g) for each weight, whenever it comes
     assert w[1].item() == pytest.approx(-0.1, rel=1e-6)
     assert w[3].item() == pytest.approx(0.2, rel=1e-6)
 
 
-def test_lazy_adam_repeated_indices_update_once():
-    w1, w2 = torch.ones(4, dtype=torch.float64), torch.ones(4, dtype=torch.float64)
-    a, b = LazyAdam(w1), LazyAdam(w2)
-    g = torch.tensor([0.5, -1.0], dtype=torch.float64)
-    a.step(w1, torch.tensor([0, 2]), g, 0.1)
-    b.step(w2, torch.tensor([0, 2, 2, 0, 2]), g[[0, 1, 1, 0, 1]], 0.1)
-    assert torch.equal(w1, w2)
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])  # rows copied as 16-byte elements, or not
+def test_lazy_adam_repeated_indices_update_once(dtype):
+    a, b = LazyAdam(torch.ones(4, dtype=dtype)), LazyAdam(torch.ones(4, dtype=dtype))
+    g = torch.tensor([0.5, -1.0], dtype=dtype)
+    for _ in range(3):
+        a.step(torch.tensor([0, 2]), g, 0.1)
+        b.step(torch.tensor([0, 2, 2, 0, 2]), g[[0, 1, 1, 0, 1]], 0.1)
+    assert torch.equal(a.weight, b.weight) and torch.equal(a.table, b.table)
+    assert a.weight[[1, 3]].eq(1).all() and a.weight[[0, 2]].ne(1).all()
 
 
 @pytest.mark.parametrize("large", [False, True])
@@ -67,7 +69,11 @@ def test_touched_gradient_is_the_loss_gradient(large):
     loss = torch.nn.functional.binary_cross_entropy_with_logits(f.weighted_sum(x, leaf), y, weight=c) \
         + 0.5 * 1e-3 * leaf.square().sum()
     (dense,) = torch.autograd.grad(loss, leaf)
-    index, grad = TouchedGradient(f, w)(w, x, y, c)
+    index, grad, rows = TouchedGradient(f, LazyAdam(w))(x, y, c)
+    if large:  # the optimiser's rows were read for the weights, and go to its step
+        assert torch.equal(rows[:, 0], w[index])
+    else:
+        assert rows is None
     assert torch.allclose(grad + 1e-3 * w[index], dense[index], atol=1e-12)
     rest = torch.ones(len(w), dtype=torch.bool)
     rest[index] = False

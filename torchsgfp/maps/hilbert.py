@@ -126,20 +126,19 @@ class HilbertMap(OccupancyMap):
         order = space_order(self.features, points)
         if order is not None:
             points, labels, sample_weight = points[order], labels[order], sample_weight[order]
-        weight = self.weight.detach()  # trained in place; only the weights a minibatch touches change
-        gradient = TouchedGradient(self.features, weight)
-        opt = LazyAdam(weight, weight_decay=cfg["regularisation"])
+        opt = LazyAdam(self.weight.detach(), weight_decay=cfg["regularisation"])  # only touched weights change
+        gradient = TouchedGradient(self.features, opt)
         n, bs = len(points), cfg["batch_size"]
         steps = cfg["epochs"] * math.ceil(n / bs)
         bar = tqdm(total=steps, desc="training Hilbert map", disable=not progress, leave=False)
         batches = (idx for _ in range(cfg["epochs"]) for idx in torch.randperm(n, generator=generator).split(bs))
         for step, idx in enumerate(batches):
             idx = idx.sort().values.to(points.device)  # in space order
-            touched, grad = gradient(weight, points[idx], labels[idx], sample_weight[idx])
-            opt.step(weight, touched, grad, one_cycle(step, steps, cfg["lr"]))
+            touched, grad, rows = gradient(points[idx], labels[idx], sample_weight[idx])
+            opt.step(touched, grad, one_cycle(step, steps, cfg["lr"]), rows)
             bar.update()
         bar.close()
-        self.weight.requires_grad_(False)
+        self.weight = nn.Parameter(opt.weight.clone(), requires_grad=False)
         return self
 
     @classmethod

@@ -52,77 +52,117 @@ def space_order(features: FeatureMap, points: torch.Tensor) -> torch.Tensor | No
 
 
 class LazyAdam:
-    """Adam on the entries of a weight vector ``(M,)`` that each step names.
+    """Adam on the entries of a weight vector ``(M,)`` that each step names, the weights and their
+    Adam state packed side by side.
 
-    ``step(weight, index, grad, lr)`` updates ``weight[index]`` in place from ``grad (U,)``, the
-    gradient of each named entry (indices may repeat, with equal gradients: every copy computes and
-    writes the same new value). Moment estimates and step counts are kept per weight, so bias
-    correction is exact for the steps each weight took. ``weight_decay`` adds ``weight_decay * w``
-    to the gradient of the named weights (a lazy L2 penalty, as :class:`torch.optim.Adam`'s).
+    A ``(M, 4)`` table holds each weight, its two moment estimates and its step count in one row, so
+    a step reads and writes each named weight's row once (on CPU a float32 row is copied as one
+    16-byte element), not four tables in turn: a campus-scale map's tables are far larger than the
+    caches, and each pass over scattered entries costs about as much as the arithmetic of the step.
+
+    ``step(index, grad, lr)`` updates the named weights from ``grad (U,)``, the gradient of each
+    (indices may repeat, with equal gradients: every copy computes and writes the same new row).
+    Moments and step counts are kept per weight, so bias correction is exact for the steps each
+    weight took (a weight no step names keeps its value and moments, where dense Adam would keep
+    moving it by its momentum). ``weight_decay`` adds ``weight_decay * w`` to the gradient of the
+    named weights (a lazy L2 penalty, as :class:`torch.optim.Adam`'s).
+
+    Args:
+        weight: the initial weights ``(M,)`` (copied; :attr:`weight` is the trained vector).
     """
 
     def __init__(self, weight: torch.Tensor, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
                  weight_decay: float = 0.0):
         self.betas, self.eps, self.weight_decay = betas, eps, weight_decay
-        self.mean, self.square, self.steps = (torch.zeros_like(weight) for _ in range(3))
+        self.table = weight.new_zeros(len(weight), 4)  # weight, mean, square, steps
+        self.table[:, 0] = weight
+        wide = self.table.device.type == "cpu" and self.table.element_size() == 4
+        self._rows = self.table.view(torch.complex128).squeeze(1) if wide else self.table  # (M,) 16-byte rows
+        self.taken = 0  # steps taken: no weight has counted more
+        self._correction = self.table.new_zeros(2, 0)  # (2, L): 1 - b1^t and 1 - b2^t for t < L
 
-    def step(self, weight: torch.Tensor, index: torch.Tensor, grad: torch.Tensor, lr: float) -> None:
+    @property
+    def weight(self) -> torch.Tensor:
+        """The weights ``(M,)``: a view of the table's first column."""
+        return self.table[:, 0]
+
+    def rows(self, index: torch.Tensor) -> torch.Tensor:
+        """The table's rows ``(U, 4)`` (weight, mean, square, steps) of the weights ``index (U,)``."""
+        return self._rows.index_select(0, index).view(self.table.dtype).view(-1, 4)
+
+    def step(self, index: torch.Tensor, grad: torch.Tensor, lr: float, rows: torch.Tensor | None = None) -> None:
+        """Update the weights ``index (U,)`` from ``grad (U,)``; ``rows`` are their :meth:`rows`
+        when the caller has read them already (they are updated in place)."""
         b1, b2 = self.betas
-        old = weight.index_select(0, index)
+        self.taken += 1
+        rows = self.rows(index) if rows is None else rows
+        old, mean, square, t = rows.unbind(1)
         grad = grad + self.weight_decay * old  # the L2 penalty's gradient, on these weights only
-        mean = self.mean.index_select(0, index).mul_(b1).add_(grad, alpha=1 - b1)
-        square = self.square.index_select(0, index).mul_(b2).addcmul_(grad, grad, value=1 - b2)
-        t = self.steps.index_select(0, index).add_(1)
-        for table, new in ((self.mean, mean), (self.square, square), (self.steps, t)):
-            table.index_copy_(0, index, new)
-        # bias corrections 1 - b^t, as -expm1(t log b): a vector power of a scalar is slow on CPUs
-        denom = (square / -torch.expm1(t * math.log(b2))).sqrt_().add_(self.eps)
-        weight.index_copy_(0, index, old - lr * (mean / -torch.expm1(t * math.log(b1))) / denom)
+        mean.mul_(b1).add_(grad, alpha=1 - b1)
+        square.mul_(b2).addcmul_(grad, grad, value=1 - b2)
+        t.add_(1)
+        correction = self._corrections().index_select(1, t.to(torch.int32))  # (2, U)
+        denom = (square / correction[1]).sqrt_().add_(self.eps)
+        old.sub_(lr * (mean / correction[0]) / denom)
+        self._rows.index_copy_(0, index, rows.view(self._rows.dtype).view(-1, *self._rows.shape[1:]))
+
+    def _corrections(self) -> torch.Tensor:
+        """Bias corrections ``(2, L)``, ``1 - b^t`` for ``t < L`` (``L > taken``), in float64 as
+        ``-expm1(t log b)`` and then in the table's dtype; a lookup is cheaper than a power per entry."""
+        if self._correction.shape[1] <= self.taken:
+            t = torch.arange(2 * self.taken + 16, dtype=torch.float64)
+            logs = torch.tensor(self.betas, dtype=torch.float64).log()
+            self._correction = (-torch.expm1(t * logs[:, None])).to(self.table)
+        return self._correction
 
 
 class TouchedGradient:
     """Gradients of ``mean_n c_n BCE(y_n, w . phi(x_n))`` on the touched weights of minibatches,
-    for features of ``M`` weights.
+    for features of ``M`` weights held by a :class:`LazyAdam`.
 
     Sparse features: the minibatch's ``B K`` sparse entries are summed into a reused ``(M,)``
     buffer, which is cleared on them after use. When ``M`` is below ``B K`` the touched weights are
     the buffer's nonzero entries (distinct; a weight whose gradient sums to exactly 0 counts as
     untouched); on larger maps, where finding them would scan all ``M``, they are the entries'
     indices themselves, repeats included (each repeat carries the summed gradient, which
-    :class:`LazyAdam` allows). Entries of value 0 (no feature, or at a kernel's rim) touch nothing.
+    :class:`LazyAdam` allows), and their optimiser rows, read for the weights, are returned for its
+    step. Entries of value 0 (no feature, or at a kernel's rim) touch nothing.
     Other features touch every weight (autograd on a copy).
     """
 
-    def __init__(self, features: FeatureMap, weight: torch.Tensor):
-        self.features = features
+    def __init__(self, features: FeatureMap, weights: LazyAdam):
+        self.features, self.weights = features, weights
         self.sparse = isinstance(features, SparseRBFFeatures)
         if self.sparse:
-            self.buffer = torch.zeros_like(weight)
+            self.buffer = torch.zeros_like(weights.weight)
 
-    def __call__(self, weight: torch.Tensor, x: torch.Tensor, y: torch.Tensor, c: torch.Tensor
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``weight (M,)``, points ``x (B, d)``, labels ``y (B,)``, sample weights ``c (B,)`` ->
-        ``(index (U,), grad (U,))``."""
+    def __call__(self, x: torch.Tensor, y: torch.Tensor, c: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Points ``x (B, d)``, labels ``y (B,)``, sample weights ``c (B,)`` -> ``(index (U,), grad
+        (U,), rows)``: ``rows`` the :meth:`LazyAdam.rows` of ``index`` when they were read, else None."""
         if not self.sparse:
-            w = weight.detach().clone().requires_grad_(True)
+            w = self.weights.weight.clone().requires_grad_(True)
             with torch.enable_grad():
                 loss = torch.nn.functional.binary_cross_entropy_with_logits(
                     self.features.weighted_sum(x, w), y, weight=c)
                 (grad,) = torch.autograd.grad(loss, w)
-            return torch.arange(len(weight), device=weight.device), grad
+            return torch.arange(len(w), device=w.device), grad, None
         values, index = self.features.sparse(x)  # (B, K); entries without a feature are 0 at index 0
-        residual = c * (torch.sigmoid(ordered_sum(weight.index_select(0, index.reshape(-1)).view(index.shape) * values))
-                        - y) / len(x)
-        index, contribution = index.reshape(-1), (values * residual[:, None]).reshape(-1)
+        index = index.reshape(-1)
+        small = len(self.buffer) < len(index)
+        rows = None if small else self.weights.rows(index)
+        weight = self.weights.weight.index_select(0, index) if small else rows[:, 0]
+        residual = c * (torch.sigmoid(ordered_sum(weight.view(values.shape) * values)) - y) / len(x)
+        contribution = (values * residual[:, None]).reshape(-1)
         self.buffer.index_add_(0, index, contribution)
-        if len(weight) < len(index):
+        if small:
             touched = self.buffer.nonzero().squeeze(1)
         else:
             live = values.reshape(-1) != 0
-            touched = index if bool(live.all()) else index[live]
+            touched, rows = (index, rows) if bool(live.all()) else (index[live], rows[live])
         grad = self.buffer.index_select(0, touched)
         self.buffer.index_fill_(0, touched, 0)
-        return touched, grad
+        return touched, grad, rows
 
 
 __all__ = ["one_cycle", "space_order", "LazyAdam", "TouchedGradient"]
