@@ -1,5 +1,5 @@
-"""Self-collision of URDF robots: penetration depth, link pairs, ignore lists; checked on the Panda
-against pybullet's mesh contacts."""
+"""Self-collision of URDF robots: penetration depth, link pairs, ignore lists, the certified sweep
+between waypoints; checked on the Panda against pybullet's mesh contacts."""
 
 from pathlib import Path
 
@@ -8,6 +8,8 @@ import pybullet_data
 import pytest
 import torch
 
+from torchsgfp.check import densify
+from torchsgfp.problem import self_collision_depth
 from torchsgfp.robots import DiscRobot, load_robot
 from torchsgfp.robots.self_collision import adjacent_links, candidate_pairs, default_ignore
 
@@ -132,3 +134,50 @@ def test_fitted_descriptions_are_free_at_home_and_see_the_fold(name):
     assert robot.self_collision(torch.zeros(robot.dof, dtype=torch.float64)).item() == 0.0
     if name == "panda_fitted":
         assert robot.self_collision(torch.tensor(FOLDED, dtype=torch.float64)).item() > 0.02
+
+
+@pytest.mark.parametrize("name", ["panda", "mobile_ur5"])
+def test_sphere_travel_bounds_how_far_every_centre_moves(name):
+    robot = load_robot(ROBOTS / f"{name}.yaml").double()
+    g = torch.Generator().manual_seed(1)
+    lo, hi = robot.joint_limits
+    lo, hi = lo.clamp(min=-2.0), hi.clamp(max=2.0)  # a mobile base's x, y, yaw have no limits
+    a, b = (lo + (hi - lo) * torch.rand(2, 50, robot.dof, generator=g, dtype=torch.float64)).unbind()
+    t = torch.linspace(0, 1, 4001, dtype=torch.float64).view(-1, 1, 1)
+    centres = robot.sphere_centres(a + t * (b - a))  # (T, 50, S, 3)
+    travelled = (centres[1:] - centres[:-1]).norm(dim=-1).sum(0)  # (50, S), the arc lengths
+    bound = robot.sphere_travel(a, b)
+    assert (travelled <= bound + 1e-9).all()
+    moving = travelled > 1e-6
+    assert (bound[moving] / travelled[moving]).median() < 5  # a bound, not a blanket refusal
+    on_base = torch.tensor([robot.link_bodies[s.link] < 0 for s in robot.spheres])
+    assert (bound[:, on_base] == 0).all()  # spheres fixed to the base never move
+
+
+def test_a_segment_colliding_only_between_its_ends_is_refused(panda):
+    g = torch.Generator().manual_seed(0)
+    lo, hi = panda.joint_limits
+    mid = lo + (hi - lo) * torch.rand(20000, panda.dof, generator=g, dtype=torch.float64)
+    mid = mid[panda.self_collision(mid) > 0.01]  # colliding configurations ...
+    v = torch.randn(mid.shape[0], panda.dof, generator=g, dtype=torch.float64)
+    a, b = mid - 0.6 * v / v.norm(dim=-1, keepdim=True), mid + 0.6 * v / v.norm(dim=-1, keepdim=True)
+    free_ends = (panda.self_collision(a) == 0) & (panda.self_collision(b) == 0) & (
+        (a >= lo) & (a <= hi) & (b >= lo) & (b <= hi)).all(-1)  # ... midway between two free ones
+    assert free_ends.sum() >= 2
+    path = torch.stack([a[free_ends], b[free_ends]], 1)  # (n, 2, D): the two free ends only
+    depth = self_collision_depth(panda, path)
+    assert (depth >= panda.self_collision(mid[free_ends]) - 1e-9).all()  # the midpoint's overlap is found
+
+
+def test_the_sweep_certifies_free_paths_and_misses_no_collision(panda):
+    g = torch.Generator().manual_seed(2)
+    lo, hi = panda.joint_limits
+    q = lo + (hi - lo) * torch.rand(40, 2, panda.dof, generator=g, dtype=torch.float64)
+    waypoints = densify(q, panda, 0.05)  # body points 5 cm apart, as planners return them
+    sweep = self_collision_depth(panda, waypoints)
+    fine = panda.self_collision(densify(q, panda, 0.001)).amax(-1)  # 1 mm apart
+    assert sweep.shape == (40,)
+    assert not ((fine > 0) & (sweep <= 0)).any()  # every collision found
+    free = fine <= 0
+    assert free.sum() >= 10 and (sweep[free] == 0).float().mean() > 0.9  # and free paths certified
+    assert self_collision_depth(DiscRobot(0.2), torch.zeros(3, 4, 2)).tolist() == [0.0, 0.0, 0.0]

@@ -292,7 +292,8 @@ def finish(
             if not inside:
                 problems.append(f"the path leaves the joint limits by up to {excess_l[b]:.4g}")
             if not free:
-                problems.append(f"the robot collides with itself (penetration {depth_l[b]:.3g} m)")
+                problems.append(f"the robot collides with itself, or its sweep cannot be certified free of it "
+                                f"(penetration up to {depth_l[b]:.3g} m)")
         if uncertified[b]:
             problems.append(uncertified[b])
         if problems and notes and notes[b] and notes[b] not in problems[0]:
@@ -316,16 +317,14 @@ def finish(
     )
 
 
-def self_collision_depth(robot: Robot, waypoints: torch.Tensor, chunk: int = 4096) -> torch.Tensor:
-    """Largest self-penetration (metres) of ``robot`` along dense ``waypoints (B, K, D)``: ``(B,)``.
+def self_collision_depth(robot: Robot, waypoints: torch.Tensor) -> torch.Tensor:
+    """Largest self-penetration (metres) of ``robot`` over the whole linear sweep of ``waypoints
+    (B, K, D)``: ``(B,)``, 0 only where certified free of self-collision between every pair of
+    consecutive waypoints (``robot.self_collision_sweep``; where no overlap is found at a checked
+    configuration, the value is the bound that could not be ruled out).
 
-    Zero for robots that cannot collide with themselves (``robot.self_collision`` returns None).
+    Zero for robots that cannot collide with themselves (``robot.self_collision_sweep`` returns None).
     """
-    depth = waypoints.new_zeros(waypoints.shape[0])
     with torch.no_grad():
-        for part in waypoints.split(chunk, dim=1):
-            d = robot.self_collision(part)
-            if d is None:
-                return depth
-            depth = torch.maximum(depth, d.amax(-1))
-    return depth
+        depth = robot.self_collision_sweep(waypoints.detach())
+    return waypoints.new_zeros(waypoints.shape[0]) if depth is None else depth

@@ -37,6 +37,11 @@ class Robot(nn.Module):
         robot that cannot collide with itself (the default: points, discs, rigid bases)."""
         return None
 
+    def self_collision_sweep(self, waypoints: torch.Tensor) -> torch.Tensor | None:
+        """Self-penetration ``(B,)`` metres over the whole linear sweep of polylines ``waypoints
+        (B, K, D)``, 0 only where certified free, or None for a robot that cannot collide with itself."""
+        return None
+
     @property
     def num_body_points(self) -> int:
         """``U``, the number of body points per configuration."""

@@ -24,7 +24,9 @@ import torch
 
 DEFAULT_SAMPLES = 20000  # random configurations of :func:`default_ignore`
 HOME_MARGIN = 0.0  # metres: a pair overlapping by more than this at home is ignored
-PAIR_BUDGET = 4_000_000  # sphere pairs x configurations evaluated at once by default_ignore
+PAIR_BUDGET = 4_000_000  # sphere pairs x configurations evaluated at once (default_ignore, sweep_penetration)
+SWEEP_ROUNDS = 12  # halvings of a segment sweep_penetration may make to certify it (5 cm -> about 0.01 mm)
+SWEEP_SEGMENTS = 1 << 16  # ... and the most segments it splits in one round (past that, what is left is refused)
 
 
 def adjacent_links(robot) -> set[frozenset[str]]:
@@ -78,6 +80,65 @@ def penetration(robot, q: torch.Tensor) -> torch.Tensor:
     return depth.amax(-1).clamp(min=0)
 
 
+def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS,
+                      budget: int = PAIR_BUDGET) -> torch.Tensor:
+    """Self-penetration over the whole sweep of polylines ``waypoints (B, K, D)``, linear between
+    waypoints: ``(B,)`` metres, 0 only where every motion between consecutive waypoints is certified
+    free of self-collision.
+
+    Along a segment ``a -> b`` sphere ``i``'s centre travels at most ``A_i``
+    (``robot.sphere_travel(a, b)``), so at every point of the segment two centres are at least
+    ``(gap_a + gap_b - A_i - A_j) / 2`` apart (``gap``: their distance at the ends): the pair's
+    overlap is at most ``(depth_a + depth_b + A_i + A_j) / 2``. A segment where that bound is
+    positive for some enabled pair, and whose ends are free, is split at its midpoint and both halves
+    are bounded again, batched over all such segments, for at most ``rounds`` rounds (and while at
+    most :data:`SWEEP_SEGMENTS` segments are open). A path's value
+    is its deepest overlap at a checked configuration, or, where none overlaps, the largest bound
+    left after the last round (an overlap that could not be ruled out); 0 when certified.
+    ``budget`` bounds the pair distances evaluated at once (configurations x pairs).
+    """
+    pairs = enabled_pairs(robot)
+    B, K, D = waypoints.shape
+    out = waypoints.new_zeros(B)
+    if pairs.shape[0] == 0 or K == 0:
+        return out
+    step = max(1, budget // pairs.shape[0])
+    with torch.no_grad():
+        flat = waypoints.reshape(-1, D)
+        depth = torch.cat([pair_depths(robot, part, pairs) for part in flat.split(step)])  # (B * K, P)
+        out = depth.amax(-1).view(B, K).amax(-1).clamp(min=0)
+        if K == 1:
+            return out
+        owner = torch.arange(B, device=waypoints.device).repeat_interleave(K - 1)
+        index = torch.arange(B * K, device=waypoints.device).view(B, K)
+        a, b = flat[index[:, :-1].reshape(-1)], flat[index[:, 1:].reshape(-1)]
+        depth_a, depth_b = depth[index[:, :-1].reshape(-1)], depth[index[:, 1:].reshape(-1)]
+        for round_ in range(rounds + 1):
+            bound = torch.cat([_segment_bound(robot, pairs, *part) for part in zip(
+                a.split(step), b.split(step), depth_a.split(step), depth_b.split(step))])  # (n,)
+            # segments still open: not certified, on a path not already known to collide
+            open_ = (bound > 0) & (out[owner] <= 0)
+            if round_ == rounds or not bool(open_.any()) or int(open_.sum()) > SWEEP_SEGMENTS:
+                break
+            a, b, depth_a, depth_b, owner = a[open_], b[open_], depth_a[open_], depth_b[open_], owner[open_]
+            mid = 0.5 * (a + b)
+            depth_m = torch.cat([pair_depths(robot, part, pairs) for part in mid.split(step)])
+            out = out.scatter_reduce(0, owner, depth_m.amax(-1).clamp(min=0), "amax")
+            a, b = torch.cat([a, mid]), torch.cat([mid, b])
+            depth_a, depth_b = torch.cat([depth_a, depth_m]), torch.cat([depth_m, depth_b])
+            owner = torch.cat([owner, owner])
+        left = torch.zeros_like(out).scatter_reduce(0, owner, bound.clamp(min=0) * open_, "amax")
+        return torch.where(out > 0, out, left)
+
+
+def _segment_bound(robot, pairs: torch.Tensor, a, b, depth_a, depth_b) -> torch.Tensor:
+    """The largest overlap bound of :func:`sweep_penetration` over the pairs of segments ``a -> b``
+    ``(n, D)`` with end depths ``(n, P)``: ``(n,)`` metres."""
+    travel = robot.sphere_travel(a, b)  # (n, S)
+    pairs = pairs.to(travel.device)
+    return (0.5 * (depth_a + depth_b + travel[:, pairs[:, 0]] + travel[:, pairs[:, 1]])).amax(-1)
+
+
 def colliding_links(robot, q: torch.Tensor) -> list[tuple[str, str, float]]:
     """Link pairs overlapping at one configuration ``q (D,)``: ``(link_a, link_b, depth)``, deepest first."""
     pairs = enabled_pairs(robot)
@@ -127,6 +188,7 @@ def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list
 
 
 __all__ = [
-    "adjacent_links", "candidate_pairs", "pair_depths", "enabled_pairs", "penetration", "colliding_links",
+    "adjacent_links", "candidate_pairs", "pair_depths", "enabled_pairs", "penetration", "sweep_penetration",
+    "colliding_links",
     "default_ignore", "home_configuration", "random_configurations",
 ]

@@ -23,7 +23,7 @@ import torch
 from ..errors import InvalidInputError, RobotDescriptionError
 from .base import Robot
 from .description import read_yaml
-from .self_collision import colliding_links, penetration
+from .self_collision import colliding_links, penetration, sweep_penetration
 from .spheres import DEFAULT_TOLERANCE, BodySphere, fit_spheres
 from .urdf_model import Joint, URDFModel, read_urdf, rpy_matrix
 
@@ -157,6 +157,7 @@ class URDFRobot(Robot):
         self.register_buffer("_select", select)
         self.register_buffer("_on_base", on_base)
         self.register_buffer("_moves", moves)
+        self.register_buffer("_levers", _lever_bounds(motions, coeffs, tree, select, moves))
         self.register_buffer("radii", torch.tensor([s.radius for s in spheres], dtype=torch.float64))
         self.spheres = list(spheres)
         self.self_collision_ignore = (
@@ -287,6 +288,25 @@ class URDFRobot(Robot):
         """The link pairs in self-collision at one configuration ``q (D,)``: ``(link_a, link_b,
         depth metres)``, deepest first; ``[]`` when free."""
         return colliding_links(self, q)
+
+    def self_collision_sweep(self, waypoints: torch.Tensor) -> torch.Tensor:
+        """Self-penetration over the whole sweep of polylines ``waypoints (B, K, D)``: ``(B,)`` metres,
+        0 only where the linear motion between every pair of consecutive waypoints is certified free
+        (:func:`~torchsgfp.robots.self_collision.sweep_penetration`)."""
+        return sweep_penetration(self, waypoints)
+
+    def sphere_travel(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """Upper bound on the distance each sphere centre travels as the configuration moves linearly
+        from ``a`` to ``b`` (``(..., D)``): ``(..., S)`` metres.
+
+        A body's joint moves a sphere it carries at most ``|dv| * lever`` (revolute: the lever bounds
+        the sphere's distance from the joint's origin over every configuration, the sum of the link
+        offsets down the chain) or ``|dv|`` (prismatic), where ``dv`` is the body's change of joint
+        value; the bound sums over the bodies carrying the sphere. Unbounded levers (a prismatic joint
+        without limits below a revolute one) count as 1 km.
+        """
+        dv = ((b - a) @ self._gain.to(a).T).abs()  # (..., M)
+        return dv @ self._levers.to(a)  # (..., S)
 
     def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The whole body as balls: centres ``(..., S, d)`` metres (``d = workspace_dim``) and radii ``(S,)``."""
@@ -471,6 +491,39 @@ def _path_to(model: URDFModel, end_link: str | None) -> set[str] | None:
         link = parent[link]
         out.add(link)
     return out
+
+
+LEVER_CAP_M = 1000.0  # an unbounded lever (see URDFRobot.sphere_travel) counts as this
+
+
+def _lever_bounds(motions, coeffs: torch.Tensor, tree: "_Tree", select: torch.Tensor, moves: torch.Tensor
+                  ) -> torch.Tensor:
+    """``(M, S)`` float64: how far sphere ``s`` travels per unit change of body ``m``'s joint value,
+    at most (:meth:`URDFRobot.sphere_travel`): the sphere's largest distance from the joint's origin
+    for a revolute body, 1 for a prismatic one, 0 for a body that does not carry it."""
+    M, S = moves.shape
+    lever = torch.zeros(M, S, dtype=torch.float64)
+    if M == 0:
+        return lever
+    limits = torch.tensor(tree.limits, dtype=torch.float64).reshape(-1, 2)
+    largest = limits.abs().amax(-1)  # (D,) largest |q|, inf where unbounded
+    terms = torch.where(tree.gain != 0, tree.gain.abs() * largest, torch.zeros_like(tree.gain))  # (M, D)
+    value = terms.sum(-1) + tree.bias.abs()  # (M,) largest |v|
+    # the translation of each body's frame in its parent's, at most: the offset, plus the slide of a prismatic joint
+    slide = coeffs[:, 3, :3, 3].norm(dim=-1)
+    shift = coeffs[:, 0, :3, 3].norm(dim=-1) + torch.where(slide > 0, value * slide, torch.zeros_like(slide))
+    own = select.view(M, 4, S)[:, :3].norm(dim=1)  # (M, S): a sphere's distance from its own body's origin
+    carrier = select.view(M, 4, S)[:, 3]  # (M, S): 1 where body m is sphere s's own body
+    for s in range(S):
+        body = int(carrier[:, s].argmax()) if bool(carrier[:, s].any()) else -1  # -1: fixed to the base
+        reach = float(own[body, s]) if body >= 0 else 0.0
+        while body >= 0:
+            lever[body, s] = reach
+            reach += float(shift[body])
+            body = motions[body].parent
+    revolute = torch.tensor([m.revolute for m in motions], dtype=torch.bool)
+    lever = torch.where(revolute[:, None], lever.clamp(max=LEVER_CAP_M), torch.ones_like(lever))
+    return lever * moves
 
 
 def _motion(axis: torch.Tensor, revolute: bool, value: float) -> torch.Tensor:
