@@ -16,9 +16,15 @@ For each world (the Intel Research Lab and the ACES3 building, from their CARMEN
    is executed). The 0.2 m disc drives at 1 m/s, scanning and replanning every 0.1 s of
    simulated time; where its own spot comes to read unsafe it backs up the way it came.
 
-Collisions and near-misses (footprint closer than 5 cm) are judged on the ground truth.
+Collisions and near-misses (footprint closer than 5 cm) are judged on the ground truth, overall and
+where the robot's surroundings were partly observed when it drove there
+(:func:`~torchsgfp.exploration.partly_observed`). ``paired`` compares the two modes on the pairs
+both reached: the quantile's driven length and simulated time over the mean's.
 
     python experiments/explore.py [--out DIR] [--pairs 20] [--first 0] [--worlds intel aces] [--k 1.645]
+
+``--pairs N`` draws the same first N pairs whatever N (``--pairs 10`` and ``--pairs 20 --first 10``
+split a run of 20 over two processes).
 
 Writes ``DIR/result.json`` and ``DIR/explore.gif`` (one run on Intel, upper-quantile planning);
 default ``runs/explore``.
@@ -34,7 +40,7 @@ import time
 import torch
 
 import torchsgfp
-from common import output_dir, write_json
+from common import git_state, output_dir, write_json
 from torchsgfp.exploration import SimulatedLaser, explore
 from torchsgfp.maps import carmen_map, intel_log, read_carmen
 from torchsgfp.maps.raycast import LogOddsGrid, range_noise
@@ -98,6 +104,12 @@ def summarise(runs: list[dict]) -> dict:
         "episodes_with_collision": sum(r["collisions"] > 0 for r in runs),
         "near_misses": sum(r["near_misses"] for r in runs),
         "episodes_with_near_miss": sum(r["near_misses"] > 0 for r in runs),
+        "partly_observed_configurations": sum(r["partly_observed"] for r in runs),
+        "driven_configurations": sum(r["configurations"] for r in runs),
+        "partly_observed_near_misses": sum(r["partly_near_misses"] for r in runs),
+        "episodes_with_partly_observed_near_miss": sum(r["partly_near_misses"] > 0 for r in runs),
+        "partly_observed_min_clearance_m": min((r["partly_min_clearance"] for r in runs), default=math.inf),
+        "failures": {r["pair"]: r["reason"] for r in runs if not r["reached"]},
         "min_clearance_m": min((r["min_clearance"] for r in runs), default=math.nan),
         "median_min_clearance_m": statistics.median(r["min_clearance"] for r in runs) if runs else math.nan,
         "driven_over_full_map_length": {
@@ -110,7 +122,20 @@ def summarise(runs: list[dict]) -> dict:
         "replan_latency_ms": stats_ms(latency), "replan_cpu_ms": stats_ms(cpu),
         "replans_per_s": len(latency) / sum(latency) if latency else math.nan,
         "replans_per_cpu_s": len(cpu) / sum(cpu) if cpu else math.nan,
+        "cpu_s_mean": statistics.mean(r["cpu_s"] for r in runs) if runs else math.nan,
     }
+
+
+def paired(mean_runs: list[dict], quantile_runs: list[dict]) -> dict:
+    """The quantile mode against the mean on the pairs both reached: medians of the ratios of
+    driven length and of simulated time (quantile / mean)."""
+    both = [(a, b) for a, b in zip(mean_runs, quantile_runs) if a["reached"] and b["reached"]]
+    if not both:
+        return {"pairs": 0}
+    return {"pairs": len(both),
+            "driven_ratio_median": statistics.median(b["driven"] / a["driven"] for a, b in both),
+            "sim_time_ratio_median": statistics.median(b["sim_time_s"] / a["sim_time_s"] for a, b in both),
+            "cpu_ratio_median": statistics.median(b["cpu_s"] / a["cpu_s"] for a, b in both)}
 
 
 def animate(world: LogOddsGrid, episode, region: torch.Tensor, goal: torch.Tensor, path: str) -> None:
@@ -154,7 +179,7 @@ def main() -> None:
     args = parser.parse_args()
     out = output_dir(args.out, "explore")
     t_start = time.perf_counter()
-    result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "pairs_per_world": args.pairs,
+    result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "git": git_state(), "pairs_per_world": args.pairs,
               "k": args.k, "robot_radius_m": RADIUS, "speed_m_s": SPEED, "period_s": PERIOD,
               "laser_max_range_m": MAX_RANGE, "worlds": {}}
     for name in args.worlds:
@@ -181,27 +206,33 @@ def main() -> None:
             limit = 30.0 + 3 * pair["full_map_length"] / SPEED
             for mode, k in modes.items():
                 gif = not args.no_gif and name == args.worlds[0] and p == 0 and k is not None
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 ep = explore(world, walls, laser, pair["start"], pair["goal"], region, quantile=k, radius=RADIUS,
                              speed=SPEED, period=PERIOD, time_limit=limit, seed=args.seed + p, frame_every=5 if gif else 0)
-                wall = time.perf_counter() - t0
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
                 if gif:
                     animate(world, ep, region, pair["goal"], os.path.join(out, "explore.gif"))
                 runs[mode].append({"pair": p, "start": pair["start"].tolist(), "goal": pair["goal"].tolist(),
                                    "full_map_length": pair["full_map_length"], "reached": ep.reached,
-                                   "driven": ep.driven, "sim_time_s": ep.steps * PERIOD, "wall_s": wall,
+                                   "reason": ep.reason, "driven": ep.driven, "sim_time_s": ep.steps * PERIOD,
+                                   "wall_s": wall, "cpu_s": cpu,
                                    "collisions": ep.collisions, "near_misses": ep.near_misses,
-                                   "min_clearance": ep.min_clearance, "stuck_steps": ep.stuck_steps,
+                                   "min_clearance": ep.min_clearance, "configurations": len(ep.trajectory),
+                                   "partly_observed": int(ep.partly_observed.sum()),
+                                   "partly_near_misses": ep.partly_near_misses,
+                                   "partly_min_clearance": ep.partly_min_clearance, "stuck_steps": ep.stuck_steps,
                                    "retreat_steps": ep.retreat_steps,
                                    "replans": ep.replans, "latency": ep.latency, "latency_cpu": ep.latency_cpu})
-                print(f"{name} pair {p} {mode}: reached {ep.reached}, {ep.driven:.1f} m driven "
-                      f"(full-map plan {pair['full_map_length']:.1f} m), {ep.collisions} collisions, "
-                      f"{ep.near_misses} near-misses, min clearance {ep.min_clearance:.3f} m, {wall:.0f} s", flush=True)
+                print(f"{name} pair {p} {mode}: reached {ep.reached}{'' if ep.reached else ' (' + ep.reason[:200] + ')'}, "
+                      f"{ep.driven:.1f} m driven (full-map plan {pair['full_map_length']:.1f} m), {ep.collisions} "
+                      f"collisions, {ep.near_misses} near-misses ({ep.partly_near_misses} partly observed), min "
+                      f"clearance {ep.min_clearance:.3f} m, {ep.replans}, {wall:.0f} s ({cpu:.0f} s CPU)", flush=True)
             # after every pair: result.json always holds every finished pair
             per_run = {m: [{k: v for k, v in r.items() if not k.startswith("latency")} for r in rs] for m, rs in runs.items()}
             result["worlds"][name] = {"log": os.path.basename(log), "truth_cells": list(world.log_odds.shape),
                                       "truth_build_s": truth_s, "laser_noise_m": noise, "pairs": len(pairs),
                                       "pairs_done": p + 1 - args.first, "first_pair": args.first, **{m: summarise(rs) for m, rs in runs.items()},
+                                      "paired": paired(runs["mean"], runs["upper_quantile"]),
                                       "runs": per_run}
             result["total_wall_s"] = time.perf_counter() - t_start
             result["load_average_1min"] = os.getloadavg()[0]

@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 import torchsgfp
 from torchsgfp.check import dense_check
 from torchsgfp.errors import InvalidInputError
-from torchsgfp.exploration import SimulatedLaser, explore, retreat
+from torchsgfp.exploration import SimulatedLaser, explore, partly_observed, retreat
 from torchsgfp.maps import OccupancyGrid, intel_log, read_carmen
 from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.raycast import LogOddsGrid, traverse
@@ -204,3 +204,53 @@ def test_fresh_plan_falls_back_to_a_finer_grid_that_keeps_a_doorway_open():
     assert float(dense_check(grid, torchsgfp.DiscRobot(0.2), fine.waypoints.unsqueeze(0)).max_occupancy[0]) <= 0.45
     with pytest.raises(InvalidInputError, match="fine_grid_cell"):
         Replanner(grid, goal, fine_grid_cell=0.0)
+
+
+def boxed_goal_grid():
+    """A 5 m square floor, its goal (3.75, 3.75) walled in by a closed box: no route reaches it."""
+    occ = torch.full((100, 100), 0.05, dtype=torch.float64)  # rows are y, 5 cm cells
+    occ[60:91, 60:64] = occ[60:91, 87:91] = occ[60:64, 60:91] = occ[87:91, 60:91] = 0.95
+    return OccupancyGrid(occ, 0.05), torch.tensor([3.75, 3.75], dtype=torch.float64)
+
+
+def test_replanner_waits_longer_after_each_failed_fresh_plan_then_gives_up_on_a_cut_off_goal():
+    grid, goal = boxed_goal_grid()
+    start = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    rp = Replanner(grid, goal, grid_cell=0.2, max_wait=2, give_up=3, seed=0)
+    answers = [rp.replan(start) for _ in range(7)]
+    assert [a.kind for a in answers] == ["fresh", "held", "fresh", "held", "held", "fresh", "unreachable"]
+    assert not any(a.success for a in answers)
+    assert answers[0].reason.startswith("no route on the coarse grid")
+    assert "given up after 3 fresh plans" in answers[-1].reason and "no route on the coarse grid" in answers[-1].reason
+    assert rp.fresh_plans == 3
+    for bad in ({"max_wait": -1}, {"give_up": 0}, {"quick_iterations": (0,)}, {"quick_iterations": 6}):
+        with pytest.raises(InvalidInputError, match=next(iter(bad))):
+            Replanner(grid, goal, **bad)
+
+
+def test_a_rejected_kept_path_is_optimised_not_kept():
+    occ = torch.full((100, 100), 0.05, dtype=torch.float64)
+    grid = OccupancyGrid(occ, 0.05)
+    start, goal = torch.tensor([1.0, 1.0], dtype=torch.float64), torch.tensor([4.0, 3.0], dtype=torch.float64)
+    rp = Replanner(grid, goal, seed=0)
+    first = rp.replan(start)
+    assert first.kind == "fresh" and first.success and first.certified
+    kept = rp.replan(start)
+    assert kept.kind == "kept" and kept.success and not kept.certified
+    rp.reject()
+    again = rp.replan(start)
+    assert again.kind == "warm" and again.success and again.certified
+    assert rp.replan(start).kind == "kept"  # the rejection holds for one call
+
+
+def test_partly_observed_surroundings_are_free_space_the_map_has_not_seen():
+    n = 100  # a 5 m square world, all free and known
+    world = LogOddsGrid(torch.full((n, n), -1.0), torch.zeros(n, n, dtype=torch.long),
+                        torch.ones(n, n, dtype=torch.long), torch.zeros(2, dtype=torch.float64), 0.05)
+    g = torch.arange(0.0, 2.55, 0.05, dtype=torch.float64)
+    seen = torch.stack(torch.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)  # free points over [0, 2.5]^2
+    m = BayesianHilbertMap().update(seen, torch.zeros(len(seen), dtype=torch.float64))
+    q = torch.tensor([[1.25, 1.25], [2.3, 1.25]])
+    assert partly_observed(m, world, q, 0.2).tolist() == [False, True]  # the second's rings reach x = 3 m
+    world.log_odds[50:, :] = 2.0  # beyond x = 2.5 m is wall: unseen wall is not unobserved free space
+    assert partly_observed(m, world, q, 0.2).tolist() == [False, False]

@@ -12,10 +12,14 @@ truth, independent of the Hilbert maps). :class:`SimulatedLaser` casts exact ray
    looks again;
 4. a robot whose own spot now reads unsafe (the replanner refuses it), or that could not move for
    a whole turn, backs up along the way it came (:func:`retreat`): space its footprint has
-   physically occupied is free.
+   physically occupied is free. A kept path the robot could not drive along is rejected (the next
+   replan optimises it);
+5. the episode ends at the goal, at its time limit, or when the replanner gives up (the goal
+   proven cut off on the known map again and again: :attr:`Episode.reason`).
 
 The driven trajectory is judged against the ground truth: collisions (a body point inside a wall
-cell) and the clearance of the footprint.
+cell) and the clearance of the footprint, overall and where the robot's surroundings were partly
+observed when it drove there (:func:`partly_observed`).
 """
 from __future__ import annotations
 
@@ -31,6 +35,10 @@ from .maps.raycast import LogOddsGrid, WallDistance
 from .replan import OptimisticMap, Replanner, reanchor, safe_prefix
 from .robots.base import DiscRobot
 
+SURROUNDINGS_M = (0.1, 0.3, 0.5)  # rings past the footprint that make a configuration's surroundings
+SURROUNDING_ANGLES = 16  # points per ring
+PARTLY_OBSERVED = 0.9  # coverage under which a truly free point of the surroundings counts as unobserved
+
 
 @dataclass
 class SimulatedLaser:
@@ -45,13 +53,13 @@ class SimulatedLaser:
     fov: float = math.pi
 
     def __post_init__(self):
-        self._solid = self.world.solid()
+        self.solid = self.world.solid()  # (W, H) what the rays stop at
 
     def scan(self, pose: torch.Tensor, heading: float, generator: torch.Generator
              ) -> tuple[torch.Tensor, torch.Tensor]:
         """``pose (2,)`` metres, ``heading`` radians -> ``(angles (beams,), ranges (beams,))``, float64."""
         angles = heading - self.fov / 2 + self.fov * (torch.arange(self.beams, dtype=torch.float64) + 0.5) / self.beams
-        exact = self.world.cast(pose, angles, self.max_range, solid=self._solid)
+        exact = self.world.cast(pose, angles, self.max_range, solid=self.solid)
         noisy = exact + self.noise * torch.randn(self.beams, generator=generator, dtype=torch.float64)
         return angles, torch.where(exact >= self.max_range, torch.full_like(exact, self.max_range),
                                    noisy.clamp(min=0.0, max=self.max_range - 1e-6))
@@ -70,6 +78,25 @@ def retreat(trail: torch.Tensor, distance: float) -> tuple[torch.Tensor, torch.T
     return back[:k], trail[: len(trail) - k + 1]
 
 
+def partly_observed(bhm: BayesianHilbertMap, world: LogOddsGrid, configurations: torch.Tensor, radius: float,
+                    solid: torch.Tensor | None = None) -> torch.Tensor:
+    """Whether each of ``configurations (N, 2)`` has partly observed surroundings on the map as it
+    is now: some point of the rings :data:`SURROUNDINGS_M` past the footprint (``radius``) that is
+    truly free (not solid in the ground truth ``world``) has a coverage
+    (:meth:`~BayesianHilbertMap.observed`) under :data:`PARTLY_OBSERVED`. Free space the robot has
+    not seen well, beside it, as opposed to the unseen inside and behind walls. ``solid``: the
+    world's :meth:`~LogOddsGrid.solid`, when the caller has it. ``(N,)`` bool."""
+    angle = torch.arange(SURROUNDING_ANGLES, dtype=torch.float64) * (2 * math.pi / SURROUNDING_ANGLES)
+    ring = torch.tensor(SURROUNDINGS_M, dtype=torch.float64)[:, None] + radius
+    offsets = torch.stack([ring * angle.cos(), ring * angle.sin()], -1).reshape(-1, 2)  # (P, 2)
+    points = configurations.double()[:, None] + offsets  # (N, P, 2)
+    ij, inside = world.cells_of(points)
+    free = inside & ~(world.solid() if solid is None else solid)[ij[..., 0], ij[..., 1]]
+    with torch.no_grad():
+        seen = bhm.observed(points)
+    return ((seen < PARTLY_OBSERVED) & free).any(-1)
+
+
 @dataclass
 class Episode:
     """What one :func:`explore` run did. Distances in metres, times in seconds."""
@@ -81,11 +108,15 @@ class Episode:
     latency: list[float]  # wall seconds of each replan
     latency_cpu: list[float]  # CPU seconds of this process in each replan (all threads)
     replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe)
+    reason: str  # why the goal was not reached ("" when it was)
     stuck_steps: int  # control periods the robot could not move
     retreat_steps: int  # control periods spent backing up (:func:`retreat`)
     min_clearance: float  # least distance from the footprint to a true wall cell
     collisions: int  # driven configurations whose footprint overlaps a true wall cell
     near_misses: int  # driven configurations whose footprint is within near_miss of one
+    partly_observed: torch.Tensor  # (T,) bool: trajectory[i]'s surroundings were partly observed (:func:`partly_observed`)
+    partly_near_misses: int  # near misses among those
+    partly_min_clearance: float  # least clearance among those (inf: none)
     frames: list[dict] = field(default_factory=list)  # snapshots for an animation, when asked for
 
 
@@ -121,9 +152,10 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     heading = float(torch.atan2(goal[1] - pose[1], goal[0] - pose[0]))
     replanner = Replanner(view, goal, robot, budget_s=budget_s, fine_grid_cell=fine_grid_cell, seed=seed, **options)
     driven, latency, cpu, stuck, frames = [pose.unsqueeze(0)], [], [], 0, []
+    partly = [torch.zeros(1, dtype=torch.bool)]  # the start: judged before the first scan, not counted
     trail, retreats, still = pose.unsqueeze(0), 0, 0  # the way back; periods in a row without moving
-    kinds = {"kept": 0, "warm": 0, "fresh": 0, "refused": 0}
-    steps, reached = 0, False
+    kinds = {"kept": 0, "warm": 0, "fresh": 0, "held": 0, "refused": 0, "unreachable": 0}
+    steps, reached, reason = 0, False, ""
     while steps * period < time_limit:
         angles, ranges = laser.scan(pose.double(), heading, gen)
         bhm.update_scan(pose.double(), angles, ranges, laser.max_range, gen)
@@ -132,13 +164,17 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
             break
         t0, c0 = time.perf_counter(), time.process_time()
         try:
-            kind = replanner.replan(pose).kind
+            answer = replanner.replan(pose)
+            kind = answer.kind
         except InvalidQueryError:
             kind = "refused"  # the robot's own spot reads unsafe now
         kinds[kind] += 1
         latency.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         steps += 1
+        if kind == "unreachable":
+            reason = answer.reason
+            break
         moved = pose.unsqueeze(0)
         backing = (kind == "refused" or still >= 4) and len(trail) > 1
         if backing:
@@ -152,18 +188,26 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
             heading = float(torch.atan2(step[1], step[0]))
             pose = moved[-1].clone()
             driven.append(moved[1:])
+            partly.append(partly_observed(bhm, world, moved[1:], radius, laser.solid))
             still = 0
         else:
+            if kind == "kept":
+                replanner.reject()  # it passed the check but could not be driven: optimise it next time
             stuck += 1
             still += 1
             heading += math.pi / 2  # look around
         if frame_every and steps % frame_every == 1:
             frames.append({"time": steps * period, "pose": pose.clone(), "path": None if replanner.waypoints is None else replanner.waypoints.clone(),
                            "trajectory": torch.cat(driven)})
-    trajectory = torch.cat(driven)
+    trajectory, partly = torch.cat(driven), torch.cat(partly)
     clearance = walls(trajectory) - radius
+    if not reached and not reason:
+        reason = f"time limit ({time_limit:g} s simulated)"
     return Episode(reached=reached, steps=steps, driven=float((trajectory[1:] - trajectory[:-1]).norm(dim=-1).sum()),
-                   trajectory=trajectory, latency=latency, latency_cpu=cpu, replans=kinds, stuck_steps=stuck,
-                   retreat_steps=retreats,
+                   trajectory=trajectory, latency=latency, latency_cpu=cpu, replans=kinds, reason=reason,
+                   stuck_steps=stuck, retreat_steps=retreats,
                    min_clearance=float(clearance.min()), collisions=int((clearance < 0).sum()),
-                   near_misses=int((clearance < near_miss).sum()), frames=frames)
+                   near_misses=int((clearance < near_miss).sum()), partly_observed=partly,
+                   partly_near_misses=int((clearance[partly] < near_miss).sum()),
+                   partly_min_clearance=float(clearance[partly].min()) if bool(partly.any()) else math.inf,
+                   frames=frames)

@@ -5,7 +5,9 @@
   through it), and observed space reads the map (its mean or an upper quantile).
 - :class:`Replanner`: keeps its path between calls. :meth:`Replanner.replan` re-anchors the path
   at the robot's configuration, continues optimising it for a few iterations (the time budget),
-  and falls back to a fresh coarse-grid search when the warm path does not come out safe.
+  and falls back to a fresh coarse-grid search when the warm path does not come out safe. After a
+  fresh plan fails, the next ones wait (a doubling number of calls); when the search keeps
+  proving the goal cut off on the known map, it gives up with that reason.
 - :func:`safe_prefix`: how far along a path the robot may drive, judged on the map itself
   (unknown space reads 0.5, above ``p_safe``): what the robot executes is never the optimism.
 """
@@ -18,10 +20,11 @@ from dataclasses import dataclass
 import torch
 
 from .certify import certify_path
-from .check import check_step, dense_check, densify, path_length
+from .check import WAYPOINT_STEP_M, check_step, dense_check, densify, path_length
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .maps.bayesian import BayesianHilbertMap
+from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
 from .planner import plan
 from .problem import default_robot
 from .result import PlanResult
@@ -123,18 +126,30 @@ def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tens
     return dense[:1]
 
 
+CUT_OFF = "no route on the coarse grid"  # how plan() reasons begin when the search proves the goal cut off
+
+
 @dataclass
 class Replan:
-    """One :meth:`Replanner.replan`: ``kind`` is ``"kept"`` (the kept path, re-anchored, still
-    passes the dense check: nothing to optimise), ``"warm"`` (optimised on from the kept path) or
-    ``"fresh"`` (a new coarse-grid search); ``success`` whether the path from the robot to the
-    goal is safe on the map now (``waypoints (K, D)`` it), ``reason`` why not, ``seconds`` wall time."""
+    """One :meth:`Replanner.replan`. ``kind``:
+
+    - ``"kept"``: the kept path, re-anchored, still passes the dense check at the planners'
+      waypoint step (:data:`~torchsgfp.check.WAYPOINT_STEP_M`) on the map now: nothing to optimise;
+    - ``"warm"``: optimised on from the kept path; ``"fresh"``: a new coarse-grid search and plan;
+    - ``"held"``: the kept path failed and a fresh plan is not due yet (the last one failed);
+    - ``"unreachable"``: the search proved the goal cut off on the known map too often; given up.
+
+    ``success``: the path from the robot to the goal (``waypoints (K, D)``) passes on the map now;
+    ``certified``: and its whole swept footprint is certified (warm and fresh plans; a kept path is
+    only re-checked, not certified again: what the robot executes is certified on its own,
+    :func:`safe_prefix`). ``reason`` why not; ``seconds`` wall time."""
 
     kind: str
     success: bool
     waypoints: torch.Tensor | None
     reason: str
     seconds: float
+    certified: bool = False
 
 
 class Replanner:
@@ -147,35 +162,52 @@ class Replanner:
         robot: default the 0.2 m disc in 2D.
         budget_s: time budget of a warm replan, seconds; turned into an iteration count from the
             measured seconds per iteration of past warm replans (at least ``min_iterations``).
-        fresh_iterations: iteration limit of a fresh (coarse-grid search) plan.
+        quick_iterations: a fresh plan is first run to each of these iteration limits in turn
+            (from the searched route, not converged: stopped at the limit), and the first that
+            comes out safe (certified) is taken; only when none does, the full plan of
+            ``fresh_iterations`` follows (the coarse grid is not rasterised again). Most fresh
+            plans are safe long before they converge.
+        fresh_iterations: iteration limit of a full fresh (coarse-grid search) plan.
         fine_grid_cell: when a fresh plan on ``grid_cell`` (a plan option) fails, one more on this
             finer coarse grid (metres; ``None``: none). A coarse grid whose cells are a large part
             of a doorway's width closes it; the finer one costs more, so it is only the fallback.
+        max_wait: after a failed fresh plan the next ``1, 2, 4, ...`` (at most ``max_wait``) calls
+            make none (kind ``"held"``); a success resets the wait.
+        give_up: after this many failed fresh plans in a row whose search proved the goal cut off
+            (on the finest grid tried), every call answers ``"unreachable"`` with that reason.
         num_waypoints: points the kept path is resampled to as the next warm start's offset.
         seed: seeds every plan: call ``n`` uses ``seed + n``.
         plan_options: passed to :func:`torchsgfp.plan` (``p_safe``, ``grid_cell``, ...).
     """
 
     def __init__(self, occupancy_map: OccupancyMap, goal, robot: Robot | None = None, *, budget_s: float = 0.03,
-                 min_iterations: int = 3, fresh_iterations: int = 300, fine_grid_cell: float | None = None,
+                 min_iterations: int = 3, quick_iterations: tuple[int, ...] = (6, 30), fresh_iterations: int = 300,
+                 fine_grid_cell: float | None = None, max_wait: int = 16, give_up: int = 5,
                  num_waypoints: int = 48, seed: int = 0, **plan_options):
         if not (isinstance(budget_s, (int, float)) and math.isfinite(budget_s) and budget_s > 0):
             raise InvalidInputError(f"budget_s must be a finite number of seconds > 0, got {budget_s!r}")
-        for name, value in (("min_iterations", min_iterations), ("fresh_iterations", fresh_iterations),
-                            ("num_waypoints", num_waypoints)):
-            if not (isinstance(value, int) and value >= (2 if name == "num_waypoints" else 1)):
-                raise InvalidInputError(f"{name} must be an integer >= {2 if name == 'num_waypoints' else 1}, got {value!r}")
+        if not (isinstance(quick_iterations, tuple) and all(isinstance(n, int) and n >= 1 for n in quick_iterations)):
+            raise InvalidInputError(f"quick_iterations must be a tuple of integers >= 1, got {quick_iterations!r}")
+        for name, value, least in (("min_iterations", min_iterations, 1), ("fresh_iterations", fresh_iterations, 1), ("max_wait", max_wait, 0),
+                                   ("give_up", give_up, 1), ("num_waypoints", num_waypoints, 2)):
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= least):
+                raise InvalidInputError(f"{name} must be an integer >= {least}, got {value!r}")
         if fine_grid_cell is not None and not (isinstance(fine_grid_cell, (int, float)) and fine_grid_cell > 0):
             raise InvalidInputError(f"fine_grid_cell must be None or a cell size > 0 (metres), got {fine_grid_cell!r}")
         self.fine_grid_cell = fine_grid_cell
         self.map, self.robot = occupancy_map, robot or default_robot(occupancy_map.dim)
         self.goal = torch.as_tensor(goal, dtype=occupancy_map.bounds().dtype)
-        self.budget_s, self.min_iterations, self.fresh_iterations = float(budget_s), min_iterations, fresh_iterations
+        self.budget_s, self.min_iterations = float(budget_s), min_iterations
+        self.quick_iterations, self.fresh_iterations = quick_iterations, fresh_iterations
+        self.max_wait, self.give_up = max_wait, give_up
         self.num_waypoints, self.seed, self.options = num_waypoints, seed, plan_options
         self.waypoints: torch.Tensor | None = None  # (K, D) the kept path, from the last start to the goal
         self.calls, self.fresh_plans = 0, 0
         self.warm_failures: list[str] = []  # why each warm attempt that fell back failed
+        self.unreachable = ""  # the reason, once given up
         self._iteration_s = budget_s / 10  # until measured
+        self._distrusted = False  # the kept path failed downstream (reject()): optimise it, do not keep it
+        self._wait, self._hold, self._cut_off = 1, 0, 0  # next wait, calls still held, cut-off failures in a row
 
     @property
     def p_safe(self) -> float:
@@ -186,42 +218,90 @@ class Replanner:
         return plan(self.map, q, self.goal, self.robot, seed=self.seed + self.calls, offset=offset,
                     max_iterations=iterations, record_samples=False, **options)
 
+    def reject(self) -> None:
+        """Say that the kept path failed where it was used (e.g. the robot could not drive along
+        it): the next :meth:`replan` optimises it instead of keeping it."""
+        self._distrusted = True
+
     def replan(self, q) -> Replan:
         """Plan from ``q (D,)`` to the goal, warm from the kept path when there is one.
 
         The kept path, re-anchored at ``q``, is kept as it is when its dense check passes on the
-        map now (it was optimised and converged before). Otherwise it is optimised on for the time
-        budget; when that is not safe (or there is no kept path) a fresh plan from a coarse-grid
-        search follows (and one on the ``fine_grid_cell`` grid when that fails). The kept path
-        becomes the result's when that is safe; otherwise the old one stays. Raises
-        :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map.
+        map now (it was optimised and converged before) and it was not :meth:`reject`-ed.
+        Otherwise it is optimised on for the time budget; when that is not safe (or there is no
+        kept path) a fresh plan follows (:meth:`fresh`), unless one failed lately (then
+        ``"held"``). The kept path becomes the result's when that is safe; otherwise the old one
+        stays. Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map.
         """
         t0 = time.perf_counter()
         q = torch.as_tensor(q, dtype=self.goal.dtype)
         self.calls += 1
+        if self.unreachable:
+            return Replan("unreachable", False, None, self.unreachable, time.perf_counter() - t0)
         if self.waypoints is not None:
             warm = reanchor(self.waypoints, q)
             warm[-1] = self.goal
-            check = dense_check(self.map, self.robot, warm.unsqueeze(0))
-            if bool(torch.as_tensor(check.complete).all()) and float(check.max_occupancy[0]) <= self.p_safe:
-                self.waypoints = warm
-                return Replan("kept", True, warm, "", time.perf_counter() - t0)
+            if not self._distrusted:
+                check = dense_check(self.map, self.robot, warm.unsqueeze(0), step=WAYPOINT_STEP_M)
+                if bool(torch.as_tensor(check.complete).all()) and float(check.max_occupancy[0]) <= self.p_safe:
+                    self.waypoints = warm
+                    return Replan("kept", True, warm, "", time.perf_counter() - t0)
+            self._distrusted = False
             iterations = max(self.min_iterations, int(self.budget_s / self._iteration_s))
             t1 = time.perf_counter()
             result = self._plan(q, resample(warm, self.num_waypoints).unsqueeze(0), iterations)
             self._iteration_s = 0.7 * self._iteration_s + 0.3 * (time.perf_counter() - t1) / max(1, int(result.iterations[0]))
             if bool(result.success[0]):
                 self.waypoints = result.waypoints[0]
-                return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0)
+                return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
             self.warm_failures.append(result.reason[0])
-        result = self._plan(q, "auto", self.fresh_iterations)
-        if not bool(result.success[0]) and self.fine_grid_cell is not None:
-            result = self._plan(q, "auto", self.fresh_iterations, grid_cell=self.fine_grid_cell)
-        self.fresh_plans += 1
+        if self._hold > 0:
+            self._hold -= 1
+            return Replan("held", False, None, f"a fresh plan failed lately; the next in {self._hold + 1} calls",
+                          time.perf_counter() - t0)
+        result = self.fresh(q)
         ok = bool(result.success[0])
         if ok:
             self.waypoints = result.waypoints[0]
-        return Replan("fresh", ok, result.waypoints[0] if ok else None, result.reason[0], time.perf_counter() - t0)
+            self._wait, self._cut_off = 1, 0
+        else:
+            self._hold, self._wait = min(self._wait, self.max_wait), min(2 * self._wait, max(1, self.max_wait))
+            self._cut_off = self._cut_off + 1 if result.reason[0].startswith(CUT_OFF) else 0
+            if self._cut_off >= self.give_up:
+                self.unreachable = f"given up after {self._cut_off} fresh plans in a row: {result.reason[0]}"
+        return Replan("fresh", ok, result.waypoints[0] if ok else None, result.reason[0], time.perf_counter() - t0,
+                      certified=ok)
+
+    def fresh(self, q: torch.Tensor) -> PlanResult:
+        """A fresh plan from ``q (D,)``: on the ``grid_cell`` coarse grid, then (failing) on the
+        ``fine_grid_cell`` one. On each, the first of these that is safe: the plan from the
+        smoothed searched route (``offset="auto"``) and then from the route itself (whose
+        corners the smoothing does not cut) to the ``quick_iterations`` limits, then the full
+        plan; none once the search finds no route."""
+        self.fresh_plans += 1
+        result = None
+        for cell in [self.options.get("grid_cell")] + ([self.fine_grid_cell] if self.fine_grid_cell else []):
+            stages = [("auto", n) for n in self.quick_iterations[:1]] + [("route", n) for n in self.quick_iterations]
+            for offset, iterations in stages + [("auto", self.fresh_iterations)]:
+                result = self._plan(q, self._route(q, cell) if offset == "route" else offset, iterations, grid_cell=cell)
+                if bool(result.success[0]) or result.reason[0].startswith(CUT_OFF):
+                    break
+            if bool(result.success[0]):
+                break
+        return result
+
+    def _route(self, q: torch.Tensor, cell: float | None) -> torch.Tensor:
+        """The searched route from ``q (D,)`` to the goal on the ``cell`` coarse grid (the one
+        :func:`torchsgfp.plan` searched, read from its cache), not smoothed: ``(1, K, D)``."""
+        d = self.map.dim
+        radius = robot_radius(self.robot, torch.stack([q, self.goal]))
+        clearance = self.options.get("route_clearance", ROUTE_CLEARANCE_M)
+        grid = coarse_grid(self.map, radius, self.p_safe, cell or (0.1 if d == 2 else 0.25), clearance)
+        route = grid_route(grid, q[None, :d], self.goal[None, :d])[0][0]
+        keep = torch.cat([torch.ones(1, dtype=torch.bool), (route[1:] != route[:-1]).any(-1)])  # no repeated points
+        route = route[keep]
+        rest = q[d:] + torch.linspace(0, 1, len(route), dtype=q.dtype)[:, None] * (self.goal - q)[d:]
+        return torch.cat([route, rest], -1).unsqueeze(0)
 
     def remaining(self) -> float:
         """Length of the kept path (configuration units), ``inf`` without one."""
