@@ -120,22 +120,15 @@ class _Objective(nn.Module):
             rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < q.shape[-1])[0]
                     for k in range(q.shape[-1])]
         hc = torch.stack(rows, -2).detach()  # (B, T, D, D)
-        psi, dpsi = (basis(path, t, order) for order in (0, 1))  # (T, M)
-        B, (T, M), D = weight.shape[0], psi.shape, weight.shape[-1]
-        obs = torch.einsum("tm,tn,btde->bmdne", psi, psi, hc) / T
+        B, D = weight.shape[0], weight.shape[-1]
+        # psi = d^order xi / dt^order differentiated by the weights, (B, T, M): the boundary correction folded in
+        psi, dpsi = (path.basis(t, order, boundary=True).expand(B, -1, -1) for order in (0, 1))
+        T, M = psi.shape[1:]
+        obs = torch.einsum("btm,btn,btde->bmdne", psi, psi, hc) / T
         eye = torch.eye(D, dtype=weight.dtype, device=weight.device)
-        dyn = self.smoothness / T * torch.einsum("tm,tn,de->mdne", dpsi, dpsi, eye)
+        dyn = self.smoothness / T * torch.einsum("btm,btn,de->bmdne", dpsi, dpsi, eye)
         h = (obs + dyn).reshape(B, M * D, M * D)
         return h + self.ridge * torch.eye(M * D, dtype=weight.dtype, device=weight.device)
-
-
-def basis(path: KernelPath, t: torch.Tensor, order: int = 0) -> torch.Tensor:
-    """``psi = d^order xi(t) / dt^order`` differentiated by the weights: ``(T, M)`` for times ``t (T,)``.
-
-    The path features with the boundary correction folded in (``xi = line + psi (W0 + W)``).
-    """
-    tt = t.unsqueeze(-1)
-    return path.features(tt, order) + path.boundary_features(tt, order) @ path.boundary_map
 
 
 class _ImplicitStationary(torch.autograd.Function):
@@ -223,7 +216,7 @@ class PlanningLayer(nn.Module):
             planned = plan(m, query.start, query.goal, query.robot, seed=self.seed, p_safe=self.p_safe,
                            smoothness=self.smoothness, offset="line" if waypoints is None else waypoints.detach(),
                            **self.plan_options)
-        path = KernelPath(start, goal, planned.path.features)  # start, goal (and so W0) keep their graph
+        path = planned.path.like(start, goal)  # start, goal (and so W0) keep their graph
         offset = path.offset_weight if waypoints is None else path.offset_weight_for(waypoints)
         objective = _Objective(path, m, query.robot, self.smoothness, self.ridge, self.num_times, self.barrier,
                                self.p_safe - 0.2)
@@ -276,7 +269,7 @@ class PlanningLayer(nn.Module):
                                 converged=(gnorm <= tol) & (hmin > 0))
 
     def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats) -> LayerResult:
-        polished = KernelPath(query.start, query.goal, objective.path.features)
+        polished = objective.path.like(query.start, query.goal)
         with torch.no_grad():
             polished.offset_weight.copy_(offset.detach())
             polished.weight.copy_(w_star)

@@ -190,6 +190,31 @@ def smooth_route(waypoints: torch.Tensor, window: float, num: int = 512) -> torc
     return (total.gather(1, hi) - total.gather(1, lo)) / (2 * half + 1).unsqueeze(-1).to(xy)
 
 
+def safe_smooth_route(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor, p_safe: float,
+                      windows: tuple[float, ...], passes: int = 2, num: int = 512) -> torch.Tensor:
+    """Routes ``(B, K, D)`` smoothed as much as their surroundings allow: ``(B, num, D)``.
+
+    Each point of the route (resampled at ``num`` points along it) takes its place on the route
+    smoothed by the widest of ``windows`` (metres, widest first; each ``passes`` times,
+    :func:`smooth_route`) at which the robot there reads at most ``p_safe``; where none does, it
+    stays on the route. A window rounds a corner over its width and so may cut a doorway's jamb: this
+    keeps a wide window in open space and the route itself at tight corners. One occupancy query of
+    ``B x num`` configurations per window; each route on its own.
+    """
+    from .path import resample_by_arc_length
+
+    choice = resample_by_arc_length(waypoints, num)
+    with torch.no_grad():
+        for window in sorted(windows):  # narrowest first: a wider safe window overwrites it
+            smooth = waypoints
+            for _ in range(passes):
+                smooth = smooth_route(smooth, window, num)
+            safe = occupancy_map.occupancy(robot(smooth)).amax(-1) <= p_safe  # (B, num)
+            choice = torch.where(safe.unsqueeze(-1), smooth, choice)
+    choice[:, 0], choice[:, -1] = waypoints[:, 0], waypoints[:, -1]
+    return choice
+
+
 SEARCH_RADIUS = 8.0  # penalised metres: the first Dijkstra search radius, doubled until the start is reached
 GOALS_PER_SEARCH = 256  # distinct goals searched at once (memory: this many rows of the graph's nodes)
 

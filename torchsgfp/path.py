@@ -1,6 +1,8 @@
 """Paths as kernel-feature models: ``xi(t) = xi0(t) + xib(t) + W^T phi(t)``, ``t in [0, 1]``."""
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import nn
 
@@ -24,6 +26,16 @@ def time_features(kind: str = "nystroem", num_features: int = 64, lengthscale: f
         centres = torch.linspace(-lengthscale, 1 + lengthscale, num_features, dtype=dtype).unsqueeze(-1)
         return NystroemFeatures(centres, lengthscale)
     raise InvalidInputError(f"time features must be one of {TIME_FEATURES}, got {kind!r}")
+
+
+def _solve(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a^-1 b`` for the path's small ``(..., M, M)`` Gram systems, in float64 where the device has it.
+
+    They are ill-conditioned (``1e5`` for a ridge of ``1e-4``): in float32 a batched solve and a
+    single one differ by ``1e-3``, which would make a path depend on its batch.
+    """
+    wide = torch.float64 if a.device.type != "mps" else a.dtype
+    return torch.linalg.solve(a.to(wide), b.to(wide)).to(b.dtype)
 
 
 OFFSET_POINTS = 256  # an offset polyline is fitted at this many points, equally spaced along it
@@ -56,14 +68,21 @@ class KernelPath(nn.Module):
       ``xib``; :meth:`fix_boundary` solves for it so that ``xi(0) = start`` and ``xi(1) = goal``
       exactly.
 
-    Queries and updates cost O(M), whatever the number of samples seen.
+    Paths of one batch may use different time features (``scales``): a long route needs more
+    features per unit of path time than a short one. Path ``b`` uses ``feature_maps[scale[b]]``; its
+    weights beyond that map's ``M_b`` features are zero and stay zero (their features are zero), so
+    a path's values do not depend on the other paths of its batch. Queries and updates cost O(M),
+    whatever the number of samples seen.
 
     Args:
         start, goal: ``(B, D)`` (or ``(D,)`` for one path).
-        features: time features ``phi`` (``dim == 1``); default :func:`time_features`.
+        features: time features ``phi`` (``dim == 1``), or a sequence of them (the scales);
+            default :func:`time_features`.
+        scale: ``(B,)`` integer: which of ``features`` each path uses (default 0 for all).
     """
 
-    def __init__(self, start: torch.Tensor, goal: torch.Tensor, features: FeatureMap | None = None):
+    def __init__(self, start: torch.Tensor, goal: torch.Tensor,
+                 features: FeatureMap | Sequence[FeatureMap] | None = None, scale: torch.Tensor | None = None):
         super().__init__()
         start, goal = torch.atleast_2d(start), torch.atleast_2d(goal)
         check_points(start, start.shape[-1], "start")
@@ -71,21 +90,32 @@ class KernelPath(nn.Module):
         if start.ndim != 2 or goal.shape != start.shape:
             raise InvalidInputError(f"start and goal must both be (B, D), got {tuple(start.shape)} "
                                     f"and {tuple(goal.shape)}")
-        dtype = start.dtype
-        self.features = (features or time_features(dtype=dtype)).to(device=start.device, dtype=dtype)
-        if self.features.dim != 1:
-            raise InvalidInputError(f"path features must take scalar time (dim 1), got dim {self.features.dim}")
-        self.boundary_features = NystroemFeatures(
-            torch.tensor([[0.0], [1.0]], dtype=dtype, device=start.device), lengthscale=0.25)
+        dtype, device = start.dtype, start.device
+        maps = [features] if isinstance(features, FeatureMap) else list(features) if features is not None else [
+            time_features(dtype=dtype)]
+        if not maps or not all(isinstance(f, FeatureMap) and f.dim == 1 for f in maps):
+            raise InvalidInputError("path features must be time feature maps (FeatureMap of dim 1)")
+        self.feature_maps = nn.ModuleList(f.to(device=device, dtype=dtype) for f in maps)
         B, D = start.shape
-        M = self.features.num_features
+        scale = torch.zeros(B, dtype=torch.long, device=device) if scale is None else torch.as_tensor(
+            scale, device=device)
+        if scale.shape != (B,) or scale.is_floating_point() or not bool(((scale >= 0) & (scale < len(maps))).all()):
+            raise InvalidInputError(f"scale must be ({B},) integers in [0, {len(maps)}), got {tuple(scale.shape)}")
+        self.boundary_features = NystroemFeatures(torch.tensor([[0.0], [1.0]], dtype=dtype, device=device),
+                                                  lengthscale=0.25)
+        M = max(f.num_features for f in maps)
+        self.register_buffer("scale", scale.long().clone())
+        # (S, M): which of the M weight slots each scale's features fill
+        self.register_buffer("slots", torch.arange(M, device=device) < torch.tensor(
+            [f.num_features for f in maps], device=device).unsqueeze(-1))
         self.register_buffer("start", start.clone())
         self.register_buffer("goal", goal.clone())
         self.register_buffer("offset_weight", start.new_zeros(B, M, D))
         self.register_buffer("boundary_weight", start.new_zeros(B, 2, D))
-        tb = torch.tensor([[0.0], [1.0]], dtype=dtype, device=start.device)
-        # Wb = boundary_map @ (W0 + W) puts xi(0), xi(1) on start and goal: (2, M), linear in the weights
-        self.register_buffer("boundary_map", -torch.linalg.solve(self.boundary_features(tb), self.features(tb)))
+        tb = torch.tensor([0.0, 1.0], dtype=dtype, device=device)
+        # Wb = boundary_map @ (W0 + W) puts xi(0), xi(1) on start and goal: (S, 2, M), linear in the weights
+        self.register_buffer("boundary_map", -_solve(self.boundary_features(tb.unsqueeze(-1)),
+                                                     self._per_scale(tb, 0)))
         self.weight = nn.Parameter(start.new_zeros(B, M, D))
         self.fix_boundary()
 
@@ -96,6 +126,56 @@ class KernelPath(nn.Module):
     @property
     def dof(self) -> int:
         return self.start.shape[1]
+
+    @property
+    def num_features(self) -> int:
+        """``M``: weight slots per path (the largest scale's feature count)."""
+        return self.weight.shape[1]
+
+    @property
+    def features(self) -> FeatureMap:
+        """The time features, when every path uses the same ones (one scale)."""
+        if len(self.feature_maps) != 1:
+            raise InvalidInputError(f"this path has {len(self.feature_maps)} feature scales: use feature_maps and scale")
+        return self.feature_maps[0]
+
+    def like(self, start: torch.Tensor, goal: torch.Tensor) -> "KernelPath":
+        """A new path (zero weights) with these features and scales, from ``start`` to ``goal`` ``(B, D)``."""
+        return KernelPath(start, goal, list(self.feature_maps), self.scale)
+
+    def _per_scale(self, t: torch.Tensor, order: int) -> torch.Tensor:
+        """Every scale's features at ``t (N,)`` or ``(R, N)``, zero-padded to ``M``: ``(S, ..., M)``."""
+        M = max(f.num_features for f in self.feature_maps)
+        return torch.stack([nn.functional.pad(f(t.unsqueeze(-1), order), (0, M - f.num_features))
+                            for f in self.feature_maps])
+
+    def basis(self, t: torch.Tensor, order: int = 0, rows: torch.Tensor | None = None,
+              boundary: bool = False) -> torch.Tensor:
+        """Path features ``phi`` (``boundary``: with the boundary correction folded in, so that
+        ``xi = line + psi (W0 + W)``): ``(N, M)`` for shared times ``t (N,)`` when the paths have one
+        scale, else ``(R, N, M)`` (``t (N,)`` or ``(R, N)``; ``rows`` default all, ``R = B``)."""
+        scale = self.scale if rows is None else self.scale[rows]
+        if len(self.feature_maps) == 1:
+            phi = self.feature_maps[0](t.unsqueeze(-1), order)
+            bmap = self.boundary_map[0]
+        else:
+            per = self._per_scale(t, order)  # (S, N, M) or (S, R, N, M)
+            phi = per[scale] if t.ndim == 1 else per[scale, torch.arange(len(scale), device=scale.device)]
+            bmap = self.boundary_map[scale]
+        if boundary:
+            phi = phi + self.boundary_features(t.unsqueeze(-1), order) @ bmap
+        return phi
+
+    def _boundary_map(self, rows: torch.Tensor | None) -> torch.Tensor:
+        """``(2, M)`` (one scale) or ``(R, 2, M)``."""
+        if len(self.feature_maps) == 1:
+            return self.boundary_map[0]
+        return self.boundary_map[self.scale if rows is None else self.scale[rows]]
+
+    def _ridge_eye(self, ridge: float, rows: torch.Tensor | None) -> torch.Tensor:
+        """``ridge I`` on the used weight slots, ``I`` on the padding: ``(M, M)`` or ``(R, M, M)``."""
+        slots = self.slots[0] if len(self.feature_maps) == 1 else self.slots[self.scale if rows is None else self.scale[rows]]
+        return torch.diag_embed(torch.where(slots, ridge, 1.0).to(self.start.dtype))
 
     def forward(self, t: torch.Tensor, order: int = 0, *, rows: torch.Tensor | None = None,
                 weight: torch.Tensor | None = None) -> torch.Tensor:
@@ -121,8 +201,8 @@ class KernelPath(nn.Module):
             if weight.shape != offset.shape:
                 raise InvalidInputError(f"weight must be {tuple(offset.shape)}, got {tuple(weight.shape)}")
             total = offset + weight
-            boundary = self.boundary_map @ total
-        phi = self.features(t.unsqueeze(-1), order)  # (N, M) or (R, N, M)
+            boundary = self._boundary_map(rows) @ total
+        phi = self.basis(t, order, rows)  # (N, M) or (R, N, M)
         phib = self.boundary_features(t.unsqueeze(-1), order)  # (N, 2) or (R, N, 2)
         out = phi @ total + phib @ boundary  # (R, N, D)
         delta = (goal - start).unsqueeze(1)
@@ -144,9 +224,9 @@ class KernelPath(nn.Module):
     def fix_boundary(self, rows: torch.Tensor | None = None) -> None:
         """Set ``Wb`` (of ``rows``, default all) so that ``xi(0) = start`` and ``xi(1) = goal`` exactly."""
         if rows is None:
-            self.boundary_weight.copy_(self.boundary_map @ (self.offset_weight + self.weight))
+            self.boundary_weight.copy_(self._boundary_map(None) @ (self.offset_weight + self.weight))
         else:
-            self.boundary_weight[rows] = self.boundary_map @ (self.offset_weight[rows] + self.weight[rows])
+            self.boundary_weight[rows] = self._boundary_map(rows) @ (self.offset_weight[rows] + self.weight[rows])
 
     def boundary_error(self) -> torch.Tensor:
         """Largest distance of ``xi(0)`` from start and ``xi(1)`` from goal, per path ``(B,)``."""
@@ -167,9 +247,9 @@ class KernelPath(nn.Module):
         """
         lo, hi = limits.to(self.start)
         t = t.to(self.start)
-        phi = self.features(t.unsqueeze(-1))  # (T, M)
-        gram = phi.T @ phi + ridge * torch.eye(phi.shape[-1], dtype=phi.dtype, device=phi.device)
-        solve = torch.linalg.solve(gram, phi.T)  # (M, T)
+        phi = self.basis(t, rows=rows)  # (T, M) or (R, T, M)
+        phi_t = phi.transpose(-1, -2)
+        solve = _solve(phi_t @ phi + self._ridge_eye(ridge, rows), phi_t)  # (M, T) or (R, M, T)
         index = slice(None) if rows is None else rows
         for _ in range(rounds):
             q = self(t, rows=rows)
@@ -201,7 +281,6 @@ class KernelPath(nn.Module):
         waypoints = resample_by_arc_length(waypoints.to(self.start), OFFSET_POINTS)
         t = torch.linspace(0, 1, OFFSET_POINTS, dtype=self.start.dtype, device=self.start.device).expand(self.batch_size, -1)
         residual = waypoints - (self.start.unsqueeze(1) + t.unsqueeze(-1) * (self.goal - self.start).unsqueeze(1))
-        phi = self.features(t.unsqueeze(-1))  # (B, K, M)
+        phi = self.basis(t)  # (B, K, M)
         gram = phi.transpose(1, 2) @ phi
-        eye = torch.eye(gram.shape[-1], dtype=gram.dtype, device=gram.device)
-        return torch.linalg.solve(gram + ridge * eye, phi.transpose(1, 2) @ residual)
+        return _solve(gram + self._ridge_eye(ridge, None), phi.transpose(1, 2) @ residual)

@@ -13,14 +13,14 @@ from tqdm.auto import tqdm
 
 from . import rng, validate
 from .certify import certify_path
-from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, interpolate, subdivision
+from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, interpolate, path_length, subdivision
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient
 from .path import KernelPath, time_features
-from .offset import ROUTE_CLEARANCE_M, smooth_route
+from .offset import ROUTE_CLEARANCE_M, safe_smooth_route
 from .problem import Query, finish, offset_waypoints, prepare_query, self_collision_depth
 from .result import PlanResult
 from .robots.base import Robot
@@ -30,8 +30,10 @@ STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for t
 STUCK_IMPROVEMENT = 1e-3  # ... by more than this
 STUCK_REFUSALS = 20  # ... or whose footprint certificate refused it this many times with no progress in its bound
 RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh step schedule) this many times
-ROUTE_WINDOW_M = 1.0  # metres: a searched route is averaged over this much of its length before it is fitted,
-ROUTE_PASSES = 2  # this many times (a triangular window); a restart fits the route itself
+ROUTE_WINDOWS_M = (1.0, 0.5, 0.25)  # metres: a searched route is averaged over the widest of these that stays safe,
+ROUTE_PASSES = 2  # this many times (a triangular window), before it is fitted; a restart fits the route itself
+FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
+MAX_FEATURE_SCALE = 4  # a longer route gets 2, 4, ... up to 2^4 times as many, their lengthscale shrunk alike
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
@@ -55,6 +57,19 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
             t = interpolate(t.unsqueeze(-1), segment, frac).squeeze(-1)
             q = path(t, rows=rows)
         return q
+
+
+def feature_scales(query: Query, waypoints: torch.Tensor | None, reach: float | None) -> torch.Tensor:
+    """Each query's time-feature scale ``s`` ``(B,)``: the least with its offset route's length (in
+    the map's coordinates, mobile bases only) at most ``reach * 2^s``, capped at
+    :data:`MAX_FEATURE_SCALE`; 0 for all when ``reach`` is None, for arms and for the straight line."""
+    scale = torch.zeros(query.batch_size, dtype=torch.long, device=query.start.device)
+    if reach is None or waypoints is None or not query.robot.mobile_base:
+        return scale
+    d = query.robot.workspace_dim
+    length = path_length(waypoints[..., :d])
+    need = torch.ceil(torch.log2((length / reach).clamp(min=1.0)))
+    return need.clamp(0, MAX_FEATURE_SCALE).long()
 
 
 def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
@@ -96,6 +111,7 @@ def plan(
     tolerance: float = 0.05,
     grid_cell: float | None = None,
     route_clearance: float = ROUTE_CLEARANCE_M,
+    feature_reach: float | None = FEATURE_REACH_M,
     progress: bool = False,
     record_samples: bool = False,
     compile: bool = False,
@@ -130,15 +146,23 @@ def plan(
         seed: an integer for every query, or ``B`` integers (one stream per query); the same seed
             gives the same plan.
         offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
-            over :data:`ROUTE_WINDOW_M` of its length (:func:`~torchsgfp.offset.smooth_route`) to drop
-            the grid's staircase; a restart fits the route itself; mobile bases only, whose first
+            over the widest of :data:`ROUTE_WINDOWS_M` of its length that keeps the robot safe there
+            (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase; a restart fits
+            the route itself; mobile bases only, whose first
             ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
             waypoints ``(B, K, D)`` of your own (a warm start, e.g. a network's proposal).
         features, num_features, lengthscale: the path's time features (lengthscale in path time; 24
-            features of lengthscale 0.15 wiggle far less but fail more often: README).
+            features of lengthscale 0.15 wiggle far less but fail more often: README), for a mobile
+            base's route of up to ``feature_reach`` metres.
+        feature_reach: metres of offset route that ``num_features`` features cover: a query whose
+            route is longer gets ``2^s`` times as many, of lengthscale ``lengthscale / 2^s``, for the
+            least ``s`` (at most :data:`MAX_FEATURE_SCALE`) that makes them reach, so that the
+            features per metre do not thin out on long routes. Chosen from each query's own route,
+            so queries stay independent. ``None`` (and arms, and a given ``metric_inverse``): the
+            same features for every query.
         smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``.
-        metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.features.num_features``),
+        metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.num_features``),
             identity by default.
         max_iterations, check_every, tolerance: the convergence test.
         grid_cell: cell of the coarse grid for ``offset="search"`` (metres; default 0.1 in 2D, 0.25 in 3D).
@@ -160,20 +184,24 @@ def plan(
     """
     query = prepare_query(occupancy_map, start, goal, robot, p_safe)
     seeds = rng.query_seeds(seed, query.batch_size, query.start.device)
-    feature_gen = torch.Generator(device=query.start.device).manual_seed(0)  # the time features: one fixed draw
-    path = KernelPath(query.start, query.goal, time_features(features, num_features, lengthscale, feature_gen,
-                                                             query.start.dtype))
+    waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell, route_clearance)
+    if feature_reach is not None:
+        feature_reach = validate.real(feature_reach, "feature_reach", gt=0)
+    scale = feature_scales(query, waypoints, None if metric_inverse is not None else feature_reach)
+    path = KernelPath(query.start, query.goal, [
+        time_features(features, num_features * 2**s, lengthscale / 2**s,
+                      torch.Generator(device=query.start.device).manual_seed(s), query.start.dtype)  # one fixed draw each
+        for s in range(int(scale.max()) + 1)], scale)  # the one host read of the scales
     N, max_iterations, check_every, tolerance, smoothness, lr = _options(
         samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
-        path.features.num_features)
-    waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell, route_clearance)
+        path.num_features)
     fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
     if waypoints is not None:
         path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))
         if isinstance(offset, str):  # a searched route: fit its smoothed version, keep the route for restarts
             fallback = path.offset_weight.clone()
-            for _ in range(ROUTE_PASSES):
-                waypoints = smooth_route(waypoints, ROUTE_WINDOW_M)
+            waypoints = safe_smooth_route(occupancy_map, query.robot, waypoints, query.p_safe, ROUTE_WINDOWS_M,
+                                          ROUTE_PASSES)
             path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
@@ -188,7 +216,7 @@ def plan(
     failures = [why if cut else "" for why, cut in zip(notes, cut_off.tolist())]
     stuck = [STUCK_NOTE.format(n=n) if s else "" for n, s in zip(loop.n.tolist(), loop.stuck.tolist())]
     notes = ["; ".join(x for x in pair if x) for pair in zip(notes, stuck)]
-    return finish(occupancy_map, query, waypoints, samples=loop.n * N, iterations=loop.n, certified=loop.certified,
+    return finish(occupancy_map, query, waypoints, samples=loop.n * loop.samples, iterations=loop.n, certified=loop.certified,
                   map_queries=loop.queries, path=path, failures=failures, notes=notes, history=history,
                   accepted=accepted, rejected=rejected, check=final)
 
@@ -200,7 +228,9 @@ class _Loop:
                  samples: int, lr: RobbinsMonro, smoothness: float, metric_inverse: torch.Tensor | None,
                  fallback: torch.Tensor | None = None):
         self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
-        self.seeds, self.samples, self.lr, self.smoothness = seeds, samples, lr, smoothness
+        self.seeds, self.lr, self.smoothness = seeds, lr, smoothness
+        self.samples = samples * 2**path.scale  # (B,) per iteration: as many per feature at every scale
+        self.draws = samples * 2 ** (len(path.feature_maps) - 1)  # drawn per row (the first samples[b] are used)
         self.metric_inverse, self.fallback = metric_inverse, fallback
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
@@ -208,7 +238,7 @@ class _Loop:
         self.restarts = torch.zeros_like(self.n)  # (B,) attempts abandoned as stuck
         self.check_t = torch.linspace(0, 1, CHECK_TIMES, dtype=dtype, device=device)
         self.queries = 0
-        self.records: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+        self.records: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []  # (owner, centre, accepted) per sample
         self.dense_occ = torch.full_like(path.start[:, 0], float("nan"))  # (B,) last dense check; nan: none yet
         self.dense_where = path.start.new_zeros(query.batch_size, occupancy_map.dim)
         self.dense_complete = torch.ones_like(self.n, dtype=torch.bool)
@@ -265,11 +295,14 @@ class _Loop:
     def iterate(self, rows: torch.Tensor, live: torch.Tensor, record: bool) -> None:
         """One iteration for paths ``rows (R,)``; rows with ``live`` false keep their path. No host sync."""
         path, n = self.path, self.n[rows]
-        t = rng.uniform(self.seeds[rows], n, self.samples, path.start.dtype)  # (R, N)
+        t = rng.uniform(self.seeds[rows], n, self.draws, path.start.dtype)  # (R, N): counter-based, so a row's
+        used = torch.arange(self.draws, device=t.device) < self.samples[rows, None]  # first draws do not depend on N
         weight = path.weight.detach()[rows].requires_grad_(True)
         with torch.enable_grad():
             s = surrogate_cost(path, self.map, self.robot, t, self.smoothness, rows=rows, weight=weight)
-            (grad,), accepted = safe_gradient(s.cost, s.occupancy, self.query.p_safe, [weight])
+            cost = torch.where(used.unsqueeze(-1), s.cost, torch.zeros_like(s.cost))
+            (grad,), accepted = safe_gradient(cost, s.occupancy, self.query.p_safe, [weight])
+            accepted = accepted & used.unsqueeze(-1)
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
             path.weight[rows] = functional_step(weight.detach(), grad, eta, self.metric_inverse)
@@ -279,7 +312,9 @@ class _Loop:
         self.n[rows] = n + live.long()
         self.queries += s.occupancy.numel()
         if record:  # boolean indexing synchronises: only when the caller asked for the trail
-            self.records.append((rows[live], s.points.detach()[live].mean(-2), accepted[live].all(-1)))
+            keep = live.unsqueeze(-1) & used  # (R, N): the samples this iteration drew and used
+            self.records.append((rows.unsqueeze(-1).expand_as(keep)[keep], s.points.detach().mean(-2)[keep],
+                                 accepted.all(-1)[keep]))
 
     def run(self, active: torch.Tensor, max_iterations: int, check_every: int, tolerance: float,
             progress: bool, record: bool) -> list[torch.Tensor]:
@@ -356,13 +391,11 @@ class _Loop:
         if not self.records:
             empty = [self.path.start.new_zeros(0, self.map.dim) for _ in range(batch)]
             return empty, list(empty)
-        owner = torch.cat([r.repeat_interleave(ok.shape[1]) for r, _, ok in self.records])
-        centres = torch.cat([c.reshape(-1, c.shape[-1]) for _, c, _ in self.records])
-        ok = torch.cat([k.reshape(-1) for _, _, k in self.records])
+        owner, centres, ok = (torch.cat(part) for part in zip(*self.records))
         order = torch.argsort(owner * 2 + (~ok).long(), stable=True)  # by query, accepted first
         counts = torch.bincount(owner * 2 + (~ok).long(), minlength=2 * batch).tolist()
         parts = centres[order].split(counts)
         return list(parts[0::2]), list(parts[1::2])
 
 
-__all__ = ["plan", "sample_path"]
+__all__ = ["plan", "sample_path", "feature_scales"]
