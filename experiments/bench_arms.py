@@ -16,12 +16,17 @@ keeping configurations that are *valid* -- every body sphere clear of every prim
 sphere-to-primitive distance (:class:`ExactScene`; the spheres fixed to an arm's base are checked
 once, and clear the floor by 1 cm), no self-collision
 (``torchsgfp.robots.self_collision.penetration``) -- with every body point inside the scene's
-bounds. Draws are sequential, so the first ``n`` pairs of a run are the first ``n`` of any larger run.
+bounds. Consecutive valid draws form a pair, which is dropped when no path can join it
+(:func:`blocking_values`: a joint would have to cross a value at which the robot meets the scene
+whatever its other joints; the UR5's shoulder lift at pi/2 or -3pi/2, the upper arm pointing into
+the floor, 5 of the first 100 mobile pairs). Draws are sequential, so the first ``n`` pairs of a run
+are the first ``n`` of any larger run.
 
 Planners:
 
 * ``ours``: :func:`torchsgfp.plan` with ``ARM_OPTIONS`` and ``p_safe = 0.5`` on the scene's exact
-  cost map (:func:`exact_map`, ``epsilon`` :data:`EPSILON`, float32): its
+  cost map (:func:`exact_map`, ``epsilon`` :data:`EPSILON`, float32, its distance culled far from
+  obstacles by a voxel lower bound: :class:`~torchsgfp.worlds.CulledDistance`): its
   occupancy is exactly 0.5 on obstacle surfaces, so ``p_safe = 0.5`` means "outside every obstacle",
   the validity OMPL checks, and the footprint certificate proves it for the whole swept spheres.
   From ``via_offset``'s via configurations (``--offset via``, the default; the search counts in
@@ -72,7 +77,7 @@ from torchsgfp.check import densify, path_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402
 from torchsgfp.robots import Robot, load_robot  # noqa: E402
 from torchsgfp.robots.self_collision import penetration  # noqa: E402
-from torchsgfp.worlds import Box, Cylinder, Scene, load_scene  # noqa: E402
+from torchsgfp.worlds import Box, CulledDistance, Cylinder, Scene, load_scene  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE_FILE = ROOT / "scenes" / "tabletop.json"
@@ -84,6 +89,8 @@ EDGE_STEP = 0.01  # m, largest body-point move between configurations OMPL's mot
 MEASURE_STEP = 0.005  # m, the same for the measurements of every path
 SMOOTHNESS_POINTS = 101  # configurations of the arc-length resampling of smoothness()
 DRAW_BATCH = 512  # configurations drawn at once by draw_pairs
+BLOCK_GRID = 72  # blocking_values: grid intervals over each joint's range
+BLOCK_SAMPLES = 64  # ... and random configurations per grid value
 
 
 def floor(size: float = 4.0) -> Box:
@@ -128,11 +135,13 @@ TASKS = {
 
 
 def exact_map(scene: Scene) -> CostMap:
-    """Ours' map: the scene's exact cost map (:meth:`Scene.cost_map`, float32), over the scene's bounds
-    grown by :data:`MAP_MARGIN` (the geometry is known everywhere, and an arm may swing past the
-    bounds its starts and goals were drawn in)."""
+    """Ours' map: the scene's exact cost map (float32), over the scene's bounds grown by
+    :data:`MAP_MARGIN` (the geometry is known everywhere, and an arm may swing past the bounds its
+    starts and goals were drawn in). Its distance is a :class:`CulledDistance` with reach
+    :data:`EPSILON`: exact wherever the cost is not 0, so the cost and occupancy are exactly those of
+    :meth:`Scene.cost_map`, with most far points looked up in a voxel grid instead."""
     bounds = scene.bounds(torch.float32) + torch.tensor(MAP_MARGIN, dtype=torch.float32)
-    return CostMap.from_signed_distance(scene.distance, bounds, EPSILON)
+    return CostMap.from_signed_distance(CulledDistance(scene, bounds, EPSILON), bounds, EPSILON)
 
 
 def sampling_box(robot: Robot, task: Task) -> torch.Tensor:
@@ -229,24 +238,62 @@ def measure(exact: ExactScene, waypoints: torch.Tensor) -> dict:
 
 
 @torch.no_grad()
+def blocking_values(exact: ExactScene, box: torch.Tensor, grid: int = BLOCK_GRID, samples: int = BLOCK_SAMPLES,
+                    seed: int = 0) -> list[list[float]]:
+    """Per degree of freedom, the values (of a grid of ``grid + 1`` over its range in ``box (2, D)``)
+    at which the robot collides whatever its other joints: a sphere lies inside a primitive by the same
+    depth at ``samples`` random configurations with that joint at that value (its position relative
+    to the scene depends on that joint alone, e.g. the UR5's upper arm pointing straight down into
+    the floor: the joints above it turn about vertical axes or slide horizontally). No path can take
+    the joint across such a value. Each primitive is tested on its own. Returns ``D`` lists of values."""
+    robot = exact.robot
+    gen = torch.Generator().manual_seed(seed)
+    radii = robot.radii[exact.moving]
+    out: list[list[float]] = []
+    for j in range(robot.dof):
+        values = torch.linspace(float(box[0, j]), float(box[1, j]), grid + 1, dtype=torch.float64)
+        q = box[0] + (box[1] - box[0]) * torch.rand(len(values), samples, robot.dof, generator=gen, dtype=torch.float64)
+        q[..., j] = values[:, None]
+        centres = robot.sphere_centres(q.to(robot.dtype))[..., exact.moving, :]
+        blocked = torch.zeros(len(values), dtype=torch.bool)
+        for primitive in exact.scene.primitives:  # one primitive at a time: others may add depth here and there
+            depth = primitive.signed_distance(centres) - radii  # (values, samples, S)
+            fixed = (depth.amax(1) - depth.amin(1)).abs() < 1e-9  # (values, S): the same at every sample
+            blocked |= (fixed & (depth.amax(1) < 0)).any(-1)
+        out.append(values[blocked].tolist())
+    return out
+
+
+def feasible(blocking: list[list[float]], start: torch.Tensor, goal: torch.Tensor) -> bool:
+    """No degree of freedom has to cross one of its ``blocking`` values between ``start`` and ``goal`` (D,)."""
+    return not any(min(a, b) <= v <= max(a, b) for a, b, values in zip(start.tolist(), goal.tolist(), blocking)
+                   for v in values)
+
+
+@torch.no_grad()
 def draw_pairs(exact: ExactScene, count: int, seed: int, bounds: torch.Tensor,
                box: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """``count`` valid start/goal pairs (module notes) drawn uniformly in ``box (2, D)`` (default the
-    joint limits) whose body points lie in ``bounds (2, 3)`` m -> ``starts, goals (count, D)`` in the
-    robot's dtype."""
+    joint limits) whose body points lie in ``bounds (2, 3)`` m, and that no planner is bound to fail
+    (:func:`feasible` for :func:`blocking_values`) -> ``starts, goals (count, D)`` in the robot's dtype."""
     robot = exact.robot
     gen = torch.Generator().manual_seed(seed)
     lower, upper = bounds.to(robot.dtype)
     box = robot.joint_limits.double() if box is None else box
+    blocking = blocking_values(exact, box, seed=seed)
     found: list[torch.Tensor] = []
-    while len(found) < 2 * count:
+    pairs: list[tuple[torch.Tensor, torch.Tensor]] = []
+    while len(pairs) < count:
         q = (box[0] + (box[1] - box[0]) * torch.rand(DRAW_BATCH, robot.dof, generator=gen, dtype=torch.float64))
         q = q.to(robot.dtype)
         body = robot(q)  # (n, U, 3)
         in_bounds = ((body >= lower) & (body <= upper)).all(-1).all(-1)
         found.extend(q[exact.valid(q) & in_bounds])
-    q = torch.stack(found[: 2 * count])
-    return q[0::2], q[1::2]
+        while len(found) >= 2 and len(pairs) < count:
+            start, goal, found = found[0], found[1], found[2:]
+            if feasible(blocking, start, goal):
+                pairs.append((start, goal))
+    return torch.stack([a for a, _ in pairs]), torch.stack([b for _, b in pairs])
 
 
 def plan_ours(occupancy_map, robot: Robot, start: torch.Tensor, goal: torch.Tensor, offset: str, seed: int):

@@ -132,3 +132,25 @@ def test_mobile_pairs_move_the_base_within_its_box_and_are_valid():
     centres = exact.robot.sphere_centres(q)
     gaps = torch.stack([p.signed_distance(centres) for p in scene.primitives]).amin(0) - exact.robot.radii
     assert bool((gaps > 0).all()) and bool((penetration(exact.robot, q) == 0).all())
+
+
+def test_pairs_that_must_put_the_upper_arm_into_the_floor_are_not_drawn():
+    task = bench_arms.TASKS["mobile"]
+    scene = task.scene()
+    exact = bench_arms.ExactScene(scene, load_robot(task.robot).to(torch.float64))
+    box = bench_arms.sampling_box(exact.robot, task)
+    blocking = bench_arms.blocking_values(exact, box)
+    lift = exact.robot.joint_names.index("shoulder_lift_joint")
+    assert any(abs(v - math.pi / 2) < 1e-9 for v in blocking[lift])  # pointing straight down
+    assert all(not values for j, values in enumerate(blocking) if j != lift)
+    # with the lift at pi / 2 the upper arm is in the floor whatever the other joints
+    q = box[0] + (box[1] - box[0]) * torch.rand(200, 9, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    q[:, lift] = math.pi / 2
+    assert not bool(exact.valid(q).any())
+    start, goal = q[0].clone(), q[1].clone()
+    start[lift], goal[lift] = 1.0, 2.0
+    assert not bench_arms.feasible(blocking, start, goal)
+    goal[lift] = 1.2
+    assert bench_arms.feasible(blocking, start, goal)
+    starts, goals = bench_arms.draw_pairs(exact, 20, 0, scene.bounds(), box)
+    assert all(bench_arms.feasible(blocking, a, b) for a, b in zip(starts, goals))

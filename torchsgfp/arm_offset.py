@@ -17,7 +17,9 @@ instead, with a small lazy probabilistic roadmap in joint space:
    the limits; where a joint has no limits, within the start-goal distance of both) and the rest
    around random points of the straight line (Gaussian, standard deviation ``spread`` times the
    start-goal distance). Those whose body points are all clear become nodes, with the start and
-   the goal; each is joined to its ``neighbours`` nearest nodes (joint-space distance).
+   the goal; each is joined to its ``neighbours`` nearest nodes (joint-space distance). A roadmap
+   of a quarter of ``samples`` nodes (at least :data:`SMALL_ROADMAP`) is tried first, most detours
+   need no more; the full roadmap is drawn when it finds no route.
 3. Lazy search: the shortest route on the roadmap is found (Dijkstra, SciPy), its unchecked edges
    are checked in one batched query and blocked ones removed, until a route of clear edges is
    found or ``rounds`` run out (then the straight line is returned, marked not clear).
@@ -42,6 +44,7 @@ from .maps.base import OccupancyMap, check_points
 from .optim import RobbinsMonro
 from .robots.base import Robot
 
+SMALL_ROADMAP = 16  # via_offset first tries a roadmap of a quarter of `samples` nodes (at least this many)
 DRAW_ROUNDS = 8  # batches of `samples` configurations the roadmap draws at most, to find `samples` clear ones
 
 ARM_OPTIONS = {"lr": RobbinsMonro(2e-4, tau=50.0, kappa=0.6), "lengthscale": 0.2}
@@ -97,11 +100,12 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
     box_lo = torch.where(torch.isfinite(lo), lo, torch.minimum(a, b) - length)
     box_hi = torch.where(torch.isfinite(hi), hi, torch.maximum(a, b) + length)
     n_far = int(samples * uniform)
+    n_near = samples - n_far
     kept: list[torch.Tensor] = []
     for _ in range(DRAW_ROUNDS):  # draw until `samples` clear nodes (or DRAW_ROUNDS batches)
         far = box_lo + (box_hi - box_lo) * torch.rand(n_far, D, generator=gen, **like)
-        t = torch.rand(samples - n_far, 1, generator=gen, **like)
-        near = a + t * (b - a) + spread * length * torch.randn(samples - n_far, D, generator=gen, **like)
+        t = torch.rand(n_near, 1, generator=gen, **like)
+        near = a + t * (b - a) + spread * length * torch.randn(n_near, D, generator=gen, **like)
         c = torch.minimum(torch.maximum(torch.cat([far, near]), lo), hi)
         kept.append(c[segment_occupancy(occupancy_map, robot, c, c, 1) <= p_block])
         if sum(len(k) for k in kept) >= samples:
@@ -140,12 +144,17 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
 
 
 def _shortcut(occupancy_map, robot, chain: list[torch.Tensor], p_block: float, edge_step: float) -> list[torch.Tensor]:
-    """Drop via configurations whose neighbours a clear straight segment joins (greedy, from the start)."""
+    """Drop via configurations whose neighbours a clear straight segment joins (greedy, from the start:
+    from each kept configuration, the farthest one a clear segment reaches, all candidates checked at once)."""
+    nodes = torch.stack(chain)
     out, i = [chain[0]], 0
     while i < len(chain) - 1:
-        j = len(chain) - 1
-        while j > i + 1 and not bool(_clear(occupancy_map, robot, chain[i], chain[j], p_block, edge_step)):
-            j -= 1
+        later = torch.arange(i + 2, len(chain), device=nodes.device)  # i + 1 is joined by the route itself
+        j = i + 1
+        if len(later):
+            ok = _clear(occupancy_map, robot, nodes[i].expand(len(later), -1), nodes[later], p_block, edge_step)
+            if bool(ok.any()):
+                j = int(later[ok].max())
         out.append(chain[j])
         i = j
     return out
@@ -225,8 +234,11 @@ def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_bloc
             limit = max(p_block, float(occupancy_map.occupancy(robot(torch.stack([a, b]))).max()))
         via: list[torch.Tensor] | None = []
         if not bool(_clear(occupancy_map, robot, a, b, limit, edge_step)):
-            via = _roadmap(occupancy_map, robot, a, b, lo, hi, limit, samples, neighbours, uniform, spread,
-                           edge_step, rounds, gen)
+            for size in (max(SMALL_ROADMAP, samples // 4), samples)[int(samples <= SMALL_ROADMAP):]:
+                via = _roadmap(occupancy_map, robot, a, b, lo, hi, limit, size, neighbours, uniform, spread,
+                               edge_step, rounds, gen)
+                if via is not None:  # a small roadmap is enough for most detours; the full one otherwise
+                    break
         clear.append(via is not None)
         chain = _shortcut(occupancy_map, robot, [a, *via, b], limit, edge_step) if via else [a, b]
         out.append(resample(torch.stack(chain), points))

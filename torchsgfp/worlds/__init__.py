@@ -8,7 +8,8 @@ scans (:mod:`.sensors`), and from those the labelled points a Hilbert map is tra
 the sensors saw becomes known, occluded space stays unknown. For experiments it also gives the
 precomputed cost map of the scene (:meth:`Scene.cost_map`), the ground-truth clearance of planned
 paths (:meth:`Scene.path_clearance`) and, in 2D, the obstacle borders to draw
-(:meth:`Scene.outlines`).
+(:meth:`Scene.outlines`). A :class:`CulledDistance` (:mod:`.culled`) is the exact distance near
+obstacles and a voxel lower bound far from them, for cost maps that only look near.
 
 Primitives hold plain floats (JSON-ready, :meth:`Scene.to_dict`); every tensor method works in
 the dtype and on the device of its input. Units are metres and radians.
@@ -30,6 +31,7 @@ from .examples import (
     tabletop_scene,
     write_example_scenes,
 )
+from .culled import CulledDistance
 from .primitives import PRIMITIVES, Box, Circle, Cylinder, Primitive, Rectangle, Sphere
 from .scene import PathClearance, Scene
 from .scene_file import MAP_KEYS, SCENE_FORMAT, SCENE_VERSION, SENSOR_KEYS, SceneFile, load_scene, save_scene
@@ -37,7 +39,7 @@ from .sensors import Scans
 
 __all__ = [
     "Primitive", "Box", "Rectangle", "Sphere", "Circle", "Cylinder", "PRIMITIVES", "Scans", "PathClearance",
-    "Scene", "SceneFile", "save_scene", "load_scene", "SCENE_FORMAT", "SCENE_VERSION", "SENSOR_KEYS", "MAP_KEYS",
+    "Scene", "CulledDistance", "SceneFile", "save_scene", "load_scene", "SCENE_FORMAT", "SCENE_VERSION", "SENSOR_KEYS", "MAP_KEYS",
     "FIG1_START", "FIG1_GOAL", "FIG1_VIEWPOINTS", "FIG1_MAP_OPTIONS", "fig1_scene", "TABLETOP_VIEWPOINTS",
     "TABLETOP_TARGET", "tabletop_scene", "example_scene_files", "write_example_scenes",
 ]

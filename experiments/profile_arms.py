@@ -1,0 +1,136 @@
+"""Where an arm plan's time goes: ours on the first pairs of ``bench_arms``' tasks, stage by stage.
+
+    python experiments/profile_arms.py [--pairs 10] [--robots panda iiwa ur5 mobile] [--seed 0]
+
+Plans the first ``--pairs`` start/goal pairs of each robot exactly as ``bench_arms.py`` plans them
+(``plan_ours``: ``via_offset``, then ``plan()`` with ``ARM_OPTIONS`` on the scene's exact cost map)
+and times each stage by wrapping the functions the planner calls (wall clock, exclusive: a stage's
+time excludes the wrapped stages it calls):
+
+* ``via_offset``: the roadmap search of the offset (:mod:`torchsgfp.arm_offset`);
+* ``iterate``: the optimiser's iterations (``surrogate_cost``, gradient, step, joint-limit pull);
+* ``monitor``: ``_Loop.run`` less the stages it calls: the convergence test (the path at 128
+  times, every body point on the map) and the loop's bookkeeping;
+* ``sample_path``, ``dense_check``, ``self_collision`` and ``certify``: the dense checks, the
+  self-collision checks and the footprint certificates of the planner and of ``finish()``;
+* ``other``: the rest of ``plan()`` (validation, fitting the offset, ``finish()``'s own work).
+
+Prints per robot the median and the total of every stage over the pairs, the median time per plan
+and the iterations, and per pair its time, iterations and verdict.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from collections import defaultdict
+from contextlib import contextmanager
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_arms  # noqa: E402
+
+import torchsgfp  # noqa: E402
+import torchsgfp.planner as planner  # noqa: E402
+import torchsgfp.problem as problem  # noqa: E402
+from torchsgfp.robots import load_robot  # noqa: E402
+
+STAGES = ("via_offset", "iterate", "monitor", "sample_path", "dense_check", "self_collision", "certify", "other")
+
+
+class Timers:
+    """Exclusive wall-clock seconds per stage: a wrapped call's time, less that of the wrapped calls it makes."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.inner = [0.0]  # per open call: time spent in wrapped calls it made
+
+    def wrap(self, name: str, fn):
+        def timed(*args, **kwargs):
+            self.inner.append(0.0)
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - t0
+                self.seconds[name] += elapsed - self.inner.pop()
+                self.inner[-1] += elapsed
+        return timed
+
+
+@contextmanager
+def patched(timers: Timers):
+    """Wrap the planner's stages (module notes) for the duration of the block."""
+    targets = [(bench_arms, "via_offset", "via_offset"), (bench_arms.torchsgfp, "plan", "other"),
+               (planner._Loop, "run", "monitor"), (planner._Loop, "iterate", "iterate"),
+               (planner, "sample_path", "sample_path"), (planner, "dense_check", "dense_check"),
+               (problem, "dense_check", "dense_check"), (planner, "self_collision_depth", "self_collision"),
+               (problem, "self_collision_depth", "self_collision"), (planner, "certify_path", "certify"),
+               (problem, "footprint_verdict", "certify")]
+    saved = [(owner, attr, getattr(owner, attr)) for owner, attr, _ in targets]
+    try:
+        for owner, attr, name in targets:
+            setattr(owner, attr, timers.wrap(name, getattr(owner, attr)))
+        yield
+    finally:
+        for owner, attr, fn in saved:
+            setattr(owner, attr, fn)
+
+
+def profile_pair(occupancy_map, robot, start, goal, seed: int) -> tuple[dict, dict]:
+    """Plan one pair as bench_arms does -> ``(seconds per stage, {"time_s", "success", "reason"})``."""
+    timers, results = Timers(), []
+    plan = torchsgfp.plan
+    with patched(timers):
+        timed = torchsgfp.plan
+        torchsgfp.plan = lambda *args, **kwargs: results.append(timed(*args, **kwargs)) or results[-1]
+        try:
+            t0 = time.perf_counter()
+            claimed, _, reason = bench_arms.plan_ours(occupancy_map, robot, start, goal, "via", seed)
+            total = time.perf_counter() - t0
+        finally:
+            torchsgfp.plan = plan
+    iterations = int(results[-1].iterations[0]) if results else 0
+    return dict(timers.seconds), {"time_s": total, "success": claimed, "reason": reason, "iterations": iterations}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", type=int, default=10, help="first pairs per robot (default 10)")
+    parser.add_argument("--robots", nargs="+", choices=tuple(bench_arms.TASKS), default=list(bench_arms.TASKS))
+    parser.add_argument("--seed", type=int, default=0, help="as bench_arms --seed (default 0)")
+    args = parser.parse_args()
+    if args.pairs < 1:
+        parser.error("--pairs must be >= 1")
+    torch.set_num_threads(1)
+    for name in args.robots:
+        task = bench_arms.TASKS[name]
+        scene = task.scene()
+        occupancy_map = bench_arms.exact_map(scene)
+        exact = bench_arms.ExactScene(scene, load_robot(task.robot).to(torch.float64))
+        robot = load_robot(task.robot).to(torch.float32)
+        starts, goals = bench_arms.draw_pairs(exact, args.pairs, args.seed, scene.bounds(),
+                                              bench_arms.sampling_box(exact.robot, task))
+        rows = []
+        for k, (start, goal) in enumerate(zip(starts, goals)):
+            seconds, row = profile_pair(occupancy_map, robot, start, goal, args.seed + k)
+            rows.append((seconds, row))
+            parts = " ".join(f"{s}={1e3 * seconds.get(s, 0.0):.0f}" for s in STAGES)
+            print(f"{name} pair {k}: {1e3 * row['time_s']:.0f} ms, {row['iterations']} iterations, "
+                  f"success {row['success']} [ms: {parts}]"
+                  + ("" if row["success"] else f" -- {row['reason'][:160]}"), flush=True)
+        times = [r["time_s"] for _, r in rows]
+        print(f"{name}: median {1e3 * statistics.median(times):.0f} ms per plan, "
+              f"median {statistics.median(r['iterations'] for _, r in rows):.0f} iterations, "
+              f"{sum(r['success'] for _, r in rows)}/{len(rows)} success")
+        for s in STAGES:
+            values = [sec.get(s, 0.0) for sec, _ in rows]
+            print(f"  {s:15} median {1e3 * statistics.median(values):8.1f} ms  total {sum(values):7.2f} s "
+                  f"({100 * sum(values) / sum(times):4.1f}%)")
+
+
+if __name__ == "__main__":
+    main()
