@@ -130,3 +130,21 @@ def test_grid_weights_places_each_feature_at_its_centre():
     got = grid[cell[:, 0].long(), cell[:, 1].long()]
     assert torch.equal(got, expect)
     assert math.isclose(float(grid.abs().sum()), float(w.abs().sum()))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_lattice_strips_of_any_height_are_point_queries(dim):
+    gen = torch.Generator().manual_seed(5)
+    upper = torch.tensor([3.0, 2.0, 1.0][:dim], dtype=torch.float64)
+    f = SparseRBFFeatures(torch.zeros(dim, dtype=torch.float64), upper, 0.1, block=8)
+    f.activate(torch.rand(400, dim, generator=gen, dtype=torch.float64) * upper)
+    w = torch.randn(f.num_features, generator=gen, dtype=torch.float64)
+    lower, step = torch.full((dim,), -0.4, dtype=torch.float64), 0.05  # strips start beyond the grid too
+    counts = [round((float(u) + 0.8) / step) for u in upper]
+    axes = [lower[i] + (torch.arange(n, dtype=torch.float64) + 0.5) * step for i, n in enumerate(counts)]
+    points = torch.stack(torch.meshgrid(*axes[::-1], indexing="ij")[::-1], -1)  # image order, (x, y[, z]) last
+    expect = f.weighted_sum(points, w)
+    strips = list(f.lattice_strips(w, lower, step, counts, rows=7))
+    assert [first for first, _ in strips] == list(range(0, counts[-1], 7))
+    assert torch.allclose(torch.cat([part for _, part in strips]), expect, rtol=0, atol=1e-12)
+    assert torch.allclose(f.lattice_sum(w, lower, step, counts), expect, rtol=0, atol=1e-12)

@@ -16,6 +16,7 @@ Fourier and Nystroem features also give analytic derivatives: ``forward(t, order
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import torch
 from torch import nn
@@ -419,47 +420,76 @@ class SparseRBFFeatures(FeatureMap):
         return out.index_copy_(0, flat.reshape(-1), rows.reshape(-1)).view(shape)
 
     def lattice_sum(self, weight: torch.Tensor, lower: torch.Tensor, step: float, counts: list[int]) -> torch.Tensor:
-        """``w^T phi`` at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts`` cells per
-        axis, ``(counts[0], ..., counts[d-1])``: :meth:`weighted_sum` at those points, up to float
-        rounding. The kernels are separable, so this is one banded product per axis over the dense
-        grid of weights (:meth:`grid_weights`): ``O(T (lattice + grid))`` per axis, against
-        ``O(T^d)`` per point."""
-        out = self.grid_weights(weight)
-        for i, count in enumerate(counts):
-            out = self._axis_product(out.movedim(i, 0), i, float(lower[i]), step, count).movedim(0, i)
-        return out
+        """``w^T phi`` at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts[i]`` cells
+        along axis ``i``, in image order ``(counts[d-1], ..., counts[0])`` (as
+        :meth:`~torchsgfp.maps.base.OccupancyMap.raster`): :meth:`weighted_sum` at those points, up
+        to float rounding. The strips of :meth:`lattice_strips`, put together."""
+        return torch.cat([part for _, part in self.lattice_strips(weight, lower, step, counts)])
 
-    def _axis_product(self, grid: torch.Tensor, i: int, lower: float, step: float, count: int) -> torch.Tensor:
-        """``out[a] = sum_j psi(|x_a - c_j| / support) grid[j]`` along axis 0 of ``grid (n_i, ...)``,
-        the ``n_i`` centres along axis ``i``, at ``x_a = lower + (a + 1/2) step`` for ``a < count``.
+    def lattice_strips(self, weight: torch.Tensor, lower: torch.Tensor, step: float, counts: list[int],
+                       rows: int | None = None) -> Iterator[tuple[int, torch.Tensor]]:
+        """:meth:`lattice_sum` in strips of ``rows`` lattice points along the last axis (image dim 0;
+        default: strips of about half a million points): yields ``(first, part)``, ``part`` of shape
+        ``(rows, counts[d-2], ..., counts[0])`` (fewer rows at the end) for the points
+        ``first, first + 1, ...`` along axis ``d - 1``.
+
+        The kernels are separable, so each strip is one banded product per axis over the grid of
+        weights (:meth:`grid_weights`, in image order, the rows the strip reaches):
+        ``O(T (lattice + grid))`` in all, against ``O(T^d)`` per point; a strip is small enough to
+        stay in cache while its axes are summed (a consumer can finish it there too)."""
+        d, reach = self.dim, len(self.taps) // 2
+        rows = rows or max(1, (1 << 19) // math.prod(counts[:-1]))
+        grid = self.grid_weights(weight).permute(*range(d - 1, -1, -1)).contiguous()  # axis i at dim d - 1 - i
+        top, n = d - 1, grid.shape[0]
+        for first in range(0, counts[top], rows):
+            count = min(rows, counts[top] - first)
+            start = float(lower[top]) + first * step
+            near = [math.floor((start + (a + 0.5) * step - float(self.origin[top])) / self.spacing) for a in (0, count - 1)]
+            j0, j1 = min(n, max(0, near[0] - reach)), min(n, max(0, near[1] + reach + 1))  # the rows it reaches
+            part = self._axis_product(grid.narrow(0, j0, j1 - j0), 0, float(self.origin[top]) + j0 * self.spacing,
+                                      start, step, count)
+            for i in range(d - 2, -1, -1):
+                part = self._axis_product(part, d - 1 - i, float(self.origin[i]), float(lower[i]), step, counts[i])
+            yield first, part
+
+    def _axis_product(self, grid: torch.Tensor, dim: int, origin: float, lower: float, step: float, count: int
+                      ) -> torch.Tensor:
+        """``out[a] = sum_j psi(|x_a - c_j| / support) grid[j]`` along dim ``dim`` of ``grid``, which
+        holds centres ``c_j = origin + j spacing``, at ``x_a = lower + (a + 1/2) step`` for ``a < count``.
 
         Where ``spacing / step`` is a whole number ``R``, lattice points ``a = p + R q`` of one phase
-        ``p`` share their ``T`` coefficients, so each phase is ``T`` scaled, shifted views of the
-        grid added up (no gathers); otherwise each lattice point gathers its ``T`` rows."""
-        n, unit, T = int(self.shape[i]), self.spacing / self.support, len(self.taps)
+        ``p`` share their ``T`` coefficients, so each phase is ``T`` scaled, shifted slices of the
+        grid added up (no gathers; slices beyond the grid are left out: centres there have no
+        feature); otherwise each lattice point gathers its ``T`` rows."""
+        n, unit, T = grid.shape[dim], self.spacing / self.support, len(self.taps)
         ratio = self.spacing / step
         phases = round(ratio) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) <= count else 0
         first = torch.arange(phases or count, dtype=torch.float64)
-        rel = ((lower + (first + 0.5) * step) - float(self.origin[i])) / self.spacing
+        rel = ((lower + (first + 0.5) * step) - origin) / self.spacing
         cell = torch.floor(rel).long()[:, None] + self.taps.cpu()  # (P, T)
         coef = _wendland((rel[:, None] - cell.double()).abs() * unit)
-        out = grid.new_zeros(count, *grid.shape[1:])
+        shape = list(grid.shape)
+        shape[dim] = count
+        out = grid.new_zeros(shape)
+        if n == 0:
+            return out
         if phases:
-            span = -(-count // phases)  # lattice points per phase (at most)
-            below, above = max(0, -int(cell.min())), max(0, int(cell.max()) + span - n)
-            padded = torch.cat([grid.new_zeros(below, *grid.shape[1:]), grid, grid.new_zeros(above, *grid.shape[1:])])
-            shift = below  # zero rows beyond the grid: centres there have no feature
             for p in range(phases):
                 rows = len(range(p, count, phases))
-                acc = out[p::phases]
+                acc = out[(slice(None),) * dim + (slice(p, None, phases),)]
                 for t in range(T):
-                    acc.add_(padded.narrow(0, int(cell[p, t]) + shift, rows), alpha=float(coef[p, t]))
+                    c = int(cell[p, t])
+                    lo, hi = max(0, -c), min(rows, n - c)  # lattice points q whose centre c + q is on the grid
+                    if hi > lo:
+                        acc.narrow(dim, lo, hi - lo).add_(grid.narrow(dim, c + lo, hi - lo), alpha=float(coef[p, t]))
             return out
         inside = (cell >= 0) & (cell < n)
         coef = (coef * inside).to(grid)
+        view = [1] * grid.ndim
+        view[dim] = -1
         for t in range(T):
-            rows = grid.index_select(0, cell[:, t].clamp(0, n - 1).to(grid.device))
-            out += coef[:, t].view(-1, *[1] * (grid.ndim - 1)) * rows
+            rows = grid.index_select(dim, cell[:, t].clamp(0, n - 1).to(grid.device))
+            out += coef[:, t].view(view) * rows
         return out
 
     def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:

@@ -267,21 +267,29 @@ class HilbertMap(OccupancyMap):
 
     def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
         """:meth:`OccupancyMap.raster`; for sparse features by separable lattice sums
-        (:meth:`SparseRBFFeatures.lattice_sum`) times the (separable) envelope, not point queries."""
+        (:meth:`SparseRBFFeatures.lattice_strips`) times the (separable) envelope, not point
+        queries, each strip finished (envelope, sigmoid) while it is in cache."""
         if not self.fitted:
             raise InvalidInputError("HilbertMap is not fitted: call fit() or load a saved map")
         if not isinstance(self.features, SparseRBFFeatures):
             return super().raster(lower, step, counts, chunk)
+        d = len(counts)
+        envelope = []  # per axis, in image order: None where the lattice keeps within the data's extent
+        for i in range(d - 1, -1, -1):
+            x = lower[i].to(self.weight) + (torch.arange(counts[i], **self._factory) + 0.5) * step
+            outside = (self.extent[0, i] - x).clamp(min=0) + (x - self.extent[1, i]).clamp(min=0)
+            envelope.append(torch.exp(-0.5 * outside.square() / self.config["lengthscale"] ** 2)
+                            if bool((outside > 0).any()) else None)
+        out = self.weight.new_empty(counts[::-1])
         with torch.no_grad():
-            logit = self.features.lattice_sum(self.weight, lower, step, counts)
-            for i, n in enumerate(counts):
-                x = lower[i].to(logit) + (torch.arange(n, dtype=logit.dtype, device=logit.device) + 0.5) * step
-                outside = (self.extent[0, i] - x).clamp(min=0) + (x - self.extent[1, i]).clamp(min=0)
-                if bool((outside > 0).any()):  # the envelope is 1 within the data's extent
-                    shape = [1] * len(counts)
-                    shape[i] = n
-                    logit = logit * torch.exp(-0.5 * outside.square() / self.config["lengthscale"] ** 2).view(shape)
-            return torch.sigmoid(logit).permute(*range(len(counts) - 1, -1, -1)).contiguous()
+            for first, part in self.features.lattice_strips(self.weight, lower, step, counts):
+                for k, factor in enumerate(envelope):
+                    if factor is not None:
+                        shape = [1] * d
+                        shape[k] = -1
+                        part.mul_((factor[first:first + len(part)] if k == 0 else factor).view(shape))
+                out[first:first + len(part)] = part.sigmoid_()
+        return out
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         if not self.fitted:

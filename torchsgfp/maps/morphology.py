@@ -2,7 +2,8 @@
 
 Used to inflate a map by a robot's radius (:mod:`torchsgfp.offset`): running maxima by doubling
 (``O(log w)`` passes for a window of ``w`` cells, where a max-pool costs ``O(w)`` per cell), a ball
-as a stack of such lines, and box maxima one axis at a time. Values beyond the raster read 0 (or
+as a stack of lines of every half-width up to its radius (grown one cell a pass), and box maxima
+one axis at a time. Values beyond the raster read 0 (or
 False): free, for occupancy in ``[0, 1]``.
 """
 from __future__ import annotations
@@ -22,8 +23,10 @@ def line_max(x: torch.Tensor, half: int, axis: int) -> torch.Tensor:
     edge[axis] = half
     zeros = x.new_zeros(edge)
     m, w = torch.cat([zeros, x, zeros], axis), 1
-    while 2 * w <= width:  # m[i]: the maximum of the w cells from i
-        m, w = torch.maximum(m.narrow(axis, 0, m.shape[axis] - w), m.narrow(axis, w, m.shape[axis] - w)), 2 * w
+    spare, length = torch.empty_like(m), m.shape[axis]  # two buffers, in turn: no allocation a pass
+    while 2 * w <= width:  # m[i]: the maximum of the w cells from i, for i < length
+        torch.maximum(m.narrow(axis, 0, length - w), m.narrow(axis, w, length - w), out=spare.narrow(axis, 0, length - w))
+        m, spare, length, w = spare, m, length - w, 2 * w
     return torch.maximum(m.narrow(axis, 0, n), m.narrow(axis, width - w, n))
 
 
@@ -36,20 +39,21 @@ def box_max(x: torch.Tensor, half: int) -> torch.Tensor:
 
 def ball_max(x: torch.Tensor, radius: float) -> torch.Tensor:
     """Maximum of ``x`` over the cells whose offset ``s`` (in cells) has ``|s| <= radius``: a disc in
-    2D, a ball in 3D. Lines along the last axis, one per offset of the others, shifted into place."""
+    2D, a ball in 3D. Lines along the last axis, one per offset of the others, shifted into place;
+    the lines of every half-width up to ``radius`` are grown one cell at a time (:func:`_widen`),
+    one pass over the raster each."""
     k = math.floor(radius)
     if k < 1:
         return x
-    lines: dict[int, torch.Tensor] = {}
-    out = line_max(x, k, x.ndim - 1).clone()
+    lines = [x]
+    while len(lines) <= k:
+        lines.append(_widen(lines[-1], len(lines) == 1))
+    out = lines[k].clone()
     for step in itertools.product(range(-k, k + 1), repeat=x.ndim - 1):
         rest = radius**2 - sum(s * s for s in step)
         if rest < 0 or not any(step):
             continue
-        half = math.floor(math.sqrt(rest))
-        if half not in lines:
-            lines[half] = line_max(x, half, x.ndim - 1)
-        src, dst = lines[half], out
+        src, dst = lines[math.floor(math.sqrt(rest))], out
         for axis, s in enumerate(step):  # dst[i] = max(dst[i], src[i + s]) where both exist
             n = x.shape[axis] - abs(s)
             if n <= 0:
@@ -60,13 +64,31 @@ def ball_max(x: torch.Tensor, radius: float) -> torch.Tensor:
     return out
 
 
-def pool2(x: torch.Tensor) -> torch.Tensor:
-    """Maximum over blocks of 2 cells a side (every axis of even length): half the size per axis."""
-    out = None
-    for corner in itertools.product((0, 1), repeat=x.ndim):
-        part = x[tuple(slice(c, None, 2) for c in corner)]
-        out = part.clone() if out is None else torch.maximum(out, part, out=out)
+def _widen(line: torch.Tensor, first: bool) -> torch.Tensor:
+    """The maxima over ``2 h + 3`` cells along the last axis from those over ``2 h + 1`` cells
+    (``line``): ``max(line[i - 1], line[i + 1])``, whose windows meet when ``h >= 1``; ``first``
+    (``h = 0``, the raster itself): ``max(line[i - 1], line[i], line[i + 1])``."""
+    n = line.shape[-1]
+    if n < 2:
+        return line.clone()
+    out = line.clone() if first else torch.empty_like(line)
+    if first:
+        torch.maximum(out[..., 1:], line[..., :-1], out=out[..., 1:])
+        torch.maximum(out[..., :-1], line[..., 1:], out=out[..., :-1])
+        return out
+    torch.maximum(line[..., :-2], line[..., 2:], out=out[..., 1:-1])
+    out[..., 0], out[..., -1] = line[..., 1], line[..., -2]  # beyond the raster: 0 (free), never the maximum
     return out
+
+
+def pool2(x: torch.Tensor) -> torch.Tensor:
+    """Maximum over blocks of 2 cells a side (every axis of even length): half the size per axis.
+    One axis at a time, outermost first, so each pass reads whole rows and the later passes read
+    less."""
+    for axis in range(x.ndim):
+        pairs = x.unflatten(axis, (-1, 2))
+        x = torch.maximum(pairs.select(axis + 1, 0), pairs.select(axis + 1, 1))
+    return x
 
 
 __all__ = ["line_max", "box_max", "ball_max", "pool2"]
