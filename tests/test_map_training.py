@@ -127,7 +127,8 @@ def test_grid_weights_places_each_feature_at_its_centre():
     at_centre = f.origin + cell * f.spacing  # exactly on a centre: only that feature is 1 there
     values, index = f.sparse(at_centre)
     expect = (w[index] * (values == 1)).sum(-1)
-    got = grid[cell[:, 0].long(), cell[:, 1].long()]
+    assert grid.shape == tuple(f.shape.tolist())[::-1]  # image order: axis 1 (y) first
+    got = grid[cell[:, 1].long(), cell[:, 0].long()]
     assert torch.equal(got, expect)
     assert math.isclose(float(grid.abs().sum()), float(w.abs().sum()))
 

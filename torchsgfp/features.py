@@ -399,11 +399,11 @@ class SparseRBFFeatures(FeatureMap):
         return torch.minimum(split, pivot.amin(-1)) + rounding
 
     def grid_weights(self, weight: torch.Tensor) -> torch.Tensor:
-        """``weight (M,)`` -> the weight of every centre of the grid, of shape ``shape`` (axis 0
-        first); 0 at centres without a feature."""
+        """``weight (M,)`` -> the weight of every centre of the grid, in image order: of shape
+        ``shape`` reversed (axis ``d - 1`` first, axis 0 last); 0 at centres without a feature."""
         shape = tuple(self.shape.tolist())
         if self.block is None:
-            return weight.reshape(shape)
+            return weight.reshape(shape).permute(*range(self.dim - 1, -1, -1)).contiguous()
         b, d = self.block, self.dim
         blocks = (self.shape // b).tolist()
         active = torch.nonzero(self.block_slot >= 0).squeeze(1)  # block keys, row-major over blocks
@@ -411,13 +411,13 @@ class SparseRBFFeatures(FeatureMap):
         for n in blocks[::-1]:
             corner.append(rest % n)
             rest = rest // n
-        strides = self.strides.to(active.device)
+        strides = torch.tensor([math.prod(shape[:i]) for i in range(d)], device=active.device)  # axis 0 fastest
         corner = (torch.stack(corner[::-1], -1) * b * strides).sum(-1)  # (A,) first centre of each active block
         local = torch.stack(torch.meshgrid(*[torch.arange(b, device=active.device)] * d, indexing="ij"), -1)
         flat = corner[:, None] + (local.reshape(-1, d) * strides).sum(-1)  # (A, b^d) in local (row-major) order
         out = weight.new_zeros(int(self.shape.prod()))
         rows = weight.view(-1, b**d).index_select(0, self.block_slot[active].long())
-        return out.index_copy_(0, flat.reshape(-1), rows.reshape(-1)).view(shape)
+        return out.index_copy_(0, flat.reshape(-1), rows.reshape(-1)).view(shape[::-1])
 
     def lattice_sum(self, weight: torch.Tensor, lower: torch.Tensor, step: float, counts: list[int]) -> torch.Tensor:
         """``w^T phi`` at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts[i]`` cells
@@ -434,12 +434,12 @@ class SparseRBFFeatures(FeatureMap):
         ``first, first + 1, ...`` along axis ``d - 1``.
 
         The kernels are separable, so each strip is one banded product per axis over the grid of
-        weights (:meth:`grid_weights`, in image order, the rows the strip reaches):
+        weights (:meth:`grid_weights`, the rows the strip reaches):
         ``O(T (lattice + grid))`` in all, against ``O(T^d)`` per point; a strip is small enough to
         stay in cache while its axes are summed (a consumer can finish it there too)."""
         d, reach = self.dim, len(self.taps) // 2
         rows = rows or max(1, (1 << 19) // math.prod(counts[:-1]))
-        grid = self.grid_weights(weight).permute(*range(d - 1, -1, -1)).contiguous()  # axis i at dim d - 1 - i
+        grid = self.grid_weights(weight)  # axis i at dim d - 1 - i
         top, n = d - 1, grid.shape[0]
         for first in range(0, counts[top], rows):
             count = min(rows, counts[top] - first)
