@@ -342,11 +342,22 @@ class SparseRBFFeatures(FeatureMap):
         b, n = self.block, self.block**self.dim
         block_strides = (self.strides // b ** torch.arange(self.dim - 1, -1, -1, device=cell.device)).to(i32)
         local_strides = (b ** torch.arange(self.dim - 1, -1, -1, device=cell.device)).to(i32)
-        block = cell // b
-        key = _outer_sum(block * block_strides.unsqueeze(-1))
+        shift = b.bit_length() - 1 if b & (b - 1) == 0 else None  # a power of two (the default 8): shifts, masks
+        if shift is not None:
+            block, offset = cell >> shift, cell & (b - 1)
+        else:
+            block = cell // b
+            offset = cell - block * b
+        # block key * n + offset within the block, summed over the axes at once (int32: the grid's
+        # centres number fewer than 2^31, or it would not fit in memory)
+        packed = _outer_sum(block * (block_strides * n).unsqueeze(-1) + offset * local_strides.unsqueeze(-1))
+        if shift is not None:
+            key, local = packed >> (shift * self.dim), packed & (n - 1)
+        else:
+            key = packed // n
+            local = packed - key * n
         slot = self.block_slot.index_select(0, key.reshape(-1)).view(key.shape)
-        local = _outer_sum((cell - block * b) * local_strides.unsqueeze(-1))
-        index = torch.add(local.long(), slot, alpha=n).clamp(min=0)  # no feature: slot -1, -n + local < 0 -> 0
+        index = torch.add(local, slot, alpha=n).clamp_(min=0).long()  # no feature: slot -1, -n + local < 0 -> 0
         return values, index, slot >= 0
 
     def sparse(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -355,7 +366,7 @@ class SparseRBFFeatures(FeatureMap):
         rel = (x - self.origin.to(x)) / self.spacing
         cell, dist, inside = self._axis_taps(rel, self.taps)
         values, index, valid = self._outer(_wendland(dist * (self.spacing / self.support)) * inside, cell)
-        return values * valid, index
+        return torch.where(valid, values, 0.0), index
 
     def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         """Upper bound of ``w^T phi`` over the boxes ``|x'_i - x_i| <= radius``, which hold the balls.
