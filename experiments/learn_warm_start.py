@@ -12,8 +12,9 @@
    error. Its last layer starts at zero: before training the proposal is the route itself.
 4. Held out, one query per call, default and learned interleaved: the default is
    ``plan(map, start, goal)``; the learned pipeline searches the route, runs the network and plans
-   from its proposal (``plan(..., offset=proposal, lr=WARM_LR, max_iterations=WARM_ITERATIONS)``: a
-   proposal near the answer takes a 5x smaller first step, and gets a short budget); if that plan
+   from its proposal (``plan(..., offset=proposal, lr=WARM_LR, max_iterations=WARM_ITERATIONS,
+   check_every=WARM_CHECK_EVERY)``: a proposal near the answer takes a 5x smaller first step, is
+   tested for convergence after every iteration, and gets a short budget); if that plan
    is not a success it plans from the route with the default schedule, as the default does. Its time
    and samples include the route search, the network and any fallback.
 
@@ -43,6 +44,7 @@ from torchsgfp.viz import draw_map  # noqa: E402
 
 WARM_LR = RobbinsMonro(0.002, tau=50.0, kappa=0.6)  # the default schedule starts at 0.01
 WARM_ITERATIONS = 15  # budget of a plan from a proposal before falling back (300 samples)
+WARM_CHECK_EVERY = 1  # a proposal near the answer converges at once: test after every iteration (default 3)
 
 
 def log_poses(occupancy_map, robot, p_free: float = 0.3) -> torch.Tensor:
@@ -160,7 +162,7 @@ def learned_plan(net, occupancy_map, robot, start, goal, seed: int):
     with torch.no_grad():
         proposal = net(resample(route, net.num_waypoints))
     warm = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=proposal, lr=WARM_LR,
-                          max_iterations=WARM_ITERATIONS)
+                          max_iterations=WARM_ITERATIONS, check_every=WARM_CHECK_EVERY)
     if bool(warm.success[0]):
         return warm, int(warm.samples[0]), proposal, False
     r = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=route)
@@ -262,7 +264,7 @@ def main() -> None:
               "fell_back": sum(r["learned"]["fell_back"] for r in rows),
               "training": {"queries": args.train, "safe_paths_used": len(r_tr), "planning_s": t_plan,
                            "training_s": t_train, "loss_m2": losses},
-              "warm_lr": repr(WARM_LR), "warm_iterations": WARM_ITERATIONS, "total_s": time.perf_counter() - t_all,
+              "warm_lr": repr(WARM_LR), "warm_iterations": WARM_ITERATIONS, "warm_check_every": WARM_CHECK_EVERY, "total_s": time.perf_counter() - t_all,
               "timing_note": "one query per call, default and learned interleaved, on the shared 2-core CPU",
               "run": common.run_info(args), "rows": rows}
     for key in ("samples", "time_s"):

@@ -21,10 +21,8 @@ ALIGN = 1024  # elements: vectors of up to 64 lanes, times up to 16 threads' equ
 def aligned(fn: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> torch.Tensor:
     """``fn(x)`` for an elementwise ``fn``, with every element of ``x`` on the same code path."""
     flat = x.reshape(-1)
-    pad = (-flat.numel()) % ALIGN
-    if pad:
-        flat = torch.cat([flat, flat.new_zeros(pad)])
-    return fn(flat)[: x.numel()].reshape(x.shape)
+    pad = ALIGN - flat.numel() % ALIGN  # 1 to ALIGN, never 0: no branch for torch.compile to guard on
+    return fn(torch.cat([flat, flat.new_zeros(pad)]))[: x.numel()].reshape(x.shape)
 
 
 def ordered_sum(x: torch.Tensor) -> torch.Tensor:

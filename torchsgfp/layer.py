@@ -209,7 +209,8 @@ class PlanningLayer(nn.Module):
         goal = as_queries(goal, query.dof, "goal", query.goal).expand_as(query.goal)
         waypoints = warm_start
         if waypoints is None:
-            route = offset_waypoints(m, query, self.offset, self.plan_options.get("grid_cell"))[0]
+            route = offset_waypoints(m, query, self.offset, self.plan_options.get("grid_cell"),
+                                     self.plan_options.get("route_clearance"))[0]
             if route is not None:
                 waypoints = torch.cat([start[:, None], route[:, 1:-1], goal[:, None]], 1)
         with torch.no_grad():
