@@ -11,7 +11,7 @@ import torch
 from torchsgfp.check import densify
 from torchsgfp.problem import self_collision_depth
 from torchsgfp.robots import DiscRobot, load_robot
-from torchsgfp.robots.self_collision import adjacent_links, candidate_pairs, default_ignore
+from torchsgfp.robots.self_collision import adjacent_links, candidate_pairs, default_ignore, enabled_pairs
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 # the hand folded back onto link 2 (found by random search; pybullet's meshes overlap by 4 cm)
@@ -181,3 +181,22 @@ def test_the_sweep_certifies_free_paths_and_misses_no_collision(panda):
     free = fine <= 0
     assert free.sum() >= 10 and (sweep[free] == 0).float().mean() > 0.9  # and free paths certified
     assert self_collision_depth(DiscRobot(0.2), torch.zeros(3, 4, 2)).tolist() == [0.0, 0.0, 0.0]
+
+
+def test_pair_travel_bounds_how_far_the_vector_between_two_spheres_moves():
+    robot = load_robot(ROBOTS / "mobile_ur5.yaml").double()
+    pairs = enabled_pairs(robot)
+    g = torch.Generator().manual_seed(4)
+    lo, hi = robot.joint_limits
+    lo, hi = lo.clamp(min=-2.0), hi.clamp(max=2.0)
+    a, b = (lo + (hi - lo) * torch.rand(2, 30, robot.dof, generator=g, dtype=torch.float64)).unbind()
+    b = a + 0.1 * (b - a)  # short segments, as between waypoints
+    t = torch.linspace(0, 1, 2001, dtype=torch.float64).view(-1, 1, 1)
+    centres = robot.sphere_centres(a + t * (b - a))  # (T, 30, S, 3)
+    between = centres[:, :, pairs[:, 0]] - centres[:, :, pairs[:, 1]]  # (T, 30, P, 3)
+    moved = (between[1:] - between[:-1]).norm(dim=-1).sum(0)  # (30, P)
+    apart = between.norm(dim=-1).amax(0)
+    bound = robot.pair_travel(a, b, pairs, apart)
+    assert (moved <= bound + 1e-9).all()
+    each = robot.sphere_travel(a, b)
+    assert (bound < each[:, pairs[:, 0]] + each[:, pairs[:, 1]]).float().mean() > 0.5  # tighter than both alone

@@ -86,10 +86,11 @@ def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS
     waypoints: ``(B,)`` metres, 0 only where every motion between consecutive waypoints is certified
     free of self-collision.
 
-    Along a segment ``a -> b`` sphere ``i``'s centre travels at most ``A_i``
-    (``robot.sphere_travel(a, b)``), so at every point of the segment two centres are at least
-    ``(gap_a + gap_b - A_i - A_j) / 2`` apart (``gap``: their distance at the ends): the pair's
-    overlap is at most ``(depth_a + depth_b + A_i + A_j) / 2``. A segment where that bound is
+    Along a segment ``a -> b`` the vector between two sphere centres moves at most ``R_ij``: the
+    least of ``A_i + A_j`` (``A``: how far each centre travels, ``robot.sphere_travel(a, b)``) and
+    ``robot.pair_travel`` (joints that carry both spheres move them together). So at every point of
+    the segment the centres are at least ``(gap_a + gap_b - R_ij) / 2`` apart (``gap``: their
+    distance at the ends): the pair's overlap is at most ``(depth_a + depth_b + R_ij) / 2``. A segment where that bound is
     positive for some enabled pair, and whose ends are free, is split at its midpoint and both halves
     are bounded again, batched over all such segments, for at most ``rounds`` rounds (and while at
     most :data:`SWEEP_SEGMENTS` segments are open). A path's value
@@ -136,7 +137,11 @@ def _segment_bound(robot, pairs: torch.Tensor, a, b, depth_a, depth_b) -> torch.
     ``(n, D)`` with end depths ``(n, P)``: ``(n,)`` metres."""
     travel = robot.sphere_travel(a, b)  # (n, S)
     pairs = pairs.to(travel.device)
-    return (0.5 * (depth_a + depth_b + travel[:, pairs[:, 0]] + travel[:, pairs[:, 1]])).amax(-1)
+    both = travel[:, pairs[:, 0]] + travel[:, pairs[:, 1]]  # (n, P): the vector between them moves at most this
+    radii = robot.radii.to(travel)
+    apart = radii[pairs[:, 0]] + radii[pairs[:, 1]] - depth_a + both  # (n, P): their distance along the way, at most
+    relative = torch.minimum(both, robot.pair_travel(a, b, pairs, apart))
+    return (0.5 * (depth_a + depth_b + relative)).amax(-1)
 
 
 def colliding_links(robot, q: torch.Tensor) -> list[tuple[str, str, float]]:

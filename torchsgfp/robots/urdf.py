@@ -308,6 +308,23 @@ class URDFRobot(Robot):
         dv = ((b - a) @ self._gain.to(a).T).abs()  # (..., M)
         return dv @ self._levers.to(a)  # (..., S)
 
+    def pair_travel(self, a: torch.Tensor, b: torch.Tensor, pairs: torch.Tensor, apart: torch.Tensor) -> torch.Tensor:
+        """Upper bound on how far the vector between the centres of each sphere pair ``pairs (P, 2)``
+        moves as the configuration moves linearly from ``a`` to ``b`` (``(n, D)``), given a bound
+        ``apart (n, P)`` metres on the pair's distance along the way: ``(n, P)`` metres.
+
+        A body carrying one sphere of the pair moves the vector as it moves that sphere
+        (:meth:`sphere_travel`); one carrying both translates them together (no change) or turns
+        them together, which moves the vector by at most the angle times the pair's distance.
+        """
+        dv = ((b - a) @ self._gain.to(a).T).abs()  # (n, M)
+        moves, lever = self._moves.to(a.device), self._levers.to(a)
+        i, j = pairs[:, 0].to(a.device), pairs[:, 1].to(a.device)
+        only_i, only_j = moves[:, i] & ~moves[:, j], moves[:, j] & ~moves[:, i]  # (M, P)
+        own = lever[:, i] * only_i + lever[:, j] * only_j
+        turns = (moves[:, i] & moves[:, j] & self._revolute.to(a.device)[:, None]).to(a)
+        return dv @ own + (dv @ turns) * apart
+
     def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The whole body as balls: centres ``(..., S, d)`` metres (``d = workspace_dim``) and radii ``(S,)``."""
         return self.sphere_centres(q)[..., : self.workspace_dim], self.radii
