@@ -233,8 +233,9 @@ class HilbertMap(OccupancyMap):
         # chunks: dense features hold an (n, M) matrix; sparse ones an (n, K) one, fastest in cache-sized pieces
         rows = 1 << 16 if isinstance(self.features, SparseRBFFeatures) else max(1, (1 << 24) // self.features.num_features)
         if torch.compiler.is_compiling():  # a compiled graph holds no Python loop over chunks (their count would be guarded)
-            rows = max(rows, len(x))
-        wsum = torch.cat([self.features.weighted_sum(c, self.weight) for c in x.split(rows)]) if len(x) else x[:, 0]
+            wsum = self.features.weighted_sum(x, self.weight)
+        else:
+            wsum = torch.cat([self.features.weighted_sum(c, self.weight) for c in x.split(rows)]) if len(x) else x[:, 0]
         return (wsum * envelope).reshape(points.shape[:-1]).to(points.dtype)
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
