@@ -6,8 +6,12 @@ training points; the online map is a :class:`BayesianHilbertMap` fed the trainin
 order, one :meth:`~BayesianHilbertMap.update_scan` each, timed per scan (labelling included).
 
     python experiments/bench_online.py [--out DIR]
+    python experiments/bench_online.py --replan 3 [--out DIR]
 
-Writes ``DIR/result.json`` (default ``runs/bench_online``).
+``--replan N`` measures warm replanning instead: the first ``N`` Intel pairs of
+``explore.py`` driven closed loop, routes and driving on the online map's mean (the 0.2 m disc,
+a replan every 0.1 s of simulated time), and every replan's CPU time (its time budget included).
+Writes ``DIR/result.json`` (default ``runs/bench_online``, or ``runs/bench_online_replan``).
 """
 from __future__ import annotations
 
@@ -18,7 +22,7 @@ import time
 
 import torch
 
-from common import output_dir, write_json
+from common import git_state, output_dir, write_json
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
@@ -38,11 +42,39 @@ def stream(scans, seed: int, **options) -> tuple[BayesianHilbertMap, list[float]
     return m, seconds, cpu
 
 
+def replan_rate(pairs: int, seed: int) -> dict:
+    """Replans per CPU second over the first ``pairs`` Intel pairs of ``explore.py`` (mean mode)."""
+    import explore
+
+    _, world, walls, laser, box, chosen, _ = explore.setup("intel", pairs, seed)
+    cpu, per_pair = [], []
+    for p, pair in enumerate(chosen):
+        ep = explore.drive(world, walls, laser, box, pair, None, seed + p)
+        cpu += ep.latency_cpu
+        per_pair.append({"pair": p, "reached": ep.reached, "replans": ep.replans,
+                         "replans_per_cpu_s": len(ep.latency_cpu) / sum(ep.latency_cpu)})
+        print(f"pair {p}: reached {ep.reached}, {ep.replans}, {per_pair[-1]['replans_per_cpu_s']:.1f} replans "
+              f"per CPU s", flush=True)
+    return {"pairs": per_pair, "replans": len(cpu), "replans_per_cpu_s": len(cpu) / sum(cpu),
+            "replan_cpu_ms": explore.stats_ms(cpu)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default=None)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--replan", type=int, default=0, metavar="N",
+                        help="measure warm replanning on the first N Intel pairs of explore.py instead")
     args = parser.parse_args()
+    if args.replan:
+        out = output_dir(args.out, "bench_online_replan")
+        result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "git": git_state(), **replan_rate(args.replan, args.seed),
+                  "load_average_1min": os.getloadavg()[0]}
+        print(f"{result['replans_per_cpu_s']:.1f} replans per CPU second; CPU per replan median "
+              f"{result['replan_cpu_ms']['median']:.1f} ms, p95 {result['replan_cpu_ms']['p95']:.1f} ms "
+              f"(load average {result['load_average_1min']:.1f})")
+        write_json(f"{out}/result.json", result)
+        return
     out = output_dir(args.out, "bench_online")
     gen = torch.Generator().manual_seed(args.seed)
     scans = read_carmen(intel_log())

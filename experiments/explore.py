@@ -81,10 +81,38 @@ def pick_pairs(scans, walls, full_map, count: int, seed: int) -> list[dict]:
     return pairs
 
 
+def setup(name: str, count: int, seed: int):
+    """One world of :data:`WORLDS`: ``(log path, ground truth, its wall distances, the simulated
+    laser, the building's box, count start/goal pairs, seconds the ground truth took)``."""
+    log = WORLDS[name]()
+    scans = read_carmen(log)
+    t0 = time.perf_counter()
+    world = LogOddsGrid.from_scans(scans)
+    truth_s = time.perf_counter() - t0
+    walls = world.wall_distance()
+    noise = range_noise(scans.select(torch.arange(0, scans.num_scans, 10)), world, MAX_RANGE)
+    laser = SimulatedLaser(world, max_range=MAX_RANGE, noise=noise)
+    print(f"{name}: ground truth {tuple(world.log_odds.shape)} cells in {truth_s:.0f} s, laser noise "
+          f"{noise * 100:.1f} cm", flush=True)
+    pairs = pick_pairs(scans, walls, carmen_map(log), count, seed)
+    print(f"{name}: {len(pairs)} start/goal pairs", flush=True)
+    return log, world, walls, laser, building_box(world), pairs, truth_s
+
+
 def episode_region(box: torch.Tensor, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     lo = torch.maximum(box[0], torch.minimum(start, goal).double() - CROP)
     hi = torch.minimum(box[1], torch.maximum(start, goal).double() + CROP)
     return torch.stack([lo, hi])
+
+
+def drive(world, walls, laser, box, pair: dict, k: float | None, seed: int, frame_every: int = 0):
+    """One episode of ``pair`` (:func:`torchsgfp.exploration.explore`), driving where the mean
+    (``k`` None) or the ``k``-sigma quantile is safe; the time limit is 30 s plus three times the
+    full-map plan's driving time."""
+    region = episode_region(box, pair["start"], pair["goal"])
+    limit = 30.0 + 3 * pair["full_map_length"] / SPEED
+    return explore(world, walls, laser, pair["start"], pair["goal"], region, quantile=k, radius=RADIUS,
+                   speed=SPEED, period=PERIOD, time_limit=limit, seed=seed, frame_every=frame_every)
 
 
 def stats_ms(seconds: list[float]) -> dict:
@@ -183,35 +211,21 @@ def main() -> None:
               "k": args.k, "robot_radius_m": RADIUS, "speed_m_s": SPEED, "period_s": PERIOD,
               "laser_max_range_m": MAX_RANGE, "worlds": {}}
     for name in args.worlds:
-        log = WORLDS[name]()
-        scans = read_carmen(log)
-        t0 = time.perf_counter()
-        world = LogOddsGrid.from_scans(scans)
-        truth_s = time.perf_counter() - t0
-        walls = world.wall_distance()
-        noise = range_noise(scans.select(torch.arange(0, scans.num_scans, 10)), world, MAX_RANGE)
-        laser = SimulatedLaser(world, max_range=MAX_RANGE, noise=noise)
-        full_map = carmen_map(log)
-        box = building_box(world)
-        print(f"{name}: ground truth {tuple(world.log_odds.shape)} cells in {truth_s:.0f} s, laser noise "
-              f"{noise * 100:.1f} cm", flush=True)
-        pairs = pick_pairs(scans, walls, full_map, args.pairs, args.seed)
-        print(f"{name}: {len(pairs)} start/goal pairs", flush=True)
+        log, world, walls, laser, box, pairs, truth_s = setup(name, args.pairs, args.seed)
+        noise = laser.noise
         modes = {"mean": None, "upper_quantile": args.k}
         runs = {m: [] for m in modes}
         for p, pair in enumerate(pairs):
             if p < args.first:
                 continue
-            region = episode_region(box, pair["start"], pair["goal"])
-            limit = 30.0 + 3 * pair["full_map_length"] / SPEED
             for mode, k in modes.items():
                 gif = not args.no_gif and name == args.worlds[0] and p == 0 and k is not None
                 t0, c0 = time.perf_counter(), time.process_time()
-                ep = explore(world, walls, laser, pair["start"], pair["goal"], region, quantile=k, radius=RADIUS,
-                             speed=SPEED, period=PERIOD, time_limit=limit, seed=args.seed + p, frame_every=5 if gif else 0)
+                ep = drive(world, walls, laser, box, pair, k, args.seed + p, frame_every=5 if gif else 0)
                 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
                 if gif:
-                    animate(world, ep, region, pair["goal"], os.path.join(out, "explore.gif"))
+                    animate(world, ep, episode_region(box, pair["start"], pair["goal"]), pair["goal"],
+                            os.path.join(out, "explore.gif"))
                 runs[mode].append({"pair": p, "start": pair["start"].tolist(), "goal": pair["goal"].tolist(),
                                    "full_map_length": pair["full_map_length"], "reached": ep.reached,
                                    "reason": ep.reason, "driven": ep.driven, "sim_time_s": ep.steps * PERIOD,
