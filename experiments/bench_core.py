@@ -11,7 +11,8 @@
    Then every log of ``bench_maps.py`` (Intel, ACES, Freiburg 079 and the simulated 300 x 300 m
    campus), each in its own process: held-out AUC, training time, peak memory, feature storage.
 3. A batch of 64 random queries (robot poses from the log, so each lies in free space) in one call.
-4. ``compile``: the map query eager and under ``torch.compile``, and that batch with ``plan(compile=True)``.
+4. ``compile``: the map query eager and under ``torch.compile``; the default query and that batch with
+   ``plan(compile=True)`` (the per-iteration step compiled too), and how many graphs compiled after the warm-up.
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
 6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``), at the default time features and
    at smoother ones, on random queries of each of ``--smooth-logs`` (Intel, ACES, Freiburg 079).
@@ -108,9 +109,13 @@ def bench_batch(occupancy_map, batch: int = 64, seed: int = 0) -> dict:
 CUT_OFF = ((-4.69, -0.57), (15.52, -1.97))  # a goal in a 4.4 m^2 pocket that no route reaches (coarse grid)
 
 
-def bench_compile(occupancy_map, points: int = 200_000, batch: int = 64, seed: int = 0) -> dict:
-    """The map query eager and under ``torch.compile`` (``torchsgfp.maps.compiled``), and a batch of
-    random queries planned with ``plan(compile=False)`` and ``plan(compile=True)``."""
+def bench_compile(occupancy_map, points: int = 200_000, batch: int = 64, seed: int = 0, repeats: int = 5) -> dict:
+    """The map query eager and under ``torch.compile`` (``torchsgfp.maps.compiled``); the default query
+    (median of ``repeats`` calls, seeds 0, 1, ...) and a batch of random queries, each planned with
+    ``plan(compile=False)`` and ``plan(compile=True)`` (the per-iteration step and the map query
+    compiled). Compiling happens in warm-up calls, timed apart."""
+    from torch._dynamo.utils import counters
+
     from torchsgfp.maps import compiled
     fast = compiled(occupancy_map)
     x = torch.rand(points, 2, generator=torch.Generator().manual_seed(seed)) * 30 - 15
@@ -126,17 +131,32 @@ def bench_compile(occupancy_map, points: int = 200_000, batch: int = 64, seed: i
                 m.occupancy(x)
         rates[name] = 3 * points / (time.perf_counter() - t0)
     start, goal = batch_queries(occupancy_map, batch, seed)
-    torchsgfp.plan(occupancy_map, start[:2], goal[:2], compile=True)  # the grad-mode graph
-    plans = {}
+    t0 = time.perf_counter()
+    torchsgfp.plan(occupancy_map, START, GOAL, compile=True)  # compiles the step (and the grad-mode map graph)
+    torchsgfp.plan(occupancy_map, start[:2], goal[:2], compile=True)
+    step_compile_s = time.perf_counter() - t0
+    graphs = counters["stats"]["unique_graphs"]
+    single, plans = {}, {}
     for flag in (False, True):
+        name = "compiled" if flag else "eager"
+        times = []
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            torchsgfp.plan(occupancy_map, START, GOAL, seed=k, compile=flag)
+            times.append(time.perf_counter() - t0)
+        single[name] = statistics.median(times)
         t0 = time.perf_counter()
         r = torchsgfp.plan(occupancy_map, start, goal, seed=seed, compile=flag)
-        plans["compiled" if flag else "eager"] = {"time_s": time.perf_counter() - t0,
-                                                  "successes": int(r.success.sum()), "batch": batch}
-    out = {"compile_s": compile_s, "queries_per_s": rates, "query_speedup": rates["compiled"] / rates["eager"],
-           "plan": plans, "plan_speedup": plans["eager"]["time_s"] / plans["compiled"]["time_s"]}
-    print(f"compile: {compile_s:.1f} s; map query x{out['query_speedup']:.2f} "
-          f"({rates['eager'] / 1e6:.2f} -> {rates['compiled'] / 1e6:.2f} M/s); batch of {batch} x{out['plan_speedup']:.2f}")
+        plans[name] = {"time_s": time.perf_counter() - t0, "successes": int(r.success.sum()), "batch": batch}
+    out = {"compile_s": compile_s, "step_compile_s": step_compile_s, "queries_per_s": rates,
+           "query_speedup": rates["compiled"] / rates["eager"], "default_query_s": single,
+           "default_query_speedup": single["eager"] / single["compiled"], "plan": plans,
+           "plan_speedup": plans["eager"]["time_s"] / plans["compiled"]["time_s"],
+           "graphs_compiled_after_warm_up": counters["stats"]["unique_graphs"] - graphs}
+    print(f"compile: {compile_s:.1f} s (map), {step_compile_s:.1f} s (step); map query x{out['query_speedup']:.2f} "
+          f"({rates['eager'] / 1e6:.2f} -> {rates['compiled'] / 1e6:.2f} M/s); default query x{out['default_query_speedup']:.2f} "
+          f"({single['eager'] * 1e3:.0f} -> {single['compiled'] * 1e3:.0f} ms); batch of {batch} x{out['plan_speedup']:.2f}; "
+          f"{out['graphs_compiled_after_warm_up']} graphs compiled after the warm-up")
     return out
 
 

@@ -8,7 +8,11 @@ working set to the queries still optimising.
 """
 from __future__ import annotations
 
+import functools
+import weakref
+
 import torch
+import torch.fx.experimental._config
 from tqdm.auto import tqdm
 
 from . import rng, validate
@@ -45,6 +49,9 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
     than ``step``: ``(R, K, D)``, each path on its own time grid (shorter grids padded with the goal).
 
     Path time is subdivided where the body moves fast, and checked again ``refinements`` times.
+    Configurations at ``t = 0`` and ``t = 1`` are the start and goal themselves: the path meets them
+    up to float rounding, which many iterations can grow past the end tolerance of
+    :func:`~torchsgfp.problem.finish`.
     """
     with torch.no_grad():
         R = path.batch_size if rows is None else len(rows)
@@ -56,7 +63,46 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
                 break
             t = interpolate(t.unsqueeze(-1), segment, frac).squeeze(-1)
             q = path(t, rows=rows)
-        return q
+        start, goal = (path.start, path.goal) if rows is None else (path.start[rows], path.goal[rows])
+        q = torch.where((t == 0).unsqueeze(-1), start.unsqueeze(1), q)
+        return torch.where((t == 1).unsqueeze(-1), goal.unsqueeze(1), q)
+
+
+def sample_costs(occupancy_map: OccupancyMap, path: KernelPath, robot: Robot, t: torch.Tensor, smoothness: float,
+                 rows: torch.Tensor, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One iteration's samples (:func:`~torchsgfp.objective.surrogate_cost` at times ``t (R, N)`` of
+    paths ``rows`` with weights ``weight``): ``cost (R, N, U)``, ``occupancy (R, N, U)``, body
+    ``points (R, N, U, d)``."""
+    s = surrogate_cost(path, occupancy_map, robot, t, smoothness, rows=rows, weight=weight)
+    return s.cost, s.occupancy, s.points
+
+
+_COMPILED_COSTS: "weakref.WeakKeyDictionary[OccupancyMap, object]" = weakref.WeakKeyDictionary()
+
+
+def compiled_sample_costs(occupancy_map: OccupancyMap):
+    """:func:`sample_costs` on ``occupancy_map`` under ``torch.compile`` (dynamic shapes; autograd
+    runs through the compiled graph), built once per map and kept for the life of the process.
+
+    Path, robot and weights are arguments. torch.compile would take the sizes of a module's buffers
+    as fixed (a new plan's path of another batch size would compile again); here they are dynamic
+    like any other input. One graph serves every iteration and call of the same kind: single
+    queries, or batches, with the same number of feature scales.
+    """
+    if occupancy_map not in _COMPILED_COSTS:
+        _COMPILED_COSTS[occupancy_map] = torch.compile(functools.partial(sample_costs, occupancy_map), dynamic=True)
+    step = _COMPILED_COSTS[occupancy_map]
+
+    def call(path, robot, t, smoothness, rows, weight):
+        if len(rows) == 1 < path.batch_size:  # a size of 1 is specialised: the last path of a batch goes twice
+            return tuple(x[:1] for x in call(path, robot, t.repeat(2, 1), smoothness, rows.repeat(2),
+                                             weight.repeat(2, 1, 1)))
+        # no duck sizing either: the working set's rows would be guarded equal to the batch's path size
+        with torch._dynamo.config.patch(force_parameter_static_shapes=False,
+                                        force_nn_module_property_static_shapes=False), \
+                torch.fx.experimental._config.patch(use_duck_shape=False):
+            return step(path, robot, t, smoothness, rows.clone(), weight)  # rows: not a view (its base would be guarded)
+    return call
 
 
 def feature_scales(query: Query, waypoints: torch.Tensor | None, reach: float | None) -> torch.Tensor:
@@ -170,9 +216,11 @@ def plan(
             nearing obstacles (keeping it to corridor middles); 0 for the shortest route.
         record_samples: keep every sample's position for pictures (``accepted``/``rejected``);
             off by default, since it costs memory in proportion to batch x samples.
-        compile: run the map's occupancy query under ``torch.compile`` (:func:`torchsgfp.maps.compiled`,
-            dynamic shapes: compiled once per map and process, no recompiles across iterations or
-            batch sizes). Pays off for long runs and large batches; the first call compiles.
+        compile: run the per-iteration step (the samples' surrogate costs through path, robot and
+            map, and their backward: :func:`compiled_sample_costs`) and the map's occupancy query
+            (:func:`torchsgfp.maps.compiled`) under ``torch.compile``, with dynamic shapes: compiled
+            once per process, no recompiles across iterations, batch sizes or calls. Pays off for
+            long runs and large batches; the first call compiles (tens of seconds on a CPU).
 
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
@@ -208,7 +256,7 @@ def plan(
         path.offset_weight[still] = 0.0
         path.fix_boundary()
     loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
-                 metric_inverse, fallback)
+                 metric_inverse, fallback, compiled_sample_costs(occupancy_map) if compile else None)
     active = query.valid & ~cut_off & ~still
     history = loop.run(active, max_iterations, check_every, tolerance, progress, record_samples)
     waypoints, final = loop.final_check(~query.valid | cut_off)
@@ -226,8 +274,10 @@ class _Loop:
 
     def __init__(self, occupancy_map: OccupancyMap, query: Query, path: KernelPath, seeds: torch.Tensor,
                  samples: int, lr: RobbinsMonro, smoothness: float, metric_inverse: torch.Tensor | None,
-                 fallback: torch.Tensor | None = None):
+                 fallback: torch.Tensor | None = None, costs=None):
         self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
+        # (path, robot, t, smoothness, rows, weight) -> (cost, occupancy, points): eager or compiled
+        self.costs = costs or functools.partial(sample_costs, occupancy_map)
         self.seeds, self.lr, self.smoothness = seeds, lr, smoothness
         self.samples = samples * 2**path.scale  # (B,) per iteration: as many per feature at every scale
         self.draws = samples * 2 ** (len(path.feature_maps) - 1)  # drawn per row (the first samples[b] are used)
@@ -299,9 +349,9 @@ class _Loop:
         used = torch.arange(self.draws, device=t.device) < self.samples[rows, None]  # first draws do not depend on N
         weight = path.weight.detach()[rows].requires_grad_(True)
         with torch.enable_grad():
-            s = surrogate_cost(path, self.map, self.robot, t, self.smoothness, rows=rows, weight=weight)
-            cost = torch.where(used.unsqueeze(-1), s.cost, torch.zeros_like(s.cost))
-            (grad,), accepted = safe_gradient(cost, s.occupancy, self.query.p_safe, [weight])
+            cost, occupancy, points = self.costs(path, self.robot, t, self.smoothness, rows, weight)
+            cost = torch.where(used.unsqueeze(-1), cost, torch.zeros_like(cost))
+            (grad,), accepted = safe_gradient(cost, occupancy, self.query.p_safe, [weight])
             accepted = accepted & used.unsqueeze(-1)
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
@@ -310,10 +360,10 @@ class _Loop:
             if self.robot.joint_limits is not None:  # the penalty alone lets obstacle gradients push past limits
                 path.pull_inside(self.robot.joint_limits, self.check_t, rows=rows)
         self.n[rows] = n + live.long()
-        self.queries += s.occupancy.numel()
+        self.queries += occupancy.numel()
         if record:  # boolean indexing synchronises: only when the caller asked for the trail
             keep = live.unsqueeze(-1) & used  # (R, N): the samples this iteration drew and used
-            self.records.append((rows.unsqueeze(-1).expand_as(keep)[keep], s.points.detach().mean(-2)[keep],
+            self.records.append((rows.unsqueeze(-1).expand_as(keep)[keep], points.detach().mean(-2)[keep],
                                  accepted.all(-1)[keep]))
 
     def run(self, active: torch.Tensor, max_iterations: int, check_every: int, tolerance: float,
@@ -398,4 +448,4 @@ class _Loop:
         return list(parts[0::2]), list(parts[1::2])
 
 
-__all__ = ["plan", "sample_path", "feature_scales"]
+__all__ = ["plan", "sample_path", "sample_costs", "compiled_sample_costs", "feature_scales"]
