@@ -133,7 +133,7 @@ def bench_compile(occupancy_map, points: int = 200_000, batch: int = 64, seed: i
     start, goal = batch_queries(occupancy_map, batch, seed)
     t0 = time.perf_counter()
     torchsgfp.plan(occupancy_map, START, GOAL, compile=True)  # compiles the step (and the grad-mode map graph)
-    torchsgfp.plan(occupancy_map, start[:2], goal[:2], compile=True)
+    torchsgfp.plan(occupancy_map, start, goal, seed=seed + 1, compile=True)  # batches: a graph per feature scale
     step_compile_s = time.perf_counter() - t0
     graphs = counters["stats"]["unique_graphs"]
     single, plans = {}, {}

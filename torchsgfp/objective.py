@@ -38,17 +38,20 @@ def limit_excess(q: torch.Tensor, joint_limits: torch.Tensor | None) -> torch.Te
 
 def surrogate_cost(path: nn.Module, occupancy_map: OccupancyMap, robot: Robot, t: torch.Tensor,
                    smoothness: float, limit_weight: float = 100.0, rows: torch.Tensor | None = None,
-                   weight: torch.Tensor | None = None, collision_weight: float = 100.0) -> Samples:
+                   weight: torch.Tensor | None = None, collision_weight: float = 100.0,
+                   scale: int | None = None) -> Samples:
     """Per-sample surrogate costs at times ``t (R, N)`` for paths with ``forward(t, order, rows=, weight=)``.
 
     Robots with joint limits add ``limit_weight * |excess|^2``, pushing the path back inside them;
     robots that can collide with themselves add ``collision_weight * depth^2`` of their deepest
     self-penetration. ``rows`` (long ``(R,)``) keeps only those paths (default all, ``R = B``);
     ``weight`` ``(R, M, D)`` evaluates the paths with these weights (see :meth:`KernelPath.forward`),
-    so that gradients can be taken with respect to them alone.
+    so that gradients can be taken with respect to them alone; ``scale``, when given, is passed on
+    (:meth:`KernelPath.forward`: every path of ``rows`` has that feature scale).
     """
-    q = path(t, rows=rows, weight=weight)  # (R, N, D)
-    accel = path(t, 2, rows=rows, weight=weight).detach()
+    where = dict(rows=rows, weight=weight) if scale is None else dict(rows=rows, weight=weight, scale=scale)
+    q = path(t, **where)  # (R, N, D)
+    accel = path(t, 2, **where).detach()
     points = robot(q)  # (R, N, U, d)
     occupancy = occupancy_map.occupancy(points)  # (R, N, U)
     per_sample = -smoothness * (accel * q).sum(-1, keepdim=True)

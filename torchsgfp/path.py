@@ -150,15 +150,18 @@ class KernelPath(nn.Module):
                             for f in self.feature_maps])
 
     def basis(self, t: torch.Tensor, order: int = 0, rows: torch.Tensor | None = None,
-              boundary: bool = False) -> torch.Tensor:
+              boundary: bool = False, scale: int | None = None) -> torch.Tensor:
         """Path features ``phi`` (``boundary``: with the boundary correction folded in, so that
         ``xi = line + psi (W0 + W)``): ``(N, M)`` for shared times ``t (N,)`` when the paths have one
-        scale, else ``(R, N, M)`` (``t (N,)`` or ``(R, N)``; ``rows`` default all, ``R = B``)."""
-        scale = self.scale if rows is None else self.scale[rows]
-        if len(self.feature_maps) == 1:
-            phi = self.feature_maps[0](t.unsqueeze(-1), order)
-            bmap = self.boundary_map[0]
+        scale, else ``(R, N, M)`` (``t (N,)`` or ``(R, N)``; ``rows`` default all, ``R = B``).
+        ``scale``: the caller knows that every path of ``rows`` has this scale (only its features
+        are evaluated)."""
+        if scale is not None or len(self.feature_maps) == 1:
+            f = self.feature_maps[scale or 0]
+            phi = nn.functional.pad(f(t.unsqueeze(-1), order), (0, self.num_features - f.num_features))
+            bmap = self.boundary_map[scale or 0]
         else:
+            scale = self.scale if rows is None else self.scale[rows]
             per = self._per_scale(t, order)  # (S, N, M) or (S, R, N, M)
             phi = per[scale] if t.ndim == 1 else per[scale, torch.arange(len(scale), device=scale.device)]
             bmap = self.boundary_map[scale]
@@ -166,10 +169,10 @@ class KernelPath(nn.Module):
             phi = phi + self.boundary_features(t.unsqueeze(-1), order) @ bmap
         return phi
 
-    def _boundary_map(self, rows: torch.Tensor | None) -> torch.Tensor:
-        """``(2, M)`` (one scale) or ``(R, 2, M)``."""
-        if len(self.feature_maps) == 1:
-            return self.boundary_map[0]
+    def _boundary_map(self, rows: torch.Tensor | None, scale: int | None = None) -> torch.Tensor:
+        """``(2, M)`` (one scale, or the paths' known ``scale``) or ``(R, 2, M)``."""
+        if scale is not None or len(self.feature_maps) == 1:
+            return self.boundary_map[scale or 0]
         return self.boundary_map[self.scale if rows is None else self.scale[rows]]
 
     def _ridge_eye(self, ridge: float, rows: torch.Tensor | None) -> torch.Tensor:
@@ -178,7 +181,7 @@ class KernelPath(nn.Module):
         return torch.diag_embed(torch.where(slots, ridge, 1.0).to(self.start.dtype))
 
     def forward(self, t: torch.Tensor, order: int = 0, *, rows: torch.Tensor | None = None,
-                weight: torch.Tensor | None = None) -> torch.Tensor:
+                weight: torch.Tensor | None = None, scale: int | None = None) -> torch.Tensor:
         """``t (N,)`` (shared by all paths) or ``(R, N)`` -> ``d^order xi / dt^order``: ``(R, N, D)``.
 
         ``order`` is 0, 1 or 2. ``rows`` (long ``(R,)``) evaluates only those paths (default all,
@@ -186,6 +189,7 @@ class KernelPath(nn.Module):
         (a functional call: a network's output, or a candidate in an optimiser), the boundary term
         solved for them so that ``xi(0) = start`` and ``xi(1) = goal`` still hold exactly; autograd
         flows into ``weight``. Shared times compute the features once for the whole batch.
+        ``scale``: every path of ``rows`` has this feature scale (:meth:`basis`).
         """
         start, goal, offset = self.start, self.goal, self.offset_weight
         if rows is not None:
@@ -201,8 +205,8 @@ class KernelPath(nn.Module):
             if weight.shape != offset.shape:
                 raise InvalidInputError(f"weight must be {tuple(offset.shape)}, got {tuple(weight.shape)}")
             total = offset + weight
-            boundary = self._boundary_map(rows) @ total
-        phi = self.basis(t, order, rows)  # (N, M) or (R, N, M)
+            boundary = self._boundary_map(rows, scale) @ total
+        phi = self.basis(t, order, rows, scale=scale)  # (N, M) or (R, N, M)
         phib = self.boundary_features(t.unsqueeze(-1), order)  # (N, 2) or (R, N, 2)
         out = phi @ total + phib @ boundary  # (R, N, D)
         delta = (goal - start).unsqueeze(1)

@@ -69,11 +69,11 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
 
 
 def sample_costs(occupancy_map: OccupancyMap, path: KernelPath, robot: Robot, t: torch.Tensor, smoothness: float,
-                 rows: torch.Tensor, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                 rows: torch.Tensor, weight: torch.Tensor, scale: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One iteration's samples (:func:`~torchsgfp.objective.surrogate_cost` at times ``t (R, N)`` of
-    paths ``rows`` with weights ``weight``): ``cost (R, N, U)``, ``occupancy (R, N, U)``, body
-    ``points (R, N, U, d)``."""
-    s = surrogate_cost(path, occupancy_map, robot, t, smoothness, rows=rows, weight=weight)
+    paths ``rows``, all of feature ``scale``, with weights ``weight``): ``cost (R, N, U)``,
+    ``occupancy (R, N, U)``, body ``points (R, N, U, d)``."""
+    s = surrogate_cost(path, occupancy_map, robot, t, smoothness, rows=rows, weight=weight, scale=scale)
     return s.cost, s.occupancy, s.points
 
 
@@ -87,21 +87,21 @@ def compiled_sample_costs(occupancy_map: OccupancyMap):
     Path, robot and weights are arguments. torch.compile would take the sizes of a module's buffers
     as fixed (a new plan's path of another batch size would compile again); here they are dynamic
     like any other input. One graph serves every iteration and call of the same kind: single
-    queries, or batches, with the same number of feature scales.
+    queries, or batches, per feature scale.
     """
     if occupancy_map not in _COMPILED_COSTS:
         _COMPILED_COSTS[occupancy_map] = torch.compile(functools.partial(sample_costs, occupancy_map), dynamic=True)
     step = _COMPILED_COSTS[occupancy_map]
 
-    def call(path, robot, t, smoothness, rows, weight):
+    def call(path, robot, t, smoothness, rows, weight, scale):
         if len(rows) == 1 < path.batch_size:  # a size of 1 is specialised: the last path of a batch goes twice
             return tuple(x[:1] for x in call(path, robot, t.repeat(2, 1), smoothness, rows.repeat(2),
-                                             weight.repeat(2, 1, 1)))
+                                             weight.repeat(2, 1, 1), scale))
         # no duck sizing either: the working set's rows would be guarded equal to the batch's path size
         with torch._dynamo.config.patch(force_parameter_static_shapes=False,
                                         force_nn_module_property_static_shapes=False), \
                 torch.fx.experimental._config.patch(use_duck_shape=False):
-            return step(path, robot, t, smoothness, rows.clone(), weight)  # rows: not a view (its base would be guarded)
+            return step(path, robot, t, smoothness, rows.clone(), weight, scale)  # rows: not a view (its base is guarded)
     return call
 
 
@@ -276,11 +276,11 @@ class _Loop:
                  samples: int, lr: RobbinsMonro, smoothness: float, metric_inverse: torch.Tensor | None,
                  fallback: torch.Tensor | None = None, costs=None):
         self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
-        # (path, robot, t, smoothness, rows, weight) -> (cost, occupancy, points): eager or compiled
+        # (path, robot, t, smoothness, rows, weight, scale) -> (cost, occupancy, points): eager or compiled
         self.costs = costs or functools.partial(sample_costs, occupancy_map)
         self.seeds, self.lr, self.smoothness = seeds, lr, smoothness
-        self.samples = samples * 2**path.scale  # (B,) per iteration: as many per feature at every scale
-        self.draws = samples * 2 ** (len(path.feature_maps) - 1)  # drawn per row (the first samples[b] are used)
+        self.base_samples = samples  # per iteration at scale 0; 2^s times as many at scale s
+        self.samples = samples * 2**path.scale  # (B,): as many per feature at every scale
         self.metric_inverse, self.fallback = metric_inverse, fallback
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
@@ -342,17 +342,15 @@ class _Loop:
             out[rows] = torch.cat([w, w[:, -1:].expand(-1, K - w.shape[1], -1)], 1)
         return out, DenseCheck(self.dense_occ, self.dense_where, K, 0, self.dense_complete)
 
-    def iterate(self, rows: torch.Tensor, live: torch.Tensor, record: bool) -> None:
-        """One iteration for paths ``rows (R,)``; rows with ``live`` false keep their path. No host sync."""
+    def iterate(self, rows: torch.Tensor, scale: int, live: torch.Tensor, record: bool) -> None:
+        """One iteration for paths ``rows (R,)``, all of feature ``scale``; rows with ``live`` false keep
+        their path. No host sync."""
         path, n = self.path, self.n[rows]
-        t = rng.uniform(self.seeds[rows], n, self.draws, path.start.dtype)  # (R, N): counter-based, so a row's
-        used = torch.arange(self.draws, device=t.device) < self.samples[rows, None]  # first draws do not depend on N
+        t = rng.uniform(self.seeds[rows], n, self.base_samples * 2**scale, path.start.dtype)  # (R, N)
         weight = path.weight.detach()[rows].requires_grad_(True)
         with torch.enable_grad():
-            cost, occupancy, points = self.costs(path, self.robot, t, self.smoothness, rows, weight)
-            cost = torch.where(used.unsqueeze(-1), cost, torch.zeros_like(cost))
+            cost, occupancy, points = self.costs(path, self.robot, t, self.smoothness, rows, weight, scale)
             (grad,), accepted = safe_gradient(cost, occupancy, self.query.p_safe, [weight])
-            accepted = accepted & used.unsqueeze(-1)
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
             path.weight[rows] = functional_step(weight.detach(), grad, eta, self.metric_inverse)
@@ -362,9 +360,8 @@ class _Loop:
         self.n[rows] = n + live.long()
         self.queries += occupancy.numel()
         if record:  # boolean indexing synchronises: only when the caller asked for the trail
-            keep = live.unsqueeze(-1) & used  # (R, N): the samples this iteration drew and used
-            self.records.append((rows.unsqueeze(-1).expand_as(keep)[keep], points.detach().mean(-2)[keep],
-                                 accepted.all(-1)[keep]))
+            self.records.append((rows[live].repeat_interleave(t.shape[1]), points.detach()[live].mean(-2).flatten(0, 1),
+                                 accepted[live].all(-1).flatten()))
 
     def run(self, active: torch.Tensor, max_iterations: int, check_every: int, tolerance: float,
             progress: bool, record: bool) -> list[torch.Tensor]:
@@ -383,8 +380,9 @@ class _Loop:
             rows = torch.nonzero(active).flatten()  # the synchronisation of this cycle
             if len(rows) == 0:
                 break
-            for _ in range(check_every):
-                self.iterate(rows, self.n[rows] < max_iterations, record)
+            for scale, group in self.by_scale(rows):
+                for _ in range(check_every):
+                    self.iterate(group, scale, self.n[group] < max_iterations, record)
             with torch.no_grad():
                 q = path(self.check_t, rows=rows)  # (R, 128, D)
                 worst[rows] = self.map.occupancy(self.robot(q)).amax(dim=(1, 2))
@@ -408,6 +406,17 @@ class _Loop:
                 active[done] = (self.dense(done) > p_safe) & ~capped[stopped]  # missed a spot: keep going
         bar.close()
         return history
+
+    def by_scale(self, rows: torch.Tensor) -> list[tuple[int, torch.Tensor]]:
+        """``rows (R,)`` split by feature scale: ``[(scale, rows of that scale)]``, so that each group
+        draws its own number of samples and evaluates only its own features (one host read of the
+        counts when the path has several scales)."""
+        if len(self.path.feature_maps) == 1:
+            return [(0, rows)]
+        scale = self.path.scale[rows]
+        order = torch.argsort(scale, stable=True)
+        counts = torch.bincount(scale, minlength=len(self.path.feature_maps)).tolist()
+        return [(s, part) for s, part in enumerate(rows[order].split(counts)) if len(part)]
 
     def count_refusals(self, rows: torch.Tensor, certified: torch.Tensor, bound: torch.Tensor) -> None:
         """Track paths ``rows (R,)`` whose sampled points pass but whose footprint the certificate
