@@ -105,17 +105,19 @@ def compiled_sample_costs(occupancy_map: OccupancyMap):
     return call
 
 
-def feature_scales(query: Query, waypoints: torch.Tensor | None, reach: float | None) -> torch.Tensor:
+def feature_scales(query: Query, waypoints: torch.Tensor | None, reach: float | None,
+                   unplanned: torch.Tensor) -> torch.Tensor:
     """Each query's time-feature scale ``s`` ``(B,)``: the least with its offset route's length (in
     the map's coordinates, mobile bases only) at most ``reach * 2^s``, capped at
-    :data:`MAX_FEATURE_SCALE`; 0 for all when ``reach`` is None, for arms and for the straight line."""
+    :data:`MAX_FEATURE_SCALE`; 0 for all when ``reach`` is None, for arms, for the straight line and
+    for the ``unplanned (B,)`` queries (invalid or cut off: their route means nothing)."""
     scale = torch.zeros(query.batch_size, dtype=torch.long, device=query.start.device)
     if reach is None or waypoints is None or not query.robot.mobile_base:
         return scale
     d = query.robot.workspace_dim
-    length = path_length(waypoints[..., :d])
-    need = torch.ceil(torch.log2((length / reach).clamp(min=1.0)))
-    return need.clamp(0, MAX_FEATURE_SCALE).long()
+    length = torch.nan_to_num(path_length(waypoints[..., :d]), nan=0.0)
+    need = torch.ceil(torch.log2((length / reach).clamp(min=1.0))).clamp(0, MAX_FEATURE_SCALE)
+    return torch.where(unplanned, 0, need.long())
 
 
 def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
@@ -235,7 +237,8 @@ def plan(
     waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell, route_clearance)
     if feature_reach is not None:
         feature_reach = validate.real(feature_reach, "feature_reach", gt=0)
-    scale = feature_scales(query, waypoints, None if metric_inverse is not None else feature_reach)
+    unplanned = cut_off | ~query.valid  # (B,): these get a placeholder path (start throughout), scale 0
+    scale = feature_scales(query, waypoints, None if metric_inverse is not None else feature_reach, unplanned)
     path = KernelPath(query.start, query.goal, [
         time_features(features, num_features * 2**s, lengthscale / 2**s,
                       torch.Generator(device=query.start.device).manual_seed(s), query.start.dtype)  # one fixed draw each
@@ -245,12 +248,12 @@ def plan(
         path.num_features)
     fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
     if waypoints is not None:
-        path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))
+        path.fit_offset(torch.where(unplanned[:, None, None], waypoints[:, :1], waypoints))
         if isinstance(offset, str):  # a searched route: fit its smoothed version, keep the route for restarts
             fallback = path.offset_weight.clone()
             waypoints = safe_smooth_route(occupancy_map, query.robot, waypoints, query.p_safe, ROUTE_WINDOWS_M,
                                           ROUTE_PASSES)
-            path.fit_offset(torch.where(cut_off[:, None, None], waypoints[:, :1], waypoints))
+            path.fit_offset(torch.where(unplanned[:, None, None], waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
         path.offset_weight[still] = 0.0
