@@ -49,9 +49,9 @@ def surrogate_cost(path: nn.Module, occupancy_map: OccupancyMap, robot: Robot, t
     so that gradients can be taken with respect to them alone; ``scale``, when given, is passed on
     (:meth:`KernelPath.forward`: every path of ``rows`` has that feature scale).
     """
-    where = dict(rows=rows, weight=weight) if scale is None else dict(rows=rows, weight=weight, scale=scale)
-    q = path(t, **where)  # (R, N, D)
-    accel = path(t, 2, **where).detach()
+    known = {} if scale is None else {"scale": scale}  # only paths with scales take the hint
+    q = path(t, rows=rows, weight=weight, **known)  # (R, N, D)
+    accel = path(t, 2, rows=rows, weight=weight, **known).detach()
     points = robot(q)  # (R, N, U, d)
     occupancy = occupancy_map.occupancy(points)  # (R, N, U)
     per_sample = -smoothness * (accel * q).sum(-1, keepdim=True)

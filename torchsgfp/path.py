@@ -145,9 +145,16 @@ class KernelPath(nn.Module):
 
     def _per_scale(self, t: torch.Tensor, order: int) -> torch.Tensor:
         """Every scale's features at ``t (N,)`` or ``(R, N)``, zero-padded to ``M``: ``(S, ..., M)``."""
-        M = max(f.num_features for f in self.feature_maps)
+        M = self.slots.shape[1]
         return torch.stack([nn.functional.pad(f(t.unsqueeze(-1), order), (0, M - f.num_features))
                             for f in self.feature_maps])
+
+    def _row_scales(self, rows: torch.Tensor | None, scale: int | None = None) -> int | torch.Tensor:
+        """The scale of paths ``rows``: an int when they share one (a single scale, or the caller's
+        known ``scale``), else their scales ``(R,)``."""
+        if scale is not None or len(self.feature_maps) == 1:
+            return scale or 0
+        return self.scale if rows is None else self.scale[rows]
 
     def basis(self, t: torch.Tensor, order: int = 0, rows: torch.Tensor | None = None,
               boundary: bool = False, scale: int | None = None) -> torch.Tensor:
@@ -156,28 +163,24 @@ class KernelPath(nn.Module):
         scale, else ``(R, N, M)`` (``t (N,)`` or ``(R, N)``; ``rows`` default all, ``R = B``).
         ``scale``: the caller knows that every path of ``rows`` has this scale (only its features
         are evaluated)."""
-        if scale is not None or len(self.feature_maps) == 1:
-            f = self.feature_maps[scale or 0]
+        which = self._row_scales(rows, scale)
+        if isinstance(which, int):
+            f = self.feature_maps[which]
             phi = nn.functional.pad(f(t.unsqueeze(-1), order), (0, self.num_features - f.num_features))
-            bmap = self.boundary_map[scale or 0]
         else:
-            scale = self.scale if rows is None else self.scale[rows]
             per = self._per_scale(t, order)  # (S, N, M) or (S, R, N, M)
-            phi = per[scale] if t.ndim == 1 else per[scale, torch.arange(len(scale), device=scale.device)]
-            bmap = self.boundary_map[scale]
+            phi = per[which] if t.ndim == 1 else per[which, torch.arange(len(which), device=which.device)]
         if boundary:
-            phi = phi + self.boundary_features(t.unsqueeze(-1), order) @ bmap
+            phi = phi + self.boundary_features(t.unsqueeze(-1), order) @ self.boundary_map[which]
         return phi
 
     def _boundary_map(self, rows: torch.Tensor | None, scale: int | None = None) -> torch.Tensor:
         """``(2, M)`` (one scale, or the paths' known ``scale``) or ``(R, 2, M)``."""
-        if scale is not None or len(self.feature_maps) == 1:
-            return self.boundary_map[scale or 0]
-        return self.boundary_map[self.scale if rows is None else self.scale[rows]]
+        return self.boundary_map[self._row_scales(rows, scale)]
 
     def _ridge_eye(self, ridge: float, rows: torch.Tensor | None) -> torch.Tensor:
         """``ridge I`` on the used weight slots, ``I`` on the padding: ``(M, M)`` or ``(R, M, M)``."""
-        slots = self.slots[0] if len(self.feature_maps) == 1 else self.slots[self.scale if rows is None else self.scale[rows]]
+        slots = self.slots[self._row_scales(rows)]
         return torch.diag_embed(torch.where(slots, ridge, 1.0).to(self.start.dtype))
 
     def forward(self, t: torch.Tensor, order: int = 0, *, rows: torch.Tensor | None = None,

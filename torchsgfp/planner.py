@@ -260,9 +260,8 @@ def plan(
         path.fix_boundary()
     loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
                  metric_inverse, fallback, compiled_sample_costs(occupancy_map) if compile else None)
-    active = query.valid & ~cut_off & ~still
-    history = loop.run(active, max_iterations, check_every, tolerance, progress, record_samples)
-    waypoints, final = loop.final_check(~query.valid | cut_off)
+    history = loop.run(~unplanned & ~still, max_iterations, check_every, tolerance, progress, record_samples)
+    waypoints, final = loop.final_check(unplanned)
     accepted, rejected = loop.trail(query.batch_size) if record_samples else ([], [])
     failures = [why if cut else "" for why, cut in zip(notes, cut_off.tolist())]
     stuck = [STUCK_NOTE.format(n=n) if s else "" for n, s in zip(loop.n.tolist(), loop.stuck.tolist())]
