@@ -231,6 +231,29 @@ def test_joint_limits_hold_along_a_planned_path(planar):
         assert bool(result.success[0]), result.reason[0]
 
 
+# ---------------------------------------------------------------------------- check_offset
+def test_check_offset_returns_a_safe_straight_line_as_drawn_and_changes_nothing_else(planar):
+    occupancy_map = SceneMap(planar_scene())
+    options = {k: v for k, v in ARM_OPTIONS.items() if k != "check_offset"}
+    start, goal = torch.tensor((-1.6, 0.7, 0.7), dtype=F64), torch.tensor((-1.2, 0.5, 0.3), dtype=F64)
+    iterated = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, check_offset=False, **options)
+    drawn = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, check_offset=True, **options)
+    assert int(iterated.iterations[0]) >= 3 and bool(iterated.success[0])
+    assert int(drawn.iterations[0]) == 0 and bool(drawn.success[0]), drawn.reason[0]
+    along = (drawn.waypoints[0] - start) @ (goal - start) / float((goal - start).norm() ** 2)  # (K,) fraction
+    torch.testing.assert_close(drawn.waypoints[0], start + along[:, None] * (goal - start))  # the line itself
+    assert sphere_clearance(planar_scene(), planar, drawn.waypoints[0])[0] > 0
+    # an offset the check refuses: the same iterations, samples and path as without the check
+    start, goal = torch.tensor(PLANAR_START, dtype=F64), torch.tensor(PLANAR_GOAL, dtype=F64)
+    options["max_iterations"] = 12
+    plain = torchsgfp.plan(occupancy_map, start, goal, planar, seed=1, check_offset=False, **options)
+    checked = torchsgfp.plan(occupancy_map, start, goal, planar, seed=1, check_offset=True, **options)
+    assert int(checked.iterations[0]) == int(plain.iterations[0]) == 12
+    torch.testing.assert_close(checked.waypoints, plain.waypoints)
+    with pytest.raises(InvalidInputError, match="check_offset"):
+        torchsgfp.plan(occupancy_map, start, goal, planar, check_offset="yes", **options)
+
+
 # ------------------------------------------------------------------------------------- CLI
 def run(capsys, *argv):
     code = main([str(a) for a in argv])

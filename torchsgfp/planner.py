@@ -34,8 +34,8 @@ STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for t
 STUCK_IMPROVEMENT = 1e-3  # ... by more than this
 STUCK_REFUSALS = 20  # ... or whose footprint certificate refused it this many times with no progress in its bound
 RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh step schedule) this many times
-ROUTE_WINDOWS_M = (1.0, 0.5, 0.25)  # metres: a searched route is averaged over the widest of these that stays safe,
-ROUTE_PASSES = 2  # this many times (a triangular window), before it is fitted; a restart fits the route itself
+ROUTE_WINDOW_M = 3.0  # metres: a searched route is averaged over up to this much of its length where that stays
+#                      safe (safe_smooth_route) before it is fitted; a restart fits the route itself
 FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
 MAX_FEATURE_SCALE = 4  # a longer route gets 2, 4, ... up to 2^4 times as many, their lengthscale shrunk alike
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
@@ -163,6 +163,7 @@ def plan(
     progress: bool = False,
     record_samples: bool = False,
     compile: bool = False,
+    check_offset: bool = False,
 ) -> PlanResult:
     """Plan ``B`` paths from ``start`` to ``goal`` by stochastic functional-gradient descent.
 
@@ -194,7 +195,7 @@ def plan(
         seed: an integer for every query, or ``B`` integers (one stream per query); the same seed
             gives the same plan.
         offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
-            over the widest of :data:`ROUTE_WINDOWS_M` of its length that keeps the robot safe there
+            over up to :data:`ROUTE_WINDOW_M` of its length where that keeps the robot safe
             (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase; a restart fits
             the route itself; mobile bases only, whose first
             ``d`` coordinates are their position), ``"line"`` (straight line
@@ -223,6 +224,10 @@ def plan(
             (:func:`torchsgfp.maps.compiled`) under ``torch.compile``, with dynamic shapes: compiled
             once per process, no recompiles across iterations, batch sizes or calls. Pays off for
             long runs and large batches; the first call compiles (tens of seconds on a CPU).
+        check_offset: dense-check every path once before the first iteration: one whose offset
+            already passes the dense check, the self-collision sweep and the footprint certificate
+            returns as it is, after 0 iterations (arms: a clear straight line, or ``via_offset``'s
+            route, is often safe as drawn); the others iterate as usual.
 
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
@@ -251,8 +256,7 @@ def plan(
         path.fit_offset(torch.where(unplanned[:, None, None], waypoints[:, :1], waypoints))
         if isinstance(offset, str):  # a searched route: fit its smoothed version, keep the route for restarts
             fallback = path.offset_weight.clone()
-            waypoints = safe_smooth_route(occupancy_map, query.robot, waypoints, query.p_safe, ROUTE_WINDOWS_M,
-                                          ROUTE_PASSES)
+            waypoints = safe_smooth_route(occupancy_map, query.robot, waypoints, query.p_safe, ROUTE_WINDOW_M)
             path.fit_offset(torch.where(unplanned[:, None, None], waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
@@ -260,13 +264,17 @@ def plan(
         path.fix_boundary()
     loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
                  metric_inverse, fallback, compiled_sample_costs(occupancy_map) if compile else None)
-    history = loop.run(~unplanned & ~still, max_iterations, check_every, tolerance, progress, record_samples)
+    if not isinstance(check_offset, bool):
+        raise InvalidInputError(f"check_offset must be True or False, got {check_offset!r}")
+    history = loop.run(~unplanned & ~still, max_iterations, check_every, tolerance, progress, record_samples,
+                       check_offset)
     waypoints, final = loop.final_check(unplanned)
     accepted, rejected = loop.trail(query.batch_size) if record_samples else ([], [])
     failures = [why if cut else "" for why, cut in zip(notes, cut_off.tolist())]
     stuck = [STUCK_NOTE.format(n=n) if s else "" for n, s in zip(loop.n.tolist(), loop.stuck.tolist())]
     notes = ["; ".join(x for x in pair if x) for pair in zip(notes, stuck)]
     return finish(occupancy_map, query, waypoints, samples=loop.n * loop.samples, iterations=loop.n, certified=loop.certified,
+                  collision=loop.collision,
                   map_queries=loop.queries, path=path, failures=failures, notes=notes, history=history,
                   accepted=accepted, rejected=rejected, check=final)
 
@@ -294,6 +302,7 @@ class _Loop:
         self.dense_occ = torch.full_like(path.start[:, 0], float("nan"))  # (B,) last dense check; nan: none yet
         self.dense_where = path.start.new_zeros(query.batch_size, occupancy_map.dim)
         self.dense_complete = torch.ones_like(self.n, dtype=torch.bool)
+        self.collision = torch.zeros_like(path.start[:, 0])  # (B,) last check's self-collision sweep depth
         self.checked: list[tuple[torch.Tensor, torch.Tensor]] = []  # (rows, their waypoints) per dense check
         self.stuck = torch.zeros_like(self.n, dtype=torch.bool)  # (B,) stopped for making no progress
         self.certified = torch.zeros_like(self.n, dtype=torch.bool)  # (B,) last check's footprint certified
@@ -310,7 +319,8 @@ class _Loop:
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
         self.dense_complete[rows] = check.complete
         self.checked.append((rows, waypoints))
-        colliding = self_collision_depth(self.robot, waypoints) > 0  # finish() would refuse it: keep going
+        self.collision[rows] = self_collision_depth(self.robot, waypoints)
+        colliding = self.collision[rows] > 0  # finish() would refuse it: keep going
         passed = (check.max_occupancy <= self.query.p_safe) & ~colliding
         self.certified[rows] = False
         which = torch.nonzero(passed).flatten()
@@ -366,9 +376,10 @@ class _Loop:
                                  accepted[live].all(-1).flatten()))
 
     def run(self, active: torch.Tensor, max_iterations: int, check_every: int, tolerance: float,
-            progress: bool, record: bool) -> list[torch.Tensor]:
+            progress: bool, record: bool, test_first: bool = False) -> list[torch.Tensor]:
         """Iterate the ``active (B,)`` queries until each has converged and passed its dense check or
-        run ``max_iterations``. Returns the history: ``(B,)`` max occupancy at 128 times per test."""
+        run ``max_iterations`` (``test_first``: dense-check them once before iterating; those that pass
+        are done). Returns the history: ``(B,)`` max occupancy at 128 times per test."""
         path, p_safe = self.path, self.query.p_safe
         with torch.no_grad():
             anchor = path(self.check_t)  # (B, 128, D): configurations at the last test
@@ -378,6 +389,9 @@ class _Loop:
         history = []
         bar = tqdm(total=max_iterations, desc="planning", disable=not progress, leave=False)
         active = active.clone()
+        first = torch.nonzero(active).flatten() if test_first else active.new_zeros(0, dtype=torch.long)
+        if len(first):  # the offset as drawn: the dense check and the certificate decide at once
+            active[first] = self.dense(first) > p_safe
         while True:
             rows = torch.nonzero(active).flatten()  # the synchronisation of this cycle
             if len(rows) == 0:

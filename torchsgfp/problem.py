@@ -234,6 +234,7 @@ def finish(
     rejected: list[torch.Tensor] | None = None,
     check: DenseCheck | None = None,
     certified: torch.Tensor | None = None,
+    collision: torch.Tensor | None = None,
 ) -> PlanResult:
     """Dense-check ``waypoints (B, K, D)`` (body points at most :data:`~torchsgfp.check.WAYPOINT_STEP_M`
     apart) and wrap everything into a :class:`PlanResult`.
@@ -245,7 +246,9 @@ def finish(
     limits and the robot never collides with itself (the rules of :func:`torchsgfp.plan`); otherwise
     ``reason[b]`` says every reason why not, after the planner's ``notes[b]`` (e.g. "no grid route
     found"). ``check``: a dense check of these waypoints already made; ``certified (B,)``: paths whose
-    footprint along these waypoints is already certified (:func:`torchsgfp.certify.certify_path`). The verdicts are computed for
+    footprint along these waypoints is already certified (:func:`torchsgfp.certify.certify_path`);
+    ``collision (B,)``: their self-collision sweep depth (:func:`self_collision_depth`), if already
+    computed along with ``check``. The verdicts are computed for
     the whole batch at once; only the reason strings are assembled per query, on the host.
     """
     waypoints = waypoints.detach()
@@ -254,7 +257,7 @@ def finish(
     finite = torch.isfinite(waypoints).all(-1).all(-1)
     safe_wp = torch.where(finite.view(-1, 1, 1), waypoints, query.start.unsqueeze(1).expand_as(waypoints))
     if check is None or not bool(finite.all()):
-        check = dense_check(occupancy_map, query.robot, safe_wp, step=WAYPOINT_STEP_M)
+        check, collision = dense_check(occupancy_map, query.robot, safe_wp, step=WAYPOINT_STEP_M), None
     complete = torch.as_tensor(check.complete, device=waypoints.device).expand(B)
     occ = torch.where(finite, check.max_occupancy, torch.full_like(check.max_occupancy, float("nan")))
     # the ends are solved for in the path's dtype: allow its rounding (32 ulp), at least 1e-6 relative
@@ -264,7 +267,8 @@ def finish(
         (waypoints[:, -1] - query.goal).abs().amax(-1) <= scale
     )
     excess = limit_excess(safe_wp, query.robot.joint_limits).amax(dim=(1, 2))
-    collision = self_collision_depth(query.robot, safe_wp)  # (B,) metres, 0 when free
+    if collision is None:
+        collision = self_collision_depth(query.robot, safe_wp)  # (B,) metres, 0 when free
     planned = torch.tensor([not f for f in failures], device=waypoints.device)
     success = planned & finite & complete & ends_ok & (occ <= query.p_safe) & (excess <= LIMIT_TOLERANCE) & (collision <= 0)
     known = torch.zeros_like(success) if certified is None else certified.to(success.device) & finite
