@@ -170,49 +170,72 @@ def _components(grid: CoarseGrid) -> np.ndarray:
     return grid.components
 
 
-def smooth_route(waypoints: torch.Tensor, window: float, num: int = 512) -> torch.Tensor:
-    """Routes ``(B, K, d)`` averaged over ``window`` metres of their own length: ``(B, num, d)``.
+def _slow_envelope(half: torch.Tensor, slope: float, spacing: torch.Tensor) -> torch.Tensor:
+    """The largest ``h <= half`` (``(B, n)``, metres) that changes by at most ``slope`` metres per metre
+    along routes of equally spaced points (``spacing (B,)`` metres): ``h_i = min_j half_j + slope |s_i - s_j|``,
+    by two running minima."""
+    s = torch.arange(half.shape[1], device=half.device, dtype=half.dtype) * (spacing[:, None] * slope)
+    ahead = torch.cummin(half - s, 1).values + s
+    behind = torch.flip(torch.cummin(torch.flip(half + s, [1]), 1).values, [1]) - s
+    return torch.minimum(ahead, behind)
 
-    Each route is resampled at ``num`` points equally spaced along it, and each point replaced by the
-    mean of the points within ``window / 2`` of it along the route; near the ends the window shrinks
-    symmetrically, so the ends stay where they are. A grid route's 45-degree staircase becomes a line;
-    a corner is rounded over about ``window``. Each route on its own (padding does not matter).
-    """
-    from .path import resample_by_arc_length
 
-    xy = resample_by_arc_length(waypoints, num)
-    length = (xy[:, 1:] - xy[:, :-1]).norm(dim=-1).sum(-1)  # (B,)
-    spacing = (length / (num - 1)).clamp_min(torch.finfo(xy.dtype).tiny)
-    i = torch.arange(num, device=xy.device)
-    half = torch.minimum(torch.minimum(torch.round(0.5 * window / spacing).long()[:, None], i), num - 1 - i)
-    total = torch.cat([torch.zeros_like(xy[:, :1]), xy.cumsum(1)], 1)  # (B, num + 1, d)
-    hi, lo = (i + half + 1).unsqueeze(-1).expand(-1, -1, xy.shape[-1]), (i - half).unsqueeze(-1).expand(-1, -1, xy.shape[-1])
-    return (total.gather(1, hi) - total.gather(1, lo)) / (2 * half + 1).unsqueeze(-1).to(xy)
+def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
+    """Each point of ``x (B, n, d)`` replaced by the mean of the points within ``half (B, n)`` points
+    of it (fractional half-widths interpolate between the two integer windows, so the result moves
+    continuously as the window grows)."""
+    B, n, d = x.shape
+    total = torch.cat([torch.zeros_like(x[:, :1]), x.cumsum(1)], 1)  # (B, n + 1, d)
+    i = torch.arange(n, device=x.device)
+
+    def mean(h: torch.Tensor) -> torch.Tensor:
+        lo, hi = (i - h).clamp(0, n - 1), (i + h + 1).clamp(1, n)
+        part = total.gather(1, hi.unsqueeze(-1).expand(-1, -1, d)) - total.gather(1, lo.unsqueeze(-1).expand(-1, -1, d))
+        return part / (hi - lo).unsqueeze(-1).to(x)
+
+    whole = half.floor()
+    frac = (half - whole).unsqueeze(-1)
+    return (1 - frac) * mean(whole.long()) + frac * mean(whole.long() + 1)
 
 
 def safe_smooth_route(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor, p_safe: float,
-                      windows: tuple[float, ...], passes: int = 2, num: int = 512) -> torch.Tensor:
+                      widest: float = 3.0, narrowest: float = 0.25, slope: float = 0.5, passes: int = 3,
+                      rounds: int = 5, num: int = 512) -> torch.Tensor:
     """Routes ``(B, K, D)`` smoothed as much as their surroundings allow: ``(B, num, D)``.
 
-    Each point of the route (resampled at ``num`` points along it) takes its place on the route
-    smoothed by the widest of ``windows`` (metres, widest first; each ``passes`` times,
-    :func:`smooth_route`) at which the robot there reads at most ``p_safe``; where none does, it
-    stays on the route. A window rounds a corner over its width and so may cut a doorway's jamb: this
-    keeps a wide window in open space and the route itself at tight corners. One occupancy query of
-    ``B x num`` configurations per window; each route on its own.
+    Each route is resampled at ``num`` points equally spaced along it and averaged ``passes`` times
+    over a window of its own length that varies along it: ``widest`` metres in the open, narrower
+    where the averaged route would bring the robot above ``p_safe`` (a window rounds a corner over
+    its width and so may cut a doorway's jamb). The window changes by at most ``slope`` metres per
+    metre of route, so the route bends gradually from one width to the next: switching widths point
+    by point would leave kinks. Where the robot reads above ``p_safe``, the window is halved and the
+    route averaged again, ``rounds`` times; under ``narrowest`` it closes (the route itself); a point
+    still unsafe after that keeps the route's own point. Near the ends the window shrinks
+    symmetrically, so the ends stay where they are. One occupancy query of ``B x num``
+    configurations per round; each route on its own.
     """
     from .path import resample_by_arc_length
 
-    choice = resample_by_arc_length(waypoints, num)
+    route = resample_by_arc_length(waypoints, num)
+    length = (route[:, 1:] - route[:, :-1]).norm(dim=-1).sum(-1)  # (B,)
+    spacing = (length / (num - 1)).clamp_min(torch.finfo(route.dtype).tiny)
+    i = torch.arange(num, device=route.device, dtype=route.dtype)
+    to_end = torch.minimum(i, num - 1 - i)  # (num,) points to the nearer end
+    half = torch.full_like(route[..., 0], widest / 2)  # (B, num) metres
     with torch.no_grad():
-        for window in sorted(windows):  # narrowest first: a wider safe window overwrites it
-            smooth = waypoints
+        for attempt in range(rounds + 1):
+            h = _slow_envelope(half, slope, spacing)
+            points = torch.minimum(h / spacing[:, None], to_end)
+            smooth = route
             for _ in range(passes):
-                smooth = smooth_route(smooth, window, num)
-            safe = occupancy_map.occupancy(robot(smooth)).amax(-1) <= p_safe  # (B, num)
-            choice = torch.where(safe.unsqueeze(-1), smooth, choice)
-    choice[:, 0], choice[:, -1] = waypoints[:, 0], waypoints[:, -1]
-    return choice
+                smooth = _window_mean(smooth, points)
+            unsafe = occupancy_map.occupancy(robot(smooth)).amax(-1) > p_safe  # (B, num)
+            if attempt == rounds:
+                break
+            half = torch.where(unsafe, torch.where(h > narrowest, h / 2, torch.zeros_like(h)), half)
+    out = torch.where(unsafe.unsqueeze(-1), route, smooth)
+    out[:, 0], out[:, -1] = waypoints[:, 0], waypoints[:, -1]
+    return out
 
 
 SEARCH_RADIUS = 8.0  # penalised metres: the first Dijkstra search radius, doubled until the start is reached
