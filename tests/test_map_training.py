@@ -65,13 +65,17 @@ def test_touched_gradient_is_the_loss_gradient(large):
     x, y = cluster[idx], (torch.rand(len(idx), generator=gen) < 0.3).double()
     c = torch.rand(len(idx), generator=gen, dtype=torch.float64) + 0.5
     assert (f.num_features > len(idx) * f.neighbours) == large  # both ways of finding the touched weights
+    x[0, 0] = f.origin[0] + 13 * f.spacing  # on a centre's column: the entries at the rim are 0
     leaf = w.clone().requires_grad_(True)
     loss = torch.nn.functional.binary_cross_entropy_with_logits(f.weighted_sum(x, leaf), y, weight=c) \
         + 0.5 * 1e-3 * leaf.square().sum()
     (dense,) = torch.autograd.grad(loss, leaf)
     index, grad, rows = TouchedGradient(f, LazyAdam(w))(x, y, c)
+    real = index < len(w)  # the rest name the optimiser's scratch row, with gradient 0
+    assert bool(real.all()) != large and grad[~real].eq(0).all()
+    index, grad = index[real], grad[real]
     if large:  # the optimiser's rows were read for the weights, and go to its step
-        assert torch.equal(rows[:, 0], w[index])
+        assert torch.equal(rows[real, 0], w[index])
     else:
         assert rows is None
     assert torch.allclose(grad + 1e-3 * w[index], dense[index], atol=1e-12)

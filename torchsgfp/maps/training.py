@@ -67,6 +67,9 @@ class LazyAdam:
     moving it by its momentum). ``weight_decay`` adds ``weight_decay * w`` to the gradient of the
     named weights (a lazy L2 penalty, as :class:`torch.optim.Adam`'s).
 
+    The table has one more row, :attr:`scratch` (index ``M``): a step may name it for entries that
+    should change no weight (it starts at 0 and stays there while its gradient is 0).
+
     Args:
         weight: the initial weights ``(M,)`` (copied; :attr:`weight` is the trained vector).
     """
@@ -74,8 +77,9 @@ class LazyAdam:
     def __init__(self, weight: torch.Tensor, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
                  weight_decay: float = 0.0):
         self.betas, self.eps, self.weight_decay = betas, eps, weight_decay
-        self.table = weight.new_zeros(len(weight), 4)  # weight, mean, square, steps
-        self.table[:, 0] = weight
+        self.scratch = len(weight)
+        self.table = weight.new_zeros(len(weight) + 1, 4)  # weight, mean, square, steps; the scratch row last
+        self.table[:-1, 0] = weight
         wide = self.table.device.type == "cpu" and self.table.element_size() == 4
         self._rows = self.table.view(torch.complex128).squeeze(1) if wide else self.table  # (M,) 16-byte rows
         self.taken = 0  # steps taken: no weight has counted more
@@ -84,7 +88,7 @@ class LazyAdam:
     @property
     def weight(self) -> torch.Tensor:
         """The weights ``(M,)``: a view of the table's first column."""
-        return self.table[:, 0]
+        return self.table[:-1, 0]
 
     def rows(self, index: torch.Tensor) -> torch.Tensor:
         """The table's rows ``(U, 4)`` (weight, mean, square, steps) of the weights ``index (U,)``."""
@@ -120,13 +124,14 @@ class TouchedGradient:
     """Gradients of ``mean_n c_n BCE(y_n, w . phi(x_n))`` on the touched weights of minibatches,
     for features of ``M`` weights held by a :class:`LazyAdam`.
 
-    Sparse features: the minibatch's ``B K`` sparse entries are summed into a reused ``(M,)``
+    Sparse features: the minibatch's ``B K`` sparse entries are summed into a reused ``(M + 1,)``
     buffer, which is cleared on them after use. When ``M`` is below ``B K`` the touched weights are
     the buffer's nonzero entries (distinct; a weight whose gradient sums to exactly 0 counts as
     untouched); on larger maps, where finding them would scan all ``M``, they are the entries'
     indices themselves, repeats included (each repeat carries the summed gradient, which
     :class:`LazyAdam` allows), and their optimiser rows, read for the weights, are returned for its
-    step. Entries of value 0 (no feature, or at a kernel's rim) touch nothing.
+    step. Entries of value 0 (no feature, or at a kernel's rim) touch nothing: they name the
+    optimiser's scratch row (:attr:`LazyAdam.scratch`; no filtering pass over the entries).
     Other features touch every weight (autograd on a copy).
     """
 
@@ -134,12 +139,13 @@ class TouchedGradient:
         self.features, self.weights = features, weights
         self.sparse = isinstance(features, SparseRBFFeatures)
         if self.sparse:
-            self.buffer = torch.zeros_like(weights.weight)
+            self.buffer = weights.table.new_zeros(len(weights.table))  # the scratch row's entry too
 
     def __call__(self, x: torch.Tensor, y: torch.Tensor, c: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Points ``x (B, d)``, labels ``y (B,)``, sample weights ``c (B,)`` -> ``(index (U,), grad
-        (U,), rows)``: ``rows`` the :meth:`LazyAdam.rows` of ``index`` when they were read, else None."""
+        (U,), rows)``: ``rows`` the :meth:`LazyAdam.rows` of ``index`` when they were read, else None;
+        ``index`` may name the scratch row (with gradient 0)."""
         if not self.sparse:
             w = self.weights.weight.clone().requires_grad_(True)
             with torch.enable_grad():
@@ -148,18 +154,14 @@ class TouchedGradient:
                 (grad,) = torch.autograd.grad(loss, w)
             return torch.arange(len(w), device=w.device), grad, None
         values, index = self.features.sparse(x)  # (B, K); entries without a feature are 0 at index 0
-        index = index.reshape(-1)
+        index = index.reshape(-1).masked_fill_(values.reshape(-1) == 0, self.weights.scratch)
         small = len(self.buffer) < len(index)
         rows = None if small else self.weights.rows(index)
-        weight = self.weights.weight.index_select(0, index) if small else rows[:, 0]
+        weight = self.weights.table[:, 0].index_select(0, index) if small else rows[:, 0]
         residual = c * (torch.sigmoid(ordered_sum(weight.view(values.shape) * values)) - y) / len(x)
         contribution = (values * residual[:, None]).reshape(-1)
         self.buffer.index_add_(0, index, contribution)
-        if small:
-            touched = self.buffer.nonzero().squeeze(1)
-        else:
-            live = values.reshape(-1) != 0
-            touched, rows = (index, rows) if bool(live.all()) else (index[live], rows[live])
+        touched = self.buffer.nonzero().squeeze(1) if small else index  # the scratch row's sum is 0
         grad = self.buffer.index_select(0, touched)
         self.buffer.index_fill_(0, touched, 0)
         return touched, grad, rows
