@@ -49,7 +49,8 @@ def test_the_cost_map_and_its_gradient_are_the_exact_ones():
 
 
 @pytest.mark.parametrize("kwargs, match", [(dict(reach=0.0), "reach"), (dict(reach=0.1, cell=math.inf), "cell"),
-                                           (dict(reach=0.1, bounds=torch.zeros(2, 3)), "bounds")])
+                                           (dict(reach=0.1, bounds=torch.zeros(2, 3)), "bounds"),
+                                           (dict(reach=0.1, cell=0.005), "2\\^24")])
 def test_bad_arguments_are_refused(kwargs, match):
     args = {"bounds": BOUNDS, **kwargs}
     with pytest.raises(InvalidInputError, match=match):

@@ -148,11 +148,13 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
 
 def _shortcut(occupancy_map, robot, chain: list[torch.Tensor], p_block: float, edge_step: float) -> list[torch.Tensor]:
     """Drop via configurations whose neighbours a clear straight segment joins (greedy, from the start:
-    from each kept configuration, the farthest one a clear segment reaches, all candidates checked at once)."""
+    from each kept configuration, the farthest one a clear segment reaches, all candidates checked at once).
+    The chain's own ends are not joined: that straight line was found blocked before the roadmap."""
     nodes = torch.stack(chain)
     out, i = [chain[0]], 0
     while i < len(chain) - 1:
-        later = torch.arange(i + 2, len(chain), device=nodes.device)  # i + 1 is joined by the route itself
+        last = len(chain) - (i == 0)  # from the start, the goal is not a candidate
+        later = torch.arange(i + 2, last, device=nodes.device)  # i + 1 is joined by the route itself
         j = i + 1
         if len(later):
             ok = _clear(occupancy_map, robot, nodes[i].expand(len(later), -1), nodes[later], p_block, edge_step)

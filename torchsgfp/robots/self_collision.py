@@ -58,8 +58,11 @@ def pair_depths(robot, q: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
     centres = robot.sphere_centres(q)  # (..., S, 3)
     pairs = pairs.to(centres.device)
     radii = robot.radii.to(centres)
-    gap = (centres[..., pairs[:, 0], :] - centres[..., pairs[:, 1], :]).norm(dim=-1)
-    return radii[pairs[:, 0]] + radii[pairs[:, 1]] - gap
+    i, j = pairs[:, 0], pairs[:, 1]
+    # index_select and a sum of squares: about twice as fast as advanced indexing and norm; the clamp
+    # keeps the gradient finite where two centres meet
+    gap = (centres.index_select(-2, i) - centres.index_select(-2, j)).square().sum(-1)
+    return radii[i] + radii[j] - gap.clamp(min=torch.finfo(gap.dtype).tiny).sqrt()
 
 
 def enabled_pairs(robot) -> torch.Tensor:

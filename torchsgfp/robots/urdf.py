@@ -167,6 +167,7 @@ class URDFRobot(Robot):
         if unknown:
             raise RobotDescriptionError(f"self_collision_ignore names links {sorted(unknown)}, not in the chain")
         self._self_pairs = None  # built on first use (torchsgfp.robots.self_collision)
+        self._pair_cache: dict = {}  # pair_travel's constants for the last pairs (_pair_levers)
 
         count = surface_points if surface_points is not None else (8 if workspace_dim == 2 else 6)
         dirs = surface_directions(workspace_dim, count)
@@ -318,12 +319,22 @@ class URDFRobot(Robot):
         them together, which moves the vector by at most the angle times the pair's distance.
         """
         dv = ((b - a) @ self._gain.to(a).T).abs()  # (n, M)
-        moves, lever = self._moves.to(a.device), self._levers.to(a)
-        i, j = pairs[:, 0].to(a.device), pairs[:, 1].to(a.device)
-        only_i, only_j = moves[:, i] & ~moves[:, j], moves[:, j] & ~moves[:, i]  # (M, P)
-        own = lever[:, i] * only_i + lever[:, j] * only_j
-        turns = (moves[:, i] & moves[:, j] & self._revolute.to(a.device)[:, None]).to(a)
+        own, turns = self._pair_levers(pairs, a)
         return dv @ own + (dv @ turns) * apart
+
+    def _pair_levers(self, pairs: torch.Tensor, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`pair_travel`'s constants for ``pairs (P, 2)``, ``(M, P)`` each in ``like``'s dtype: the
+        lever of the bodies carrying one sphere of a pair, and 1 where a revolute body carries both.
+        Kept for the last ``pairs`` asked for (the enabled pairs, asked for again and again)."""
+        key = (id(pairs), pairs._version, like.dtype, like.device)
+        if self._pair_cache.get(key, (None,))[0] is not pairs:
+            moves, lever = self._moves.to(like.device), self._levers.to(like)
+            i, j = pairs[:, 0].to(like.device), pairs[:, 1].to(like.device)
+            only_i, only_j = moves[:, i] & ~moves[:, j], moves[:, j] & ~moves[:, i]  # (M, P)
+            own = lever[:, i] * only_i + lever[:, j] * only_j
+            turns = (moves[:, i] & moves[:, j] & self._revolute.to(like.device)[:, None]).to(like)
+            self._pair_cache = {key: (pairs, own, turns)}
+        return self._pair_cache[key][1:]
 
     def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The whole body as balls: centres ``(..., S, d)`` metres (``d = workspace_dim``) and radii ``(S,)``."""

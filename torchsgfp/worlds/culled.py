@@ -41,31 +41,34 @@ class CulledDistance:
         self.scene, self.reach, self.cell = scene, float(reach), float(cell)
         self.origin = bounds[0]
         self.shape = torch.ceil((bounds[1] - bounds[0]) / cell).long().clamp(min=1)  # (d,) voxels per axis
+        sizes = [int(n) + 2 for n in self.shape]  # with a border voxel either side
+        if math.prod(sizes) >= 1 << 24:  # voxel indices are summed in float32: exact below 2^24
+            raise InvalidInputError(f"cell {cell} m makes a voxel grid of {sizes}, over 2^24 voxels; use a larger cell")
         axes = [self.origin[i] + cell * (torch.arange(int(n), dtype=torch.float64) + 0.5) for i, n in enumerate(self.shape)]
         centres = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1)  # (n_0, ..., n_{d-1}, d)
         half_diagonal = 0.5 * cell * math.sqrt(scene.dim)
-        self.lower_bound = (scene.distance(centres) - half_diagonal).reshape(-1)  # (voxels,)
-        self.strides = torch.tensor([int(torch.prod(self.shape[i + 1:])) for i in range(scene.dim)])
+        # one voxel of -inf all round: a point outside the grid is clamped into it, and gets the exact distance
+        padded = torch.nn.functional.pad(scene.distance(centres) - half_diagonal, (1, 1) * scene.dim, value=-math.inf)
+        self.lower_bound = padded.reshape(-1)  # (voxels,)
+        self.strides = torch.tensor([math.prod(sizes[i + 1:]) for i in range(scene.dim)], dtype=torch.float64)
         self._cache: dict[tuple, tuple[torch.Tensor, ...]] = {}
 
     def _constants(self, like: torch.Tensor) -> tuple[torch.Tensor, ...]:
         key = (like.dtype, like.device)
         if key not in self._cache:
-            self._cache[key] = (self.lower_bound.to(like), self.origin.to(like), self.shape.to(like.device),
-                                self.strides.to(like.device))
+            self._cache[key] = (self.lower_bound.to(like), self.origin.to(like),
+                                (self.shape + 1).to(like), self.strides.to(like))
         return self._cache[key]
 
     def __call__(self, points: torch.Tensor) -> torch.Tensor:
-        bound, origin, shape, strides = self._constants(points)
-        index = torch.floor((points.detach() - origin) / self.cell).long()  # (..., d)
-        inside = ((index >= 0) & (index < shape)).all(-1)
-        flat = (index.clamp(min=0) * strides).sum(-1).clamp(max=bound.numel() - 1)
-        value = torch.where(inside, bound[flat], torch.full_like(bound[flat], -math.inf))
-        near = value < self.reach  # exact there; the bound elsewhere (no gradient: the cost is flat)
-        out = value.clone()
-        if bool(near.any()):
-            out = out.index_put((near,), self.scene.distance(points[near]))
-        return out
+        bound, origin, top, strides = self._constants(points)
+        # voxel (i + 1) per axis of the padded grid, clamped into its border; whole numbers, summed exactly
+        index = ((points.detach() - origin) / self.cell).floor_().add_(1).clamp_(min=torch.zeros_like(top), max=top)
+        value = bound[(index @ strides).long()]  # (...)
+        near = (value < self.reach).nonzero(as_tuple=True)  # exact there; the bound elsewhere (no gradient: the cost is flat)
+        if len(near[0]):
+            value = value.index_put(near, self.scene.distance(points[near]))
+        return value
 
 
 __all__ = ["CulledDistance"]
