@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from torchsgfp.maps.morphology import ball_max, box_max, line_max, pool2
+from torchsgfp.maps.morphology import ball_max, box_max, inflate_and_pool, line_max, pool2
 
 
 def _shifted_max(x, offsets):
@@ -43,3 +43,17 @@ def test_pool2_is_a_2x2_max_pool():
     x = torch.rand(6, 10, 8, generator=torch.Generator().manual_seed(2))
     assert torch.equal(pool2(x), F.max_pool3d(x[None, None], 2)[0, 0])
     assert torch.equal(pool2(x[0]), F.max_pool2d(x[0][None, None], 2)[0, 0])
+
+
+@pytest.mark.parametrize("shape", [(40, 54), (12, 10, 16)])
+@pytest.mark.parametrize("rows", [2, 4, 6, 40])  # strips thinner than the ball's reach, and one strip
+@pytest.mark.parametrize("radius", [0.7, 4.0, 5.5])
+def test_inflate_and_pool_of_strips_is_the_whole_raster_calls(shape, rows, radius):
+    x = torch.rand(shape, generator=torch.Generator().manual_seed(2)) * 0.5
+    x[(1,) * len(shape)] = x[(5,) * len(shape)] = 0.9  # two cells above 0.5
+    strips = [(first, x[first:first + rows]) for first in range(0, shape[0], rows)]
+    blocked, pooled = inflate_and_pool(iter(strips), shape[0], 0.5, radius, 3)
+    expect = pool2(ball_max(x > 0.5, radius))
+    assert expect.any() and not expect.all()
+    assert torch.equal(blocked, expect)
+    assert torch.equal(pooled, box_max(pool2(x), 3))

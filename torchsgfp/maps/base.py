@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import itertools
+import math
+from collections.abc import Iterator
 
 import torch
 from torch import nn
@@ -55,6 +57,17 @@ class OccupancyMap(nn.Module):
             flat = mesh.reshape(-1, len(counts))
             return torch.cat([self.occupancy(c) for c in flat.split(chunk)]).reshape(mesh.shape[:-1])
 
+    def raster_strips(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18
+                      ) -> Iterator[tuple[int, torch.Tensor]]:
+        """:meth:`raster` in strips along its first image dimension (axis ``d - 1``), in order: yields
+        ``(first, part)``, ``part`` the raster's rows ``first, first + 1, ...``, an even number of them
+        where ``counts[d - 1]`` is even, about ``chunk`` cells in all. This default cuts the whole
+        raster; maps that can rasterise a strip at a time (in cache, with no whole raster) override it."""
+        rows = _strip_rows(counts, chunk)
+        full = self.raster(lower, step, counts, chunk)
+        for first in range(0, counts[-1], rows):
+            yield first, full[first:first + rows]
+
     def bounds(self) -> torch.Tensor:  # pragma: no cover - abstract
         """Axis-aligned extent of the map's data, ``(2, d)``: row 0 the lower corner, row 1 the upper."""
         raise NotImplementedError
@@ -63,6 +76,11 @@ class OccupancyMap(nn.Module):
         """``points (..., d)`` -> bool ``(...)``: inside :meth:`bounds`."""
         b = self.bounds().to(points)
         return ((points >= b[0]) & (points <= b[1])).all(-1)
+
+
+def _strip_rows(counts: list[int], chunk: int) -> int:
+    """Rows of :meth:`OccupancyMap.raster_strips`: about ``chunk`` cells a strip, an even number."""
+    return max(2, chunk // math.prod(counts[:-1])) // 2 * 2
 
 
 def ball_radius(centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:

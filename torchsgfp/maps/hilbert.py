@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterator
 
 import torch
 from torch import nn
@@ -12,7 +13,7 @@ from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFFeatures
 from ..invariant import aligned
-from .base import OccupancyMap, ball_radius, check_points
+from .base import OccupancyMap, _strip_rows, ball_radius, check_points
 from .online import balanced_weights, newton_steps
 from .training import LazyAdam, TouchedGradient, one_cycle, space_order
 
@@ -40,13 +41,16 @@ class HilbertMap(OccupancyMap):
             bounding box); ``None``: every centre of the box.
         regularisation: L2 penalty on the weights (per training point).
         epochs, batch_size, lr: training schedule of :meth:`fit` (Adam on the weights each
-            minibatch touches, :mod:`torchsgfp.maps.training`; ``lr`` is the one-cycle peak).
+            minibatch touches, :mod:`torchsgfp.maps.training`; ``lr`` is the one-cycle peak). The
+            defaults (2 epochs of 32 768 points, peak 0.3) train the bundled logs and the campus to a
+            held-out AUC at least that of 3 epochs of 65 536 at peak 0.5 (Intel within 0.0001), in
+            two thirds of the passes (``experiments/bench_maps.py``).
         dtype, device: of the weights and features.
     """
 
     def __init__(self, features: str = "sparse", resolution: float = 0.1, lengthscale: float | None = None,
-                 num_features: int = 2000, regularisation: float = 1e-6, epochs: int = 3,
-                 batch_size: int = 65536, lr: float = 0.5, block: int | None = 8,
+                 num_features: int = 2000, regularisation: float = 1e-6, epochs: int = 2,
+                 batch_size: int = 32768, lr: float = 0.3, block: int | None = 8,
                  dtype: torch.dtype | None = None, device: torch.device | str | None = None):
         super().__init__()
         if features not in FEATURES:
@@ -134,7 +138,7 @@ class HilbertMap(OccupancyMap):
         batches = (idx for _ in range(cfg["epochs"]) for idx in torch.randperm(n, generator=generator).split(bs))
         for step, idx in enumerate(batches):
             idx = idx.sort().values.to(points.device)  # in space order
-            touched, grad, rows = gradient(points[idx], labels[idx], sample_weight[idx])
+            touched, grad, rows = gradient(*(t.index_select(0, idx) for t in (points, labels, sample_weight)))
             opt.step(touched, grad, one_cycle(step, steps, cfg["lr"]), rows)
             bar.update()
         bar.close()
@@ -269,13 +273,19 @@ class HilbertMap(OccupancyMap):
         return torch.sigmoid(logit).reshape(shape).to(centres.dtype)
 
     def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
-        """:meth:`OccupancyMap.raster`; for sparse features by separable lattice sums
+        """:meth:`OccupancyMap.raster`: :meth:`raster_strips` put together."""
+        return torch.cat([part for _, part in self.raster_strips(lower, step, counts, chunk)])
+
+    def raster_strips(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18
+                      ) -> Iterator[tuple[int, torch.Tensor]]:
+        """:meth:`OccupancyMap.raster_strips`; for sparse features by separable lattice sums
         (:meth:`SparseRBFFeatures.lattice_strips`) times the (separable) envelope, not point
         queries, each strip finished (envelope, sigmoid) while it is in cache."""
         if not self.fitted:
             raise InvalidInputError("HilbertMap is not fitted: call fit() or load a saved map")
         if not isinstance(self.features, SparseRBFFeatures):
-            return super().raster(lower, step, counts, chunk)
+            yield from super().raster_strips(lower, step, counts, chunk)
+            return
         d = len(counts)
         envelope = []  # per axis, in image order: None where the lattice keeps within the data's extent
         for i in range(d - 1, -1, -1):
@@ -283,16 +293,14 @@ class HilbertMap(OccupancyMap):
             outside = (self.extent[0, i] - x).clamp(min=0) + (x - self.extent[1, i]).clamp(min=0)
             envelope.append(torch.exp(-0.5 * outside.square() / self.config["lengthscale"] ** 2)
                             if bool((outside > 0).any()) else None)
-        out = self.weight.new_empty(counts[::-1])
-        with torch.no_grad():
-            for first, part in self.features.lattice_strips(self.weight, lower, step, counts):
-                for k, factor in enumerate(envelope):
-                    if factor is not None:
-                        shape = [1] * d
-                        shape[k] = -1
-                        part.mul_((factor[first:first + len(part)] if k == 0 else factor).view(shape))
-                out[first:first + len(part)] = part.sigmoid_()
-        return out
+        weight = self.weight.detach()  # no grad mode set here: it would hold in the caller between strips
+        for first, part in self.features.lattice_strips(weight, lower, step, counts, _strip_rows(counts, chunk)):
+            for k, factor in enumerate(envelope):
+                if factor is not None:
+                    shape = [1] * d
+                    shape[k] = -1
+                    part.mul_((factor[first:first + len(part)] if k == 0 else factor).view(shape))
+            yield first, part.sigmoid_()
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         if not self.fitted:

@@ -4,12 +4,15 @@ Used to inflate a map by a robot's radius (:mod:`torchsgfp.offset`): running max
 (``O(log w)`` passes for a window of ``w`` cells, where a max-pool costs ``O(w)`` per cell), a ball
 as a stack of lines of every half-width up to its radius (grown one cell a pass), and box maxima
 one axis at a time. Values beyond the raster read 0 (or
-False): free, for occupancy in ``[0, 1]``.
+False): free, for occupancy in ``[0, 1]``. :func:`inflate_and_pool` does what a coarse grid needs of
+a raster that comes in strips (:meth:`~torchsgfp.maps.base.OccupancyMap.raster_strips`), each strip
+while it is in cache, with no whole raster held.
 """
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterable
 
 import torch
 
@@ -32,9 +35,7 @@ def line_max(x: torch.Tensor, half: int, axis: int) -> torch.Tensor:
 
 def box_max(x: torch.Tensor, half: int) -> torch.Tensor:
     """Maximum of ``x`` over the cube of ``2 half + 1`` cells a side centred on each cell."""
-    for axis in range(x.ndim):
-        x = line_max(x, half, axis)
-    return x
+    return line_max(_box_max_rest(x, half), half, 0)
 
 
 def ball_max(x: torch.Tensor, radius: float) -> torch.Tensor:
@@ -91,4 +92,40 @@ def pool2(x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-__all__ = ["line_max", "box_max", "ball_max", "pool2"]
+def inflate_and_pool(strips: Iterable[tuple[int, torch.Tensor]], height: int, threshold: float, radius: float,
+                     half: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``pool2(ball_max(x > threshold, radius))`` and ``box_max(pool2(x), half)`` of a raster ``x``
+    of ``height`` cells along dim 0 and an even number along every dim, given as ``strips``: pairs
+    ``(first, part)`` in order, ``part`` the rows ``first, first + 1, ...`` of ``x``, an even number
+    of them (:meth:`~torchsgfp.maps.base.OccupancyMap.raster_strips`). The same values as those calls
+    on the whole raster (maxima are exact).
+
+    Each strip is thresholded, inflated with the ``floor(radius)`` rows of its neighbours that the
+    ball reaches (kept from the strip before, or waited for from the next) and pooled, and its
+    pooled values are maximised along the other dims; the box's maximum along dim 0 is taken last,
+    on the pooled raster. Returns ``blocked`` (bool) and ``pooled`` (``x``'s dtype), half the size
+    per dim."""
+    k = math.floor(radius)
+    blocked, pooled = [], []
+    done, carry = 0, None  # rows below `done` are inflated; `carry` holds the thresholded rows from done - k on
+    for first, part in strips:
+        pooled.append(_box_max_rest(pool2(part), half))
+        above = part > threshold
+        window = above if carry is None else torch.cat([carry, above])
+        start, end = first + len(part) - len(window), first + len(part)  # the window's rows
+        ready = end if end >= height else (end - k) // 2 * 2  # rows whose ball lies in the window
+        if ready > done:
+            blocked.append(pool2(ball_max(window, radius).narrow(0, done - start, ready - done)))
+            done = ready
+        carry = window.narrow(0, max(0, done - k - start), end - max(start, done - k))
+    return torch.cat(blocked), line_max(torch.cat(pooled), half, 0)
+
+
+def _box_max_rest(x: torch.Tensor, half: int) -> torch.Tensor:
+    """:func:`box_max` along every dim but the first."""
+    for axis in range(1, x.ndim):
+        x = line_max(x, half, axis)
+    return x
+
+
+__all__ = ["line_max", "box_max", "ball_max", "pool2", "inflate_and_pool"]
