@@ -72,7 +72,7 @@ def test_fig1_hilbert_map_is_calibrated_and_keeps_the_occluded_parts_unknown(fig
             [2.92, 5.9], [5.5, 4.5], [3.5, 4.9],  # observed faces: rectangle left, disc left, rectangle bottom
         ]))
     assert torch.allclose(occ[:3], torch.full((3,), 0.5), atol=0.02)
-    assert (occ[3:6] < 0.05).all()  # the Intel-sized default schedule (3 Adam steps) leaves ~0.24 here
+    assert (occ[3:6] < 0.05).all()  # the Intel-sized default schedule (4 Adam steps) leaves ~0.3 here
     assert (occ[6:] > 0.9).all()
 
 

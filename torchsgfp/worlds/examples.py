@@ -13,8 +13,8 @@ FIG1_GOAL = (9.0, 5.0)
 FIG1_VIEWPOINTS = ((1.0, 5.0), (9.0, 5.0), (5.0, 3.2))
 #: Hilbert map of the Fig. 1 scans (about 35 000 labelled points): 0.1 m sparse features, trained
 #: long enough (20 epochs of 2048 points) that free space reads about 0.02 and hits about 0.99;
-#: with the library's Intel-sized defaults (3 epochs of 65 536) it takes only 3 steps and free
-#: space stays near 0.24.
+#: with the library's Intel-sized defaults (2 epochs of 32 768) it takes only 4 steps and free
+#: space stays near 0.3.
 FIG1_MAP_OPTIONS = {"resolution": 0.1, "batch_size": 2048, "epochs": 20}
 
 
