@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from .maps.base import OccupancyMap
-from .maps.morphology import ball_max, box_max, pool2
+from .maps.morphology import inflate_and_pool
 from .robots.base import Robot
 
 
@@ -123,15 +123,16 @@ def _write_grid(path: str, grid: CoarseGrid) -> None:
 
 def _rasterise(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float, clearance: float,
                chunk: int) -> CoarseGrid:
-    """:func:`coarse_grid`'s raster (:meth:`OccupancyMap.raster`), inflation and pooling, uncached;
-    linear in the raster's cells (:mod:`torchsgfp.maps.morphology`)."""
+    """:func:`coarse_grid`'s raster, inflation and pooling, uncached: the map's raster in strips
+    (:meth:`OccupancyMap.raster_strips`), each inflated and pooled while in cache
+    (:func:`~torchsgfp.maps.morphology.inflate_and_pool`); linear in the raster's cells."""
     b = occupancy_map.bounds().double()
     fine = cell / 2
     counts = [2 * max(2, math.ceil(float(b[1, i] - b[0, i]) / cell)) for i in range(b.shape[1])]
-    occ = occupancy_map.raster(b[0], fine, counts, chunk)  # (..., H, W) at half the cell
-    blocked = pool2(ball_max(occ > p_block, radius / fine))  # a disc's maximum above p_block: blocked
-    penalty = box_max(pool2(occ), math.ceil((radius + clearance) / cell)).clamp(0, 1)
-    return CoarseGrid(b[0].to(occ), cell, blocked, penalty)
+    strips = occupancy_map.raster_strips(b[0], fine, counts, chunk)  # (..., H, W) at half the cell
+    # blocked: a disc's maximum above p_block; penalty: the box maximum of the cells' occupancy
+    blocked, pooled = inflate_and_pool(strips, counts[-1], p_block, radius / fine, math.ceil((radius + clearance) / cell))
+    return CoarseGrid(b[0].to(pooled), cell, blocked, pooled.clamp(0, 1))
 
 
 def _neighbours(d: int) -> np.ndarray:
