@@ -249,9 +249,26 @@ def test_check_offset_returns_a_safe_straight_line_as_drawn_and_changes_nothing_
     plain = torchsgfp.plan(occupancy_map, start, goal, planar, seed=1, check_offset=False, **options)
     checked = torchsgfp.plan(occupancy_map, start, goal, planar, seed=1, check_offset=True, **options)
     assert int(checked.iterations[0]) == int(plain.iterations[0]) == 12
-    torch.testing.assert_close(checked.waypoints, plain.waypoints)
+    torch.testing.assert_close(checked.path.weight, plain.path.weight, rtol=0, atol=0)
+    K = plain.waypoints.shape[1]  # the checked offset may have had more waypoints: the rest pads with the goal
+    torch.testing.assert_close(checked.waypoints[:, :K], plain.waypoints)
+    assert bool((checked.waypoints[:, K:] == goal).all())
     with pytest.raises(InvalidInputError, match="check_offset"):
         torchsgfp.plan(occupancy_map, start, goal, planar, check_offset="yes", **options)
+
+
+def test_min_waypoints_samples_a_path_no_denser_than_5_cm_needs(planar):
+    occupancy_map = SceneMap(planar_scene())
+    start, goal = torch.tensor((-1.6, 0.7, 0.7), dtype=F64), torch.tensor((-1.2, 0.5, 0.3), dtype=F64)
+    options = {**ARM_OPTIONS, "min_waypoints": 8}
+    few = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, **options)
+    many = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, **{**options, "min_waypoints": 256})
+    assert bool(few.success[0]) and bool(many.success[0])
+    assert 8 <= few.waypoints.shape[1] < 64 and many.waypoints.shape[1] >= 256
+    body = planar(few.waypoints[0])  # (K, U, 2): no body point moves more than 5 cm between waypoints
+    assert float((body[1:] - body[:-1]).norm(dim=-1).max()) <= 0.05
+    with pytest.raises(InvalidInputError, match="min_waypoints"):
+        torchsgfp.plan(occupancy_map, start, goal, planar, **{**options, "min_waypoints": 1})
 
 
 # ------------------------------------------------------------------------------------- CLI

@@ -47,7 +47,8 @@ from .robots.base import Robot
 SMALL_ROADMAP = 16  # via_offset first tries a roadmap of a quarter of `samples` nodes (at least this many)
 DRAW_ROUNDS = 8  # batches of `samples` configurations the roadmap draws at most, to find `samples` clear ones
 
-ARM_OPTIONS = {"lr": RobbinsMonro(2e-4, tau=50.0, kappa=0.6), "lengthscale": 0.2, "check_offset": True}
+ARM_OPTIONS = {"lr": RobbinsMonro(2e-4, tau=50.0, kappa=0.6), "lengthscale": 0.2, "check_offset": True,
+               "min_waypoints": 32}
 """``plan()`` options for arms (URDF robots), found on the Panda tabletop and planar 3-link tasks
 (``experiments/panda_tabletop.py``, ``experiments/planar_arm.py``). The obstacle gradient sums over
 every body point (315 for the Panda, 9 for the default disc) and moves joints through lever arms of
@@ -56,7 +57,11 @@ in one step; ``2e-4`` converges in a few iterations. Wider time features (0.2 of
 the whole arm smoothly instead of denting the path where a sample was drawn. An arm's offset (the
 straight line, or :func:`via_offset`'s route) is often safe as drawn: ``check_offset`` returns it
 after 0 iterations when the dense check, the self-collision sweep and the footprint certificate pass
-(the straight line is also the smoothest path; a route's kinks are smoothed by the fit of ``xi0``)."""
+(the straight line is also the smoothest path; a route's kinks are smoothed by the fit of ``xi0``).
+The dense checks start from 32 waypoints rather than 256 (``min_waypoints``; more where a body point
+would move over 5 cm): every waypoint costs the dense check, the self-collision sweep and the
+footprint certificate all the arm's body points, and 256 are several times what 5 cm needs on the
+tabletop (``experiments/profile_arms.py``)."""
 
 
 @torch.no_grad()

@@ -164,6 +164,7 @@ def plan(
     record_samples: bool = False,
     compile: bool = False,
     check_offset: bool = False,
+    min_waypoints: int = 256,
 ) -> PlanResult:
     """Plan ``B`` paths from ``start`` to ``goal`` by stochastic functional-gradient descent.
 
@@ -228,6 +229,10 @@ def plan(
             already passes the dense check, the self-collision sweep and the footprint certificate
             returns as it is, after 0 iterations (arms: a clear straight line, or ``via_offset``'s
             route, is often safe as drawn); the others iterate as usual.
+        min_waypoints: the dense checks read each path at this many evenly spaced times, and more
+            where a body point would move over 5 cm between them (:func:`sample_path`): the waypoints
+            that the dense check, the self-collision sweep, the certificate and the result use.
+            Arms take fewer (``ARM_OPTIONS``): each waypoint costs all their body points three times.
 
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
@@ -266,6 +271,7 @@ def plan(
                  metric_inverse, fallback, compiled_sample_costs(occupancy_map) if compile else None)
     if not isinstance(check_offset, bool):
         raise InvalidInputError(f"check_offset must be True or False, got {check_offset!r}")
+    loop.min_waypoints = validate.integer(min_waypoints, "min_waypoints", ge=2)
     history = loop.run(~unplanned & ~still, max_iterations, check_every, tolerance, progress, record_samples,
                        check_offset)
     waypoints, final = loop.final_check(unplanned)
@@ -309,11 +315,12 @@ class _Loop:
         self.refused_best = torch.full_like(path.start[:, 0], float("inf"))  # (B,) lowest refused bound
         self.refused_stale = torch.zeros_like(self.n)  # (B,) refusals since that bound last fell
         self.certify = True  # until the map or robot turns out to have no bound
+        self.min_waypoints = 256  # sample_path's base: plan()'s min_waypoints
 
     def dense(self, rows: torch.Tensor) -> torch.Tensor:
         """Dense-check paths ``rows (R,)``, each on its own waypoints, and keep waypoints and verdicts.
         Returns their ``(R,)`` largest occupancy."""
-        waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP_M, rows)
+        waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP_M, rows, base=self.min_waypoints)
         check = dense_check(self.map, self.robot, waypoints, step=WAYPOINT_STEP_M)
         self.queries += check.map_queries
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point

@@ -195,12 +195,14 @@ class URDFRobot(Robot):
 
     def _body_poses(self, q: torch.Tensor) -> list[torch.Tensor]:
         """``q (N, D)`` -> the world pose ``[R | t]`` ``(N, 3, 4)`` of each moving body, in tree order."""
-        value = q @ self._gain.to(q).T + self._bias.to(q)  # (N, M) each body's joint value
+        value = torch.addmm(self._bias.to(q), q, self._gain.to(q).T)  # (N, M) each body's joint value
         coef = torch.stack([torch.ones_like(value), value.sin(), 1 - value.cos(), value], -1)  # (N, M, 4)
-        local = torch.einsum("nmk,mkab->nmab", coef, self._coeffs.to(q))  # (N, M, 4, 4) parent -> body
+        coeffs = self._coeffs.to(q)  # (M, 4, 4, 4)
+        # parent -> body, (N, M, 4, 4): a product and a sum (an einsum costs several times as much for small N)
+        local = (coef[..., None, None] * coeffs).sum(2)
         poses: list[torch.Tensor] = []
-        for i, parent in enumerate(self.body_parents):
-            poses.append(local[:, i, :3] if parent < 0 else poses[parent] @ local[:, i])
+        for parent, pose in zip(self.body_parents, local.unbind(1)):
+            poses.append(pose[:, :3] if parent < 0 else poses[parent] @ pose)
         return poses
 
     def _centres(self, poses: list[torch.Tensor], like: torch.Tensor) -> torch.Tensor:
