@@ -154,7 +154,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     driven, latency, cpu, stuck, frames = [pose.unsqueeze(0)], [], [], 0, []
     partly = [torch.zeros(1, dtype=torch.bool)]  # the start: judged before the first scan, not counted
     trail, retreats, still = pose.unsqueeze(0), 0, 0  # the way back; periods in a row without moving
-    kinds = {"kept": 0, "warm": 0, "fresh": 0, "held": 0, "refused": 0, "unreachable": 0}
+    kinds = {"kept": 0, "warm": 0, "fresh": 0, "partial": 0, "held": 0, "refused": 0, "unreachable": 0}
     steps, reached, reason = 0, False, ""
     while steps * period < time_limit:
         angles, ranges = laser.scan(pose.double(), heading, gen)

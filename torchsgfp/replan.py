@@ -5,14 +5,18 @@
   through it), and observed space reads the map (its mean or an upper quantile).
 - :class:`Replanner`: keeps its path between calls. :meth:`Replanner.replan` re-anchors the path
   at the robot's configuration, continues optimising it for a few iterations (the time budget),
-  and falls back to a fresh coarse-grid search when the warm path does not come out safe. After a
-  fresh plan fails, the next ones wait (a doubling number of calls); when the search keeps
-  proving the goal cut off on the known map, it gives up with that reason.
+  and falls back to a fresh coarse-grid search when the warm path does not come out safe. A fresh
+  plan has a time budget of its own per call: one that runs out of it goes on at the next call
+  (the robot meanwhile drives what is safe of the old path). After a fresh plan fails, the next
+  ones wait (a doubling number of calls); when the search keeps proving the goal cut off on the
+  known map, it gives up with that reason.
 - :func:`safe_prefix`: how far along a path the robot may drive, judged on the map itself
   (unknown space reads 0.5, above ``p_safe``): what the robot executes is never the optimism.
 """
 from __future__ import annotations
 
+import inspect
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -23,8 +27,9 @@ from .certify import certify_path
 from .check import WAYPOINT_STEP_M, check_step, dense_check, densify, path_length
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
-from .maps.bayesian import BayesianHilbertMap
+from .maps.bayesian import OBSERVED_SCALE, BayesianHilbertMap
 from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
+from .optim import RobbinsMonro
 from .planner import plan
 from .problem import default_robot
 from .result import PlanResult
@@ -40,11 +45,15 @@ class OptimisticMap(OccupancyMap):
         region: ``(2, d)`` metres, the box plans may use (e.g. the building's extent); it must
             hold the goal, which may not have been seen yet.
         k: ``None`` for the mean occupancy, else the quantile ``sigmoid(mean + k sigma)``.
-        p_unknown: the occupancy assumed where nothing was observed.
+        p_unknown: the occupancy assumed where nothing was observed. Near that of observed free
+            space (about 0.02 on the bundled logs' maps) so that the edge of the observed region
+            pushes a path little: at 0.3 the step from unknown to free space pushed paths that
+            skirt the edge into the walls beside it, and fresh plans through Intel's doorways
+            needed 130-230 iterations instead of 6.
     """
 
     def __init__(self, bayesian: BayesianHilbertMap, region: torch.Tensor, k: float | None = None,
-                 p_unknown: float = 0.3):
+                 p_unknown: float = 0.05):
         super().__init__()
         if not (isinstance(p_unknown, (int, float)) and 0 < p_unknown < 1):
             raise InvalidInputError(f"p_unknown must be a probability in (0, 1), got {p_unknown!r}")
@@ -68,6 +77,19 @@ class OptimisticMap(OccupancyMap):
         mean, variance, s = self.bayesian.posterior(points)
         logit = mean if self.k is None else self.bayesian.quantile(mean, variance, self.k)
         return s * torch.sigmoid(logit) + (1 - s) * self.p_unknown
+
+    def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
+        """:meth:`OccupancyMap.raster`; the mean view's (``k`` None) by the features' separable
+        lattice sums (:meth:`~torchsgfp.features.SparseRBFFeatures.lattice_strips`) of the weights
+        and of the data's feature mass, not point queries (the coarse grid of every fresh plan is
+        a raster of the map as it is then). The quantile view queries points."""
+        if self.k is not None:
+            return super().raster(lower, step, counts, chunk)
+        feats, like = self.bayesian.hilbert.features, next(itertools.chain(self.parameters(), self.buffers()))
+        mean, mass = (torch.cat([part for _, part in feats.lattice_strips(w, lower, step, counts)])
+                      for w in (self.bayesian.hilbert.weight.detach(), self.bayesian.evidence))
+        s = 1 - torch.exp(-mass / OBSERVED_SCALE)
+        return (s * torch.sigmoid(mean) + (1 - s) * self.p_unknown).to(like)
 
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         """``p_unknown + s (p - p_unknown)`` is at most ``p_unknown + s_max (p_max - p_unknown)^+``,
@@ -126,6 +148,7 @@ def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tens
     return dense[:1]
 
 
+_PLAN_LR = inspect.signature(plan).parameters["lr"].default
 CUT_OFF = "no route on the coarse grid"  # how plan() reasons begin when the search proves the goal cut off
 
 
@@ -135,7 +158,10 @@ class Replan:
 
     - ``"kept"``: the kept path, re-anchored, still passes the dense check at the planners'
       waypoint step (:data:`~torchsgfp.check.WAYPOINT_STEP_M`) on the map now: nothing to optimise;
-    - ``"warm"``: optimised on from the kept path; ``"fresh"``: a new coarse-grid search and plan;
+    - ``"warm"``: optimised on from the kept path; ``"fresh"``: a new coarse-grid search and plan
+      that ended in this call (safe, or failed in all its stages);
+    - ``"partial"``: a fresh plan ran out of its budget in this call; the next call goes on with it
+      (``waypoints`` None: the kept path, if any, is the one to drive);
     - ``"held"``: the kept path failed and a fresh plan is not due yet (the last one failed);
     - ``"unreachable"``: the search proved the goal cut off on the known map too often; given up.
 
@@ -161,13 +187,18 @@ class Replanner:
         goal: ``(D,)`` configuration.
         robot: default the 0.2 m disc in 2D.
         budget_s: time budget of a warm replan, seconds; turned into an iteration count from the
-            measured seconds per iteration of past warm replans (at least ``min_iterations``).
+            measured seconds per iteration of past plans (at least ``min_iterations``).
+        fresh_budget_s: seconds of fresh planning per call: a stage (below) starts only within
+            it, and the full plan runs as many iterations as fit in what is left (at least
+            ``min_iterations``), then goes on from its path at the next call, its step sizes
+            going on where they stopped.
         quick_iterations: a fresh plan is first run to each of these iteration limits in turn
             (from the searched route, not converged: stopped at the limit), and the first that
             comes out safe (certified) is taken; only when none does, the full plan of
-            ``fresh_iterations`` follows (the coarse grid is not rasterised again). Most fresh
-            plans are safe long before they converge.
-        fresh_iterations: iteration limit of a full fresh (coarse-grid search) plan.
+            ``fresh_iterations`` follows (the coarse grid is not rasterised again while the map
+            stays the same). Most fresh plans are safe long before they converge.
+        fresh_iterations: iteration limit of a full fresh (coarse-grid search) plan, over all the
+            calls it takes.
         fine_grid_cell: when a fresh plan on ``grid_cell`` (a plan option) fails, one more on this
             finer coarse grid (metres; ``None``: none). A coarse grid whose cells are a large part
             of a doorway's width closes it; the finer one costs more, so it is only the fallback.
@@ -181,11 +212,12 @@ class Replanner:
     """
 
     def __init__(self, occupancy_map: OccupancyMap, goal, robot: Robot | None = None, *, budget_s: float = 0.03,
-                 min_iterations: int = 3, quick_iterations: tuple[int, ...] = (6, 30), fresh_iterations: int = 300,
+                 fresh_budget_s: float = 0.25, min_iterations: int = 3, quick_iterations: tuple[int, ...] = (6, 30), fresh_iterations: int = 300,
                  fine_grid_cell: float | None = None, max_wait: int = 16, give_up: int = 5,
                  num_waypoints: int = 48, seed: int = 0, **plan_options):
-        if not (isinstance(budget_s, (int, float)) and math.isfinite(budget_s) and budget_s > 0):
-            raise InvalidInputError(f"budget_s must be a finite number of seconds > 0, got {budget_s!r}")
+        for name, value in (("budget_s", budget_s), ("fresh_budget_s", fresh_budget_s)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InvalidInputError(f"{name} must be a finite number of seconds > 0, got {value!r}")
         if not (isinstance(quick_iterations, tuple) and all(isinstance(n, int) and n >= 1 for n in quick_iterations)):
             raise InvalidInputError(f"quick_iterations must be a tuple of integers >= 1, got {quick_iterations!r}")
         for name, value, least in (("min_iterations", min_iterations, 1), ("fresh_iterations", fresh_iterations, 1), ("max_wait", max_wait, 0),
@@ -197,7 +229,7 @@ class Replanner:
         self.fine_grid_cell = fine_grid_cell
         self.map, self.robot = occupancy_map, robot or default_robot(occupancy_map.dim)
         self.goal = torch.as_tensor(goal, dtype=occupancy_map.bounds().dtype)
-        self.budget_s, self.min_iterations = float(budget_s), min_iterations
+        self.budget_s, self.fresh_budget_s, self.min_iterations = float(budget_s), float(fresh_budget_s), min_iterations
         self.quick_iterations, self.fresh_iterations = quick_iterations, fresh_iterations
         self.max_wait, self.give_up = max_wait, give_up
         self.num_waypoints, self.seed, self.options = num_waypoints, seed, plan_options
@@ -208,6 +240,8 @@ class Replanner:
         self._iteration_s = budget_s / 10  # until measured
         self._distrusted = False  # the kept path failed downstream (reject()): optimise it, do not keep it
         self._wait, self._hold, self._cut_off = 1, 0, 0  # next wait, calls still held, cut-off failures in a row
+        self._stage: int | None = None  # the stage of the fresh plan under way (None: none)
+        self._partial: tuple[int, torch.Tensor] | None = None  # its full plan so far: iterations, waypoints (K, D)
 
     @property
     def p_safe(self) -> float:
@@ -227,11 +261,12 @@ class Replanner:
         """Plan from ``q (D,)`` to the goal, warm from the kept path when there is one.
 
         The kept path, re-anchored at ``q``, is kept as it is when its dense check passes on the
-        map now (it was optimised and converged before) and it was not :meth:`reject`-ed.
-        Otherwise it is optimised on for the time budget; when that is not safe (or there is no
-        kept path) a fresh plan follows (:meth:`fresh`), unless one failed lately (then
-        ``"held"``). The kept path becomes the result's when that is safe; otherwise the old one
-        stays. Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map.
+        map now (it was optimised and converged before) and it was not :meth:`reject`-ed; a fresh
+        plan under way is then dropped. Otherwise a fresh plan under way goes on (:meth:`fresh`);
+        else the kept path is optimised on for the time budget, and when that is not safe (or
+        there is no kept path) a fresh plan begins, unless one failed lately (then ``"held"``).
+        The kept path becomes the result's when that is safe; otherwise the old one stays.
+        Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map.
         """
         t0 = time.perf_counter()
         q = torch.as_tensor(q, dtype=self.goal.dtype)
@@ -244,22 +279,24 @@ class Replanner:
             if not self._distrusted:
                 check = dense_check(self.map, self.robot, warm.unsqueeze(0), step=WAYPOINT_STEP_M)
                 if bool(torch.as_tensor(check.complete).all()) and float(check.max_occupancy[0]) <= self.p_safe:
-                    self.waypoints = warm
+                    self.waypoints, self._stage, self._partial = warm, None, None
                     return Replan("kept", True, warm, "", time.perf_counter() - t0)
             self._distrusted = False
-            iterations = max(self.min_iterations, int(self.budget_s / self._iteration_s))
-            t1 = time.perf_counter()
-            result = self._plan(q, resample(warm, self.num_waypoints).unsqueeze(0), iterations)
-            self._iteration_s = 0.7 * self._iteration_s + 0.3 * (time.perf_counter() - t1) / max(1, int(result.iterations[0]))
-            if bool(result.success[0]):
-                self.waypoints = result.waypoints[0]
-                return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
-            self.warm_failures.append(result.reason[0])
-        if self._hold > 0:
+            if self._stage is None:
+                result = self._timed(q, resample(warm, self.num_waypoints).unsqueeze(0),
+                                     max(self.min_iterations, int(self.budget_s / self._iteration_s)))
+                if bool(result.success[0]):
+                    self.waypoints = result.waypoints[0]
+                    return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
+                self.warm_failures.append(result.reason[0])
+        if self._stage is None and self._hold > 0:
             self._hold -= 1
             return Replan("held", False, None, f"a fresh plan failed lately; the next in {self._hold + 1} calls",
                           time.perf_counter() - t0)
         result = self.fresh(q)
+        if result is None:
+            return Replan("partial", False, None, f"fresh plan under way (stage {self._stage + 1} of "
+                          f"{len(self._stages())})", time.perf_counter() - t0)
         ok = bool(result.success[0])
         if ok:
             self.waypoints = result.waypoints[0]
@@ -272,23 +309,65 @@ class Replanner:
         return Replan("fresh", ok, result.waypoints[0] if ok else None, result.reason[0], time.perf_counter() - t0,
                       certified=ok)
 
-    def fresh(self, q: torch.Tensor) -> PlanResult:
-        """A fresh plan from ``q (D,)``: on the ``grid_cell`` coarse grid, then (failing) on the
-        ``fine_grid_cell`` one. On each, the first of these that is safe: the plan from the
-        smoothed searched route (``offset="auto"``) and then from the route itself (whose
-        corners the smoothing does not cut) to the ``quick_iterations`` limits, then the full
-        plan; none once the search finds no route."""
-        self.fresh_plans += 1
-        result = None
+    def _stages(self) -> list[tuple[float | None, str, int]]:
+        """A fresh plan's stages, ``(grid cell, offset, iterations)``: on the ``grid_cell`` coarse
+        grid, then on the ``fine_grid_cell`` one, the smoothed searched route (``"auto"``) and the
+        route itself (``"route"``, whose corners the smoothing does not cut) to the
+        ``quick_iterations`` limits, then the full plan (``"full"``)."""
+        stages = []
         for cell in [self.options.get("grid_cell")] + ([self.fine_grid_cell] if self.fine_grid_cell else []):
-            stages = [("auto", n) for n in self.quick_iterations[:1]] + [("route", n) for n in self.quick_iterations]
-            for offset, iterations in stages + [("auto", self.fresh_iterations)]:
+            stages += [(cell, "auto", self.quick_iterations[0])] + [(cell, "route", n) for n in self.quick_iterations]
+            stages.append((cell, "full", self.fresh_iterations))
+        return stages
+
+    def fresh(self, q: torch.Tensor) -> PlanResult | None:
+        """A fresh plan from ``q (D,)``, its :meth:`_stages` in turn until one is safe, from the
+        stage where the last call left off: ``None`` when :attr:`fresh_budget_s` ran out first (the
+        next call goes on), else the safe result or the last failure. A cell's remaining stages
+        are skipped once its search finds no route."""
+        t0 = time.perf_counter()
+        if self._stage is None:
+            self._stage, self._partial = 0, None
+            self.fresh_plans += 1
+        stages, result = self._stages(), None
+        while self._stage < len(stages):
+            left = self.fresh_budget_s - (time.perf_counter() - t0)
+            if result is not None and left <= 0:
+                return None
+            cell, offset, iterations = stages[self._stage]
+            if offset == "full":
+                done, path = self._partial or (0, None)
+                chunk = min(iterations - done, max(self.min_iterations, int(left / self._iteration_s)))
+                start = "auto" if path is None else reanchor(path, q).unsqueeze(0)
+                result = self._timed(q, start, chunk, grid_cell=cell, lr=self._schedule(done))
+                done += int(result.iterations[0])
+                stopped = int(result.iterations[0]) < chunk  # stuck (restarted and stopped), or a start == goal
+                if not (bool(result.success[0]) or result.reason[0].startswith(CUT_OFF) or done >= iterations or stopped):
+                    self._partial = (done, result.waypoints[0])
+                    continue
+            else:
                 result = self._plan(q, self._route(q, cell) if offset == "route" else offset, iterations, grid_cell=cell)
-                if bool(result.success[0]) or result.reason[0].startswith(CUT_OFF):
-                    break
             if bool(result.success[0]):
                 break
+            self._partial = None
+            self._stage = next((i for i in range(self._stage + 1, len(stages)) if stages[i][0] != cell), len(stages)) \
+                if result.reason[0].startswith(CUT_OFF) else self._stage + 1
+        self._stage, self._partial = None, None
         return result
+
+    def _timed(self, q: torch.Tensor, offset, iterations: int, **override) -> PlanResult:
+        """:meth:`_plan`, measuring the seconds per iteration (a running mean) that turn budgets into iterations."""
+        t1 = time.perf_counter()
+        result = self._plan(q, offset, iterations, **override)
+        self._iteration_s = 0.7 * self._iteration_s + 0.3 * (time.perf_counter() - t1) / max(1, int(result.iterations[0]))
+        return result
+
+    def _schedule(self, done: int) -> RobbinsMonro:
+        """The plans' step-size schedule (the ``lr`` option or :func:`torchsgfp.plan`'s default)
+        from iteration ``done`` on: ``eta0 / (1 + (done + n) / tau)^kappa`` at its ``n``-th."""
+        lr = self.options.get("lr", _PLAN_LR)
+        lr = lr if isinstance(lr, RobbinsMonro) else RobbinsMonro(float(lr))
+        return RobbinsMonro(lr(done), lr.tau + done, lr.kappa)
 
     def _route(self, q: torch.Tensor, cell: float | None) -> torch.Tensor:
         """The searched route from ``q (D,)`` to the goal on the ``cell`` coarse grid (the one
