@@ -10,7 +10,8 @@ order, one :meth:`~BayesianHilbertMap.update_scan` each, timed per scan (labelli
 
 ``--replan N`` measures warm replanning instead: the first ``N`` Intel pairs of
 ``explore.py`` driven closed loop, routes and driving on the online map's mean (the 0.2 m disc,
-a replan every 0.1 s of simulated time), and every replan's CPU time (its time budget included).
+a replan every 0.1 s of simulated time), and every replan's CPU and wall time (its time budgets
+included), with each episode's reach and collisions.
 Writes ``DIR/result.json`` (default ``runs/bench_online``, or ``runs/bench_online_replan``).
 """
 from __future__ import annotations
@@ -43,20 +44,26 @@ def stream(scans, seed: int, **options) -> tuple[BayesianHilbertMap, list[float]
 
 
 def replan_rate(pairs: int, seed: int) -> dict:
-    """Replans per CPU second over the first ``pairs`` Intel pairs of ``explore.py`` (mean mode)."""
+    """Replans per CPU and per wall second over the first ``pairs`` Intel pairs of ``explore.py``
+    (mean mode), with each episode's reach and collisions with the ground truth."""
     import explore
 
     _, world, walls, laser, box, chosen, _ = explore.setup("intel", pairs, seed)
-    cpu, per_pair = [], []
+    cpu, wall, per_pair = [], [], []
     for p, pair in enumerate(chosen):
         ep = explore.drive(world, walls, laser, box, pair, None, seed + p)
         cpu += ep.latency_cpu
-        per_pair.append({"pair": p, "reached": ep.reached, "replans": ep.replans,
-                         "replans_per_cpu_s": len(ep.latency_cpu) / sum(ep.latency_cpu)})
-        print(f"pair {p}: reached {ep.reached}, {ep.replans}, {per_pair[-1]['replans_per_cpu_s']:.1f} replans "
-              f"per CPU s", flush=True)
-    return {"pairs": per_pair, "replans": len(cpu), "replans_per_cpu_s": len(cpu) / sum(cpu),
-            "replan_cpu_ms": explore.stats_ms(cpu)}
+        wall += ep.latency
+        per_pair.append({"pair": p, "reached": ep.reached, "reason": ep.reason, "collisions": ep.collisions,
+                         "min_clearance_m": ep.min_clearance, "sim_time_s": ep.steps * explore.PERIOD, "replans": ep.replans,
+                         "replans_per_cpu_s": len(ep.latency_cpu) / sum(ep.latency_cpu),
+                         "replans_per_s": len(ep.latency) / sum(ep.latency)})
+        print(f"pair {p}: reached {ep.reached}, {ep.collisions} collisions, {ep.replans}, "
+              f"{per_pair[-1]['replans_per_cpu_s']:.1f} replans per CPU s ({per_pair[-1]['replans_per_s']:.1f} per s)",
+              flush=True)
+    return {"pairs": per_pair, "reached": sum(r["reached"] for r in per_pair), "collisions": sum(r["collisions"] for r in per_pair),
+            "replans": len(cpu), "replans_per_cpu_s": len(cpu) / sum(cpu), "replans_per_s": len(wall) / sum(wall),
+            "replan_cpu_ms": explore.stats_ms(cpu), "replan_latency_ms": explore.stats_ms(wall)}
 
 
 def main() -> None:
@@ -68,10 +75,12 @@ def main() -> None:
     args = parser.parse_args()
     if args.replan:
         out = output_dir(args.out, "bench_online_replan")
-        result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "git": git_state(), **replan_rate(args.replan, args.seed),
+        load_start = os.getloadavg()[0]
+        result = {"load_average_1min_start": load_start, "torch": torch.__version__, "threads": torch.get_num_threads(), "git": git_state(), **replan_rate(args.replan, args.seed),
                   "load_average_1min": os.getloadavg()[0]}
-        print(f"{result['replans_per_cpu_s']:.1f} replans per CPU second; CPU per replan median "
-              f"{result['replan_cpu_ms']['median']:.1f} ms, p95 {result['replan_cpu_ms']['p95']:.1f} ms "
+        print(f"{result['reached']}/{len(result['pairs'])} reached, {result['collisions']} collisions; "
+              f"{result['replans_per_cpu_s']:.1f} replans per CPU second ({result['replans_per_s']:.1f} per wall second); "
+              f"CPU per replan median {result['replan_cpu_ms']['median']:.1f} ms, p95 {result['replan_cpu_ms']['p95']:.1f} ms "
               f"(load average {result['load_average_1min']:.1f})")
         write_json(f"{out}/result.json", result)
         return
