@@ -419,16 +419,15 @@ class SparseRBFFeatures(FeatureMap):
         blocks = (self.shape // b).tolist()
         active = torch.nonzero(self.block_slot >= 0).squeeze(1)  # block keys, row-major over blocks
         corner, rest = [], active.long()
-        for n in blocks[::-1]:
+        for n in blocks[::-1]:  # block coordinates, axis d - 1 first
             corner.append(rest % n)
             rest = rest // n
-        strides = torch.tensor([math.prod(shape[:i]) for i in range(d)], device=active.device)  # axis 0 fastest
-        corner = (torch.stack(corner[::-1], -1) * b * strides).sum(-1)  # (A,) first centre of each active block
-        local = torch.stack(torch.meshgrid(*[torch.arange(b, device=active.device)] * d, indexing="ij"), -1)
-        flat = corner[:, None] + (local.reshape(-1, d) * strides).sum(-1)  # (A, b^d) in local (row-major) order
-        out = weight.new_zeros(int(self.shape.prod()))
-        rows = weight.view(-1, b**d).index_select(0, self.block_slot[active].long())
-        return out.index_copy_(0, flat.reshape(-1), rows.reshape(-1)).view(shape[::-1])
+        out = weight.new_zeros(shape[::-1])
+        # the grid as tiles: (blocks along axis d - 1, ..., along axis 0, then a block's cells in the same order)
+        tiles = out.view(*[x for n in blocks[::-1] for x in (n, b)]).permute(*range(0, 2 * d, 2), *range(1, 2 * d, 2))
+        rows = weight.view(-1, *[b] * d).index_select(0, self.block_slot[active].long())  # a block's cells: axis 0 first
+        tiles.index_put_(tuple(corner), rows.permute(0, *range(d, 0, -1)))
+        return out
 
     def lattice_sum(self, weight: torch.Tensor, lower: torch.Tensor, step: float, counts: list[int]) -> torch.Tensor:
         """``w^T phi`` at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts[i]`` cells
