@@ -11,8 +11,10 @@ from torchsgfp.check import dense_check
 from torchsgfp.errors import InvalidInputError
 from torchsgfp.exploration import SimulatedLaser, explore, partly_observed, retreat
 from torchsgfp.maps import OccupancyGrid, intel_log, read_carmen
+from torchsgfp.maps.base import OccupancyMap
 from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.raycast import LogOddsGrid, traverse
+from torchsgfp.optim import RobbinsMonro
 from torchsgfp.replan import OptimisticMap, Replanner, reanchor, resample, safe_prefix
 
 
@@ -124,6 +126,14 @@ def test_optimistic_view_reads_unknown_space_as_p_unknown(intel_start):
     seen = scans.endpoints()[:200].float()
     assert torch.allclose(view.occupancy(seen), m.occupancy(seen), atol=0.05)
     assert bool((view.occupancy_bound(seen, 0.1) >= view.occupancy(seen) - 1e-6).all())
+    # the mean view's raster (lattice sums) against point queries, the quantile view's is point queries
+    lower, counts = lo.double() - 1.0, [int(float(hi[0] - lo[0]) / 0.1) + 20, int(float(hi[1] - lo[1]) / 0.1) + 20]
+    lattice = view.raster(lower, 0.1, counts)
+    points = OccupancyMap.raster(view, lower, 0.1, counts)
+    assert lattice.shape == points.shape == (counts[1], counts[0]) and lattice.dtype == points.dtype
+    assert float((lattice - points).abs().max()) < 1e-4 and float(lattice.amax()) > 0.9  # walls, not only free space
+    upper = OptimisticMap(m, region, k=1.645)
+    assert torch.equal(upper.raster(lower, 0.1, counts), OccupancyMap.raster(upper, lower, 0.1, counts))
     with pytest.raises(InvalidInputError, match="p_unknown"):
         OptimisticMap(m, region, p_unknown=1.5)
     with pytest.raises(InvalidInputError, match="region"):
@@ -136,7 +146,7 @@ def test_replanner_keeps_repairs_and_replans(intel_start):
     robot = torchsgfp.DiscRobot(0.2)
     safe = m.occupancy(robot(poses.float())).amax(-1) < 0.2
     start, goal = poses[safe][0].float(), poses[safe][-1].float()
-    rp = Replanner(m, goal, robot, seed=0)
+    rp = Replanner(m, goal, robot, seed=0, fresh_budget_s=10.0)  # a fresh plan in one call, however loaded the machine
     first = rp.replan(start)
     assert first.kind == "fresh" and first.success, first.reason
     along = first.waypoints[len(first.waypoints) // 4]
@@ -199,11 +209,42 @@ def test_fresh_plan_falls_back_to_a_finer_grid_that_keeps_a_doorway_open():
     start, goal = torch.tensor([2.0, 1.0], dtype=torch.float64), torch.tensor([8.0, 5.0], dtype=torch.float64)
     coarse = Replanner(grid, goal, grid_cell=0.6, seed=0).replan(start)
     assert not coarse.success and "coarse grid" in coarse.reason  # 0.6 m cells close the doorway
-    fine = Replanner(grid, goal, grid_cell=0.6, fine_grid_cell=0.1, seed=0).replan(start)
+    fine = Replanner(grid, goal, grid_cell=0.6, fine_grid_cell=0.1, seed=0, fresh_budget_s=10.0).replan(start)
     assert fine.kind == "fresh" and fine.success, fine.reason
     assert float(dense_check(grid, torchsgfp.DiscRobot(0.2), fine.waypoints.unsqueeze(0)).max_occupancy[0]) <= 0.45
     with pytest.raises(InvalidInputError, match="fine_grid_cell"):
         Replanner(grid, goal, fine_grid_cell=0.0)
+
+
+def test_a_fresh_plan_out_of_budget_goes_on_at_the_next_call():
+    cell = 0.05
+    occ = torch.full((120, 200), 0.05, dtype=torch.float64)
+    occ[:, 98:102] = 0.95
+    occ[53:67, 98:102] = 0.05  # the 0.7 m doorway of the test above: 0.6 m cells close it
+    grid = OccupancyGrid(occ, cell)
+    start, goal = torch.tensor([2.0, 1.0], dtype=torch.float64), torch.tensor([8.0, 5.0], dtype=torch.float64)
+    rp = Replanner(grid, goal, grid_cell=0.6, fine_grid_cell=0.1, seed=0, fresh_budget_s=1e-9)  # one stage a call
+    answers = [rp.replan(start)]
+    while answers[-1].kind == "partial" and len(answers) < 12:
+        assert not answers[-1].success and answers[-1].waypoints is None and rp.waypoints is None
+        answers.append(rp.replan(start))
+    assert answers[0].kind == "partial" and "stage" in answers[0].reason  # the 0.6 m search failed: on to 0.1 m
+    assert answers[-1].kind == "fresh" and answers[-1].success and answers[-1].certified, [a.kind for a in answers]
+    assert rp.fresh_plans == 1  # one fresh plan, over several calls
+    assert float(dense_check(grid, torchsgfp.DiscRobot(0.2), answers[-1].waypoints.unsqueeze(0)).max_occupancy[0]) <= 0.45
+    assert rp.replan(start).kind == "kept"
+    with pytest.raises(InvalidInputError, match="fresh_budget_s"):
+        Replanner(grid, goal, fresh_budget_s=0.0)
+
+
+def test_a_full_plan_over_several_calls_goes_on_with_its_step_sizes():
+    grid = OccupancyGrid(torch.full((40, 40), 0.05, dtype=torch.float64), 0.05)
+    goal = torch.tensor([1.5, 1.5], dtype=torch.float64)
+    schedule = Replanner(grid, goal)._schedule(30)
+    default = RobbinsMonro(0.01, tau=50.0, kappa=0.6)  # plan()'s
+    assert [schedule(n) for n in (0, 1, 70)] == pytest.approx([default(30), default(31), default(100)], rel=1e-12)
+    own = Replanner(grid, goal, lr=RobbinsMonro(0.02, tau=10.0, kappa=0.8))._schedule(5)
+    assert own(3) == pytest.approx(RobbinsMonro(0.02, tau=10.0, kappa=0.8)(8), rel=1e-12)
 
 
 def boxed_goal_grid():
@@ -232,7 +273,7 @@ def test_a_rejected_kept_path_is_optimised_not_kept():
     occ = torch.full((100, 100), 0.05, dtype=torch.float64)
     grid = OccupancyGrid(occ, 0.05)
     start, goal = torch.tensor([1.0, 1.0], dtype=torch.float64), torch.tensor([4.0, 3.0], dtype=torch.float64)
-    rp = Replanner(grid, goal, seed=0)
+    rp = Replanner(grid, goal, seed=0, fresh_budget_s=10.0)
     first = rp.replan(start)
     assert first.kind == "fresh" and first.success and first.certified
     kept = rp.replan(start)
