@@ -126,8 +126,8 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
     weight = np.full((n, n), np.inf)
     rows = np.repeat(np.arange(n), k)
     weight[rows, near_idx.reshape(-1)] = dist[rows, near_idx.reshape(-1)]
-    weight[0, 1] = dist[0, 1]
     weight = np.minimum(weight, weight.T)  # undirected
+    weight[0, 1] = weight[1, 0] = np.inf  # the straight line, found blocked before the roadmap
     checked = np.zeros((n, n), dtype=bool)
     for _ in range(rounds):
         finite = np.isfinite(weight)
