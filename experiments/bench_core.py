@@ -14,8 +14,9 @@
 4. ``compile``: the map query eager and under ``torch.compile``; the default query and that batch with
    ``plan(compile=True)`` (the per-iteration step compiled too), and how many graphs compiled after the warm-up.
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
-6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``), at the default time features and
-   at smoother ones, on random queries of each of ``--smooth-logs`` (Intel, ACES, Freiburg 079).
+6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``) and how far they keep from walls,
+   with the default options and with the paper's plain step, on random queries of each of
+   ``--smooth-logs`` (Intel, ACES, Freiburg 079).
 
 ``--sections`` runs some of them (default all).
 """
@@ -171,40 +172,68 @@ def bench_fail_fast(occupancy_map) -> dict:
     return out
 
 
+def clearance_field(occupancy_map, cell: float = 0.05):
+    """``q (..., 2) -> (...)``: metres from each position to the nearest map point reading above 0.5
+    (a Euclidean distance transform of the map rasterised at ``cell``; off the raster, 0)."""
+    import numpy as np
+    from scipy.ndimage import distance_transform_edt
+
+    b = occupancy_map.bounds().double()
+    counts = [int(np.ceil(float(b[1, i] - b[0, i]) / cell)) for i in range(2)]
+    occupied = occupancy_map.raster(b[0], cell, counts).cpu().numpy() > 0.5  # (H, W)
+    distance = torch.from_numpy(distance_transform_edt(~occupied) * cell)
+
+    def at(q: torch.Tensor) -> torch.Tensor:
+        i = torch.floor((q.double() - b[0]) / cell).long()
+        inside = (i >= 0).all(-1) & (i[..., 0] < counts[0]) & (i[..., 1] < counts[1])
+        i = torch.where(inside.unsqueeze(-1), i, 0)
+        return torch.where(inside, distance[i[..., 1], i[..., 0]], 0.0)
+    return at
+
+
 def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",)) -> dict:
-    """Wiggle (``torchsgfp.smoothness``) of the default query's plan (Intel) and of a batch of random
-    queries' safe plans on each of ``logs`` (names of ``bench_maps.LOGS``, their maps trained or read
-    from the cache with the default options), at the default time features and at smoother ones (24
-    features, lengthscale 0.15)."""
+    """Wiggle (``torchsgfp.smoothness``) and clearance of the default query's plan (Intel) and of a
+    batch of random queries' safe plans on each of ``logs`` (names of ``bench_maps.LOGS``, their maps
+    trained or read from the cache with the default options), with the default options and with the
+    paper's plain step (``step_smoothing=0``). Clearance: the least distance from the robot's disc
+    (0.2 m) to a map point above 0.5, along each safe path (:func:`clearance_field`)."""
     from torchsgfp.smoothness import sign_changes_per_10m, turning_ratio
     out = {}
     for log in logs:
         path = LOGS[log](None)
         m = occupancy_map if log == "intel" else torchsgfp.load_map(path)
         start, goal = batch_queries(m, batch, seed, path)
-        for name, options in (("default", {}), ("24 features, lengthscale 0.15",
-                                                {"num_features": 24, "lengthscale": 0.15})):
+        distance = clearance_field(m)
+        for name, options in (("default", {}), ("plain step (step_smoothing=0)", {"step_smoothing": 0.0})):
             row = out.setdefault(log, {})[name] = {}
             if log == "intel":
                 one = torchsgfp.plan(m, START, GOAL, seed=seed, **options)
                 row["default_query"] = {"turning_ratio": turning_ratio(one.waypoints[0]),
                                         "sign_changes_per_10m": sign_changes_per_10m(one.waypoints[0]),
-                                        "success": bool(one.success[0]), "length": float(one.length[0])}
+                                        "success": bool(one.success[0]), "length": float(one.length[0]),
+                                        "clearance_m": float(distance(one.waypoints[0]).min()) - 0.2}
+            t0 = time.perf_counter()
             r = torchsgfp.plan(m, start, goal, seed=seed, **options)
+            wall = time.perf_counter() - t0
             safe = [w for w, ok in zip(r.waypoints, r.success.tolist()) if ok]
             ratio = [turning_ratio(w) for w in safe]
             changes = [sign_changes_per_10m(w) for w in safe]
+            clear = [float(distance(w).min()) - 0.2 for w in safe]
             row["batch"] = b = {
-                "queries": batch, "successes": len(safe),
+                "queries": batch, "successes": len(safe), "time_s": wall,
                 "turning_ratio": {"median": statistics.median(ratio), "max": max(ratio),
                                   "share_at_most_1.3": sum(x <= 1.3 for x in ratio) / len(ratio)},
                 "sign_changes_per_10m": {"median": statistics.median(changes), "max": max(changes),
                                          "share_at_most_2": sum(x <= 2 for x in changes) / len(changes)},
+                "clearance_m": {"median": statistics.median(clear), "min": min(clear)},
+                "median_max_occupancy": float(r.max_occupancy[r.success].median()),
                 "mean_length": statistics.mean(float(x) for x in r.length[r.success])}
             one_line = (f"default query ratio {row['default_query']['turning_ratio']:.2f}, "
                         f"{row['default_query']['sign_changes_per_10m']:.1f} sign changes/10 m; ") if "default_query" in row else ""
-            print(f"smoothness, {log}, {name}: {one_line}{len(safe)}/{batch} safe, "
-                  f"ratio median {b['turning_ratio']['median']:.2f}, sign changes median {b['sign_changes_per_10m']['median']:.1f}")
+            print(f"smoothness, {log}, {name}: {one_line}{len(safe)}/{batch} safe in {wall:.1f} s, "
+                  f"ratio median {b['turning_ratio']['median']:.2f} ({b['turning_ratio']['share_at_most_1.3']:.0%} <= 1.3), "
+                  f"sign changes median {b['sign_changes_per_10m']['median']:.1f} ({b['sign_changes_per_10m']['share_at_most_2']:.0%} <= 2), "
+                  f"clearance median {b['clearance_m']['median']:.2f} m (least {b['clearance_m']['min']:.2f} m)", flush=True)
     return out
 
 

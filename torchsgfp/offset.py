@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import nn
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
@@ -37,6 +38,17 @@ class CoarseGrid:
     penalty: torch.Tensor  # [0, 1]: occupancy within a clearance band, steers routes to corridor middles
     graph: tuple | None = None  # (penalty weight, free cells (F, d), sparse edge matrix, k-d tree of the cells), built on first use
     components: np.ndarray | None = None  # (F,) connected component of each free cell, built on first use
+
+    def free(self, q: torch.Tensor) -> torch.Tensor:
+        """Whether configurations ``q (..., D)`` (position first) lie in free cells: ``(...)`` bool;
+        off the grid is not free."""
+        d = self.blocked.ndim
+        i = torch.floor((q[..., :d] - self.origin.to(q)) / self.cell).long().flip(-1)  # (..., d): row-major
+        blocked = self.blocked.to(q.device).contiguous()
+        size, stride = torch.tensor(blocked.shape, device=q.device), torch.tensor(blocked.stride(), device=q.device)
+        inside = ((i >= 0) & (i < size)).all(-1)
+        flat = torch.where(inside, (torch.minimum(i.clamp(min=0), size - 1) * stride).sum(-1), 0)
+        return inside & ~blocked.reshape(-1)[flat]
 
     def centre(self, i: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         return self.origin.to(like) + (i.to(like) + 0.5) * self.cell
@@ -199,44 +211,58 @@ def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
     return (1 - frac) * mean(whole.long()) + frac * mean(whole.long() + 1)
 
 
-def safe_smooth_route(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor, p_safe: float,
-                      widest: float = 3.0, narrowest: float = 0.25, slope: float = 0.5, passes: int = 3,
-                      rounds: int = 5, num: int = 512) -> torch.Tensor:
+def safe_smooth_route(waypoints: torch.Tensor, free, widest: float = 3.0, narrowest: float = 0.25,
+                      slope: float = 0.5, passes: int = 3, rounds: int = 5, num: int = 2048) -> torch.Tensor:
     """Routes ``(B, K, D)`` smoothed as much as their surroundings allow: ``(B, num, D)``.
 
     Each route is resampled at ``num`` points equally spaced along it and averaged ``passes`` times
     over a window of its own length that varies along it: ``widest`` metres in the open, narrower
-    where the averaged route would bring the robot above ``p_safe`` (a window rounds a corner over
-    its width and so may cut a doorway's jamb). The window changes by at most ``slope`` metres per
-    metre of route, so the route bends gradually from one width to the next: switching widths point
-    by point would leave kinks. Where the robot reads above ``p_safe``, the window is halved and the
-    route averaged again, ``rounds`` times; under ``narrowest`` it closes (the route itself); a point
-    still unsafe after that keeps the route's own point. Near the ends the window shrinks
-    symmetrically, so the ends stay where they are. One occupancy query of ``B x num``
-    configurations per round; each route on its own.
+    where the averaged route would not be ``free`` (``(B, n, D) -> (B, n)`` bool, e.g.
+    :func:`route_free`): a window rounds a corner over its width and so may cut a doorway's jamb.
+    The window changes by at most ``slope`` metres per metre of route, so the route bends gradually
+    from one width to the next (switching widths point by point would leave kinks). Where a point is
+    not free, its window is halved and the route averaged again, ``rounds`` times; under
+    ``narrowest`` it closes (the route itself); a point still not free after that keeps the route's
+    own point. Beyond its ends a route is continued by its point reflection through them, so that
+    a window there averages to the end itself: the ends stay where they are and a jog next to them
+    is smoothed like any other. Each route on its own.
     """
     from .path import resample_by_arc_length
 
     route = resample_by_arc_length(waypoints, num)
     length = (route[:, 1:] - route[:, :-1]).norm(dim=-1).sum(-1)  # (B,)
     spacing = (length / (num - 1)).clamp_min(torch.finfo(route.dtype).tiny)
-    i = torch.arange(num, device=route.device, dtype=route.dtype)
-    to_end = torch.minimum(i, num - 1 - i)  # (num,) points to the nearer end
+    pad = num - 1  # points of reflection on each side: no window is wider than the route
     half = torch.full_like(route[..., 0], widest / 2)  # (B, num) metres
     with torch.no_grad():
         for attempt in range(rounds + 1):
             h = _slow_envelope(half, slope, spacing)
-            points = torch.minimum(h / spacing[:, None], to_end)
+            points = nn.functional.pad((h / spacing[:, None]).clamp(max=pad), (pad, pad))  # (B, 3 num - 2)
             smooth = route
             for _ in range(passes):
-                smooth = _window_mean(smooth, points)
-            unsafe = occupancy_map.occupancy(robot(smooth)).amax(-1) > p_safe  # (B, num)
+                extended = torch.cat([2 * smooth[:, :1] - smooth[:, 1:].flip(1), smooth,
+                                      2 * smooth[:, -1:] - smooth[:, :-1].flip(1)], 1)  # (B, 3 num - 2, D)
+                smooth = _window_mean(extended, points)[:, pad:pad + num]
+            blocked = ~free(smooth)  # (B, num)
             if attempt == rounds:
                 break
-            half = torch.where(unsafe, torch.where(h > narrowest, h / 2, torch.zeros_like(h)), half)
-    out = torch.where(unsafe.unsqueeze(-1), route, smooth)
+            half = torch.where(blocked, torch.where(h > narrowest, h / 2, torch.zeros_like(h)), half)
+    out = torch.where(blocked.unsqueeze(-1), route, smooth)
     out[:, 0], out[:, -1] = waypoints[:, 0], waypoints[:, -1]
     return out
+
+
+def route_free(grid: CoarseGrid, occupancy_map: OccupancyMap, robot: Robot, p_safe: float):
+    """``(B, n, D) -> (B, n)`` bool for :func:`safe_smooth_route`: a configuration is free when its
+    cell of ``grid`` is, or, in a blocked cell (the grid's inflation is conservative, and a start
+    near a wall may lie in one), when the robot there reads at most ``p_safe`` on the map."""
+    def free(q: torch.Tensor) -> torch.Tensor:
+        out = grid.free(q)
+        doubt = torch.nonzero(~out, as_tuple=True)  # a host read: outside any iteration loop
+        if len(doubt[0]):
+            out[doubt] = occupancy_map.occupancy(robot(q[doubt])).amax(-1) <= p_safe
+        return out
+    return free
 
 
 SEARCH_RADIUS = 8.0  # penalised metres: the first Dijkstra search radius, doubled until the start is reached

@@ -53,6 +53,19 @@ def functional_step(weight: torch.Tensor, grad: torch.Tensor, eta: torch.Tensor 
     return weight - eta * grad
 
 
+def smoothing_metric_inverse(roughness: torch.Tensor, strength: float) -> torch.Tensor:
+    """``M^{-1} = (I + strength R)^{-1}`` for roughness Grams ``R (..., M, M)``
+    (:meth:`~torchsgfp.KernelPath.roughness`), solved in float64.
+
+    A step preconditioned by it keeps the part of the gradient that moves the path broadly and
+    damps the part that bends it sharply: one sample's gradient is a bump of the features' width
+    around its time, and a sum of such bumps is what makes a path wiggle. ``strength = 0`` is the
+    identity (the paper's plain step).
+    """
+    eye = torch.eye(roughness.shape[-1], dtype=torch.float64, device=roughness.device)
+    return torch.linalg.inv(eye + strength * roughness.double()).to(roughness.dtype)
+
+
 def safe_gradient(cost: torch.Tensor, occupancy: torch.Tensor, p_safe: float,
                   params: list[torch.Tensor]) -> tuple[list[torch.Tensor], torch.Tensor]:
     """Gradients of the accepted samples' summed ``cost`` w.r.t. ``params`` only, and the mask.

@@ -149,6 +149,16 @@ class KernelPath(nn.Module):
         return torch.stack([nn.functional.pad(f(t.unsqueeze(-1), order), (0, M - f.num_features))
                             for f in self.feature_maps])
 
+    def roughness(self, num: int = 1024) -> torch.Tensor:
+        """Each scale's roughness Gram ``R_s = int phi_s''(t) phi_s''(t)^T dt`` (midpoint rule on ``num``
+        times), scaled to a unit mean diagonal over that scale's features: ``(S, M, M)``, zero on
+        the padding. ``w^T R_s w`` is how much a move ``w`` of the weights bends the path."""
+        t = (torch.arange(num, dtype=torch.float64, device=self.start.device) + 0.5) / num
+        second = self._per_scale(t.to(self.start.dtype), 2).double()  # (S, num, M)
+        gram = second.transpose(1, 2) @ second / num
+        used = self.slots.sum(-1, keepdim=True).unsqueeze(-1)  # (S, 1, 1) features per scale
+        return (gram * used / gram.diagonal(dim1=1, dim2=2).sum(-1)[:, None, None]).to(self.start.dtype)
+
     def _row_scales(self, rows: torch.Tensor | None, scale: int | None = None) -> int | torch.Tensor:
         """The scale of paths ``rows``: an int when they share one (a single scale, or the caller's
         known ``scale``), else their scales ``(R,)``."""

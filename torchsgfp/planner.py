@@ -22,10 +22,10 @@ from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .maps.compiled import compiled
 from .objective import surrogate_cost
-from .optim import RobbinsMonro, functional_step, safe_gradient
+from .optim import RobbinsMonro, functional_step, safe_gradient, smoothing_metric_inverse
 from .path import KernelPath, time_features
-from .offset import ROUTE_CLEARANCE_M, safe_smooth_route
-from .problem import Query, finish, offset_waypoints, prepare_query, self_collision_depth
+from .offset import ROUTE_CLEARANCE_M, route_free, safe_smooth_route
+from .problem import Query, finish, offset_waypoints, prepare_query, route_grid, self_collision_depth
 from .result import PlanResult
 from .robots.base import Robot
 
@@ -35,9 +35,11 @@ STUCK_IMPROVEMENT = 1e-3  # ... by more than this
 STUCK_REFUSALS = 20  # ... or whose footprint certificate refused it this many times with no progress in its bound
 RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh step schedule) this many times
 ROUTE_WINDOW_M = 3.0  # metres: a searched route is averaged over up to this much of its length where that stays
-#                      safe (safe_smooth_route) before it is fitted; a restart fits the route itself
+#                      free (safe_smooth_route) before it is fitted
+RESTART_WINDOW_M = 1.0  # ... and over up to this much for a restart (a wide window may round a corner into a wall)
 FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
 MAX_FEATURE_SCALE = 4  # a longer route gets 2, 4, ... up to 2^4 times as many, their lengthscale shrunk alike
+STEP_SMOOTHING = 10.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
@@ -154,6 +156,7 @@ def plan(
     lr: RobbinsMonro | float = RobbinsMonro(0.01, tau=50.0, kappa=0.6),
     smoothness: float = 1e-3,
     metric_inverse: torch.Tensor | None = None,
+    step_smoothing: float | None = None,
     max_iterations: int = 500,
     check_every: int = 3,
     tolerance: float = 0.05,
@@ -196,9 +199,9 @@ def plan(
         seed: an integer for every query, or ``B`` integers (one stream per query); the same seed
             gives the same plan.
         offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
-            over up to :data:`ROUTE_WINDOW_M` of its length where that keeps the robot safe
-            (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase; a restart fits
-            the route itself; mobile bases only, whose first
+            over up to :data:`ROUTE_WINDOW_M` of its length where that stays on the grid's free
+            cells (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase; a restart fits
+            it averaged over up to :data:`RESTART_WINDOW_M`; mobile bases only, whose first
             ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
             waypoints ``(B, K, D)`` of your own (a warm start, e.g. a network's proposal).
@@ -212,8 +215,15 @@ def plan(
             so queries stay independent. ``None`` (and arms, and a given ``metric_inverse``): the
             same features for every query.
         smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``.
-        metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.num_features``),
-            identity by default.
+        metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.num_features``);
+            default ``(I + step_smoothing R)^{-1}`` per feature scale, ``R`` the features' roughness
+            Gram (:func:`~torchsgfp.optim.smoothing_metric_inverse`).
+        step_smoothing: how strongly each step is smoothed when no ``metric_inverse`` is given: a
+            sample's gradient is a bump around its time, and the sum of such bumps makes the path
+            wiggle; the metric damps the bending part of each step and keeps the broad moves. 0: the
+            identity, the paper's plain step; default :data:`STEP_SMOOTHING` for mobile bases, 0 for
+            arms (whose few broad features, ``lengthscale`` 0.2 in :data:`~torchsgfp.arm_offset.ARM_OPTIONS`,
+            need their bending moves to get around obstacles).
         max_iterations, check_every, tolerance: the convergence test.
         grid_cell: cell of the coarse grid for ``offset="search"`` (metres; default 0.1 in 2D, 0.25 in 3D).
         route_clearance: metres past the robot's radius within which the searched route pays for
@@ -256,19 +266,26 @@ def plan(
     N, max_iterations, check_every, tolerance, smoothness, lr = _options(
         samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
         path.num_features)
+    step_smoothing = (STEP_SMOOTHING if query.robot.mobile_base else 0.0) if step_smoothing is None else validate.real(
+        step_smoothing, "step_smoothing", ge=0)
+    metrics = (metric_inverse.to(query.start)[None] if metric_inverse is not None  # (S, M, M) per scale, or None
+               else smoothing_metric_inverse(path.roughness(), step_smoothing) if step_smoothing > 0 else None)
     fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
     if waypoints is not None:
-        path.fit_offset(torch.where(unplanned[:, None, None], waypoints[:, :1], waypoints))
-        if isinstance(offset, str):  # a searched route: fit its smoothed version, keep the route for restarts
+        keep = unplanned[:, None, None]  # their placeholder path: the start throughout
+        if isinstance(offset, str):  # a searched route: fit it smoothed; a restart gets it smoothed less
+            free = route_free(route_grid(occupancy_map, query, grid_cell, route_clearance), occupancy_map, query.robot,
+                              query.p_safe)  # the search's own grid (cached)
+            path.fit_offset(torch.where(keep, waypoints[:, :1], safe_smooth_route(waypoints, free, RESTART_WINDOW_M)))
             fallback = path.offset_weight.clone()
-            waypoints = safe_smooth_route(occupancy_map, query.robot, waypoints, query.p_safe, ROUTE_WINDOW_M)
-            path.fit_offset(torch.where(unplanned[:, None, None], waypoints[:, :1], waypoints))
+            waypoints = safe_smooth_route(waypoints, free, ROUTE_WINDOW_M)
+        path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
         path.offset_weight[still] = 0.0
         path.fix_boundary()
     loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
-                 metric_inverse, fallback, compiled_sample_costs(occupancy_map) if compile else None)
+                 metrics, fallback, compiled_sample_costs(occupancy_map) if compile else None)
     if not isinstance(check_offset, bool):
         raise InvalidInputError(f"check_offset must be True or False, got {check_offset!r}")
     loop.min_waypoints = validate.integer(min_waypoints, "min_waypoints", ge=2)
@@ -289,7 +306,7 @@ class _Loop:
     """The state of one ``plan()`` call's iterations: per query, its iteration count and its last test."""
 
     def __init__(self, occupancy_map: OccupancyMap, query: Query, path: KernelPath, seeds: torch.Tensor,
-                 samples: int, lr: RobbinsMonro, smoothness: float, metric_inverse: torch.Tensor | None,
+                 samples: int, lr: RobbinsMonro, smoothness: float, metrics: torch.Tensor | None,
                  fallback: torch.Tensor | None = None, costs=None):
         self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
         # (path, robot, t, smoothness, rows, weight, scale) -> (cost, occupancy, points): eager or compiled
@@ -297,7 +314,7 @@ class _Loop:
         self.seeds, self.lr, self.smoothness = seeds, lr, smoothness
         self.base_samples = samples  # per iteration at scale 0; 2^s times as many at scale s
         self.samples = samples * 2**path.scale  # (B,): as many per feature at every scale
-        self.metric_inverse, self.fallback = metric_inverse, fallback
+        self.metrics, self.fallback = metrics, fallback  # metrics: (S, M, M) step metric per feature scale
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
         self.begun = torch.zeros_like(self.n)  # (B,) iteration at which the current attempt began
@@ -372,7 +389,8 @@ class _Loop:
             (grad,), accepted = safe_gradient(cost, occupancy, self.query.p_safe, [weight])
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
-            path.weight[rows] = functional_step(weight.detach(), grad, eta, self.metric_inverse)
+            path.weight[rows] = functional_step(weight.detach(), grad, eta,
+                                              None if self.metrics is None else self.metrics[scale])
             path.fix_boundary(rows)
             if self.robot.joint_limits is not None:  # the penalty alone lets obstacle gradients push past limits
                 path.pull_inside(self.robot.joint_limits, self.check_t, rows=rows)

@@ -165,6 +165,18 @@ def prepare_query(
 OFFSETS = ("line", "search", "auto")
 
 
+def route_grid(occupancy_map: OccupancyMap, query: Query, grid_cell: float | None = None,
+               route_clearance: float | None = None):
+    """The coarse grid (:func:`torchsgfp.offset.coarse_grid`, cached) that ``offset="search"`` routes
+    ``query`` on: obstacles inflated by the robot's radius at ``query.p_safe``, cells of ``grid_cell``
+    metres (default 0.1 in 2D, 0.25 in 3D), penalised within ``route_clearance`` metres."""
+    from .offset import ROUTE_CLEARANCE_M, coarse_grid, robot_radius
+
+    cell = grid_cell or (0.1 if occupancy_map.dim == 2 else 0.25)  # a 3D raster at 5 cm would be millions of queries
+    return coarse_grid(occupancy_map, robot_radius(query.robot, torch.cat([query.start, query.goal])), query.p_safe,
+                       cell, ROUTE_CLEARANCE_M if route_clearance is None else route_clearance)
+
+
 def offset_waypoints(occupancy_map: OccupancyMap, query: Query, offset, grid_cell: float | None = None,
                      route_clearance: float | None = None):
     """The starting (offset) path of every trajectory planner, as waypoints from start to goal.
@@ -203,14 +215,11 @@ def offset_waypoints(occupancy_map: OccupancyMap, query: Query, offset, grid_cel
         return None, notes, none_cut
     if not robot.mobile_base:
         raise InvalidInputError("offset='search' needs a mobile base; use offset='line' or pass waypoints")
-    from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
+    from .offset import grid_route
 
     d = occupancy_map.dim
     start, goal = query.start, query.goal
-    cell = grid_cell or (0.1 if d == 2 else 0.25)  # a 3D raster at 5 cm would be millions of queries
-    grid = coarse_grid(occupancy_map, robot_radius(robot, torch.cat([start, goal])), query.p_safe, cell,
-                       ROUTE_CLEARANCE_M if route_clearance is None else route_clearance)
-    route, found, why = grid_route(grid, start[:, :d], goal[:, :d])
+    route, found, why = grid_route(route_grid(occupancy_map, query, grid_cell, route_clearance), start[:, :d], goal[:, :d])
     u = torch.linspace(0, 1, route.shape[1], dtype=start.dtype, device=start.device).view(1, -1, 1)
     rest = start[:, None, d:] + u * (goal - start)[:, None, d:]  # the other coordinates: linear
     w = torch.cat([route.to(start), rest], -1)

@@ -1,0 +1,106 @@
+"""The offset route's smoothing (torchsgfp.offset.safe_smooth_route), the coarse grid's free-cell
+lookup, and the step's smoothing metric (KernelPath.roughness, optim.smoothing_metric_inverse)."""
+import math
+
+import pytest
+import torch
+
+import torchsgfp
+from torchsgfp import InvalidInputError, KernelPath
+from torchsgfp.maps import OccupancyGrid
+from torchsgfp.offset import CoarseGrid, safe_smooth_route
+from torchsgfp.optim import smoothing_metric_inverse
+from torchsgfp.path import time_features
+from torchsgfp.smoothness import total_turning
+
+
+def staircase(n=40, step=0.1):
+    """A grid route's 45-degree staircase from (0, 0) to (n step, n step): (1, 2n + 1, 2)."""
+    points = [(0.0, 0.0)]
+    for k in range(n):
+        points += [((k + 1) * step, k * step), ((k + 1) * step, (k + 1) * step)]
+    return torch.tensor(points, dtype=torch.float64).unsqueeze(0)
+
+
+def everywhere(q):
+    return torch.ones(q.shape[:-1], dtype=torch.bool)
+
+
+def test_a_staircase_in_the_open_becomes_a_line_with_its_ends_kept():
+    route = staircase()
+    smooth = safe_smooth_route(route, everywhere, widest=3.0, num=512)
+    assert smooth.shape == (1, 512, 2)
+    assert torch.equal(smooth[0, 0], route[0, 0]) and torch.equal(smooth[0, -1], route[0, -1])
+    # on the staircase's centre line (x - y = 0.05 along it) and nearly straight (it turns 90 degrees 80 times)
+    assert float((smooth[0, :, 0] - smooth[0, :, 1]).abs().max()) < 0.06
+    assert total_turning(smooth[0]) < 0.05 < total_turning(route[0]) / 100
+
+
+def test_the_window_closes_where_the_smoothed_route_would_leave_the_free_space():
+    # an L-shaped corridor: x in [0, 4] along y in [-0.3, 0.3], then y in [0, 4] along x in [3.7, 4.3]
+    def corridor(q):
+        x, y = q[..., 0], q[..., 1]
+        return ((x >= 0) & (x <= 4.3) & (y.abs() <= 0.3)) | ((x >= 3.7) & (x <= 4.3) & (y >= -0.3) & (y <= 4))
+    corner = torch.tensor([[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0]]], dtype=torch.float64)
+    smooth = safe_smooth_route(corner, corridor, widest=3.0, num=512)
+    assert bool(corridor(smooth).all())  # a 3 m window everywhere would cut the corner by about 1 m
+    cut = safe_smooth_route(corner, everywhere, widest=3.0, num=512)
+    assert not bool(corridor(cut).all())
+    # the window narrows gradually: no kink, the corner is turned in one sweep of 90 degrees
+    assert total_turning(smooth[0]) == pytest.approx(math.pi / 2, rel=0.05)
+
+
+def test_each_route_is_smoothed_on_its_own():
+    a, b = staircase(40), staircase(10, 0.3)
+    padded = torch.cat([a, torch.cat([b, b[:, -1:].expand(-1, a.shape[1] - b.shape[1], -1)], 1)])
+    together = safe_smooth_route(padded, everywhere, num=256)
+    assert torch.allclose(together[1:], safe_smooth_route(b, everywhere, num=256), atol=1e-9)
+    assert torch.allclose(together[:1], safe_smooth_route(a, everywhere, num=256), atol=1e-9)
+
+
+def test_the_coarse_grid_says_which_cells_are_free():
+    blocked = torch.zeros(4, 6, dtype=torch.bool)  # (H, W): rows are y
+    blocked[1, 4] = True  # the cell x in [4, 5), y in [1, 2) of a 1 m grid at the origin (-1, -1)
+    grid = CoarseGrid(torch.tensor([-1.0, -1.0]), 1.0, blocked, torch.zeros(4, 6))
+    q = torch.tensor([[3.5, 0.5], [3.5, -0.5], [-1.5, 0.0], [4.9, 2.9], [5.1, 0.0]])
+    assert grid.free(q).tolist() == [False, True, False, True, False]  # off the grid is not free
+
+
+def test_roughness_measures_bending_and_ignores_the_padding():
+    path = KernelPath(torch.zeros(2, 1, dtype=torch.float64), torch.ones(2, 1, dtype=torch.float64),
+                      [time_features("nystroem", 16, 0.1, dtype=torch.float64),
+                       time_features("nystroem", 32, 0.05, dtype=torch.float64)], torch.tensor([0, 1]))
+    R = path.roughness()
+    M0, M = path.feature_maps[0].num_features, path.num_features
+    assert R.shape == (2, M, M)
+    assert float(R[0, M0:].abs().max()) == 0 and float(R[0, :, M0:].abs().max()) == 0
+    assert float(R[0].diagonal()[:M0].mean()) == pytest.approx(1.0)
+    t = torch.linspace(0, 1, 200, dtype=torch.float64)
+    phi = path.basis(t, rows=torch.tensor([1]))[0]  # (200, M) of the finer scale
+    broad = torch.linalg.lstsq(phi, torch.sin(math.pi * t).unsqueeze(-1)).solution[:, 0]
+    sharp = torch.linalg.lstsq(phi, torch.sin(8 * math.pi * t).unsqueeze(-1)).solution[:, 0]
+    ratio = (sharp @ R[1] @ sharp) / (broad @ R[1] @ broad) * (broad @ broad) / (sharp @ sharp)
+    assert ratio > 100  # per unit of weight, a 4-period wiggle bends far more than a half period
+
+
+def test_the_smoothing_metric_damps_bending_moves_and_keeps_broad_ones():
+    path = KernelPath(torch.zeros(1, 1, dtype=torch.float64), torch.ones(1, 1, dtype=torch.float64),
+                      time_features("nystroem", 32, 0.05, dtype=torch.float64))
+    R = path.roughness()[0]
+    assert torch.allclose(smoothing_metric_inverse(R, 0.0), torch.eye(R.shape[0], dtype=torch.float64))
+    metric = smoothing_metric_inverse(R, 10.0)
+    eigenvalues, vectors = torch.linalg.eigh(R)
+    flat, bent = vectors[:, 0], vectors[:, -1]  # the least and the most bending directions
+    assert float(flat @ metric @ flat) > 0.9
+    assert float(bent @ metric @ bent) < 1 / (1 + 10 * float(eigenvalues[-1])) * 1.01
+
+
+def test_step_smoothing_is_validated_and_zero_is_the_plain_step():
+    grid = OccupancyGrid(torch.zeros(40, 40), resolution=0.25, origin=(0.0, 0.0))
+    with pytest.raises(InvalidInputError, match="step_smoothing"):
+        torchsgfp.plan(grid, [1.0, 1.0], [8.0, 8.0], step_smoothing=-1)
+    identity = torch.eye(64)
+    plain = torchsgfp.plan(grid, [1.0, 1.0], [8.0, 8.0], step_smoothing=0, offset="line", max_iterations=6)
+    given = torchsgfp.plan(grid, [1.0, 1.0], [8.0, 8.0], metric_inverse=identity[:plain.path.num_features, :plain.path.num_features],
+                           offset="line", max_iterations=6)
+    assert torch.allclose(plain.waypoints, given.waypoints)
