@@ -50,7 +50,8 @@ counts the planner's own verdicts.
 
 Writes ``result.json`` (per robot and planner: the summary and every query; rewritten after every
 pair, with ``pairs_done``) under ``--out`` and prints a table. Times are wall-clock seconds on this
-machine (``--threads`` torch threads).
+machine (``--threads`` torch threads), and the process's CPU seconds (``cpu_s``), which other jobs on
+a shared machine inflate far less than the wall clock.
 """
 from __future__ import annotations
 
@@ -333,12 +334,13 @@ def plan_ompl(exact: ExactScene, planner: str, start: torch.Tensor, goal: torch.
 def run_query(planner: str, exact: ExactScene, occupancy_map, map_robot: Robot, start, goal, args, seed: int,
               box: torch.Tensor) -> dict:
     """Plan one query with ``planner`` (OMPL in the state box ``box (2, D)``), time it and measure its path."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if planner == "ours":
         claimed, waypoints, reason = plan_ours(occupancy_map, map_robot, start, goal, args.offset, seed)
     else:
         claimed, waypoints, reason = plan_ompl(exact, planner, start, goal, args.time_limit, seed, box)
-    row = {"time_s": time.perf_counter() - t0, "claimed": claimed, "reason": reason}
+    row = {"time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "claimed": claimed,
+           "reason": reason}
     if waypoints is not None:
         row.update(measure(exact, waypoints))
     row["success"] = bool(claimed and waypoints is not None and row["clearance_m"] > 0
@@ -347,7 +349,7 @@ def run_query(planner: str, exact: ExactScene, occupancy_map, map_robot: Robot, 
 
 
 def summarise(rows: list[dict]) -> dict:
-    """Success rate, median time (all queries), and over the successes: median time, length,
+    """Success rate, median wall and CPU time (all queries), and over the successes: median time, length,
     smoothness, least and median clearance; self-collision-free rate over the paths returned."""
     ok = [r for r in rows if r["success"]]
     paths = [r for r in rows if "clearance_m" in r]
@@ -358,6 +360,7 @@ def summarise(rows: list[dict]) -> dict:
     return {"queries": len(rows), "success_rate": len(ok) / len(rows),
             "claimed_rate": sum(r["claimed"] for r in rows) / len(rows),
             "median_time_s": median("time_s", rows), "median_success_time_s": median("time_s", ok),
+            "median_cpu_s": median("cpu_s", rows),
             "median_length_rad": median("length_rad", ok),
             "min_clearance_m": min((r["clearance_m"] for r in ok), default=math.nan),
             "median_clearance_m": median("clearance_m", ok), "median_smoothness": median("smoothness", ok),
@@ -367,13 +370,15 @@ def summarise(rows: list[dict]) -> dict:
 
 def table(summary: dict) -> str:
     """The printed table: one line per robot and planner."""
-    head = (f"{'robot':6} {'planner':11} {'success':>8} {'claimed':>8} {'t_med s':>8} {'t_ok s':>8} {'len rad':>8} "
+    head = (f"{'robot':6} {'planner':11} {'success':>8} {'claimed':>8} {'t_med s':>8} {'t_ok s':>8} {'cpu s':>8} "
+            f"{'len rad':>8} "
             f"{'clr_min m':>9} {'clr_med m':>9} {'smooth':>9} {'self-free':>9}")
     lines = [head]
     for robot, planners in summary.items():
         for name, s in planners.items():
             lines.append(f"{robot:6} {name:11} {s['success_rate']:8.0%} {s['claimed_rate']:8.0%} "
-                         f"{s['median_time_s']:8.3f} {s['median_success_time_s']:8.3f} {s['median_length_rad']:8.2f} {s['min_clearance_m']:9.3f} "
+                         f"{s['median_time_s']:8.3f} {s['median_success_time_s']:8.3f} {s['median_cpu_s']:8.3f} "
+                         f"{s['median_length_rad']:8.2f} {s['min_clearance_m']:9.3f} "
                          f"{s['median_clearance_m']:9.3f} {s['median_smoothness']:9.1f} "
                          f"{s['self_collision_free_rate']:9.0%}")
     return "\n".join(lines)

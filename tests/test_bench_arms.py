@@ -99,14 +99,15 @@ def test_an_edge_through_an_obstacle_is_refused(panda_exact):
 
 
 def test_summary_counts_only_measured_successes():
-    rows = [{"success": True, "claimed": True, "time_s": 1.0, "clearance_m": 0.05, "self_collision_free": True,
-             "length_rad": 2.0, "smoothness": 4.0},
-            {"success": False, "claimed": True, "time_s": 3.0, "clearance_m": -0.01, "self_collision_free": False,
-             "length_rad": 1.0, "smoothness": 1.0},
-            {"success": False, "claimed": False, "time_s": 5.0}]
+    rows = [{"success": True, "claimed": True, "time_s": 1.0, "cpu_s": 0.5, "clearance_m": 0.05,
+             "self_collision_free": True, "length_rad": 2.0, "smoothness": 4.0},
+            {"success": False, "claimed": True, "time_s": 3.0, "cpu_s": 0.1, "clearance_m": -0.01,
+             "self_collision_free": False, "length_rad": 1.0, "smoothness": 1.0},
+            {"success": False, "claimed": False, "time_s": 5.0, "cpu_s": 2.0}]
     s = bench_arms.summarise(rows)
     assert s["success_rate"] == pytest.approx(1 / 3) and s["claimed_rate"] == pytest.approx(2 / 3)
     assert s["median_time_s"] == 3.0 and s["median_success_time_s"] == 1.0  # every query; the successes
+    assert s["median_cpu_s"] == 0.5  # every query's CPU time
     assert s["min_clearance_m"] == 0.05 and s["median_length_rad"] == 2.0  # over the successes only
     assert s["self_collision_free_rate"] == 0.5  # over the two paths returned
 
