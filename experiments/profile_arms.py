@@ -4,7 +4,8 @@
 
 Plans the first ``--pairs`` start/goal pairs of each robot exactly as ``bench_arms.py`` plans them
 (``plan_ours``: ``via_offset``, then ``plan()`` with ``ARM_OPTIONS`` on the scene's exact cost map)
-and times each stage by wrapping the functions the planner calls (wall clock, exclusive: a stage's
+and times each stage by wrapping the functions the planner calls (the process's CPU time, which
+other jobs on a shared machine inflate far less than the wall clock; exclusive: a stage's
 time excludes the wrapped stages it calls):
 
 * ``via_offset``: the roadmap search of the offset (:mod:`torchsgfp.arm_offset`);
@@ -42,7 +43,7 @@ STAGES = ("via_offset", "iterate", "monitor", "sample_path", "dense_check", "sel
 
 
 class Timers:
-    """Exclusive wall-clock seconds per stage: a wrapped call's time, less that of the wrapped calls it makes."""
+    """Exclusive CPU seconds per stage: a wrapped call's time, less that of the wrapped calls it makes."""
 
     def __init__(self):
         self.seconds: dict[str, float] = defaultdict(float)
@@ -51,11 +52,11 @@ class Timers:
     def wrap(self, name: str, fn):
         def timed(*args, **kwargs):
             self.inner.append(0.0)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
-                elapsed = time.perf_counter() - t0
+                elapsed = time.process_time() - t0
                 self.seconds[name] += elapsed - self.inner.pop()
                 self.inner[-1] += elapsed
         return timed
@@ -88,9 +89,9 @@ def profile_pair(occupancy_map, robot, start, goal, seed: int) -> tuple[dict, di
         timed = torchsgfp.plan
         torchsgfp.plan = lambda *args, **kwargs: results.append(timed(*args, **kwargs)) or results[-1]
         try:
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             claimed, _, reason = bench_arms.plan_ours(occupancy_map, robot, start, goal, "via", seed)
-            total = time.perf_counter() - t0
+            total = time.process_time() - t0
         finally:
             torchsgfp.plan = plan
     iterations = int(results[-1].iterations[0]) if results else 0
