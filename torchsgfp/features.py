@@ -484,14 +484,14 @@ class SparseRBFFeatures(FeatureMap):
         if n == 0:
             return out
         if phases:
+            cells, coefs = cell.tolist(), coef.tolist()  # Python numbers: no tensor read per slice
             for p in range(phases):
                 rows = len(range(p, count, phases))
                 acc = out[(slice(None),) * dim + (slice(p, None, phases),)]
-                for t in range(T):
-                    c = int(cell[p, t])
+                for c, a in zip(cells[p], coefs[p]):
                     lo, hi = max(0, -c), min(rows, n - c)  # lattice points q whose centre c + q is on the grid
                     if hi > lo:
-                        acc.narrow(dim, lo, hi - lo).add_(grid.narrow(dim, c + lo, hi - lo), alpha=float(coef[p, t]))
+                        acc.narrow(dim, lo, hi - lo).add_(grid.narrow(dim, c + lo, hi - lo), alpha=a)
             return out
         inside = (cell >= 0) & (cell < n)
         coef = (coef * inside).to(grid)
