@@ -223,7 +223,8 @@ def plan(
             wiggle; the metric damps the bending part of each step and keeps the broad moves. 0: the
             identity, the paper's plain step; default :data:`STEP_SMOOTHING` for mobile bases, 0 for
             arms (whose few broad features, ``lengthscale`` 0.2 in :data:`~torchsgfp.arm_offset.ARM_OPTIONS`,
-            need their bending moves to get around obstacles).
+            need their bending moves to get around obstacles). A path restarted as stuck takes plain
+            steps: a tight doorway may need the sharp moves the metric damps.
         max_iterations, check_every, tolerance: the convergence test.
         grid_cell: cell of the coarse grid for ``offset="search"`` (metres; default 0.1 in 2D, 0.25 in 3D).
         route_clearance: metres past the robot's radius within which the searched route pays for
@@ -236,9 +237,10 @@ def plan(
             once per process, no recompiles across iterations, batch sizes or calls. Pays off for
             long runs and large batches; the first call compiles (tens of seconds on a CPU).
         check_offset: dense-check every path once before the first iteration: one whose offset
-            already passes the dense check, the self-collision sweep and the footprint certificate
-            returns as it is, after 0 iterations (arms: a clear straight line, or ``via_offset``'s
-            route, is often safe as drawn); the others iterate as usual.
+            (pulled inside the joint limits) already passes the dense check, the self-collision
+            sweep and the footprint certificate returns as it is, after 0 iterations (arms: a clear
+            straight line, or ``via_offset``'s route, is often safe as drawn); the others iterate
+            as usual.
         min_waypoints: the dense checks read each path at this many evenly spaced times, and more
             where a body point would move over 5 cm between them (:func:`sample_path`): the waypoints
             that the dense check, the self-collision sweep, the certificate and the result use.
@@ -270,6 +272,7 @@ def plan(
         step_smoothing, "step_smoothing", ge=0)
     metrics = (metric_inverse.to(query.start)[None] if metric_inverse is not None  # (S, M, M) per scale, or None
                else smoothing_metric_inverse(path.roughness(), step_smoothing) if step_smoothing > 0 else None)
+    plain_restarts = metric_inverse is None  # the smoothing metric is for first attempts only
     fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
     if waypoints is not None:
         keep = unplanned[:, None, None]  # their placeholder path: the start throughout
@@ -285,7 +288,7 @@ def plan(
         path.offset_weight[still] = 0.0
         path.fix_boundary()
     loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
-                 metrics, fallback, compiled_sample_costs(occupancy_map) if compile else None)
+                 metrics, plain_restarts, fallback, compiled_sample_costs(occupancy_map) if compile else None)
     if not isinstance(check_offset, bool):
         raise InvalidInputError(f"check_offset must be True or False, got {check_offset!r}")
     loop.min_waypoints = validate.integer(min_waypoints, "min_waypoints", ge=2)
@@ -307,7 +310,7 @@ class _Loop:
 
     def __init__(self, occupancy_map: OccupancyMap, query: Query, path: KernelPath, seeds: torch.Tensor,
                  samples: int, lr: RobbinsMonro, smoothness: float, metrics: torch.Tensor | None,
-                 fallback: torch.Tensor | None = None, costs=None):
+                 plain_restarts: bool, fallback: torch.Tensor | None = None, costs=None):
         self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
         # (path, robot, t, smoothness, rows, weight, scale) -> (cost, occupancy, points): eager or compiled
         self.costs = costs or functools.partial(sample_costs, occupancy_map)
@@ -315,6 +318,7 @@ class _Loop:
         self.base_samples = samples  # per iteration at scale 0; 2^s times as many at scale s
         self.samples = samples * 2**path.scale  # (B,): as many per feature at every scale
         self.metrics, self.fallback = metrics, fallback  # metrics: (S, M, M) step metric per feature scale
+        self.plain_restarts = plain_restarts  # a restarted path steps without the metric
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
         self.begun = torch.zeros_like(self.n)  # (B,) iteration at which the current attempt began
@@ -389,8 +393,10 @@ class _Loop:
             (grad,), accepted = safe_gradient(cost, occupancy, self.query.p_safe, [weight])
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
-            path.weight[rows] = functional_step(weight.detach(), grad, eta,
-                                              None if self.metrics is None else self.metrics[scale])
+            if self.metrics is not None:  # a stuck path's restart steps plainly: a tight doorway may need sharp moves
+                smoothed = self.metrics[scale] @ grad
+                grad = torch.where((self.restarts[rows] > 0).view(-1, 1, 1), grad, smoothed) if self.plain_restarts else smoothed
+            path.weight[rows] = functional_step(weight.detach(), grad, eta)
             path.fix_boundary(rows)
             if self.robot.joint_limits is not None:  # the penalty alone lets obstacle gradients push past limits
                 path.pull_inside(self.robot.joint_limits, self.check_t, rows=rows)
@@ -406,6 +412,10 @@ class _Loop:
         run ``max_iterations`` (``test_first``: dense-check them once before iterating; those that pass
         are done). Returns the history: ``(B,)`` max occupancy at 128 times per test."""
         path, p_safe = self.path, self.query.p_safe
+        first = torch.nonzero(active).flatten() if test_first else active.new_zeros(0, dtype=torch.long)
+        if len(first) and self.robot.joint_limits is not None:  # an offset fitted near a limit can overshoot
+            with torch.no_grad():  # it: pulled inside, as every iteration's step is
+                path.pull_inside(self.robot.joint_limits, self.check_t, rows=first)
         with torch.no_grad():
             anchor = path(self.check_t)  # (B, 128, D): configurations at the last test
         worst = torch.ones_like(path.start[:, 0])
@@ -414,7 +424,6 @@ class _Loop:
         history = []
         bar = tqdm(total=max_iterations, desc="planning", disable=not progress, leave=False)
         active = active.clone()
-        first = torch.nonzero(active).flatten() if test_first else active.new_zeros(0, dtype=torch.long)
         if len(first):  # the offset as drawn: the dense check and the certificate decide at once
             active[first] = self.dense(first) > p_safe
         while True:
