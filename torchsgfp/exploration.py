@@ -10,7 +10,8 @@ truth, independent of the Hilbert maps). :class:`SimulatedLaser` casts exact ray
    allows on the map itself (its mean, or its upper quantile for a chance constraint; unknown
    space is never driven into); a robot that cannot move turns its laser a quarter turn and
    looks again;
-4. a robot whose own spot now reads unsafe (the replanner refuses it), or that could not move for
+4. a robot whose own spot now reads unsafe, or whose footprint there is no longer certified (the
+   replanner refuses it either way), or that could not move for
    a whole turn, backs up along the way it came (:func:`retreat`): space its footprint has
    physically occupied is free. A kept path the robot could not drive along is rejected (the next
    replan optimises it);
@@ -107,7 +108,7 @@ class Episode:
     trajectory: torch.Tensor  # (T, 2) configurations driven, at most 1 cm apart
     latency: list[float]  # wall seconds of each replan
     latency_cpu: list[float]  # CPU seconds of this process in each replan (all threads)
-    replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe)
+    replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe or uncertified)
     reason: str  # why the goal was not reached ("" when it was)
     stuck_steps: int  # control periods the robot could not move
     retreat_steps: int  # control periods spent backing up (:func:`retreat`)
@@ -167,7 +168,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
             answer = replanner.replan(pose)
             kind = answer.kind
         except InvalidQueryError:
-            kind = "refused"  # the robot's own spot reads unsafe now
+            kind = "refused"  # the robot's own spot reads unsafe, or is not certified, now
         kinds[kind] += 1
         latency.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)

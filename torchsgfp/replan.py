@@ -25,7 +25,7 @@ import torch
 
 from .certify import certify_path
 from .check import WAYPOINT_STEP_M, check_step, dense_check, densify, path_length
-from .errors import InvalidInputError
+from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap
 from .maps.bayesian import OBSERVED_SCALE, BayesianHilbertMap
 from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
@@ -242,6 +242,7 @@ class Replanner:
         self._wait, self._hold, self._cut_off = 1, 0, 0  # next wait, calls still held, cut-off failures in a row
         self._stage: int | None = None  # the stage of the fresh plan under way (None: none)
         self._partial: tuple[int, torch.Tensor] | None = None  # its full plan so far: iterations, waypoints (K, D)
+        self._closed: set = set()  # the grid cells on which its search found no route
 
     @property
     def p_safe(self) -> float:
@@ -266,7 +267,9 @@ class Replanner:
         else the kept path is optimised on for the time budget, and when that is not safe (or
         there is no kept path) a fresh plan begins, unless one failed lately (then ``"held"``).
         The kept path becomes the result's when that is safe; otherwise the old one stays.
-        Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map.
+        Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map,
+        or, when there is something to plan, the footprint at ``q`` is not certified safe (no plan
+        from there could be: each of its stages would fail).
         """
         t0 = time.perf_counter()
         q = torch.as_tensor(q, dtype=self.goal.dtype)
@@ -282,6 +285,7 @@ class Replanner:
                     self.waypoints, self._stage, self._partial = warm, None, None
                     return Replan("kept", True, warm, "", time.perf_counter() - t0)
             self._distrusted = False
+            self._certified_start(q)
             if self._stage is None:
                 result = self._timed(q, resample(warm, self.num_waypoints).unsqueeze(0),
                                      max(self.min_iterations, int(self.budget_s / self._iteration_s)))
@@ -289,6 +293,8 @@ class Replanner:
                     self.waypoints = result.waypoints[0]
                     return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
                 self.warm_failures.append(result.reason[0])
+        if self.waypoints is None:
+            self._certified_start(q)
         if self._stage is None and self._hold > 0:
             self._hold -= 1
             return Replan("held", False, None, f"a fresh plan failed lately; the next in {self._hold + 1} calls",
@@ -309,16 +315,25 @@ class Replanner:
         return Replan("fresh", ok, result.waypoints[0] if ok else None, result.reason[0], time.perf_counter() - t0,
                       certified=ok)
 
+    def _certified_start(self, q: torch.Tensor) -> None:
+        """Raise :class:`~torchsgfp.InvalidQueryError` when the footprint at ``q (D,)`` is not
+        certified at or under ``p_safe`` (its sampled points may pass): no plan from there could be."""
+        cert = certify_path(self.map, self.robot, q.expand(2, -1).unsqueeze(0), self.p_safe)
+        if not bool(cert.certified[0]):
+            raise InvalidQueryError(f"the footprint at the start is not certified at or under p_safe {self.p_safe}: "
+                                    f"occupancy bound {float(cert.bound[0]):.3f}")
+
     def _stages(self) -> list[tuple[float | None, str, int]]:
         """A fresh plan's stages, ``(grid cell, offset, iterations)``: on the ``grid_cell`` coarse
-        grid, then on the ``fine_grid_cell`` one, the smoothed searched route (``"auto"``) and the
-        route itself (``"route"``, whose corners the smoothing does not cut) to the
-        ``quick_iterations`` limits, then the full plan (``"full"``)."""
-        stages = []
-        for cell in [self.options.get("grid_cell")] + ([self.fine_grid_cell] if self.fine_grid_cell else []):
-            stages += [(cell, "auto", self.quick_iterations[0])] + [(cell, "route", n) for n in self.quick_iterations]
-            stages.append((cell, "full", self.fresh_iterations))
-        return stages
+        grid and then on the ``fine_grid_cell`` one, the smoothed searched route (``"auto"``) and
+        the route itself (``"route"``, whose corners the smoothing does not cut) to the
+        ``quick_iterations`` limits; only then the full plan (``"full"``) on each. Where the coarser
+        grid's cells make a doorway a squeeze, the finer grid's quick stages usually pass and its
+        full plan does not."""
+        cells = [self.options.get("grid_cell")] + ([self.fine_grid_cell] if self.fine_grid_cell else [])
+        quick = [(c, "auto", self.quick_iterations[0]) for c in cells]
+        stages = [s for c, first in zip(cells, quick) for s in [first] + [(c, "route", n) for n in self.quick_iterations]]
+        return stages + [(c, "full", self.fresh_iterations) for c in cells]
 
     def fresh(self, q: torch.Tensor) -> PlanResult | None:
         """A fresh plan from ``q (D,)``, its :meth:`_stages` in turn until one is safe, from the
@@ -327,14 +342,17 @@ class Replanner:
         are skipped once its search finds no route."""
         t0 = time.perf_counter()
         if self._stage is None:
-            self._stage, self._partial = 0, None
+            self._stage, self._partial, self._closed = 0, None, set()
             self.fresh_plans += 1
         stages, result = self._stages(), None
         while self._stage < len(stages):
+            cell, offset, iterations = stages[self._stage]
+            if cell in self._closed:
+                self._stage += 1
+                continue
             left = self.fresh_budget_s - (time.perf_counter() - t0)
             if result is not None and left <= 0:
                 return None
-            cell, offset, iterations = stages[self._stage]
             if offset == "full":
                 done, path = self._partial or (0, None)
                 chunk = min(iterations - done, max(self.min_iterations, int(left / self._iteration_s)))
@@ -350,8 +368,9 @@ class Replanner:
             if bool(result.success[0]):
                 break
             self._partial = None
-            self._stage = next((i for i in range(self._stage + 1, len(stages)) if stages[i][0] != cell), len(stages)) \
-                if result.reason[0].startswith(CUT_OFF) else self._stage + 1
+            self._stage += 1
+            if result.reason[0].startswith(CUT_OFF):
+                self._closed.add(cell)
         self._stage, self._partial = None, None
         return result
 
