@@ -22,7 +22,9 @@ instead, with a small lazy probabilistic roadmap in joint space:
    need no more; the full roadmap is drawn when it finds no route.
 3. Lazy search: the shortest route on the roadmap is found (Dijkstra, SciPy), its unchecked edges
    are checked in one batched query and blocked ones removed, until a route of clear edges is
-   found or ``rounds`` run out (then the straight line is returned, marked not clear).
+   found or ``rounds`` run out (then the straight line is returned, marked not clear). Each batch
+   also checks the unchecked edges of the route the search would take next were those blocked: most
+   rounds find a blocked edge, and the next round's edges are then already known.
 4. Via configurations that a clear straight segment can skip are dropped, and the polyline is
    resampled to ``points`` configurations evenly spaced in joint space: the waypoints
    ``plan(..., offset=waypoints)`` fits ``xi0`` to.
@@ -130,18 +132,20 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
     weight[0, 1] = weight[1, 0] = np.inf  # the straight line, found blocked before the roadmap
     checked = np.zeros((n, n), dtype=bool)
     for _ in range(rounds):
-        finite = np.isfinite(weight)
-        graph = csr_matrix((weight[finite], np.nonzero(finite)), shape=(n, n))
-        cost, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
-        if not np.isfinite(cost[1]):
+        route = _shortest(weight)
+        if route is None:
             return None
-        route = [1]
-        while route[-1] != 0:
-            route.append(int(pred[route[-1]]))
-        route = route[::-1]
         edges = [(i, j) for i, j in zip(route[:-1], route[1:]) if not checked[i, j]]
         if not edges:
             return [nodes[i] for i in route[1:-1]]
+        # checked in the same batch: the unchecked edges of the route the search would take next,
+        # were these blocked (most rounds find a blocked edge; a clear route wastes the extra checks)
+        trial = weight.copy()
+        for u, v in edges:
+            trial[u, v] = trial[v, u] = np.inf
+        second = _shortest(trial) or []
+        edges += [(i, j) for i, j in zip(second[:-1], second[1:])
+                  if not checked[i, j] and (i, j) not in edges and (j, i) not in edges]
         i, j = (torch.tensor(v, device=a.device) for v in zip(*edges))
         ok = _clear(occupancy_map, robot, nodes[i], nodes[j], p_block, edge_step).cpu().numpy()
         for (u, v), good in zip(edges, ok):
@@ -149,6 +153,20 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
             if not good:
                 weight[u, v] = weight[v, u] = np.inf
     return None
+
+
+def _shortest(weight: np.ndarray) -> list[int] | None:
+    """The shortest route from node 0 to node 1 of the undirected graph ``weight (n, n)`` (``inf``: no
+    edge), as node indices, or ``None`` when none joins them."""
+    finite = np.isfinite(weight)
+    graph = csr_matrix((weight[finite], np.nonzero(finite)), shape=weight.shape)
+    cost, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+    if not np.isfinite(cost[1]):
+        return None
+    route = [1]
+    while route[-1] != 0:
+        route.append(int(pred[route[-1]]))
+    return route[::-1]
 
 
 def _shortcut(occupancy_map, robot, chain: list[torch.Tensor], p_block: float, edge_step: float) -> list[torch.Tensor]:
