@@ -8,7 +8,7 @@ from scipy.spatial import cKDTree
 
 import torchsgfp
 from torchsgfp.check import dense_check
-from torchsgfp.errors import InvalidInputError
+from torchsgfp.errors import InvalidInputError, InvalidQueryError
 from torchsgfp.exploration import SimulatedLaser, explore, partly_observed, retreat
 from torchsgfp.maps import OccupancyGrid, intel_log, read_carmen
 from torchsgfp.maps.base import OccupancyMap
@@ -245,6 +245,21 @@ def test_a_full_plan_over_several_calls_goes_on_with_its_step_sizes():
     assert [schedule(n) for n in (0, 1, 70)] == pytest.approx([default(30), default(31), default(100)], rel=1e-12)
     own = Replanner(grid, goal, lr=RobbinsMonro(0.02, tau=10.0, kappa=0.8))._schedule(5)
     assert own(3) == pytest.approx(RobbinsMonro(0.02, tau=10.0, kappa=0.8)(8), rel=1e-12)
+
+
+def test_a_start_whose_footprint_is_not_certified_is_refused_before_any_planning():
+    occ = torch.full((100, 100), 0.05, dtype=torch.float64)  # 5 cm cells, rows are y
+    occ[51, 52] = 0.95  # one occupied cell inside the disc at (2.5, 2.5), between its sampled body points
+    grid = OccupancyGrid(occ, 0.05)
+    start, goal = torch.tensor([2.5, 2.5], dtype=torch.float64), torch.tensor([4.0, 4.0], dtype=torch.float64)
+    robot = torchsgfp.DiscRobot(0.2)
+    assert float(grid.occupancy(robot(start[None])).max()) <= 0.45  # the sampled points pass: plan() takes it
+    assert not bool(torchsgfp.plan(grid, start, goal, robot, max_iterations=10).success[0])
+    rp = Replanner(grid, goal, robot, seed=0, fresh_budget_s=10.0)
+    with pytest.raises(InvalidQueryError, match="not certified"):
+        rp.replan(start)
+    assert rp.fresh_plans == 0  # refused before any stage ran
+    assert rp.replan(torch.tensor([1.0, 1.0], dtype=torch.float64)).success  # a clear start plans
 
 
 def boxed_goal_grid():
