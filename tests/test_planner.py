@@ -78,10 +78,11 @@ def test_optimiser_moves_a_path_off_a_wall(intel_map):
     # a short straight segment grazing a wall corner: the optimiser must push it clear
     start, goal = torch.tensor([[9.0, -4.4]]), torch.tensor([[12.3, -6.9]])
     line = start[:, None] + torch.linspace(0, 1, 50)[:, None] * (goal - start)[:, None]
-    assert torchsgfp.dense_check(intel_map, torchsgfp.DiscRobot(0.2), line).max_occupancy[0] > 0.45
+    grazing = torchsgfp.dense_check(intel_map, torchsgfp.DiscRobot(0.2), line).max_occupancy[0]
+    assert grazing > 0.45
     r = plan(intel_map, start, goal, offset="line", max_iterations=400, seed=3)
     assert bool(r.success[0]), r.reason
-    assert r.history[-1, 0] < r.history[0, 0]
+    assert r.max_occupancy[0] <= 0.45 < grazing and int(r.iterations[0]) > 0
 
 
 @pytest.mark.parametrize("start,goal,error,match", [

@@ -39,7 +39,7 @@ ROUTE_WINDOW_M = 3.0  # metres: a searched route is averaged over up to this muc
 RESTART_WINDOW_M = 1.0  # ... and over up to this much for a restart (a wide window may round a corner into a wall)
 FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
 MAX_FEATURE_SCALE = 4  # a longer route gets 2, 4, ... up to 2^4 times as many, their lengthscale shrunk alike
-STEP_SMOOTHING = 10.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
+STEP_SMOOTHING = 3.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
