@@ -411,13 +411,17 @@ class _Loop:
         """Iterate the ``active (B,)`` queries until each has converged and passed its dense check or
         run ``max_iterations`` (``test_first``: dense-check them once before iterating; those that pass
         are done). Returns the history: ``(B,)`` max occupancy at 128 times per test."""
-        path, p_safe = self.path, self.query.p_safe
-        first = torch.nonzero(active).flatten() if test_first else active.new_zeros(0, dtype=torch.long)
-        if len(first) and self.robot.joint_limits is not None:  # an offset fitted near a limit can overshoot
-            with torch.no_grad():  # it: pulled inside, as every iteration's step is
-                path.pull_inside(self.robot.joint_limits, self.check_t, rows=first)
+        path, p_safe, limits = self.path, self.query.p_safe, self.robot.joint_limits
         with torch.no_grad():
             anchor = path(self.check_t)  # (B, 128, D): configurations at the last test
+        first = torch.nonzero(active).flatten() if test_first else active.new_zeros(0, dtype=torch.long)
+        if len(first) and limits is not None:  # an offset fitted near a limit can overshoot it
+            lo, hi = limits.to(anchor)
+            over = first[((anchor[first] < lo) | (anchor[first] > hi)).flatten(1).any(-1)]
+            if len(over):  # pulled inside, as every iteration's step is
+                with torch.no_grad():
+                    path.pull_inside(limits, self.check_t, rows=over)
+                    anchor[over] = path(self.check_t, rows=over)
         worst = torch.ones_like(path.start[:, 0])
         best = torch.full_like(worst, float("inf"))  # lowest max occupancy seen at a test
         stale = torch.zeros_like(self.n)  # tests since it last fell by more than STUCK_IMPROVEMENT
