@@ -104,3 +104,21 @@ def test_step_smoothing_is_validated_and_zero_is_the_plain_step():
     given = torchsgfp.plan(grid, [1.0, 1.0], [8.0, 8.0], metric_inverse=identity[:plain.path.num_features, :plain.path.num_features],
                            offset="line", max_iterations=6)
     assert torch.allclose(plain.waypoints, given.waypoints)
+
+
+def test_the_window_mean_averages_the_route_continued_by_its_reflections():
+    from torchsgfp.offset import _window_mean
+    gen = torch.Generator().manual_seed(0)
+    B, n = 2, 30
+    x = torch.randn(B, n, 2, generator=gen, dtype=torch.float64)
+    half = torch.rand(B, n, generator=gen, dtype=torch.float64) * 40  # some windows reach past both ends
+    extended = torch.cat([2 * x[:, :1] - x[:, 1:].flip(1), x, 2 * x[:, -1:] - x[:, :-1].flip(1)], 1)
+
+    def by_hand(h):  # the plain mean of the extended route's 2h + 1 points around each point
+        return torch.stack([torch.stack([extended[b, i - k + n - 1:i + k + n].mean(0)
+                                         for i, k in enumerate(h[b].clamp(max=n - 1).long().tolist())])
+                            for b in range(B)])
+    whole = half.floor()
+    frac = (half - whole).unsqueeze(-1)
+    expected = (1 - frac) * by_hand(whole) + frac * by_hand(whole + 1)
+    assert torch.allclose(_window_mean(x, half), expected, atol=1e-12)

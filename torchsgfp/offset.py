@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch import nn
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
@@ -195,59 +194,74 @@ def _slow_envelope(half: torch.Tensor, slope: float, spacing: torch.Tensor) -> t
 
 def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
     """Each point of ``x (B, n, d)`` replaced by the mean of the points within ``half (B, n)`` points
-    of it (fractional half-widths interpolate between the two integer windows, so the result moves
-    continuously as the window grows)."""
+    of it (at most ``n - 1``), ``x`` continued beyond each end by its point reflection through that
+    end (``x_{-k} = 2 x_0 - x_k``), so that a window at an end averages to the end itself.
+    Fractional half-widths interpolate between the two integer windows, so the result moves
+    continuously as the window grows. Sums by running totals: O(n) whatever the windows."""
     B, n, d = x.shape
-    total = torch.cat([torch.zeros_like(x[:, :1]), x.cumsum(1)], 1)  # (B, n + 1, d)
+    total = torch.cat([torch.zeros_like(x[:, :1]), x.cumsum(1)], 1)  # (B, n + 1, d): total[k] = sum of x[:k]
     i = torch.arange(n, device=x.device)
+    first, last = x[:, :1], x[:, -1:]
 
-    def mean(h: torch.Tensor) -> torch.Tensor:
-        lo, hi = (i - h).clamp(0, n - 1), (i + h + 1).clamp(1, n)
-        part = total.gather(1, hi.unsqueeze(-1).expand(-1, -1, d)) - total.gather(1, lo.unsqueeze(-1).expand(-1, -1, d))
-        return part / (hi - lo).unsqueeze(-1).to(x)
+    def at(table: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        return table.gather(1, k.unsqueeze(-1).expand(-1, -1, d))
 
-    whole = half.floor()
-    frac = (half - whole).unsqueeze(-1)
-    return (1 - frac) * mean(whole.long()) + frac * mean(whole.long() + 1)
+    def extended(j: torch.Tensor) -> torch.Tensor:  # x at indices j (B, n) of the reflected continuation
+        inside = at(x, j.clamp(0, n - 1))
+        return torch.where((j < 0).unsqueeze(-1), 2 * first - at(x, (-j).clamp(0, n - 1)),
+                           torch.where((j > n - 1).unsqueeze(-1), 2 * last - at(x, (2 * (n - 1) - j).clamp(0, n - 1)), inside))
+
+    h = half.clamp(max=n - 1).floor().long()  # (B, n)
+    frac = (half.clamp(max=n - 1) - h).unsqueeze(-1)
+    before, after = (h - i).clamp(min=0), (i + h - (n - 1)).clamp(min=0)  # reflected points at each end
+    inner = at(total, (i + h).clamp(max=n - 1) + 1) - at(total, (i - h).clamp(min=0))
+    left = 2 * first * before.unsqueeze(-1) - (at(total, before + 1) - total[:, 1:2])
+    right = 2 * last * after.unsqueeze(-1) - (total[:, n - 1:n] - at(total, n - 1 - after))
+    width = (2 * h + 1).unsqueeze(-1).to(x)
+    narrow = inner + left + right  # sum over the 2h + 1 points
+    wide = narrow + extended(i - h - 1) + extended(i + h + 1)  # ... and over 2h + 3
+    return (1 - frac) * narrow / width + frac * wide / (width + 2)
 
 
-def safe_smooth_route(waypoints: torch.Tensor, free, widest: float = 3.0, narrowest: float = 0.25,
+def safe_smooth_route(waypoints: torch.Tensor, free, widest: float | torch.Tensor = 3.0, narrowest: float = 0.25,
                       slope: float = 0.5, passes: int = 3, rounds: int = 5, num: int = 2048) -> torch.Tensor:
     """Routes ``(B, K, D)`` smoothed as much as their surroundings allow: ``(B, num, D)``.
 
     Each route is resampled at ``num`` points equally spaced along it and averaged ``passes`` times
-    over a window of its own length that varies along it: ``widest`` metres in the open, narrower
-    where the averaged route would not be ``free`` (``(B, n, D) -> (B, n)`` bool, e.g.
-    :func:`route_free`): a window rounds a corner over its width and so may cut a doorway's jamb.
-    The window changes by at most ``slope`` metres per metre of route, so the route bends gradually
-    from one width to the next (switching widths point by point would leave kinks). Where a point is
-    not free, its window is halved and the route averaged again, ``rounds`` times; under
-    ``narrowest`` it closes (the route itself); a point still not free after that keeps the route's
-    own point. Beyond its ends a route is continued by its point reflection through them, so that
-    a window there averages to the end itself: the ends stay where they are and a jog next to them
-    is smoothed like any other. Each route on its own.
+    over a window of its own length that varies along it: ``widest`` metres (a number, or one per
+    route ``(B,)``) in the open, narrower where the averaged route would not be ``free``
+    (``(B, n, D) -> (B, n)`` bool, e.g. :func:`route_free`): a window rounds a corner over its width
+    and so may cut a doorway's jamb. The window changes by at most ``slope`` metres per metre of
+    route, so the route bends gradually from one width to the next (switching widths point by point
+    would leave kinks). Where a point is not free, its window is halved and the route averaged
+    again, up to ``rounds`` times; under ``narrowest`` it closes (the route itself); a point still
+    not free after that keeps the route's own point. Beyond its ends a route is continued by its
+    point reflection through them, so that a window there averages to the end itself: the ends stay
+    where they are and a jog next to them is smoothed like any other. Each route on its own.
     """
     from .path import resample_by_arc_length
 
     route = resample_by_arc_length(waypoints, num)
     length = (route[:, 1:] - route[:, :-1]).norm(dim=-1).sum(-1)  # (B,)
     spacing = (length / (num - 1)).clamp_min(torch.finfo(route.dtype).tiny)
-    pad = num - 1  # points of reflection on each side: no window is wider than the route
-    half = torch.full_like(route[..., 0], widest / 2)  # (B, num) metres
+    widest = torch.as_tensor(widest, dtype=route.dtype, device=route.device).expand(route.shape[0])
+    half = (widest / 2).unsqueeze(-1).expand(-1, num).clone()  # (B, num) metres
+    out = route.clone()
+    rows = torch.arange(route.shape[0], device=route.device)  # routes with a point not yet free
     with torch.no_grad():
         for attempt in range(rounds + 1):
-            h = _slow_envelope(half, slope, spacing)
-            points = nn.functional.pad((h / spacing[:, None]).clamp(max=pad), (pad, pad))  # (B, 3 num - 2)
-            smooth = route
+            h = _slow_envelope(half[rows], slope, spacing[rows])
+            smooth = route[rows]
             for _ in range(passes):
-                extended = torch.cat([2 * smooth[:, :1] - smooth[:, 1:].flip(1), smooth,
-                                      2 * smooth[:, -1:] - smooth[:, :-1].flip(1)], 1)  # (B, 3 num - 2, D)
-                smooth = _window_mean(extended, points)[:, pad:pad + num]
-            blocked = ~free(smooth)  # (B, num)
+                smooth = _window_mean(smooth, h / spacing[rows, None])
+            blocked = ~free(smooth)  # (R, num)
+            out[rows] = torch.where(blocked.unsqueeze(-1), route[rows], smooth)
             if attempt == rounds:
                 break
-            half = torch.where(blocked, torch.where(h > narrowest, h / 2, torch.zeros_like(h)), half)
-    out = torch.where(blocked.unsqueeze(-1), route, smooth)
+            half[rows] = torch.where(blocked, torch.where(h > narrowest, h / 2, torch.zeros_like(h)), half[rows])
+            rows = rows[blocked.any(-1)]  # a host read per round, outside any iteration loop
+            if len(rows) == 0:
+                break
     out[:, 0], out[:, -1] = waypoints[:, 0], waypoints[:, -1]
     return out
 

@@ -279,9 +279,11 @@ def plan(
         if isinstance(offset, str):  # a searched route: fit it smoothed; a restart gets it smoothed less
             free = route_free(route_grid(occupancy_map, query, grid_cell, route_clearance), occupancy_map, query.robot,
                               query.p_safe)  # the search's own grid (cached)
-            path.fit_offset(torch.where(keep, waypoints[:, :1], safe_smooth_route(waypoints, free, RESTART_WINDOW_M)))
+            B = query.batch_size
+            widest = torch.tensor([ROUTE_WINDOW_M, RESTART_WINDOW_M], dtype=waypoints.dtype, device=waypoints.device)
+            waypoints, restart = safe_smooth_route(waypoints.repeat(2, 1, 1), free, widest.repeat_interleave(B)).split(B)
+            path.fit_offset(torch.where(keep, restart[:, :1], restart))
             fallback = path.offset_weight.clone()
-            waypoints = safe_smooth_route(waypoints, free, ROUTE_WINDOW_M)
         path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
