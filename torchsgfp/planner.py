@@ -205,9 +205,8 @@ def plan(
             ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
             waypoints ``(B, K, D)`` of your own (a warm start, e.g. a network's proposal).
-        features, num_features, lengthscale: the path's time features (lengthscale in path time; 24
-            features of lengthscale 0.15 wiggle far less but fail more often: README), for a mobile
-            base's route of up to ``feature_reach`` metres.
+        features, num_features, lengthscale: the path's time features (lengthscale in path time), for
+            a mobile base's route of up to ``feature_reach`` metres.
         feature_reach: metres of offset route that ``num_features`` features cover: a query whose
             route is longer gets ``2^s`` times as many, of lengthscale ``lengthscale / 2^s``, for the
             least ``s`` (at most :data:`MAX_FEATURE_SCALE`) that makes them reach, so that the
@@ -483,8 +482,8 @@ class _Loop:
         self.refused_stale[rows] = torch.where(certified | improved, 0, self.refused_stale[rows] + 1)
 
     def restart(self, rows: torch.Tensor, again: torch.Tensor, best: torch.Tensor, stale: torch.Tensor) -> None:
-        """Put the paths ``rows[again]`` back on their offset (``W = 0``; a searched route's own fit
-        rather than its smoothed one) with a fresh step schedule; their random stream goes on (the
+        """Put the paths ``rows[again]`` back on their offset (``W = 0``; a searched route smoothed
+        over at most :data:`RESTART_WINDOW_M`) with a fresh step schedule and plain steps; their random stream goes on (the
         iteration count is kept), so the new attempt draws new samples. Masked, not indexed: no host
         synchronisation."""
         with torch.no_grad():
