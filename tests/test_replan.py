@@ -247,7 +247,7 @@ def test_a_full_plan_over_several_calls_goes_on_with_its_step_sizes():
     assert own(3) == pytest.approx(RobbinsMonro(0.02, tau=10.0, kappa=0.8)(8), rel=1e-12)
 
 
-def test_a_start_whose_footprint_is_not_certified_is_refused_before_any_planning():
+def test_a_start_whose_footprint_is_not_certified_is_held_without_planning():
     occ = torch.full((100, 100), 0.05, dtype=torch.float64)  # 5 cm cells, rows are y
     occ[51, 52] = 0.95  # one occupied cell inside the disc at (2.5, 2.5), between its sampled body points
     grid = OccupancyGrid(occ, 0.05)
@@ -256,9 +256,13 @@ def test_a_start_whose_footprint_is_not_certified_is_refused_before_any_planning
     assert float(grid.occupancy(robot(start[None])).max()) <= 0.45  # the sampled points pass: plan() takes it
     assert not bool(torchsgfp.plan(grid, start, goal, robot, max_iterations=10).success[0])
     rp = Replanner(grid, goal, robot, seed=0, fresh_budget_s=10.0)
-    with pytest.raises(InvalidQueryError, match="not certified"):
-        rp.replan(start)
-    assert rp.fresh_plans == 0  # refused before any stage ran
+    held = rp.replan(start)
+    assert held.kind == "held" and not held.success and "not certified" in held.reason
+    assert rp.fresh_plans == 0 and rp.waypoints is None  # nothing planned
+    occ[51, 52] = 0.05  # a spot whose sampled points fail is plan()'s to refuse, as before
+    occ[51:53, 50:56] = 0.95
+    with pytest.raises(InvalidQueryError):
+        Replanner(OccupancyGrid(occ, 0.05), goal, robot).replan(start)
     assert rp.replan(torch.tensor([1.0, 1.0], dtype=torch.float64)).success  # a clear start plans
 
 

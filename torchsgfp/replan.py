@@ -25,7 +25,7 @@ import torch
 
 from .certify import certify_path
 from .check import WAYPOINT_STEP_M, check_step, dense_check, densify, path_length
-from .errors import InvalidInputError, InvalidQueryError
+from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .maps.bayesian import OBSERVED_SCALE, BayesianHilbertMap
 from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
@@ -162,7 +162,8 @@ class Replan:
       that ended in this call (safe, or failed in all its stages);
     - ``"partial"``: a fresh plan ran out of its budget in this call; the next call goes on with it
       (``waypoints`` None: the kept path, if any, is the one to drive);
-    - ``"held"``: the kept path failed and a fresh plan is not due yet (the last one failed);
+    - ``"held"``: the kept path failed and a fresh plan is not due yet (the last one failed), or
+      the footprint at the robot is not certified (no plan from there could be);
     - ``"unreachable"``: the search proved the goal cut off on the known map too often; given up.
 
     ``success``: the path from the robot to the goal (``waypoints (K, D)``) passes on the map now;
@@ -267,9 +268,9 @@ class Replanner:
         else the kept path is optimised on for the time budget, and when that is not safe (or
         there is no kept path) a fresh plan begins, unless one failed lately (then ``"held"``).
         The kept path becomes the result's when that is safe; otherwise the old one stays.
-        Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map,
-        or, when there is something to plan, the footprint at ``q`` is not certified safe (no plan
-        from there could be: each of its stages would fail).
+        When there is something to plan but the footprint at ``q`` is not certified safe, nothing
+        is planned (``"held"``, with that reason): no plan from there could be certified.
+        Raises :class:`~torchsgfp.InvalidQueryError` when ``q`` or the goal is not safe on the map.
         """
         t0 = time.perf_counter()
         q = torch.as_tensor(q, dtype=self.goal.dtype)
@@ -285,16 +286,16 @@ class Replanner:
                     self.waypoints, self._stage, self._partial = warm, None, None
                     return Replan("kept", True, warm, "", time.perf_counter() - t0)
             self._distrusted = False
-            self._certified_start(q)
-            if self._stage is None:
-                result = self._timed(q, resample(warm, self.num_waypoints).unsqueeze(0),
-                                     max(self.min_iterations, int(self.budget_s / self._iteration_s)))
-                if bool(result.success[0]):
-                    self.waypoints = result.waypoints[0]
-                    return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
-                self.warm_failures.append(result.reason[0])
-        if self.waypoints is None:
-            self._certified_start(q)
+        why = self._uncertified(q)
+        if why:
+            return Replan("held", False, None, why, time.perf_counter() - t0)
+        if self.waypoints is not None and self._stage is None:
+            result = self._timed(q, resample(warm, self.num_waypoints).unsqueeze(0),
+                                 max(self.min_iterations, int(self.budget_s / self._iteration_s)))
+            if bool(result.success[0]):
+                self.waypoints = result.waypoints[0]
+                return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
+            self.warm_failures.append(result.reason[0])
         if self._stage is None and self._hold > 0:
             self._hold -= 1
             return Replan("held", False, None, f"a fresh plan failed lately; the next in {self._hold + 1} calls",
@@ -315,13 +316,17 @@ class Replanner:
         return Replan("fresh", ok, result.waypoints[0] if ok else None, result.reason[0], time.perf_counter() - t0,
                       certified=ok)
 
-    def _certified_start(self, q: torch.Tensor) -> None:
-        """Raise :class:`~torchsgfp.InvalidQueryError` when the footprint at ``q (D,)`` is not
-        certified at or under ``p_safe`` (its sampled points may pass): no plan from there could be."""
+    def _uncertified(self, q: torch.Tensor) -> str:
+        """Why no plan from ``q (D,)`` could be safe: its sampled body points pass but its
+        footprint is not certified at or under ``p_safe``; ``""`` otherwise (a start whose sampled
+        points fail is :func:`torchsgfp.plan`'s to refuse)."""
+        with torch.no_grad():
+            if float(self.map.occupancy(self.robot(q.unsqueeze(0))).max()) > self.p_safe:
+                return ""
         cert = certify_path(self.map, self.robot, q.expand(2, -1).unsqueeze(0), self.p_safe)
-        if not bool(cert.certified[0]):
-            raise InvalidQueryError(f"the footprint at the start is not certified at or under p_safe {self.p_safe}: "
-                                    f"occupancy bound {float(cert.bound[0]):.3f}")
+        return "" if bool(cert.certified[0]) else (
+            f"the footprint at the start is not certified at or under p_safe {self.p_safe} (occupancy bound "
+            f"{float(cert.bound[0]):.3f}): nothing planned")
 
     def _stages(self) -> list[tuple[float | None, str, int]]:
         """A fresh plan's stages, ``(grid cell, offset, iterations)``: on the ``grid_cell`` coarse
