@@ -71,7 +71,7 @@ ROUTE_CLEARANCE_M = 0.6  # metres past the robot's radius within which a route i
 
 
 def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float = 0.1,
-                clearance: float = ROUTE_CLEARANCE_M, chunk: int = 1 << 18) -> CoarseGrid:
+                clearance: float = ROUTE_CLEARANCE_M, chunk: int = 1 << 20) -> CoarseGrid:
     """Rasterise ``occupancy_map`` at half the cell size, inflate by ``radius`` and max-pool to ``cell``.
 
     A cell is blocked when the map exceeds ``p_block`` within ``radius`` of some point of the cell
