@@ -288,7 +288,7 @@ def planar_scene_file(tmp_path, monkeypatch):
     return path
 
 
-def test_cli_plans_the_planar_arm_in_a_scene_file(tmp_path, capsys, planar_scene_file):
+def test_cli_plans_the_planar_arm_in_a_scene_file(tmp_path, capsys, planar_scene_file, planar):
     code, out, err = run(capsys, "plan", "--robot", ROBOTS / "planar_3link.yaml", "--map", planar_scene_file,
                          "--start", *PLANAR_START, "--goal", *PLANAR_GOAL, "--offset", "via",
                          "--out-dir", tmp_path / "out", "--quiet")
@@ -298,7 +298,9 @@ def test_cli_plans_the_planar_arm_in_a_scene_file(tmp_path, capsys, planar_scene
     assert record["success"] is True and record["max_occupancy"] <= 0.45
     assert record["path"][0] == pytest.approx(list(PLANAR_START), abs=1e-4)
     assert record["path"][-1] == pytest.approx(list(PLANAR_GOAL), abs=1e-4)
-    assert all(len(q) == 3 for q in record["path"]) and len(record["path"]) >= 100
+    assert all(len(q) == 3 for q in record["path"]) and len(record["path"]) >= ARM_OPTIONS["min_waypoints"]
+    body = planar(torch.tensor(record["path"], dtype=F64))  # waypoints no body point moves 5 cm between
+    assert float((body[1:] - body[:-1]).norm(dim=-1).max()) <= 0.05
     assert record["robot"]["joint_names"] == ["joint1", "joint2", "joint3"]
     assert record["options"]["lengthscale"] == ARM_OPTIONS["lengthscale"] and record["options"]["offset"] == "via"
     assert (tmp_path / "out" / "plan.png").read_bytes()[:4] == b"\x89PNG"
