@@ -153,3 +153,17 @@ def test_lattice_strips_of_any_height_are_point_queries(dim):
     assert [first for first, _ in strips] == list(range(0, counts[-1], 7))
     assert torch.allclose(torch.cat([part for _, part in strips]), expect, rtol=0, atol=1e-12)
     assert torch.allclose(f.lattice_sum(w, lower, step, counts), expect, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("features", ["sparse", "fourier"])
+def test_raster_strips_are_the_raster_cut_along_its_first_image_dim(features):
+    gen = torch.Generator().manual_seed(6)
+    points = torch.rand(3000, 2, generator=gen, dtype=torch.float64) * torch.tensor([3.0, 2.0])
+    labels = (points[:, 0] > 1.5).double()
+    m = HilbertMap(features=features, num_features=200, batch_size=512, dtype=torch.float64).fit(points, labels, generator=gen)
+    lower, counts = torch.tensor([-0.2, -0.1], dtype=torch.float64), [68, 44]
+    whole = m.raster(lower, 0.05, counts)
+    assert torch.allclose(whole, OccupancyMap.raster(m, lower, 0.05, counts), rtol=0, atol=1e-12)
+    strips = list(m.raster_strips(lower, 0.05, counts, chunk=68 * 6))
+    assert [first for first, _ in strips] == list(range(0, 44, 6))  # about `chunk` cells a strip, rows even
+    assert torch.allclose(torch.cat([part for _, part in strips]), whole, rtol=0, atol=1e-12)

@@ -273,7 +273,9 @@ class HilbertMap(OccupancyMap):
         return torch.sigmoid(logit).reshape(shape).to(centres.dtype)
 
     def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
-        """:meth:`OccupancyMap.raster`: :meth:`raster_strips` put together."""
+        """:meth:`OccupancyMap.raster`; for sparse features :meth:`raster_strips` put together."""
+        if self.fitted and not isinstance(self.features, SparseRBFFeatures):
+            return super().raster(lower, step, counts, chunk)  # point queries (the default strips cut this raster)
         return torch.cat([part for _, part in self.raster_strips(lower, step, counts, chunk)])
 
     def raster_strips(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18
