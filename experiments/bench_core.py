@@ -172,7 +172,7 @@ def bench_fail_fast(occupancy_map) -> dict:
     return out
 
 
-def clearance_field(occupancy_map, cell: float = 0.05):
+def clearance_field(occupancy_map, cell: float = 0.02):
     """``q (..., 2) -> (...)``: metres from each position to the nearest map point reading above 0.5
     (a Euclidean distance transform of the map rasterised at ``cell``; off the raster, 0)."""
     import numpy as np
@@ -225,7 +225,7 @@ def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",))
                                   "share_at_most_1.3": sum(x <= 1.3 for x in ratio) / len(ratio)},
                 "sign_changes_per_10m": {"median": statistics.median(changes), "max": max(changes),
                                          "share_at_most_2": sum(x <= 2 for x in changes) / len(changes)},
-                "clearance_m": {"median": statistics.median(clear), "min": min(clear)},
+                "clearance_m": {"median": statistics.median(clear), "mean": statistics.mean(clear), "min": min(clear)},
                 "median_max_occupancy": float(r.max_occupancy[r.success].median()),
                 "mean_length": statistics.mean(float(x) for x in r.length[r.success])}
             one_line = (f"default query ratio {row['default_query']['turning_ratio']:.2f}, "
@@ -233,7 +233,7 @@ def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",))
             print(f"smoothness, {log}, {name}: {one_line}{len(safe)}/{batch} safe in {wall:.1f} s, "
                   f"ratio median {b['turning_ratio']['median']:.2f} ({b['turning_ratio']['share_at_most_1.3']:.0%} <= 1.3), "
                   f"sign changes median {b['sign_changes_per_10m']['median']:.1f} ({b['sign_changes_per_10m']['share_at_most_2']:.0%} <= 2), "
-                  f"clearance median {b['clearance_m']['median']:.2f} m (least {b['clearance_m']['min']:.2f} m)", flush=True)
+                  f"clearance median {b['clearance_m']['median']:.3f} m, mean {b['clearance_m']['mean']:.3f} m, least {b['clearance_m']['min']:.3f} m", flush=True)
     return out
 
 
