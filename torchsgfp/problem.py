@@ -71,13 +71,16 @@ def as_queries(value, dof: int, name: str, like: torch.Tensor) -> torch.Tensor:
     return value
 
 
-def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str, p_safe: float) -> list[str]:
+def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str | list[str],
+                   p_safe: float) -> list[str]:
     """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it can.
 
-    Outside the joint limits, a body point off the map, or a body point above ``p_safe``. Checked for
-    the whole batch at once; one host transfer of the verdicts.
+    Outside the joint limits, a body point off the map, or a body point above ``p_safe``. ``name``
+    labels the configurations (``name`` for one, ``name[b]`` in a batch), or is a list of ``B`` labels.
+    Checked for the whole batch at once; one host transfer of the verdicts.
     """
     B = q.shape[0]
+    labels = list(name) if not isinstance(name, str) else [name] if B == 1 else [f"{name}[{b}]" for b in range(B)]
     with torch.no_grad():
         body = robot(q)  # (B, U, d)
         inside = occupancy_map.contains(body).all(-1)
@@ -90,8 +93,7 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
     joint = (excess > 1e-9).to(torch.int8).argmax(-1).tolist()
     off_limits, inside, occ, values = off_limits.tolist(), inside.tolist(), occ.tolist(), q.tolist()
     problems = []
-    for b in range(B):
-        label = name if B == 1 else f"{name}[{b}]"
+    for b, label in enumerate(labels):
         where = [round(v, 4) for v in values[b]]
         if off_limits[b]:
             j = joint[b]
@@ -104,6 +106,16 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
         else:
             problems.append("")
     return problems
+
+
+def start_goal_problems(occupancy_map: OccupancyMap, robot: Robot, start: torch.Tensor, goal: torch.Tensor,
+                        p_safe: float) -> list[str]:
+    """Why each query of ``start, goal (B, D)`` cannot be planned: ``(B,)`` strings, "" when it can
+    (its start's and its goal's :func:`query_problems`, joined), both checked in one pass."""
+    B = start.shape[0]
+    labels = ["start", "goal"] if B == 1 else [f"{side}[{b}]" for side in ("start", "goal") for b in range(B)]
+    both = query_problems(occupancy_map, robot, torch.cat([start, goal]), labels, p_safe)
+    return [", ".join(p for p in pair if p) for pair in zip(both[:B], both[B:])]
 
 
 def check_query(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str, p_safe: float) -> None:
@@ -154,9 +166,7 @@ def prepare_query(
     start, goal = start.detach().clone(), goal.detach().clone()  # the planner's own copies: never the caller's
     if robot.dtype != start.dtype or any(t.device != start.device for t in robot.buffers()):
         robot = copy.deepcopy(robot).to(dtype=start.dtype, device=start.device)  # leave the caller's robot as it is
-    failures = [", ".join(p for p in pair if p) for pair in zip(
-        query_problems(occupancy_map, robot, start, "start", p_safe),
-        query_problems(occupancy_map, robot, goal, "goal", p_safe))]
+    failures = start_goal_problems(occupancy_map, robot, start, goal, p_safe)
     if start.shape[0] == 1 and failures[0]:
         raise InvalidQueryError(failures[0])
     return Query(start, goal, robot, float(p_safe), t0, failures)

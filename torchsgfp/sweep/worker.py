@@ -18,7 +18,7 @@ from ..arm_offset import resample
 from ..maps import load_map
 from ..maps.base import OccupancyMap
 from ..optim import RobbinsMonro
-from ..problem import default_robot, query_problems
+from ..problem import default_robot, start_goal_problems
 from ..result import PlanResult
 from ..robots import DiscRobot, Robot, SphereRobot, load_robot
 from ..queries import sample_queries
@@ -116,9 +116,8 @@ class SweepWorker:
         occupancy_map = self.map(task.map, task.device)
         robot = self.robot(task.robot, occupancy_map)
         start, goal = self.query_batch(task, occupancy_map, robot)
-        problems = zip(query_problems(occupancy_map, robot, start, "start", task.p_safe),
-                       query_problems(occupancy_map, robot, goal, "goal", task.p_safe))
-        refused = {b: "invalid query: " + ", ".join(p for p in pair if p) for b, pair in enumerate(problems) if any(pair)}
+        problems = start_goal_problems(occupancy_map, robot, start, goal, task.p_safe)
+        refused = {b: "invalid query: " + why for b, why in enumerate(problems) if why}
         keep = [b for b in range(start.shape[0]) if b not in refused]
         result = None
         if keep:
