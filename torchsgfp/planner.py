@@ -281,8 +281,7 @@ def plan(
             B = query.batch_size
             widest = torch.tensor([ROUTE_WINDOW_M, RESTART_WINDOW_M], dtype=waypoints.dtype, device=waypoints.device)
             waypoints, restart = safe_smooth_route(waypoints.repeat(2, 1, 1), free, widest.repeat_interleave(B)).split(B)
-            path.fit_offset(torch.where(keep, restart[:, :1], restart))
-            fallback = path.offset_weight.clone()
+            fallback = path.offset_weight_for(torch.where(keep, restart[:, :1], restart))
         path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
