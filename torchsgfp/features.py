@@ -44,6 +44,12 @@ class FeatureMap(nn.Module):
         """``w^T phi(x)``: ``x (..., d)``, ``weight (M,)`` -> ``(...)``."""
         return self(x) @ weight
 
+    def combine(self, x: torch.Tensor, weight: torch.Tensor, order: int = 0) -> torch.Tensor:
+        """``d^order phi(x) / dx^order @ W``, the way a path reads its weights: ``x (N, d)`` (shared)
+        or ``(R, N, d)``, ``weight (R, M, D)`` -> ``(R, N, D)``. Families with a cheaper product
+        than forming ``phi`` override it."""
+        return self(x, order) @ weight
+
     def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         """An upper bound of ``w^T phi`` over the closed balls ``|x' - x| <= radius``.
 
@@ -133,14 +139,15 @@ class NystroemFeatures(FeatureMap):
         dist = torch.cdist(x, c, compute_mode="donot_use_mm_for_euclid_dist")
         return aligned(torch.exp, -0.5 * dist.square() / self.lengthscale**2)
 
-    def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:
+    def _kernel_derivative(self, x: torch.Tensor, order: int) -> torch.Tensor:
+        """``d^order k(x, C) / dx^order``: ``x (..., d)`` -> ``(..., C)``."""
         shape = x.shape[:-1]
         flat = x.reshape(-1, self.dim)
         k = self._kernel(flat, self.centres.to(flat))
         if order > 0:
             if self.dim != 1:
                 raise InvalidInputError("derivatives are defined for scalar inputs (dim == 1) only")
-            u = (flat - self.centres.T.to(flat)) / self.lengthscale  # (n, M)
+            u = (flat - self.centres.T.to(flat)) / self.lengthscale  # (n, C)
             l = self.lengthscale
             if order == 1:
                 k = -u / l * k
@@ -148,7 +155,15 @@ class NystroemFeatures(FeatureMap):
                 k = (u.square() - 1) / l**2 * k
             else:
                 raise InvalidInputError(f"order must be 0, 1 or 2, got {order}")
-        return (k @ self.whiten.to(flat)).reshape(*shape, self.num_features)
+        return k.reshape(*shape, -1)
+
+    def forward(self, x: torch.Tensor, order: int = 0) -> torch.Tensor:
+        return self._kernel_derivative(x, order) @ self.whiten.to(x)
+
+    def combine(self, x: torch.Tensor, weight: torch.Tensor, order: int = 0) -> torch.Tensor:
+        """``k(x, C) (V L^-1/2 W)``: the weights are whitened once, ``(C, D)`` per path, instead of
+        every point's ``M`` features formed (``O(N C D)`` rather than ``O(N C M)``)."""
+        return self._kernel_derivative(x, order) @ (self.whiten.to(weight) @ weight)
 
     def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         """Exact-kernel bound of ``w^T phi = sum_c alpha_c k(x, c)``, ``alpha = V L^{-1/2} w``.

@@ -184,6 +184,25 @@ class KernelPath(nn.Module):
             phi = phi + self.boundary_features(t.unsqueeze(-1), order) @ self.boundary_map[which]
         return phi
 
+    def _features_times(self, t: torch.Tensor, order: int, rows: torch.Tensor | None, scale: int | None,
+                        weight: torch.Tensor) -> torch.Tensor:
+        """``phi(t)^T W`` for paths ``rows`` with weights ``weight (R, M, D)``: ``(R, N, D)``, each
+        scale's product taken the feature map's cheapest way (:meth:`FeatureMap.combine`)."""
+        which = self._row_scales(rows, scale)
+        if isinstance(which, int):
+            f = self.feature_maps[which]
+            return f.combine(t.unsqueeze(-1), weight[:, :f.num_features], order)
+        if t.ndim == 1:  # shared times: every scale's features once, each path picks its own
+            return self.basis(t, order, rows) @ weight
+        out = weight.new_zeros(*t.shape, weight.shape[-1])
+        for s, f in enumerate(self.feature_maps):
+            # one host read per scale: own times per path come from the dense checks and offset
+            # fits, not from the iteration loop (whose rows share a scale, passed as ``scale``)
+            mine = torch.nonzero(which == s).flatten()
+            if len(mine):
+                out[mine] = f.combine(t[mine].unsqueeze(-1), weight[mine, :f.num_features], order)
+        return out
+
     def _boundary_map(self, rows: torch.Tensor | None, scale: int | None = None) -> torch.Tensor:
         """``(2, M)`` (one scale, or the paths' known ``scale``) or ``(R, 2, M)``."""
         return self.boundary_map[self._row_scales(rows, scale)]
@@ -219,9 +238,8 @@ class KernelPath(nn.Module):
                 raise InvalidInputError(f"weight must be {tuple(offset.shape)}, got {tuple(weight.shape)}")
             total = offset + weight
             boundary = self._boundary_map(rows, scale) @ total
-        phi = self.basis(t, order, rows, scale=scale)  # (N, M) or (R, N, M)
         phib = self.boundary_features(t.unsqueeze(-1), order)  # (N, 2) or (R, N, 2)
-        out = phi @ total + phib @ boundary  # (R, N, D)
+        out = self._features_times(t, order, rows, scale, total) + phib @ boundary  # (R, N, D)
         delta = (goal - start).unsqueeze(1)
         if order == 0:
             return out + start.unsqueeze(1) + t.unsqueeze(-1) * delta
@@ -296,8 +314,14 @@ class KernelPath(nn.Module):
         # equally spaced by arc length first: a route padded with repeated points (to share a batch's
         # tensor) must not weigh its end more than the same route alone
         waypoints = resample_by_arc_length(waypoints.to(self.start), OFFSET_POINTS)
-        t = torch.linspace(0, 1, OFFSET_POINTS, dtype=self.start.dtype, device=self.start.device).expand(self.batch_size, -1)
-        residual = waypoints - (self.start.unsqueeze(1) + t.unsqueeze(-1) * (self.goal - self.start).unsqueeze(1))
-        phi = self.basis(t)  # (B, K, M)
-        gram = phi.transpose(1, 2) @ phi
-        return _solve(gram + self._ridge_eye(ridge, None), phi.transpose(1, 2) @ residual)
+        t = torch.linspace(0, 1, OFFSET_POINTS, dtype=self.start.dtype, device=self.start.device)
+        residual = waypoints - (self.start.unsqueeze(1) + t.view(-1, 1) * (self.goal - self.start).unsqueeze(1))
+        out = []
+        for s, f in enumerate(self.feature_maps):  # the same times for every path: one solve per scale
+            phi = f(t.unsqueeze(-1))  # (K, M_s)
+            ridge_eye = ridge * torch.eye(f.num_features, dtype=phi.dtype, device=phi.device)
+            fit = _solve(phi.T @ phi + ridge_eye, phi.T)  # (M_s, K)
+            out.append(nn.functional.pad(fit @ residual, (0, 0, 0, self.num_features - f.num_features)))
+        if len(out) == 1:
+            return out[0]
+        return torch.stack(out)[self.scale, torch.arange(self.batch_size, device=self.scale.device)]  # (B, M, D)

@@ -57,8 +57,9 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
     """
     with torch.no_grad():
         R = path.batch_size if rows is None else len(rows)
-        t = torch.linspace(0, 1, base, dtype=path.start.dtype, device=path.start.device).expand(R, -1)
-        q = path(t, rows=rows)
+        grid = torch.linspace(0, 1, base, dtype=path.start.dtype, device=path.start.device)
+        q = path(grid, rows=rows)  # shared times: the features are evaluated once for all paths
+        t = grid.expand(R, -1)
         for _ in range(refinements):
             segment, frac, _ = subdivision(robot(q), step * 0.9)
             if segment.shape[1] == t.shape[1]:
