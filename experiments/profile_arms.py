@@ -26,66 +26,24 @@ import os
 import statistics
 import sys
 import time
-from collections import defaultdict
-from contextlib import contextmanager
 
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_arms  # noqa: E402
+from stage_timers import PLANNER_TARGETS, Timers, patched  # noqa: E402
 
 import torchsgfp  # noqa: E402
-import torchsgfp.planner as planner  # noqa: E402
-import torchsgfp.problem as problem  # noqa: E402
 from torchsgfp.robots import load_robot  # noqa: E402
 
 STAGES = ("via_offset", "iterate", "monitor", "sample_path", "dense_check", "self_collision", "certify", "other")
-
-
-class Timers:
-    """Exclusive CPU seconds per stage: a wrapped call's time, less that of the wrapped calls it makes."""
-
-    def __init__(self):
-        self.seconds: dict[str, float] = defaultdict(float)
-        self.inner = [0.0]  # per open call: time spent in wrapped calls it made
-
-    def wrap(self, name: str, fn):
-        def timed(*args, **kwargs):
-            self.inner.append(0.0)
-            t0 = time.process_time()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                elapsed = time.process_time() - t0
-                self.seconds[name] += elapsed - self.inner.pop()
-                self.inner[-1] += elapsed
-        return timed
-
-
-@contextmanager
-def patched(timers: Timers):
-    """Wrap the planner's stages (module notes) for the duration of the block."""
-    targets = [(bench_arms, "via_offset", "via_offset"), (bench_arms.torchsgfp, "plan", "other"),
-               (planner._Loop, "run", "monitor"), (planner._Loop, "iterate", "iterate"),
-               (planner, "sample_path", "sample_path"), (planner, "dense_check", "dense_check"),
-               (problem, "dense_check", "dense_check"), (planner, "self_collision_depth", "self_collision"),
-               (problem, "self_collision_depth", "self_collision"), (planner, "certify_path", "certify"),
-               (problem, "footprint_verdict", "certify")]
-    saved = [(owner, attr, getattr(owner, attr)) for owner, attr, _ in targets]
-    try:
-        for owner, attr, name in targets:
-            setattr(owner, attr, timers.wrap(name, getattr(owner, attr)))
-        yield
-    finally:
-        for owner, attr, fn in saved:
-            setattr(owner, attr, fn)
 
 
 def profile_pair(occupancy_map, robot, start, goal, seed: int) -> tuple[dict, dict]:
     """Plan one pair as bench_arms does -> ``(seconds per stage, {"time_s", "success", "reason"})``."""
     timers, results = Timers(), []
     plan = torchsgfp.plan
-    with patched(timers):
+    with patched(timers, [(bench_arms, "via_offset", "via_offset"), *PLANNER_TARGETS]):
         timed = torchsgfp.plan
         torchsgfp.plan = lambda *args, **kwargs: results.append(timed(*args, **kwargs)) or results[-1]
         try:

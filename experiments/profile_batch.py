@@ -1,0 +1,84 @@
+"""Where a batch's time goes, against single queries: ``plan()`` on random Intel queries, stage by stage.
+
+    cd experiments && OMP_NUM_THREADS=1 python profile_batch.py [--batch 256] [--singles 32] [--seed 0]
+
+Plans ``--batch`` random Intel queries (``bench_gpu.intel_queries``) in one call, and the first
+``--singles`` of them one call each, timing each stage by wrapping the functions the planner calls
+(:mod:`stage_timers`: exclusive CPU time):
+
+* ``route_search``: the coarse grid's routes (:func:`~torchsgfp.problem.offset_waypoints`: Dijkstra);
+* ``route_smoothing``: :func:`~torchsgfp.offset.safe_smooth_route` (with its free-space checks);
+* ``offset_fit``: fitting the smoothed routes into the time features;
+* ``iterate``, ``monitor``: the optimiser's iterations, and the convergence tests and bookkeeping;
+* ``sample_path``, ``dense_check``, ``self_collision``, ``certify``: the dense checks and the
+  footprint certificates;
+* ``other``: the rest of ``plan()`` (validation, paths, ``finish()``).
+
+Prints CPU milliseconds per query for each stage in the batch and in single calls, and each
+stage's batch-over-single ratio: a stage whose work is the same per query either way (the
+certificate's branch and bound, the dense check's map reads) bounds how far a batch can fall below
+single queries on a CPU. Writes ``profile_batch.json`` under ``--out``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_gpu import intel_queries  # noqa: E402
+from common import output_dir, write_json  # noqa: E402
+from stage_timers import PLANNER_TARGETS, ROUTE_TARGETS, Timers, patched  # noqa: E402
+
+import torchsgfp  # noqa: E402
+
+STAGES = ("route_search", "route_smoothing", "offset_fit", "iterate", "monitor", "sample_path", "dense_check",
+          "self_collision", "certify", "other")
+
+
+def timed_plans(occupancy_map, calls, seed: int) -> tuple[dict, float, int]:
+    """Run ``calls`` (a list of ``(start, goal)``) through plan() -> (CPU s per stage, CPU s, successes)."""
+    timers, successes = Timers(), 0
+    with patched(timers, PLANNER_TARGETS + ROUTE_TARGETS):
+        t0 = time.process_time()
+        for start, goal in calls:
+            successes += int(torchsgfp.plan(occupancy_map, start, goal, seed=seed).success.sum())
+        total = time.process_time() - t0
+    return dict(timers.seconds), total, successes
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--singles", type=int, default=32)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="output folder (default runs/profile_batch)")
+    args = parser.parse_args(argv)
+    if args.batch < 1 or not 1 <= args.singles <= args.batch:
+        parser.error("need --batch >= 1 and 1 <= --singles <= --batch")
+    occupancy_map = torchsgfp.load_map()
+    start, goal = intel_queries(occupancy_map, args.batch, args.seed)
+    torchsgfp.plan(occupancy_map, start[:2], goal[:2], seed=args.seed)  # warm-up: caches, coarse grid
+    batch, batch_total, batch_ok = timed_plans(occupancy_map, [(start, goal)], args.seed)
+    single, single_total, single_ok = timed_plans(
+        occupancy_map, [(start[i], goal[i]) for i in range(args.singles)], args.seed)
+    rows = {}
+    print(f"{'stage':16} {'batch ms/query':>15} {'single ms/query':>16} {'ratio':>6}")
+    for name in STAGES + ("total",):
+        b = (batch_total if name == "total" else batch.get(name, 0.0)) / args.batch
+        s = (single_total if name == "total" else single.get(name, 0.0)) / args.singles
+        rows[name] = {"batch_ms": 1e3 * b, "single_ms": 1e3 * s, "ratio": b / s if s else None}
+        print(f"{name:16} {1e3 * b:15.1f} {1e3 * s:16.1f} {b / s if s else float('nan'):6.2f}")
+    print(f"safe: batch {batch_ok}/{args.batch}, singles {single_ok}/{args.singles}")
+    data = {"command": " ".join([os.path.basename(sys.executable), *sys.argv]), "threads": torch.get_num_threads(),
+            "batch": args.batch, "singles": args.singles, "batch_safe": batch_ok, "singles_safe": single_ok,
+            "stages": rows}
+    write_json(os.path.join(output_dir(args.out, "profile_batch"), "profile_batch.json"), data)
+    return data
+
+
+if __name__ == "__main__":
+    main()
