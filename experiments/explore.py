@@ -51,11 +51,11 @@ WORLDS = {"intel": intel_log, "aces": lambda: os.path.join(SHARED, "carmen", "ac
           "freiburg079": lambda: os.path.join(SHARED, "carmen", "freiburg-079-corrected.log.gz")}
 RADIUS, SPEED, PERIOD, MAX_RANGE = 0.2, 1.0, 0.1, 20.0
 CLEARANCE = 0.45  # m from solid cells, for a pose to be a start or goal
-CROP = 6.0  # m around the start-goal box: the region an episode may plan in
 
 
 def building_box(world: LogOddsGrid) -> torch.Tensor:
-    """``(2, 2)`` box of the occupied cells, metres."""
+    """``(2, 2)`` box of the occupied cells, metres: the region every episode may plan in (a crop
+    of 6 m around the start-goal box cut off Intel corridors that the full-map plan takes)."""
     occ = torch.nonzero(world.occupied).double()
     return torch.stack([world.lower + occ.amin(0) * world.cell, world.lower + (occ.amax(0) + 1) * world.cell])
 
@@ -99,19 +99,12 @@ def setup(name: str, count: int, seed: int):
     return log, world, walls, laser, building_box(world), pairs, truth_s
 
 
-def episode_region(box: torch.Tensor, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    lo = torch.maximum(box[0], torch.minimum(start, goal).double() - CROP)
-    hi = torch.minimum(box[1], torch.maximum(start, goal).double() + CROP)
-    return torch.stack([lo, hi])
-
-
 def drive(world, walls, laser, box, pair: dict, k: float | None, seed: int, frame_every: int = 0):
     """One episode of ``pair`` (:func:`torchsgfp.exploration.explore`), driving where the mean
     (``k`` None) or the ``k``-sigma quantile is safe; the time limit is 30 s plus three times the
     full-map plan's driving time."""
-    region = episode_region(box, pair["start"], pair["goal"])
     limit = 30.0 + 3 * pair["full_map_length"] / SPEED
-    return explore(world, walls, laser, pair["start"], pair["goal"], region, quantile=k, radius=RADIUS,
+    return explore(world, walls, laser, pair["start"], pair["goal"], box, quantile=k, radius=RADIUS,
                    speed=SPEED, period=PERIOD, time_limit=limit, seed=seed, frame_every=frame_every)
 
 
@@ -224,7 +217,7 @@ def main() -> None:
                 ep = drive(world, walls, laser, box, pair, k, args.seed + p, frame_every=5 if gif else 0)
                 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
                 if gif:
-                    animate(world, ep, episode_region(box, pair["start"], pair["goal"]), pair["goal"],
+                    animate(world, ep, box, pair["goal"],
                             os.path.join(out, "explore.gif"))
                 runs[mode].append({"pair": p, "start": pair["start"].tolist(), "goal": pair["goal"].tolist(),
                                    "full_map_length": pair["full_map_length"], "reached": ep.reached,
