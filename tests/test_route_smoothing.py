@@ -122,3 +122,38 @@ def test_the_window_mean_averages_the_route_continued_by_its_reflections():
     frac = (half - whole).unsqueeze(-1)
     expected = (1 - frac) * by_hand(whole) + frac * by_hand(whole + 1)
     assert torch.allclose(_window_mean(x, half), expected, atol=1e-12)
+
+
+def test_the_grid_clearance_is_the_distance_to_the_nearest_blocked_cell():
+    blocked = torch.zeros(5, 7, dtype=torch.bool)  # (H, W) of 1 m cells, origin (0, 0): centres at (i + 0.5, j + 0.5)
+    blocked[1, 5] = True  # centre (5.5, 1.5)
+    grid = CoarseGrid(torch.tensor([0.0, 0.0], dtype=torch.float64), 1.0, blocked, torch.zeros(5, 7))
+    centres = torch.tensor([[1.5, 4.5], [5.5, 4.5], [5.5, 1.5], [2.5, 1.5]], dtype=torch.float64)
+    value, grad = grid.clearance(centres)
+    assert value.tolist() == pytest.approx([5.0, 3.0, 0.0, 3.0])  # 3-4-5 and straight distances, centre to centre
+    assert value.dtype == torch.float64 and grad.shape == (4, 2)
+    # between centres it interpolates, and its gradient points away from the blocked cell
+    mid, g = grid.clearance(torch.tensor([[3.0, 1.5]], dtype=torch.float64))
+    assert float(mid[0]) == pytest.approx(2.5)
+    assert float(g[0, 0]) == pytest.approx(-1.0)  # along the row: distance falls 1 m per metre towards it
+    # off the grid it reads as blocked
+    assert grid.clearance(torch.tensor([[-3.0, 2.0], [20.0, 2.0]]))[0].tolist() == [0.0, 0.0]
+
+
+def test_a_route_grazing_an_obstacle_is_pushed_out_to_the_margin_in_one_broad_sweep():
+    # 5 cm cells over 6 x 3 m, one blocked block whose edge the straight route y = 1 passes 5 cm from
+    cell = 0.05
+    blocked = torch.zeros(60, 120, dtype=torch.bool)
+    blocked[2:19, 55:65] = True  # y in [0.1, 0.95), x in [2.75, 3.25)
+    grid = CoarseGrid(torch.tensor([0.0, 0.0], dtype=torch.float64), cell, blocked, torch.zeros(60, 120))
+    line = torch.tensor([[[0.5, 1.0], [5.5, 1.0]]], dtype=torch.float64)
+    plain = safe_smooth_route(line, grid.free, widest=3.0, num=512)
+    assert float(grid.clearance(plain)[0].min()) < 0.1
+    pushed = safe_smooth_route(line, grid.free, widest=3.0, num=512, clearance=grid.clearance, margin=0.3)
+    assert float(grid.clearance(pushed)[0].min()) > 0.28
+    assert torch.equal(pushed[0, 0], line[0, 0]) and torch.equal(pushed[0, -1], line[0, -1])
+    assert bool(grid.free(pushed).all())
+    # it bends away and back once: the lateral offset rises and falls without wiggling
+    dy = (pushed[0, 1:, 1] - pushed[0, :-1, 1])
+    signs = torch.sign(dy[dy.abs() > 1e-6])
+    assert int((signs[1:] != signs[:-1]).sum()) == 1

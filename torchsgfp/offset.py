@@ -37,6 +37,7 @@ class CoarseGrid:
     penalty: torch.Tensor  # [0, 1]: occupancy within a clearance band, steers routes to corridor middles
     graph: tuple | None = None  # (penalty weight, free cells (F, d), sparse edge matrix, k-d tree of the cells), built on first use
     components: np.ndarray | None = None  # (F,) connected component of each free cell, built on first use
+    distance: torch.Tensor | None = None  # like blocked: metres from each cell to the nearest blocked one, built on first use
 
     def free(self, q: torch.Tensor) -> torch.Tensor:
         """Whether configurations ``q (..., D)`` (position first) lie in free cells: ``(...)`` bool;
@@ -48,6 +49,33 @@ class CoarseGrid:
         inside = ((i >= 0) & (i < size)).all(-1)
         flat = torch.where(inside, (torch.minimum(i.clamp(min=0), size - 1) * stride).sum(-1), 0)
         return inside & ~blocked.reshape(-1)[flat]
+
+    def clearance(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Metres from positions ``q (..., D)`` (first ``d`` coordinates) to the nearest blocked cell, and
+        its gradient: ``(...)`` and ``(..., d)`` in ``q``'s dtype. The grid's distance transform (centre to
+        centre; the robot's radius is already inflated into the blocked cells), computed on first use,
+        interpolated multilinearly between cell centres; off the grid it reads 0, as a blocked cell."""
+        d = self.blocked.ndim
+        if self.distance is None:
+            from scipy.ndimage import distance_transform_edt
+            blocked = self.blocked.cpu().numpy()
+            field = distance_transform_edt(~blocked) * self.cell if blocked.any() else np.full(blocked.shape, 1e6)
+            self.distance = torch.from_numpy(np.pad(field, 1)).float()  # a ring of zeros: off the grid
+        self.distance = table = self.distance.to(q.device)  # kept where it was last used
+        u = ((q[..., :d] - self.origin.to(q)) / self.cell + 0.5).flip(-1)  # (..., d) row-major, in padded cells
+        size = torch.tensor(table.shape, device=q.device)
+        u = torch.minimum(u.clamp(min=0), (size - 1).to(u))
+        i0 = torch.minimum(u.floor().long(), size - 2)
+        f = u - i0
+        value, grad = torch.zeros_like(u[..., 0]), torch.zeros_like(u)
+        for corner in itertools.product((0, 1), repeat=d):
+            c = torch.tensor(corner, device=q.device)
+            at = table[tuple((i0 + c).unbind(-1))].to(q.dtype)
+            w = torch.where(c.bool(), f, 1 - f)  # (..., d) this corner's weight along each axis
+            value = value + at * w.prod(-1)
+            for k in range(d):  # the weight's derivative along axis k
+                grad[..., k] += at * torch.cat([w[..., :k], w[..., k + 1:]], -1).prod(-1) * (1.0 if corner[k] else -1.0)
+        return value, grad.flip(-1) / self.cell
 
     def centre(self, i: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         return self.origin.to(like) + (i.to(like) + 0.5) * self.cell
@@ -223,8 +251,41 @@ def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
     return (1 - frac) * narrow / width + frac * wide / (width + 2)
 
 
+ROUTE_MARGIN_M = 0.13  # metres (past the robot's radius, on the coarse grid) a smoothed route is pushed away from obstacles
+
+
+def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor, margin: float, window: float,
+                    pushes: int) -> torch.Tensor:
+    """``smooth (B, n, D)`` (routes of equally spaced points, ``spacing (B,)`` metres) pushed up to
+    ``margin`` metres away from obstacles where the free space allows: a point nearer than that
+    (``clearance``, e.g. :meth:`CoarseGrid.clearance`) moves up the clearance's gradient by its
+    shortfall, the moves averaged over ``window`` metres of route (so a route bends away in one broad
+    sweep, not point by point; the ends stay), up to ``pushes`` times, until no point moves a
+    millimetre. In a passage narrower than ``2 margin`` this centres the route. A move that would
+    leave the ``free`` space is not made."""
+    half = (window / 2 / spacing)[:, None].expand(-1, smooth.shape[1])  # (B, n) points
+    rows = torch.arange(smooth.shape[0], device=smooth.device)  # routes still short somewhere
+    for _ in range(pushes):
+        value, grad = clearance(smooth[rows])
+        short = (margin - value).clamp(min=0)  # (R, n) metres
+        near = short.amax(-1) > 0.01 * margin  # a host read per push, outside any iteration loop
+        rows, short, grad = rows[near], short[near], grad[near]
+        if len(rows) == 0:
+            break
+        move = torch.zeros_like(smooth[rows])
+        move[..., : grad.shape[-1]] = short.unsqueeze(-1) * grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        move[:, 0], move[:, -1] = 0, 0
+        move = _window_mean(_window_mean(move, half[rows]), half[rows])
+        moved = smooth[rows] + move
+        ok = free(moved)
+        smooth[rows] = torch.where(ok.unsqueeze(-1), moved, smooth[rows])
+        rows = rows[(move.norm(dim=-1) * ok).amax(-1) > 1e-3]  # routes that still moved a millimetre
+    return smooth
+
+
 def safe_smooth_route(waypoints: torch.Tensor, free, widest: float | torch.Tensor = 3.0, narrowest: float = 0.25,
-                      slope: float = 0.5, passes: int = 3, rounds: int = 5, num: int = 2048) -> torch.Tensor:
+                      slope: float = 0.5, passes: int = 3, rounds: int = 5, num: int = 2048, clearance=None,
+                      margin: float = ROUTE_MARGIN_M, push_window: float = 2.0, pushes: int = 20) -> torch.Tensor:
     """Routes ``(B, K, D)`` smoothed as much as their surroundings allow: ``(B, num, D)``.
 
     Each route is resampled at ``num`` points equally spaced along it and averaged ``passes`` times
@@ -238,6 +299,11 @@ def safe_smooth_route(waypoints: torch.Tensor, free, widest: float | torch.Tenso
     not free after that keeps the route's own point. Beyond its ends a route is continued by its
     point reflection through them, so that a window there averages to the end itself: the ends stay
     where they are and a jog next to them is smoothed like any other. Each route on its own.
+
+    A window rounds a corner on its inner side and may graze it. With ``clearance`` (``(B, n, D) ->
+    ((B, n), (B, n, d))`` metres to the nearest obstacle and its gradient, e.g.
+    :meth:`CoarseGrid.clearance`), the smoothed route is then pushed out to ``margin`` metres where
+    the free space allows, its moves averaged over ``push_window`` metres (:func:`_keep_clearance`).
     """
     from .path import resample_by_arc_length
 
@@ -262,6 +328,8 @@ def safe_smooth_route(waypoints: torch.Tensor, free, widest: float | torch.Tenso
             rows = rows[blocked.any(-1)]  # a host read per round, outside any iteration loop
             if len(rows) == 0:
                 break
+        if clearance is not None:
+            out = _keep_clearance(out, free, clearance, spacing, margin, push_window, pushes)
     out[:, 0], out[:, -1] = waypoints[:, 0], waypoints[:, -1]
     return out
 
