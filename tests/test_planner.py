@@ -56,6 +56,18 @@ def test_same_seed_same_plan_other_seed_other_samples(intel_map, default_plan):
     assert not torch.equal(other.path.weight, default_plan.path.weight)
 
 
+def test_a_result_owns_its_features_and_changing_them_changes_no_later_plan(intel_map, default_plan):
+    # time features are built once per process and copied into each plan's path
+    again = plan(intel_map, START, GOAL, seed=0)
+    assert again.path.feature_maps[0] is not default_plan.path.feature_maps[0]
+    with torch.no_grad():
+        again.path.feature_maps[0].whiten.mul_(2.0)
+        again.path.to(torch.float64)
+    third = plan(intel_map, START, GOAL, seed=0)
+    assert third.path.feature_maps[0].whiten.dtype == torch.float32
+    assert torch.equal(third.waypoints, default_plan.waypoints)
+
+
 def test_batch_of_queries_in_one_call(intel_map):
     starts = torch.tensor([START, [5.0, 0.5], [-2.0, -0.5]])
     goals = torch.tensor([GOAL, [12.0, -8.0], [5.0, 0.3]])

@@ -8,6 +8,7 @@ working set to the queries still optimising.
 """
 from __future__ import annotations
 
+import copy
 import functools
 import weakref
 
@@ -19,6 +20,7 @@ from . import rng, validate
 from .certify import certify_path
 from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, interpolate, path_length, subdivision
 from .errors import InvalidInputError
+from .features import FeatureMap
 from .maps.base import OccupancyMap
 from .maps.compiled import compiled
 from .objective import surrogate_cost
@@ -39,7 +41,7 @@ ROUTE_WINDOW_M = 3.0  # metres: a searched route is averaged over up to this muc
 RESTART_WINDOW_M = 1.0  # ... and over up to this much for a restart (a wide window may round a corner into a wall)
 FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
 MAX_FEATURE_SCALE = 4  # a longer route gets 2, 4, ... up to 2^4 times as many, their lengthscale shrunk alike
-STEP_SMOOTHING = 8.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
+STEP_SMOOTHING = 3.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
@@ -123,6 +125,27 @@ def feature_scales(query: Query, waypoints: torch.Tensor | None, reach: float | 
     return torch.where(unplanned, 0, need.long())
 
 
+@functools.lru_cache(maxsize=32)
+def scaled_time_features(kind: str, num_features: int, lengthscale: float, scales: int, dtype: torch.dtype,
+                         device: torch.device) -> tuple[FeatureMap, ...]:
+    """The time features of scales ``0 .. scales - 1`` (``num_features * 2^s`` of lengthscale
+    ``lengthscale / 2^s``, each drawn from a generator seeded ``s``), built once per process: Nystroem
+    features eigendecompose their ``(C, C)`` kernel matrix (about 1 s at 1,024 centres). Shared: a
+    caller takes copies (``plan()`` deep-copies them into each path)."""
+    return tuple(time_features(kind, num_features * 2**s, lengthscale / 2**s,
+                               torch.Generator(device=device).manual_seed(s), dtype) for s in range(scales))
+
+
+@functools.lru_cache(maxsize=32)
+def step_metrics(kind: str, num_features: int, lengthscale: float, scales: int, dtype: torch.dtype,
+                 device: torch.device, strength: float) -> torch.Tensor:
+    """``(I + strength R_s)^{-1}`` per scale of :func:`scaled_time_features` (``(S, M, M)``,
+    :func:`~torchsgfp.optim.smoothing_metric_inverse`), built once per process. Read only."""
+    maps = scaled_time_features(kind, num_features, lengthscale, scales, dtype, device)
+    zero = torch.zeros(1, 1, dtype=dtype, device=device)
+    return smoothing_metric_inverse(KernelPath(zero, zero, list(maps)).roughness(), strength)
+
+
 def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
              num_features):
     """Validate plan()'s numeric options (``p_safe`` is the query's: :func:`prepare_query`); returns
@@ -201,8 +224,7 @@ def plan(
             gives the same plan.
         offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
             over up to :data:`ROUTE_WINDOW_M` of its length where that stays on the grid's free
-            cells (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase, then pushed
-            out to :data:`~torchsgfp.offset.ROUTE_MARGIN_M` from obstacles where there is room; a restart fits
+            cells (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase; a restart fits
             it averaged over up to :data:`RESTART_WINDOW_M`; mobile bases only, whose first
             ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
@@ -262,28 +284,25 @@ def plan(
         feature_reach = validate.real(feature_reach, "feature_reach", gt=0)
     unplanned = cut_off | ~query.valid  # (B,): these get a placeholder path (start throughout), scale 0
     scale = feature_scales(query, waypoints, None if metric_inverse is not None else feature_reach, unplanned)
-    path = KernelPath(query.start, query.goal, [
-        time_features(features, num_features * 2**s, lengthscale / 2**s,
-                      torch.Generator(device=query.start.device).manual_seed(s), query.start.dtype)  # one fixed draw each
-        for s in range(int(scale.max()) + 1)], scale)  # the one host read of the scales
+    kind = (features, num_features, lengthscale, int(scale.max()) + 1, query.start.dtype, query.start.device)
+    path = KernelPath(query.start, query.goal, copy.deepcopy(scaled_time_features(*kind)), scale)  # one host read
     N, max_iterations, check_every, tolerance, smoothness, lr = _options(
         samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
         path.num_features)
     step_smoothing = (STEP_SMOOTHING if query.robot.mobile_base else 0.0) if step_smoothing is None else validate.real(
         step_smoothing, "step_smoothing", ge=0)
     metrics = (metric_inverse.to(query.start)[None] if metric_inverse is not None  # (S, M, M) per scale, or None
-               else smoothing_metric_inverse(path.roughness(), step_smoothing) if step_smoothing > 0 else None)
+               else step_metrics(*kind, step_smoothing) if step_smoothing > 0 else None)
     plain_restarts = metric_inverse is None  # the smoothing metric is for first attempts only
     fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
     if waypoints is not None:
         keep = unplanned[:, None, None]  # their placeholder path: the start throughout
         if isinstance(offset, str):  # a searched route: fit it smoothed; a restart gets it smoothed less
-            grid = route_grid(occupancy_map, query, grid_cell, route_clearance)  # the search's own grid (cached)
-            free = route_free(grid, occupancy_map, query.robot, query.p_safe)
+            free = route_free(route_grid(occupancy_map, query, grid_cell, route_clearance), occupancy_map, query.robot,
+                              query.p_safe)  # the search's own grid (cached)
             B = query.batch_size
             widest = torch.tensor([ROUTE_WINDOW_M, RESTART_WINDOW_M], dtype=waypoints.dtype, device=waypoints.device)
-            waypoints, restart = safe_smooth_route(waypoints.repeat(2, 1, 1), free, widest.repeat_interleave(B),
-                                                   clearance=grid.clearance).split(B)
+            waypoints, restart = safe_smooth_route(waypoints.repeat(2, 1, 1), free, widest.repeat_interleave(B)).split(B)
             fallback = path.offset_weight_for(torch.where(keep, restart[:, :1], restart))
         path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
