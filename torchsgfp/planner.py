@@ -41,7 +41,7 @@ ROUTE_WINDOW_M = 3.0  # metres: a searched route is averaged over up to this muc
 RESTART_WINDOW_M = 1.0  # ... and over up to this much for a restart (a wide window may round a corner into a wall)
 FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
 MAX_FEATURE_SCALE = 4  # a longer route gets 2, 4, ... up to 2^4 times as many, their lengthscale shrunk alike
-STEP_SMOOTHING = 3.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
+STEP_SMOOTHING = 8.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
@@ -224,7 +224,8 @@ def plan(
             gives the same plan.
         offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
             over up to :data:`ROUTE_WINDOW_M` of its length where that stays on the grid's free
-            cells (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase; a restart fits
+            cells (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase, then pushed
+            out to :data:`~torchsgfp.offset.ROUTE_MARGIN_M` from obstacles where there is room; a restart fits
             it averaged over up to :data:`RESTART_WINDOW_M`; mobile bases only, whose first
             ``d`` coordinates are their position), ``"line"`` (straight line
             in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
@@ -298,11 +299,12 @@ def plan(
     if waypoints is not None:
         keep = unplanned[:, None, None]  # their placeholder path: the start throughout
         if isinstance(offset, str):  # a searched route: fit it smoothed; a restart gets it smoothed less
-            free = route_free(route_grid(occupancy_map, query, grid_cell, route_clearance), occupancy_map, query.robot,
-                              query.p_safe)  # the search's own grid (cached)
+            grid = route_grid(occupancy_map, query, grid_cell, route_clearance)  # the search's own grid (cached)
+            free = route_free(grid, occupancy_map, query.robot, query.p_safe)
             B = query.batch_size
             widest = torch.tensor([ROUTE_WINDOW_M, RESTART_WINDOW_M], dtype=waypoints.dtype, device=waypoints.device)
-            waypoints, restart = safe_smooth_route(waypoints.repeat(2, 1, 1), free, widest.repeat_interleave(B)).split(B)
+            waypoints, restart = safe_smooth_route(waypoints.repeat(2, 1, 1), free, widest.repeat_interleave(B),
+                                                   clearance=grid.clearance).split(B)
             fallback = path.offset_weight_for(torch.where(keep, restart[:, :1], restart))
         path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
