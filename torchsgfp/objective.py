@@ -51,7 +51,8 @@ def surrogate_cost(path: nn.Module, occupancy_map: OccupancyMap, robot: Robot, t
     """
     known = {} if scale is None else {"scale": scale}  # only paths with scales take the hint
     q = path(t, rows=rows, weight=weight, **known)  # (R, N, D)
-    accel = path(t, 2, rows=rows, weight=weight, **known).detach()
+    with torch.no_grad():  # held fixed: no graph for it
+        accel = path(t, 2, rows=rows, weight=weight, **known)
     points = robot(q)  # (R, N, U, d)
     occupancy = occupancy_map.occupancy(points)  # (R, N, U)
     per_sample = -smoothness * (accel * q).sum(-1, keepdim=True)
