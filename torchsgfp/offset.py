@@ -251,7 +251,7 @@ def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
     return (1 - frac) * narrow / width + frac * wide / (width + 2)
 
 
-ROUTE_MARGIN_M = 0.13  # metres (past the robot's radius, on the coarse grid) a smoothed route is pushed away from obstacles
+ROUTE_MARGIN_M = 0.145  # metres (past the robot's radius, on the coarse grid) a smoothed route is pushed away from obstacles
 
 
 def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor, margin: float, window: float,
