@@ -225,30 +225,32 @@ def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
     of it (at most ``n - 1``), ``x`` continued beyond each end by its point reflection through that
     end (``x_{-k} = 2 x_0 - x_k``), so that a window at an end averages to the end itself.
     Fractional half-widths interpolate between the two integer windows, so the result moves
-    continuously as the window grows. Sums by running totals: O(n) whatever the windows."""
+    continuously as the window grows. Sums by running totals: O(n) whatever the windows. Works
+    on ``(B, d, n)`` internally: gathers along the last dimension are several times faster."""
     B, n, d = x.shape
-    total = torch.cat([torch.zeros_like(x[:, :1]), x.cumsum(1)], 1)  # (B, n + 1, d): total[k] = sum of x[:k]
+    xt = x.transpose(1, 2).contiguous()  # (B, d, n)
+    total = torch.cat([torch.zeros_like(xt[..., :1]), xt.cumsum(-1)], -1)  # (B, d, n + 1): total[k] = sum of x[:k]
     i = torch.arange(n, device=x.device)
-    first, last = x[:, :1], x[:, -1:]
+    first, last = xt[..., :1], xt[..., -1:]
 
-    def at(table: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-        return table.gather(1, k.unsqueeze(-1).expand(-1, -1, d))
+    def at(table: torch.Tensor, k: torch.Tensor) -> torch.Tensor:  # table (B, d, m), k (B, n) -> (B, d, n)
+        return table.gather(-1, k.unsqueeze(1).expand(-1, d, -1))
 
     def extended(j: torch.Tensor) -> torch.Tensor:  # x at indices j (B, n) of the reflected continuation
-        inside = at(x, j.clamp(0, n - 1))
-        return torch.where((j < 0).unsqueeze(-1), 2 * first - at(x, (-j).clamp(0, n - 1)),
-                           torch.where((j > n - 1).unsqueeze(-1), 2 * last - at(x, (2 * (n - 1) - j).clamp(0, n - 1)), inside))
+        below, above = (j < 0).unsqueeze(1), (j > n - 1).unsqueeze(1)
+        g = at(xt, torch.where(j < 0, -j, torch.where(j > n - 1, 2 * (n - 1) - j, j)).clamp(0, n - 1))
+        return torch.where(below, 2 * first - g, torch.where(above, 2 * last - g, g))
 
     h = half.clamp(max=n - 1).floor().long()  # (B, n)
-    frac = (half.clamp(max=n - 1) - h).unsqueeze(-1)
+    frac = (half.clamp(max=n - 1) - h).unsqueeze(1)
     before, after = (h - i).clamp(min=0), (i + h - (n - 1)).clamp(min=0)  # reflected points at each end
     inner = at(total, (i + h).clamp(max=n - 1) + 1) - at(total, (i - h).clamp(min=0))
-    left = 2 * first * before.unsqueeze(-1) - (at(total, before + 1) - total[:, 1:2])
-    right = 2 * last * after.unsqueeze(-1) - (total[:, n - 1:n] - at(total, n - 1 - after))
-    width = (2 * h + 1).unsqueeze(-1).to(x)
+    left = 2 * first * before.unsqueeze(1) - (at(total, before + 1) - total[..., 1:2])
+    right = 2 * last * after.unsqueeze(1) - (total[..., n - 1:n] - at(total, n - 1 - after))
+    width = (2 * h + 1).unsqueeze(1).to(x)
     narrow = inner + left + right  # sum over the 2h + 1 points
     wide = narrow + extended(i - h - 1) + extended(i + h + 1)  # ... and over 2h + 3
-    return (1 - frac) * narrow / width + frac * wide / (width + 2)
+    return ((1 - frac) * narrow / width + frac * wide / (width + 2)).transpose(1, 2)
 
 
 ROUTE_MARGIN_M = 0.145  # metres (past the robot's radius, on the coarse grid) a smoothed route is pushed away from obstacles
