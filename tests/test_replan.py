@@ -300,7 +300,28 @@ def test_a_rejected_kept_path_is_optimised_not_kept():
     rp.reject()
     again = rp.replan(start)
     assert again.kind == "warm" and again.success and again.certified
-    assert rp.replan(start).kind == "kept"  # the rejection holds for one call
+    assert rp.replan(start).kind == "kept"  # the warm path replaced the rejected one
+
+
+def test_a_rejected_kept_path_does_not_cut_short_the_fresh_plan_under_way():
+    occ = torch.full((120, 200), 0.05, dtype=torch.float64)  # the doorway of the tests above: 0.6 m cells close it
+    occ[:, 98:102] = 0.95
+    occ[53:67, 98:102] = 0.05
+    occ[41, 63] = 0.95  # a cell 4-11 cm beside the kept path's first leg: between the disc's sampled points
+    grid = OccupancyGrid(occ, 0.05)
+    start, goal = torch.tensor([2.0, 1.0], dtype=torch.float64), torch.tensor([8.0, 5.0], dtype=torch.float64)
+    rp = Replanner(grid, goal, grid_cell=0.6, fine_grid_cell=0.1, seed=0, budget_s=1e-9, min_iterations=1,
+                   fresh_budget_s=1e-9)  # one stage a call
+    rp.waypoints = torch.tensor([[2.0, 1.0], [4.4, 3.0], [5.6, 3.0], [8.0, 5.0]], dtype=torch.float64)
+    assert rp.replan(start).kind == "kept"  # its dense check passes
+    rp.reject()  # e.g. the robot could not drive along it
+    answers = [rp.replan(start)]
+    assert answers[0].kind == "partial", (answers[0].kind, answers[0].reason)  # the warm repair failed: a fresh plan began
+    while answers[-1].kind == "partial" and len(answers) < 20:
+        answers.append(rp.replan(start))
+    assert answers[-1].kind == "fresh" and answers[-1].success, [a.kind for a in answers]  # never "kept" in between
+    assert rp.fresh_plans == 1 and len(answers) >= 2
+    assert rp.replan(start).kind == "kept"  # the fresh path replaced the rejected one
 
 
 def test_partly_observed_surroundings_are_free_space_the_map_has_not_seen():

@@ -239,7 +239,7 @@ class Replanner:
         self.warm_failures: list[str] = []  # why each warm attempt that fell back failed
         self.unreachable = ""  # the reason, once given up
         self._iteration_s = budget_s / 10  # until measured
-        self._distrusted = False  # the kept path failed downstream (reject()): optimise it, do not keep it
+        self._distrusted = False  # the kept path failed downstream (reject()): not kept again until replaced
         self._wait, self._hold, self._cut_off = 1, 0, 0  # next wait, calls still held, cut-off failures in a row
         self._stage: int | None = None  # the stage of the fresh plan under way (None: none)
         self._partial: tuple[int, torch.Tensor] | None = None  # its full plan so far: iterations, waypoints (K, D)
@@ -256,14 +256,15 @@ class Replanner:
 
     def reject(self) -> None:
         """Say that the kept path failed where it was used (e.g. the robot could not drive along
-        it): the next :meth:`replan` optimises it instead of keeping it."""
+        it): it is not kept again until a warm or fresh plan replaces it (a fresh plan under way
+        goes on instead of being dropped for it)."""
         self._distrusted = True
 
     def replan(self, q) -> Replan:
         """Plan from ``q (D,)`` to the goal, warm from the kept path when there is one.
 
         The kept path, re-anchored at ``q``, is kept as it is when its dense check passes on the
-        map now (it was optimised and converged before) and it was not :meth:`reject`-ed; a fresh
+        map now (it was optimised and converged before) and was not :meth:`reject`-ed since; a fresh
         plan under way is then dropped. Otherwise a fresh plan under way goes on (:meth:`fresh`);
         else the kept path is optimised on for the time budget, and when that is not safe (or
         there is no kept path) a fresh plan begins, unless one failed lately (then ``"held"``).
@@ -285,7 +286,6 @@ class Replanner:
                 if bool(torch.as_tensor(check.complete).all()) and float(check.max_occupancy[0]) <= self.p_safe:
                     self.waypoints, self._stage, self._partial = warm, None, None
                     return Replan("kept", True, warm, "", time.perf_counter() - t0)
-            self._distrusted = False
         why = self._uncertified(q)
         if why:
             return Replan("held", False, None, why, time.perf_counter() - t0)
@@ -293,7 +293,7 @@ class Replanner:
             result = self._timed(q, resample(warm, self.num_waypoints).unsqueeze(0),
                                  max(self.min_iterations, int(self.budget_s / self._iteration_s)))
             if bool(result.success[0]):
-                self.waypoints = result.waypoints[0]
+                self.waypoints, self._distrusted = result.waypoints[0], False
                 return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
             self.warm_failures.append(result.reason[0])
         if self._stage is None and self._hold > 0:
@@ -306,7 +306,7 @@ class Replanner:
                           f"{len(self._stages())})", time.perf_counter() - t0)
         ok = bool(result.success[0])
         if ok:
-            self.waypoints = result.waypoints[0]
+            self.waypoints, self._distrusted = result.waypoints[0], False
             self._wait, self._cut_off = 1, 0
         else:
             self._hold, self._wait = min(self._wait, self.max_wait), min(2 * self._wait, max(1, self.max_wait))
