@@ -238,7 +238,8 @@ def plan(
             features per metre do not thin out on long routes. Chosen from each query's own route,
             so queries stay independent. ``None`` (and arms, and a given ``metric_inverse``): the
             same features for every query.
-        smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``.
+        smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``; a query of feature scale ``s``
+            (``feature_reach``) uses ``lambda / 4^s``: its path is ``2^s`` times as long in the same path time.
         metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.num_features``);
             default ``(I + step_smoothing R)^{-1}`` per feature scale, ``R`` the features' roughness
             Gram (:func:`~torchsgfp.optim.smoothing_metric_inverse`).
@@ -413,7 +414,9 @@ class _Loop:
         t = rng.uniform(self.seeds[rows], n, self.base_samples * 2**scale, path.start.dtype)  # (R, N)
         weight = path.weight.detach()[rows].requires_grad_(True)
         with torch.enable_grad():
-            cost, occupancy, points = self.costs(path, self.robot, t, self.smoothness, rows, weight, scale)
+            # lambda per scale: a path 2^s times as long has 4^s times the acceleration in path time, so that
+            # the dynamics gradient pulls about as hard per metre as on a route within feature_reach
+            cost, occupancy, points = self.costs(path, self.robot, t, self.smoothness / 4**scale, rows, weight, scale)
             (grad,), accepted = safe_gradient(cost, occupancy, self.query.p_safe, [weight])
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
