@@ -302,20 +302,24 @@ class KernelPath(nn.Module):
         self.offset_weight.copy_(self.offset_weight_for(waypoints, ridge))
         self.fix_boundary()
 
-    def offset_weight_for(self, waypoints: torch.Tensor, ridge: float = 1e-4) -> torch.Tensor:
-        """The ``W0 (B, M, D)`` that :meth:`fit_offset` would set, returned instead of stored.
+    def offset_weight_for(self, waypoints: torch.Tensor, ridge: float = 1e-4,
+                          rows: torch.Tensor | None = None) -> torch.Tensor:
+        """The ``W0 (B, M, D)`` that :meth:`fit_offset` would set, returned instead of stored
+        (``rows`` (long ``(R,)``): for those paths only, ``waypoints (R, K, D)`` -> ``(R, M, D)``).
 
         Differentiable in ``waypoints (B, K, D)`` and in the path's start and goal: a warm start
         given as waypoints (e.g. a network's output) keeps its autograd graph.
         """
-        if waypoints.ndim != 3 or waypoints.shape[0] != self.batch_size or waypoints.shape[2] != self.dof:
-            raise InvalidInputError(f"waypoints must be (B={self.batch_size}, K, D={self.dof}), "
-                                    f"got {tuple(waypoints.shape)}")
+        start, goal, scale = (self.start, self.goal, self.scale) if rows is None else (
+            self.start[rows], self.goal[rows], self.scale[rows])
+        B = start.shape[0]
+        if waypoints.ndim != 3 or waypoints.shape[0] != B or waypoints.shape[2] != self.dof:
+            raise InvalidInputError(f"waypoints must be (B={B}, K, D={self.dof}), got {tuple(waypoints.shape)}")
         # equally spaced by arc length first: a route padded with repeated points (to share a batch's
         # tensor) must not weigh its end more than the same route alone
         waypoints = resample_by_arc_length(waypoints.to(self.start), OFFSET_POINTS)
         t = torch.linspace(0, 1, OFFSET_POINTS, dtype=self.start.dtype, device=self.start.device)
-        residual = waypoints - (self.start.unsqueeze(1) + t.view(-1, 1) * (self.goal - self.start).unsqueeze(1))
+        residual = waypoints - (start.unsqueeze(1) + t.view(-1, 1) * (goal - start).unsqueeze(1))
         out = []
         for s, f in enumerate(self.feature_maps):  # the same times for every path: one solve per scale
             phi = f(t.unsqueeze(-1))  # (K, M_s)
@@ -324,4 +328,4 @@ class KernelPath(nn.Module):
             out.append(nn.functional.pad(fit @ residual, (0, 0, 0, self.num_features - f.num_features)))
         if len(out) == 1:
             return out[0]
-        return torch.stack(out)[self.scale, torch.arange(self.batch_size, device=self.scale.device)]  # (B, M, D)
+        return torch.stack(out)[scale, torch.arange(B, device=scale.device)]  # (B, M, D)

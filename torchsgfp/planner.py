@@ -296,17 +296,19 @@ def plan(
     metrics = (metric_inverse.to(query.start)[None] if metric_inverse is not None  # (S, M, M) per scale, or None
                else step_metrics(*kind, step_smoothing) if step_smoothing > 0 else None)
     plain_restarts = metric_inverse is None  # the smoothing metric is for first attempts only
-    fallback = None  # offset weights a restart returns to, when they differ from the first attempt's
+    fallback = None  # rows (R,) -> the offset weights (R, M, D) they restart from, when not the first attempt's
     if waypoints is not None:
         keep = unplanned[:, None, None]  # their placeholder path: the start throughout
         if isinstance(offset, str):  # a searched route: fit it smoothed; a restart gets it smoothed less
             grid = route_grid(occupancy_map, query, grid_cell, route_clearance)  # the search's own grid (cached)
             free = route_free(grid, occupancy_map, query.robot, query.p_safe)
-            B = query.batch_size
-            widest = torch.tensor([ROUTE_WINDOW_M, RESTART_WINDOW_M], dtype=waypoints.dtype, device=waypoints.device)
-            waypoints, restart = safe_smooth_route(waypoints.repeat(2, 1, 1), free, widest.repeat_interleave(B),
-                                                   clearance=grid.clearance).split(B)
-            fallback = path.offset_weight_for(torch.where(keep, restart[:, :1], restart))
+            route = waypoints
+
+            def fallback(rows: torch.Tensor) -> torch.Tensor:  # only for the paths that restart: most never do
+                restart = safe_smooth_route(route[rows], free, RESTART_WINDOW_M, clearance=grid.clearance)
+                return path.offset_weight_for(torch.where(keep[rows], restart[:, :1], restart), rows=rows)
+
+            waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
         path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
@@ -335,14 +337,17 @@ class _Loop:
 
     def __init__(self, occupancy_map: OccupancyMap, query: Query, path: KernelPath, seeds: torch.Tensor,
                  samples: int, lr: RobbinsMonro, smoothness: float, metrics: torch.Tensor | None,
-                 plain_restarts: bool, fallback: torch.Tensor | None = None, costs=None):
+                 plain_restarts: bool, fallback=None, costs=None):
         self.map, self.query, self.path, self.robot = occupancy_map, query, path, query.robot
         # (path, robot, t, smoothness, rows, weight, scale) -> (cost, occupancy, points): eager or compiled
         self.costs = costs or functools.partial(sample_costs, occupancy_map)
         self.seeds, self.lr, self.smoothness = seeds, lr, smoothness
         self.base_samples = samples  # per iteration at scale 0; 2^s times as many at scale s
         self.samples = samples * 2**path.scale  # (B,): as many per feature at every scale
-        self.metrics, self.fallback = metrics, fallback  # metrics: (S, M, M) step metric per feature scale
+        self.metrics = metrics  # (S, M, M) step metric per feature scale
+        self.fallback = fallback  # rows (R,) -> (R, M, D) offset weights to restart from, or None: the first attempt's
+        self.restart_offsets = torch.zeros_like(path.offset_weight)  # (B, M, D) fallback's, once asked for
+        self.restart_ready = torch.zeros(query.batch_size, dtype=torch.bool, device=query.start.device)  # (B,)
         self.plain_restarts = plain_restarts  # a restarted path steps without the metric
         device, dtype = query.start.device, query.start.dtype
         self.n = torch.zeros(query.batch_size, dtype=torch.long, device=device)
@@ -510,13 +515,18 @@ class _Loop:
     def restart(self, rows: torch.Tensor, again: torch.Tensor, best: torch.Tensor, stale: torch.Tensor) -> None:
         """Put the paths ``rows[again]`` back on their offset (``W = 0``; a searched route smoothed
         over at most :data:`RESTART_WINDOW_M`) with a fresh step schedule and plain steps; their random stream goes on (the
-        iteration count is kept), so the new attempt draws new samples. Masked, not indexed: no host
-        synchronisation."""
+        iteration count is kept), so the new attempt draws new samples. Masked, not indexed, except
+        that a searched route's restart offset is made the first time a path needs it (one host read
+        when some path restarts)."""
         with torch.no_grad():
             keep = (~again).to(self.path.weight.dtype).view(-1, 1, 1)
             self.path.weight[rows] = self.path.weight[rows] * keep
-            if self.fallback is not None:
-                self.path.offset_weight[rows] = torch.where(again.view(-1, 1, 1), self.fallback[rows],
+            if self.fallback is not None and bool(again.any()):  # a host read at the convergence test
+                need = rows[again & ~self.restart_ready[rows]]
+                if len(need):
+                    self.restart_offsets[need] = self.fallback(need)
+                    self.restart_ready[need] = True
+                self.path.offset_weight[rows] = torch.where(again.view(-1, 1, 1), self.restart_offsets[rows],
                                                             self.path.offset_weight[rows])
             self.path.fix_boundary(rows)
         self.refused_stale[rows] = torch.where(again, 0, self.refused_stale[rows])
