@@ -24,7 +24,8 @@ both reached: the quantile's driven length and simulated time over the mean's.
     python experiments/explore.py [--out DIR] [--pairs 20] [--first 0] [--worlds intel aces] [--k 1.645]
 
 ``--pairs N`` draws the same first N pairs whatever N (``--pairs 10`` and ``--pairs 20 --first 10``
-split a run of 20 over two processes).
+split a run of 20 over two processes; ``--merge DIR [DIR ...]`` then joins their ``result.json``
+files into one table under ``--out``).
 
 Writes ``DIR/result.json`` and ``DIR/explore.gif`` (one run on Intel, upper-quantile planning);
 default ``runs/explore``.
@@ -32,6 +33,7 @@ default ``runs/explore``.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
@@ -129,7 +131,8 @@ def summarise(runs: list[dict]) -> dict:
         "driven_configurations": sum(r["configurations"] for r in runs),
         "partly_observed_near_misses": sum(r["partly_near_misses"] for r in runs),
         "episodes_with_partly_observed_near_miss": sum(r["partly_near_misses"] > 0 for r in runs),
-        "partly_observed_min_clearance_m": min((r["partly_min_clearance"] for r in runs), default=math.inf),
+        "partly_observed_min_clearance_m": min((math.inf if r["partly_min_clearance"] is None else r["partly_min_clearance"]
+                                                for r in runs), default=math.inf),  # None: inf read back by --merge
         "failures": {r["pair"]: r["reason"] for r in runs if not r["reached"]},
         "min_clearance_m": min((r["min_clearance"] for r in runs), default=math.nan),
         "median_min_clearance_m": statistics.median(r["min_clearance"] for r in runs) if runs else math.nan,
@@ -157,6 +160,39 @@ def paired(mean_runs: list[dict], quantile_runs: list[dict]) -> dict:
             "driven_ratio_median": statistics.median(b["driven"] / a["driven"] for a, b in both),
             "sim_time_ratio_median": statistics.median(b["sim_time_s"] / a["sim_time_s"] for a, b in both),
             "cpu_ratio_median": statistics.median(b["cpu_s"] / a["cpu_s"] for a, b in both)}
+
+
+def world_summary(runs: dict[str, list[dict]]) -> dict:
+    """Per mode, :func:`summarise` of its runs; the :func:`paired` comparison; and the runs."""
+    return {**{m: summarise(rs) for m, rs in runs.items()}, "paired": paired(runs["mean"], runs["upper_quantile"]),
+            "runs": runs}
+
+
+def merge(dirs: list[str], out: str) -> None:
+    """Join the ``result.json`` of runs split over processes (``--first``) into ``out/result.json``:
+    each world's runs in pair order, summarised again; every part's settings and commit kept."""
+    parts = []
+    for d in dirs:
+        with open(os.path.join(d, "result.json")) as f:
+            parts.append(json.load(f))
+    merged = {"merged_from": [{"dir": d, "git": p["git"], "load_average_1min": p.get("load_average_1min"),
+                               "total_wall_s": p.get("total_wall_s"),
+                               "worlds": {w: v["pairs_done"] for w, v in p["worlds"].items()}}
+                              for d, p in zip(dirs, parts)],
+              **{k: parts[0][k] for k in ("torch", "threads", "pairs_per_world", "k", "robot_radius_m", "speed_m_s",
+                                          "period_s", "laser_max_range_m")}, "worlds": {}}
+    for name in dict.fromkeys(w for p in parts for w in p["worlds"]):
+        worlds = [p["worlds"][name] for p in parts if name in p["worlds"]]
+        runs = {m: sorted((r for w in worlds for r in w["runs"][m]), key=lambda r: r["pair"]) for m in worlds[0]["runs"]}
+        for m, rs in runs.items():
+            seen = [r["pair"] for r in rs]
+            if len(set(seen)) != len(seen):
+                raise SystemExit(f"error: --merge: {name} pairs {sorted(seen)} of mode {m} are driven twice")
+        first = worlds[0]
+        merged["worlds"][name] = {k: first[k] for k in ("log", "truth_cells", "truth_build_s", "laser_noise_m", "pairs")}
+        merged["worlds"][name].update(pairs_done=len(runs["mean"]), **world_summary(runs))
+    write_json(os.path.join(out, "result.json"), merged)
+    print(f"wrote {out}/result.json")
 
 
 def animate(world: LogOddsGrid, episode, region: torch.Tensor, goal: torch.Tensor, path: str) -> None:
@@ -197,8 +233,12 @@ def main() -> None:
     parser.add_argument("--k", type=float, default=1.645, help="sigmas of the upper quantile (1.645: 95 %%)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-gif", action="store_true")
+    parser.add_argument("--merge", nargs="+", metavar="DIR", help="join the result.json of these runs into --out; "
+                        "drive nothing")
     args = parser.parse_args()
     out = output_dir(args.out, "explore")
+    if args.merge:
+        return merge(args.merge, out)
     t_start = time.perf_counter()
     result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "git": git_state(), "pairs_per_world": args.pairs,
               "k": args.k, "robot_radius_m": RADIUS, "speed_m_s": SPEED, "period_s": PERIOD,
@@ -235,12 +275,10 @@ def main() -> None:
                       f"collisions, {ep.near_misses} near-misses ({ep.partly_near_misses} partly observed), min "
                       f"clearance {ep.min_clearance:.3f} m, {ep.replans}, {wall:.0f} s ({cpu:.0f} s CPU)", flush=True)
             # after every pair: result.json always holds every finished pair
-            per_run = {m: [{k: v for k, v in r.items() if not k.startswith("latency")} for r in rs] for m, rs in runs.items()}
             result["worlds"][name] = {"log": os.path.basename(log), "truth_cells": list(world.log_odds.shape),
                                       "truth_build_s": truth_s, "laser_noise_m": noise, "pairs": len(pairs),
-                                      "pairs_done": p + 1 - args.first, "first_pair": args.first, **{m: summarise(rs) for m, rs in runs.items()},
-                                      "paired": paired(runs["mean"], runs["upper_quantile"]),
-                                      "runs": per_run}
+                                      "pairs_done": p + 1 - args.first, "first_pair": args.first,
+                                      **world_summary(runs)}
             result["total_wall_s"] = time.perf_counter() - t_start
             result["load_average_1min"] = os.getloadavg()[0]
             write_json(os.path.join(out, "result.json"), result)
