@@ -256,28 +256,54 @@ def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
 ROUTE_MARGIN_M = 0.145  # metres (past the robot's radius, on the coarse grid) a smoothed route is pushed away from obstacles
 
 
+PUSH_GAIN_MAX = 8.0  # largest factor by which a push's averaged move is scaled up to meet a point's shortfall
+
+
 def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor, margin: float, window: float,
                     pushes: int) -> torch.Tensor:
     """``smooth (B, n, D)`` (routes of equally spaced points, ``spacing (B,)`` metres) pushed up to
     ``margin`` metres away from obstacles where the free space allows: a point nearer than that
     (``clearance``, e.g. :meth:`CoarseGrid.clearance`) moves up the clearance's gradient by its
     shortfall, the moves averaged over ``window`` metres of route (so a route bends away in one broad
-    sweep, not point by point; the ends stay), up to ``pushes`` times, until no point moves a
-    millimetre. In a passage narrower than ``2 margin`` this centres the route. A move that would
-    leave the ``free`` space is not made."""
+    sweep, not point by point; the ends stay), up to ``pushes`` times. In a passage narrower than ``2 margin`` this centres the route. A move that would
+    leave the ``free`` space is not made.
+
+    Averaging dilutes the move of a short stretch (a post, a corner) by the share of the window it
+    fills, so each push would make up only that share of its shortfall. Each averaged move is
+    therefore scaled by a gain: at a short point, its shortfall over the averaged move's component
+    up its gradient, averaged over the window weighted by shortfall, so that the gain, like the
+    move, varies smoothly along the route and the route meets the margin in a few pushes instead of
+    a score. The gain is at most :data:`PUSH_GAIN_MAX`, halved for a route each time a push left its
+    worst interior shortfall larger (a passage too narrow for the margin, overshot side to side).
+    A route stops when its worst shortfall is under a hundredth of the margin, or changed by less
+    than that in a push. The ends do not move; their own shortfall does not keep a route pushing."""
     half = (window / 2 / spacing)[:, None].expand(-1, smooth.shape[1])  # (B, n) points
+    cap = torch.full_like(spacing, PUSH_GAIN_MAX)  # (B,) each route's largest gain
+    worst = torch.full_like(spacing, math.inf)  # (B,) metres: its worst interior shortfall, last push
     rows = torch.arange(smooth.shape[0], device=smooth.device)  # routes still short somewhere
     for _ in range(pushes):
         value, grad = clearance(smooth[rows])
         short = (margin - value).clamp(min=0)  # (R, n) metres
-        near = short.amax(-1) > 0.01 * margin  # a host read per push, outside any iteration loop
+        short[:, 0], short[:, -1] = 0, 0
+        now = short.amax(-1)
+        stalled = (worst[rows] - now).abs() < 0.01 * margin  # moved on by under a hundredth of the margin
+        near = (now > 0.01 * margin) & ~stalled  # a host read per push, outside any iteration loop
+        cap[rows] = torch.where(now > worst[rows], (cap[rows] / 2).clamp(min=1.0), cap[rows])
+        worst[rows] = now
         rows, short, grad = rows[near], short[near], grad[near]
         if len(rows) == 0:
             break
+        up = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-9)  # (R, n, d) unit, away from obstacles
+        h = half[rows]
+        averaged = _window_mean(_window_mean(short.unsqueeze(-1) * up, h), h)  # (R, n, d)
+        along = (averaged * up).sum(-1)  # (R, n) metres the averaged move makes up at each point
+        limit = cap[rows, None]
+        ratio = torch.where(short > 0, short / along.clamp_min(short / limit), torch.zeros_like(short))
+        weights = _window_mean(_window_mean(torch.stack([short * ratio, short], -1), h), h)  # (R, n, 2)
+        gain = (weights[..., 0] / weights[..., 1].clamp_min(1e-12)).clamp(min=1.0).minimum(limit)  # (R, n)
         move = torch.zeros_like(smooth[rows])
-        move[..., : grad.shape[-1]] = short.unsqueeze(-1) * grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        move[..., : up.shape[-1]] = gain.unsqueeze(-1) * averaged
         move[:, 0], move[:, -1] = 0, 0
-        move = _window_mean(_window_mean(move, half[rows]), half[rows])
         moved = smooth[rows] + move
         ok = free(moved)
         smooth[rows] = torch.where(ok.unsqueeze(-1), moved, smooth[rows])
