@@ -253,7 +253,7 @@ def _window_mean(x: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
     return ((1 - frac) * narrow / width + frac * wide / (width + 2)).transpose(1, 2)
 
 
-ROUTE_MARGIN_M = 0.145  # metres (past the robot's radius, on the coarse grid) a smoothed route is pushed away from obstacles
+ROUTE_MARGIN_M = 0.165  # metres (past the robot's radius, on the coarse grid) a smoothed route is pushed away from obstacles
 
 
 PUSH_GAIN_MAX = 8.0  # largest factor by which a push's averaged move is scaled up to meet a point's shortfall
@@ -313,7 +313,7 @@ def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor
 
 def safe_smooth_route(waypoints: torch.Tensor, free, widest: float | torch.Tensor = 3.0, narrowest: float = 0.25,
                       slope: float = 0.5, passes: int = 3, rounds: int = 5, num: int = 2048, clearance=None,
-                      margin: float = ROUTE_MARGIN_M, push_window: float = 2.0, pushes: int = 20) -> torch.Tensor:
+                      margin: float = ROUTE_MARGIN_M, push_window: float = 3.0, pushes: int = 20) -> torch.Tensor:
     """Routes ``(B, K, D)`` smoothed as much as their surroundings allow: ``(B, num, D)``.
 
     Each route is resampled at ``num`` points equally spaced along it and averaged ``passes`` times
