@@ -97,3 +97,20 @@ def test_route_clearance_zero_gives_the_octile_shortest_route():
     assert (banded >= 1 - 1e-3).all() and banded.max() > 1.02
     with pytest.raises(InvalidInputError, match="route_clearance"):
         offset_waypoints(grid, query, "search", route_clearance=-1)
+
+
+def test_long_maze_routes_round_thin_wall_ends_safely():
+    """Three maze scenarios of 280 to 304 m whose routes turn back round the end of a thin wall: the
+    time features fitted them through the wall, where every sample is rejected, and they ran all
+    500 iterations unsafe. Their routes are now widened where the fit cuts (planner.fit_route)."""
+    import torchsgfp
+    from torchsgfp.robots import PointRobot
+
+    grid = read_movingai_map(shared_file("movingai", "maze512-32-9.map"))
+    s = read_scenarios(shared_file("movingai", "maze512-32-9.map.scen"))
+    rows = torch.tensor([7007, 7200, 7603])
+    r = torchsgfp.plan(grid, s.start[rows], s.goal[rows], PointRobot(2), seed=0)
+    assert r.success.all() and (r.max_occupancy <= 0.45).all()
+    assert (r.iterations < 100).all()
+    ratio = r.length / s.optimal[rows]
+    assert (ratio >= 0.98).all() and (ratio <= 1.06).all()

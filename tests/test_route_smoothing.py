@@ -157,3 +157,28 @@ def test_a_route_grazing_an_obstacle_is_pushed_out_to_the_margin_in_one_broad_sw
     dy = (pushed[0, 1:, 1] - pushed[0, :-1, 1])
     signs = torch.sign(dy[dy.abs() > 1e-6])
     assert int((signs[1:] != signs[:-1]).sum()) == 1
+
+
+def test_a_hairpin_fitted_through_a_thin_wall_is_widened_until_its_fit_clears_it():
+    # 5 cm cells over 8 x 6 m, a wall 10 cm thick from x = 3 m to the east edge at y = 3 m; the route
+    # turns back round its western end, 0.25 m off it, and the 8 time features are coarse for the route
+    from torchsgfp.planner import fit_route
+
+    cell = 0.05
+    blocked = torch.zeros(120, 160, dtype=torch.bool)
+    blocked[59:61, 60:] = True
+    grid = CoarseGrid(torch.tensor([0.0, 0.0], dtype=torch.float64), cell, blocked, torch.zeros(120, 160))
+    route = torch.tensor([[[7.5, 2.75], [2.75, 2.75], [2.75, 3.25], [7.5, 3.25]]], dtype=torch.float64)
+    keep = torch.zeros(1, 1, 1, dtype=torch.bool)
+    times = torch.linspace(0, 1, 2048, dtype=torch.float64)
+
+    def fitted(widen):
+        path = KernelPath(route[:, 0], route[:, -1], time_features("nystroem", 8, 0.2, dtype=torch.float64))
+        fit_route(path, route, grid.free, grid, keep, widen=widen)
+        with torch.no_grad():
+            return path(times)
+
+    assert not bool(grid.free(fitted(0)).all())  # the fit cuts the wall's end
+    widened = fitted(2)
+    assert bool(grid.free(widened).all())
+    assert torch.allclose(widened[0, 0], route[0, 0]) and torch.allclose(widened[0, -1], route[0, -1])

@@ -47,6 +47,34 @@ STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed 
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
 
 
+def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Tensor, widen: int = 2) -> None:
+    """Fit ``path``'s offset to searched routes ``route (B, K, D)``, smoothed and pushed off the walls
+    (:func:`~torchsgfp.offset.safe_smooth_route`); ``keep (B, 1, 1)`` bool rows get their start throughout.
+
+    The time features follow a route only as tightly as their lengthscale allows: a hairpin round
+    the end of a thin wall (a maze's) is fitted through the wall, where every sample is rejected and
+    the path cannot move out. Rows whose fitted offset leaves the grid's ``free`` space where their
+    route does not have their route pushed out to twice the margin and fitted again, up to
+    ``widen`` times (the margin doubling each time): only those rows pay."""
+    from .offset import ROUTE_MARGIN_M
+
+    waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
+    path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
+    times = torch.linspace(0, 1, waypoints.shape[1], dtype=waypoints.dtype, device=waypoints.device)
+    rows = torch.arange(route.shape[0], device=route.device)[~keep[:, 0, 0]]
+    for k in range(1, widen + 1):
+        with torch.no_grad():
+            cut = ~free(path(times, rows=rows)).all(-1) & free(waypoints[rows]).all(-1)
+        rows = rows[cut]  # a host read per widening, outside any iteration loop
+        if len(rows) == 0:
+            return
+        waypoints[rows] = safe_smooth_route(route[rows], free, ROUTE_WINDOW_M, clearance=grid.clearance,
+                                            margin=ROUTE_MARGIN_M * 2**k)
+        with torch.no_grad():
+            path.offset_weight[rows] = path.offset_weight_for(waypoints[rows], rows=rows)
+        path.fix_boundary()
+
+
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
                 base: int = 256, refinements: int = 2) -> torch.Tensor:
     """Configurations along paths ``rows`` (default all) close enough that no body point moves more
@@ -308,8 +336,9 @@ def plan(
                 restart = safe_smooth_route(route[rows], free, RESTART_WINDOW_M, clearance=grid.clearance)
                 return path.offset_weight_for(torch.where(keep[rows], restart[:, :1], restart), rows=rows)
 
-            waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
-        path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
+            fit_route(path, route, free, grid, keep)
+        else:
+            path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
         path.offset_weight[still] = 0.0
