@@ -192,7 +192,34 @@ def merge(dirs: list[str], out: str) -> None:
         merged["worlds"][name] = {k: first[k] for k in ("log", "truth_cells", "truth_build_s", "laser_noise_m", "pairs")}
         merged["worlds"][name].update(pairs_done=len(runs["mean"]), **world_summary(runs))
     write_json(os.path.join(out, "result.json"), merged)
+    print(table(merged))
     print(f"wrote {out}/result.json")
+
+
+def table(result: dict) -> str:
+    """The README's table of ``result`` (a result.json): a row per world and mode, Markdown."""
+    head = ("world, pairs", "drive where safe on", "reached", "collisions", "episodes with a near-miss (< 5 cm)",
+            "partly observed configurations / driven", "near-misses there",
+            "clearance: least / median of each episode's least [m]", "least clearance where partly observed [m]",
+            "driven / full-map plan (median)", "simulated time per episode reached, mean [s]",
+            "replan latency median / p95 [ms] (CPU)", "replans per s (per CPU s)",
+            "kept / warm / fresh / partial / held / refused / unreachable", "periods backing up",
+            "time per episode [s] (CPU)")
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for name, w in result["worlds"].items():
+        for mode in ("mean", "upper_quantile"):
+            x = w[mode]
+            lat, cpu = x["replan_latency_ms"], x["replan_cpu_ms"]
+            lines.append("| " + " | ".join(str(v) for v in (
+                f"{name} ({w['pairs_done']})", mode.replace("_", " "), f"{round(x['reach_rate'] * x['episodes'])}/{x['episodes']}",
+                x["collisions"], x["episodes_with_near_miss"],
+                f"{x['partly_observed_configurations']} / {x['driven_configurations']}", x["partly_observed_near_misses"],
+                f"{x['min_clearance_m']:.3f} / {x['median_min_clearance_m']:.3f}", f"{x['partly_observed_min_clearance_m']:.3f}",
+                f"{x['driven_over_full_map_length']['median']:.2f}", f"{x['sim_time_s_mean']:.1f}",
+                f"{lat['median']:.0f} / {lat['p95']:.0f} ({cpu['median']:.0f} / {cpu['p95']:.0f})",
+                f"{x['replans_per_s']:.1f} ({x['replans_per_cpu_s']:.1f})", " / ".join(str(v) for v in x["replans"].values()),
+                x["retreat_steps"], f"{x['wall_time_s_mean']:.0f} ({x['cpu_s_mean']:.0f})")) + " |")
+    return "\n".join(lines)
 
 
 def animate(world: LogOddsGrid, episode, region: torch.Tensor, goal: torch.Tensor, path: str) -> None:
