@@ -182,3 +182,28 @@ def test_a_hairpin_fitted_through_a_thin_wall_is_widened_until_its_fit_clears_it
     widened = fitted(2)
     assert bool(grid.free(widened).all())
     assert torch.allclose(widened[0, 0], route[0, 0]) and torch.allclose(widened[0, -1], route[0, -1])
+
+
+def test_the_step_metric_and_offset_fit_survive_a_thread_count_change():
+    # torch 2.13's CPU build: once set_num_threads has lowered and raised the thread count (the RRT*
+    # baseline does, around OMPL), a batched LU of five 442 x 442 systems fails; these use Cholesky
+    from torchsgfp.planner import scaled_time_features
+
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        torch.set_num_threads(max(2, threads))
+        maps = list(scaled_time_features("nystroem", 64, 0.05, 5, torch.float64, torch.device("cpu")))
+        zero = torch.zeros(1, 1, dtype=torch.float64)
+        roughness = KernelPath(zero, zero, maps).roughness()  # (5, M, M)
+        metric = smoothing_metric_inverse(roughness, 8.0)
+        eye = torch.eye(roughness.shape[-1], dtype=torch.float64)
+        assert torch.allclose(metric @ (eye + 8.0 * roughness), eye.expand_as(metric), atol=1e-6)
+        start, goal = torch.zeros(5, 2, dtype=torch.float64), torch.ones(5, 2, dtype=torch.float64)
+        path = KernelPath(start, goal, maps, torch.arange(5))
+        bend = torch.stack([start, torch.tensor([[0.8, 0.2]], dtype=torch.float64).expand(5, 2), goal], 1)
+        path.fit_offset(bend)
+        with torch.no_grad():
+            assert torch.isfinite(path(torch.linspace(0, 1, 64, dtype=torch.float64))).all()
+    finally:
+        torch.set_num_threads(threads)

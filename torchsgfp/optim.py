@@ -63,7 +63,9 @@ def smoothing_metric_inverse(roughness: torch.Tensor, strength: float) -> torch.
     identity (the paper's plain step).
     """
     eye = torch.eye(roughness.shape[-1], dtype=torch.float64, device=roughness.device)
-    return torch.linalg.inv(eye + strength * roughness.double()).to(roughness.dtype)
+    # Cholesky (the matrix is symmetric positive definite): a batched LU fails on torch 2.13's CPU
+    # build once torch.set_num_threads has lowered and raised the thread count (path._solve_ridge)
+    return torch.cholesky_inverse(torch.linalg.cholesky(eye + strength * roughness.double())).to(roughness.dtype)
 
 
 def safe_gradient(cost: torch.Tensor, occupancy: torch.Tensor, p_safe: float,
