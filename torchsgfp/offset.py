@@ -265,8 +265,8 @@ def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor
     ``margin`` metres away from obstacles where the free space allows: a point nearer than that
     (``clearance``, e.g. :meth:`CoarseGrid.clearance`) moves up the clearance's gradient by its
     shortfall, the moves averaged over ``window`` metres of route (so a route bends away in one broad
-    sweep, not point by point; the ends stay), up to ``pushes`` times. In a passage narrower than ``2 margin`` this centres the route. A move that would
-    leave the ``free`` space is not made.
+    sweep, not point by point; the ends stay), up to ``pushes`` times. In a passage narrower than
+    ``2 margin`` this centres the route. A move that would leave the ``free`` space is not made.
 
     Averaging dilutes the move of a short stretch (a post, a corner) by the share of the window it
     fills, so each push would make up only that share of its shortfall. Each averaged move is

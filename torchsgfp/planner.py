@@ -26,7 +26,7 @@ from .maps.compiled import compiled
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient, smoothing_metric_inverse
 from .path import KernelPath, time_features
-from .offset import ROUTE_CLEARANCE_M, route_free, safe_smooth_route
+from .offset import ROUTE_CLEARANCE_M, ROUTE_MARGIN_M, route_free, safe_smooth_route
 from .problem import Query, finish, offset_waypoints, prepare_query, route_grid, self_collision_depth
 from .result import PlanResult
 from .robots.base import Robot
@@ -56,8 +56,6 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
     the path cannot move out. Rows whose fitted offset leaves the grid's ``free`` space where their
     route does not have their route pushed out to twice the margin and fitted again, up to
     ``widen`` times (the margin doubling each time): only those rows pay."""
-    from .offset import ROUTE_MARGIN_M
-
     waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     times = torch.linspace(0, 1, waypoints.shape[1], dtype=waypoints.dtype, device=waypoints.device)
@@ -72,7 +70,7 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
                                             margin=ROUTE_MARGIN_M * 2**k)
         with torch.no_grad():
             path.offset_weight[rows] = path.offset_weight_for(waypoints[rows], rows=rows)
-        path.fix_boundary()
+        path.fix_boundary(rows)
 
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
