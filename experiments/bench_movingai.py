@@ -12,7 +12,7 @@ the success rate (the planner's own safety decision) and the ratio of our path l
 scenario's optimal octile length (a continuous path may cut the grid's corners, so it can be
 shorter), per map and over both. Targets: success >= 95%, median ratio <= 1.05.
 
-plan()'s defaults keep a searched route 0.6 m off the walls where it can (``route_clearance``), give
+plan()'s defaults keep a searched route 0.3 m off the walls where it can (``route_clearance``), give
 a route longer than ``feature_reach`` (24 m) ``2^s`` times the 64 time features and ``smoothness / 4^s``;
 ``--options`` overrides them (the README gives the figures of both). A subset while developing:
 ``--maps maze512-32-9 --per-bucket 1 --bucket-stride 80`` (11 maze scenarios, routes 0 to 320 m).

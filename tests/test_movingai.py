@@ -102,7 +102,8 @@ def test_route_clearance_zero_gives_the_octile_shortest_route():
 def test_long_maze_routes_round_thin_wall_ends_safely():
     """Three maze scenarios of 280 to 304 m whose routes turn back round the end of a thin wall: the
     time features fitted them through the wall, where every sample is rejected, and they ran all
-    500 iterations unsafe. Their routes are now widened where the fit cuts (planner.fit_route)."""
+    500 iterations unsafe. Their routes are now widened where the fit cuts (planner.fit_route):
+    searched again with a wider penalty band and pushed further off the walls."""
     import torchsgfp
     from torchsgfp.robots import PointRobot
 

@@ -95,7 +95,10 @@ def robot_radius(robot: Robot, q: torch.Tensor) -> float:
         return float((body - q[..., None, : body.shape[-1]]).norm(dim=-1).max())
 
 
-ROUTE_CLEARANCE_M = 0.6  # metres past the robot's radius within which a route is penalised near obstacles
+ROUTE_CLEARANCE_M = 0.3  # metres past the robot's radius within which a route is penalised near obstacles.
+# Wider bands (0.6 until 2026-12) made the route follow the middle of a cluttered corridor, which
+# wiggles with the clutter; the push (_keep_clearance) now keeps the margin, so 0.3 m suffices:
+# ACES turning ratio 1.40 -> 1.25, mean clearance 0.140 -> 0.152 m (bench_core --sections smooth)
 
 
 def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float = 0.1,

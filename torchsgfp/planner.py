@@ -47,26 +47,35 @@ STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed 
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
 
 
-def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Tensor, widen: int = 2) -> None:
+def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Tensor, widen: int = 2,
+              search=None) -> None:
     """Fit ``path``'s offset to searched routes ``route (B, K, D)``, smoothed and pushed off the walls
     (:func:`~torchsgfp.offset.safe_smooth_route`); ``keep (B, 1, 1)`` bool rows get their start throughout.
 
     The time features follow a route only as tightly as their lengthscale allows: a hairpin round
     the end of a thin wall (a maze's) is fitted through the wall, where every sample is rejected and
     the path cannot move out. Rows whose fitted offset leaves the grid's ``free`` space where their
-    route does not have their route pushed out to twice the margin and fitted again, up to
-    ``widen`` times (the margin doubling each time): only those rows pay."""
+    route does not are widened and fitted again, up to ``widen`` times: their route is pushed out to
+    ``2^k`` times the margin at the ``k``-th widening, and, given ``search`` (``(rows (R,), k) ->
+    routes (R, K', D)``), searched again first with a penalty band ``2^k`` times as wide, so that it
+    turns round the wall's end in a wider arc. Only those rows pay."""
     waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
-    times = torch.linspace(0, 1, waypoints.shape[1], dtype=waypoints.dtype, device=waypoints.device)
+    # each fitted offset is read every half cell of its own route, so that it cannot step over a one-cell wall
+    reads = (2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).ceil().clamp(min=waypoints.shape[1])
     rows = torch.arange(route.shape[0], device=route.device)[~keep[:, 0, 0]]
     for k in range(1, widen + 1):
-        with torch.no_grad():
-            cut = ~free(path(times, rows=rows)).all(-1) & free(waypoints[rows]).all(-1)
-        rows = rows[cut]  # a host read per widening, outside any iteration loop
         if len(rows) == 0:
             return
-        waypoints[rows] = safe_smooth_route(route[rows], free, ROUTE_WINDOW_M, clearance=grid.clearance,
+        with torch.no_grad():
+            n = reads[rows].unsqueeze(-1)  # (R, 1): each row's own reads; shorter rows repeat t = 1
+            times = (torch.arange(int(n.max()) + 1, device=n.device) / n).clamp(max=1).to(waypoints)
+            cut = ~free(path(times, rows=rows)).all(-1) & free(waypoints[rows]).all(-1)
+        rows = rows[cut]  # host reads per widening, outside any iteration loop
+        if len(rows) == 0:
+            return
+        wider = route[rows] if search is None else search(rows, k)
+        waypoints[rows] = safe_smooth_route(wider, free, ROUTE_WINDOW_M, clearance=grid.clearance,
                                             margin=ROUTE_MARGIN_M * 2**k)
         with torch.no_grad():
             path.offset_weight[rows] = path.offset_weight_for(waypoints[rows], rows=rows)
@@ -334,7 +343,13 @@ def plan(
                 restart = safe_smooth_route(route[rows], free, RESTART_WINDOW_M, clearance=grid.clearance)
                 return path.offset_weight_for(torch.where(keep[rows], restart[:, :1], restart), rows=rows)
 
-            fit_route(path, route, free, grid, keep)
+
+            def search(rows: torch.Tensor, k: int) -> torch.Tensor:  # fit_route's wider routes, for the few it widens
+                band = (ROUTE_CLEARANCE_M if route_clearance is None else route_clearance) * 2**k
+                sub = Query(query.start[rows], query.goal[rows], query.robot, query.p_safe, query.t0)
+                return offset_waypoints(occupancy_map, sub, "search", grid_cell, band)[0]
+
+            fit_route(path, route, free, grid, keep, search=search)
         else:
             path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
