@@ -15,7 +15,7 @@
    ``plan(compile=True)`` (the per-iteration step compiled too), and how many graphs compiled after the warm-up.
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
 6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``) and how far they keep from walls,
-   with the default options and with the paper's plain step, on random queries of each of
+   ``--smooth-logs`` (Intel, ACES, Freiburg 079), 64 pairs of each drawn with ``--smooth-seed`` (default 0).
    ``--smooth-logs`` (Intel, ACES, Freiburg 079).
 
 ``--sections`` runs some of them (default all).
@@ -248,6 +248,8 @@ def main() -> None:
     parser.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=SECTIONS)
     parser.add_argument("--smooth-logs", nargs="+", default=["intel", "aces", "freiburg"],
                         choices=[k for k in LOGS if k != "campus"], help="logs of the smooth section")
+    parser.add_argument("--smooth-seed", type=int, default=0,
+                        help="seed of the smooth section's random pairs and of its plans (default 0)")
     args = parser.parse_args()
     variants = {
         "sparse": {},  # the default map
@@ -265,7 +267,7 @@ def main() -> None:
         if name in args.sections:
             result[name] = fn(occupancy_map)
     if "smooth" in args.sections:
-        result["smooth"] = bench_smooth(occupancy_map, logs=args.smooth_logs)
+        result["smooth"] = bench_smooth(occupancy_map, seed=args.smooth_seed, logs=args.smooth_logs)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as fh:
         json.dump(result, fh, indent=1)
