@@ -15,8 +15,8 @@
    ``plan(compile=True)`` (the per-iteration step compiled too), and how many graphs compiled after the warm-up.
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
 6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``) and how far they keep from walls,
-   ``--smooth-logs`` (Intel, ACES, Freiburg 079), 64 pairs of each drawn with ``--smooth-seed`` (default 0).
-   ``--smooth-logs`` (Intel, ACES, Freiburg 079).
+   with the default options and with the paper's plain step, on 64 random pairs of each of
+   ``--smooth-logs`` (Intel, ACES, Freiburg 079), drawn with ``--smooth-seed`` (default 0).
 
 ``--sections`` runs some of them (default all).
 """
