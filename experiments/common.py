@@ -186,8 +186,10 @@ def intel_methods(rrt_iterations: int = 2000, rrt_edge_resolution: float = 0.2,
 
 
 def intel_setup() -> tuple[OccupancyMap, DiscRobot]:
-    """The bundled Intel Hilbert map (cached) and the 0.2 m disc robot."""
-    return torchsgfp.load_map(), DiscRobot(ROBOT_RADIUS)
+    """The bundled Intel Hilbert map (cached) and the 0.2 m disc robot in the map's dtype (a robot of
+    another dtype is copied and converted in every planner call)."""
+    occupancy_map = torchsgfp.load_map()
+    return occupancy_map, DiscRobot(ROBOT_RADIUS).to(occupancy_map.bounds().dtype)
 
 
 def warm_up(occupancy_map: OccupancyMap, robot: Robot) -> None:

@@ -13,8 +13,9 @@
 4. Held out, one query per call, default and learned interleaved: the default is
    ``plan(map, start, goal)``; the learned pipeline searches the route, runs the network and plans
    from its proposal (``plan(..., offset=proposal, lr=WARM_LR, max_iterations=WARM_ITERATIONS,
-   check_every=WARM_CHECK_EVERY, step_smoothing=0)``: a proposal near the answer takes a 5x smaller
-   first step, is tested for convergence after every iteration, gets a short budget, and steps
+   check_every=WARM_CHECK_EVERY, step_smoothing=0, check_offset=True)``: a proposal that passes
+   the dense check and the footprint certificate as drawn comes back after 0 iterations; one near
+   the answer takes a 5x smaller first step, is tested for convergence after every iteration, gets a short budget, and steps
    plainly: the smoothing metric damps the small local corrections a proposal needs); if that plan
    is not a success it plans from the route with the default schedule, as the default does. Its time
    and samples include the route search, the network and any fallback.
@@ -163,7 +164,8 @@ def learned_plan(net, occupancy_map, robot, start, goal, seed: int):
     with torch.no_grad():
         proposal = net(resample(route, net.num_waypoints))
     warm = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=proposal, lr=WARM_LR,
-                          max_iterations=WARM_ITERATIONS, check_every=WARM_CHECK_EVERY, step_smoothing=0.0)
+                          max_iterations=WARM_ITERATIONS, check_every=WARM_CHECK_EVERY, step_smoothing=0.0,
+                          check_offset=True)
     if bool(warm.success[0]):
         return warm, int(warm.samples[0]), proposal, False
     r = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=route)

@@ -99,6 +99,18 @@ def test_route_clearance_zero_gives_the_octile_shortest_route():
         offset_waypoints(grid, query, "search", route_clearance=-1)
 
 
+def test_route_graph_is_symmetric_so_a_directed_search_is_exact():
+    """grid_route runs Dijkstra as directed (SciPy would symmetrise an undirected graph on every
+    call): that is exact only while every edge weighs the same both ways, with a clearance band."""
+    from torchsgfp.offset import coarse_grid, grid_route
+
+    grid = coarse_grid(read_movingai_map(shared_file("movingai", "arena.map")), 0.2, 0.45, 0.1, 0.3)
+    grid_route(grid, torch.tensor([[1.0, 1.0]]), torch.tensor([[3.0, 3.0]]))  # builds the graph
+    matrix = grid.graph[2]
+    assert matrix.nnz > 1000 and grid.penalty.max() > 0
+    assert abs(matrix - matrix.T).max() == 0
+
+
 def test_long_maze_routes_round_thin_wall_ends_safely():
     """Three maze scenarios of 280 to 304 m whose routes turn back round the end of a thin wall: the
     time features fitted them through the wall, where every sample is rejected, and they ran all

@@ -35,7 +35,8 @@ class CoarseGrid:
     cell: float  # metres
     blocked: torch.Tensor  # bool: some body point would exceed p_block with the robot centred here
     penalty: torch.Tensor  # [0, 1]: occupancy within a clearance band, steers routes to corridor middles
-    graph: tuple | None = None  # (penalty weight, free cells (F, d), sparse edge matrix, k-d tree of the cells), built on first use
+    graph: tuple | None = None  # (penalty weight, free cells (F, d), sparse edge matrix, k-d tree of the cells,
+    #                             the cells' centres (F, d) float64 metres), built on first use
     components: np.ndarray | None = None  # (F,) connected component of each free cell, built on first use
     distance: torch.Tensor | None = None  # like blocked: metres from each cell to the nearest blocked one, built on first use
 
@@ -182,7 +183,8 @@ def _neighbours(d: int) -> np.ndarray:
 
 
 def _graph(grid: CoarseGrid, penalty_weight: float):
-    """Sparse graph of the free cells: nodes ``(F,)`` flat cell indices, edges to free neighbours."""
+    """Sparse graph of the free cells: nodes ``(F,)`` flat cell indices, edges to free neighbours.
+    Symmetric: an edge weighs its length times the mean cost of its two cells, both ways."""
     free = ~grid.blocked.cpu().numpy()
     cost = 1.0 + penalty_weight * grid.penalty.double().cpu().numpy()
     shape = np.array(free.shape[::-1])  # x, y[, z]
@@ -203,7 +205,8 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
         weights.append(np.linalg.norm(step) * grid.cell * 0.5 * (ci + cj))
     n = len(cells)
     matrix = csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-    return cells, matrix, cKDTree(cells) if n else None
+    centres = grid.centre(torch.from_numpy(cells), torch.zeros((), dtype=torch.float64)).numpy()
+    return cells, matrix, cKDTree(cells) if n else None, centres
 
 
 def _components(grid: CoarseGrid) -> np.ndarray:
@@ -410,7 +413,9 @@ def _routes(matrix, s_node: np.ndarray, g_node: np.ndarray, straight: np.ndarray
         for part in range(0, len(goals), GOALS_PER_SEARCH):
             mine = (which >= part) & (which < part + GOALS_PER_SEARCH)
             b, w = rows[mine], which[mine] - part
-            dist, pred = dijkstra(matrix, directed=False, indices=goals[part:part + GOALS_PER_SEARCH],
+            # directed: the graph is symmetric by construction (_graph), and SciPy would otherwise
+            # symmetrise it again on every call (1 to 1.5 ms of a 1 to 5 ms search on Intel's grid)
+            dist, pred = dijkstra(matrix, directed=True, indices=goals[part:part + GOALS_PER_SEARCH],
                                   return_predecessors=True, limit=limit)
             reached = np.isfinite(dist[w, s_node[b]])
             done = reached | np.isinf(limit)
@@ -447,12 +452,11 @@ def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
     if grid.graph is None or grid.graph[0] != penalty_weight:
         grid.graph = (penalty_weight, *_graph(grid, penalty_weight))
         grid.components = None
-    _, cells, matrix, tree = grid.graph
+    _, cells, matrix, tree, centres = grid.graph
     B, d = start.shape
     line = start[:, None] + torch.linspace(0, 1, 2, dtype=start.dtype, device=start.device)[:, None] * (goal - start)[:, None]
     if len(cells) == 0:
         return line, torch.zeros(B, dtype=torch.bool, device=start.device), ["the coarse grid has no free cell"] * B
-    centres = grid.centre(torch.from_numpy(cells), start.detach().cpu().double()).numpy()
 
     def nearest(x: torch.Tensor) -> np.ndarray:  # the free cell whose centre is nearest, in cell units
         return tree.query((x.detach().cpu().double().numpy() - grid.origin.double().cpu().numpy()) / grid.cell - 0.5)[1]

@@ -147,7 +147,8 @@ def prepare_query(
     if not isinstance(occupancy_map, OccupancyMap):
         raise InvalidInputError(f"occupancy_map must be an OccupancyMap, got {type(occupancy_map).__name__}")
     p_safe = validate.real(p_safe, "p_safe", gt=0, lt=1)
-    robot = default_robot(occupancy_map.dim) if robot is None else robot
+    own_robot = robot is None
+    robot = default_robot(occupancy_map.dim) if own_robot else robot
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be a torchsgfp Robot, got {type(robot).__name__}")
     if robot.workspace_dim != occupancy_map.dim:
@@ -164,7 +165,9 @@ def prepare_query(
         else:
             raise InvalidInputError(f"start {tuple(start.shape)} and goal {tuple(goal.shape)} batch sizes differ")
     start, goal = start.detach().clone(), goal.detach().clone()  # the planner's own copies: never the caller's
-    if robot.dtype != start.dtype or any(t.device != start.device for t in robot.buffers()):
+    if own_robot:  # built here: converted in place, no copy
+        robot = robot.to(dtype=start.dtype, device=start.device)
+    elif robot.dtype != start.dtype or any(t.device != start.device for t in robot.buffers()):
         robot = copy.deepcopy(robot).to(dtype=start.dtype, device=start.device)  # leave the caller's robot as it is
     failures = start_goal_problems(occupancy_map, robot, start, goal, p_safe)
     if start.shape[0] == 1 and failures[0]:
