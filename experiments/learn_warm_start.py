@@ -4,12 +4,16 @@
 
 1. Random queries: pairs of the log's robot poses (free for the 0.2 m disc, at least
    ``--min-distance`` apart), split into training pairs and held-out pairs that share no pair.
-2. Targets: ``torchsgfp.plan`` (defaults, batches of 64) on the training queries; each safe path is
-   resampled by arc length at ``--waypoints`` points.
-3. The network (:class:`Proposer`): an MLP on the query's crude route (the planner's own
-   coarse-grid route, :func:`torchsgfp.problem.offset_waypoints`, resampled at the same points) that
-   moves the route's interior points towards where the planner ends up; trained by mean squared
-   error. Its last layer starts at zero: before training the proposal is the route itself.
+2. Targets: ``torchsgfp.plan`` (defaults, batches of 64) on the training queries. Each safe
+   path's target for a route point is the path's nearest point to it: where the planner took that
+   stretch of the route.
+3. The network (:class:`Proposer`): the query's crude route (the planner's own coarse-grid route,
+   :func:`torchsgfp.problem.offset_waypoints`), resampled at ``--waypoints`` points; each interior
+   point moves by a small MLP of what it sees in its own frame (along the route and across it):
+   its neighbours' offsets and a 9 x 9 patch of the map's occupancy, 2 m across, around it. One
+   MLP serves every point, so 512 training paths give some 23,000 examples, and the network learns
+   local moves (round a corner, off a wall) rather than the map's coordinates. Trained by mean
+   squared error; its last layer starts at zero: before training the proposal is the route itself.
 4. Held out, one query per call, default and learned interleaved: the default is
    ``plan(map, start, goal)``; the learned pipeline searches the route, runs the network and plans
    from its proposal (``plan(..., offset=proposal, lr=WARM_LR, max_iterations=WARM_ITERATIONS,
@@ -47,6 +51,7 @@ from torchsgfp.viz import draw_map  # noqa: E402
 WARM_LR = RobbinsMonro(0.002, tau=50.0, kappa=0.6)  # the default schedule starts at 0.01
 WARM_ITERATIONS = 15  # budget of a plan from a proposal before falling back (300 samples)
 WARM_CHECK_EVERY = 1  # a proposal near the answer converges at once: test after every iteration (default 3)
+DENSE = 1024  # points a planned path is resampled at before its nearest points are taken
 
 
 def log_poses(occupancy_map, robot, p_free: float = 0.3) -> torch.Tensor:
@@ -87,23 +92,51 @@ def resample(waypoints: torch.Tensor, num: int) -> torch.Tensor:
 class Proposer(nn.Module):
     """A crude route ``(B, K, 2)`` (metres, from start to goal) -> a proposed path ``(B, K, 2)``.
 
-    The MLP sees the route's points relative to its start, scaled by the map's extent, and moves
-    its ``K - 2`` interior points (by at most ``reach`` metres each); the ends stay exact.
+    Each interior point ``i`` is described in its own frame (unit tangent ``(p[i+1] - p[i-1])`` and
+    its normal): the offsets of its ``neighbours`` on either side, and the map's occupancy on a
+    ``patch x patch`` grid of ``step`` metres around it (scaled to ``[-1, 1]``). A shared MLP maps
+    that to a move of at most ``reach`` metres per axis in the same frame; the ends stay exact. The
+    map is read, not trained: it is kept out of the module's parameters and ``state_dict``.
     """
 
-    def __init__(self, bounds: torch.Tensor, num_waypoints: int, hidden: int = 256, reach: float = 1.0):
+    def __init__(self, occupancy_map, num_waypoints: int, hidden: int = 128, reach: float = 1.0,
+                 patch: int = 9, step: float = 0.25, neighbours: int = 3):
         super().__init__()
-        self.num_waypoints, self.reach = num_waypoints, reach
-        self.register_buffer("scale", (bounds[1] - bounds[0]).max() / 2)
-        self.mlp = nn.Sequential(nn.Linear(2 * num_waypoints, hidden), nn.SiLU(), nn.Linear(hidden, hidden),
-                                 nn.SiLU(), nn.Linear(hidden, 2 * (num_waypoints - 2))).to(bounds.dtype)
+        self.map = (occupancy_map,)  # a tuple: not a submodule
+        self.num_waypoints, self.reach, self.neighbours = num_waypoints, reach, neighbours
+        dtype = occupancy_map.bounds().dtype
+        side = (torch.arange(patch, dtype=dtype) - (patch - 1) / 2) * step
+        self.register_buffer("patch", torch.stack(torch.meshgrid(side, side, indexing="ij"), -1).reshape(-1, 2))
+        self.mlp = nn.Sequential(nn.Linear(4 * neighbours + patch * patch, hidden), nn.SiLU(),
+                                 nn.Linear(hidden, hidden), nn.SiLU(), nn.Linear(hidden, 2)).to(dtype)
         nn.init.zeros_(self.mlp[-1].weight)
         nn.init.zeros_(self.mlp[-1].bias)
 
-    def forward(self, route: torch.Tensor) -> torch.Tensor:
-        x = ((route - route[:, :1]) / self.scale).flatten(1)
-        move = self.reach * torch.tanh(self.mlp(x)).view(-1, self.num_waypoints - 2, 2)
+    def inputs(self, route: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``route (B, K, 2)`` -> per interior point ``(B, K - 2, 4 n + patch^2)`` inputs and frames
+        ``(B, K - 2, 2, 2)`` (columns: tangent, normal)."""
+        K = route.shape[1]
+        tangent = route[:, 2:] - route[:, :-2]
+        tangent = tangent / tangent.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        frame = torch.stack([tangent, torch.stack([-tangent[..., 1], tangent[..., 0]], -1)], -1)
+        point = route[:, 1:-1]
+        inner = torch.arange(1, K - 1, device=route.device)
+        shifts = [j for j in range(-self.neighbours, self.neighbours + 1) if j]
+        near = [((route[:, (inner + j).clamp(0, K - 1)] - point).unsqueeze(-2) @ frame).squeeze(-2) for j in shifts]
+        with torch.no_grad():
+            seen = self.map[0](point.unsqueeze(-2) + self.patch @ frame.transpose(-1, -2))  # (B, K - 2, patch^2)
+        return torch.cat(near + [2 * seen - 1], -1), frame
+
+    def forward(self, route: torch.Tensor, inputs: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        x, frame = self.inputs(route) if inputs is None else inputs
+        move = (frame @ (self.reach * torch.tanh(self.mlp(x))).unsqueeze(-1)).squeeze(-1)
         return torch.cat([route[:, :1], route[:, 1:-1] + move, route[:, -1:]], 1)
+
+
+def nearest_points(routes: torch.Tensor, paths: torch.Tensor) -> torch.Tensor:
+    """For each point of ``routes (B, K, 2)``, the nearest of ``paths (B, P, 2)`` (densely sampled)."""
+    i = torch.cdist(routes, paths).argmin(-1)
+    return paths.gather(1, i.unsqueeze(-1).expand(-1, -1, paths.shape[-1]))
 
 
 def crude_route(occupancy_map, robot, start, goal):
@@ -113,22 +146,24 @@ def crude_route(occupancy_map, robot, start, goal):
 
 
 def planned_targets(occupancy_map, start, goal, num_waypoints: int, seed: int, batch: int = 64):
-    """Plan the training queries; keep the safe ones: ``(routes, paths)`` resampled, and the seconds."""
+    """Plan the training queries; keep the safe ones: ``(routes, targets)`` (the routes resampled, the
+    paths' nearest points to them: :func:`nearest_points`) and the seconds."""
     keep_r, keep_w = [], []
     t0 = time.perf_counter()
     for k in range(0, len(start), batch):
         s, g = start[k:k + batch], goal[k:k + batch]
         r = torchsgfp.plan(occupancy_map, s, g, seed=seed)
         ok = r.success.to(start.device)
-        keep_r.append(resample(crude_route(occupancy_map, None, s, g)[ok], num_waypoints))
-        keep_w.append(resample(r.waypoints[ok], num_waypoints))
+        routes = resample(crude_route(occupancy_map, None, s, g)[ok], num_waypoints)
+        keep_r.append(routes)
+        keep_w.append(nearest_points(routes, resample(r.waypoints[ok], DENSE)))
         print(f"  planned training queries {k + len(ok)}/{len(start)}: {int(ok.sum())} safe")
     return torch.cat(keep_r), torch.cat(keep_w), time.perf_counter() - t0
 
 
 def sweep_targets(folder: str, occupancy_map, num_waypoints: int, planner: str = "ours"):
     """The safe paths of a sweep's output (``torchsgfp.sweep.PlanDataset``) as training targets:
-    ``(routes, paths)`` resampled, and 0 seconds of planning here (the sweep did it)."""
+    ``(routes, targets)`` as :func:`planned_targets`, and 0 seconds of planning here (the sweep did it)."""
     from torchsgfp.sweep import PlanDataset
     data = PlanDataset(folder, planner=planner, success_only=True, dtype=occupancy_map.weight.dtype)
     if len(data) == 0:
@@ -137,18 +172,20 @@ def sweep_targets(folder: str, occupancy_map, num_waypoints: int, planner: str =
     start, goal = torch.stack([x["start"] for x in items]), torch.stack([x["goal"] for x in items])
     paths = torch.stack([x["waypoints"] for x in items])
     print(f"  {len(items)} safe paths from the sweep in {folder}")
-    return (resample(crude_route(occupancy_map, None, start, goal), num_waypoints),
-            resample(paths, num_waypoints), 0.0)
+    routes = resample(crude_route(occupancy_map, None, start, goal), num_waypoints)
+    return routes, nearest_points(routes, resample(paths, DENSE)), 0.0
 
 
 def train(net: Proposer, routes, target, steps: int, lr: float, generator) -> list[float]:
-    """Adam on the mean squared waypoint error (m^2), mini-batches of 128; the loss every 100 steps."""
+    """Adam on the mean squared waypoint error (m^2), mini-batches of 128; the loss every 100 steps.
+    The network's inputs (neighbours, map patches) are computed once: the routes do not change."""
+    inputs = net.inputs(routes)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     losses = []
     for step in range(steps):
         pick = torch.randint(len(routes), (128,), generator=generator)
-        loss = (net(routes[pick]) - target[pick]).square().sum(-1).mean()
+        loss = (net(routes[pick], tuple(x[pick] for x in inputs)) - target[pick]).square().sum(-1).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -220,7 +257,7 @@ def main() -> None:
     parser.add_argument("--heldout", type=int, default=64, help="held-out queries (default 64)")
     parser.add_argument("--min-distance", type=float, default=3.0, help="least start-goal distance, m (default 3)")
     parser.add_argument("--waypoints", type=int, default=48, help="waypoints of a proposal (default 48)")
-    parser.add_argument("--steps", type=int, default=2000, help="training steps (default 2000)")
+    parser.add_argument("--steps", type=int, default=3000, help="training steps (default 3000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the queries, the network and the planner")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--train-from", metavar="SWEEP_DIR",
@@ -239,7 +276,7 @@ def main() -> None:
     else:
         r_tr, w_tr, t_plan = planned_targets(m, poses[train_pairs[:, 0]], poses[train_pairs[:, 1]],
                                              args.waypoints, args.seed)
-    net = Proposer(m.bounds().detach(), args.waypoints)
+    net = Proposer(m, args.waypoints)
     t0 = time.perf_counter()
     losses = train(net, r_tr, w_tr, args.steps, 1e-3, gen)
     t_train = time.perf_counter() - t0

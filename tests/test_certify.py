@@ -270,3 +270,26 @@ def test_sphere_successes_in_3d_are_safe_for_162_surface_points(geb079_grid):
     result = torchsgfp.plan(geb079_grid, start[near], goal[near], sphere, seed=0)
     assert int(result.success.sum()) >= 1
     assert float(recheck(geb079_grid, result, icosphere(0.2)).max()) <= P_SAFE
+
+
+def test_starts_and_goals_are_refused_when_the_whole_footprint_is_not_safe():
+    """A one-cell obstacle between a disc's sampled rim points: the sampled points pass, the whole
+    disc does not. plan() refuses such a start at once (a single query raises, a batch's query
+    fails with the reason and the others are planned), and sample_queries never draws one."""
+    from torchsgfp.errors import InvalidQueryError
+
+    occ = torch.full((100, 100), 0.05, dtype=F64)  # 5 cm cells, rows are y
+    occ[51, 52] = 0.95  # inside the disc centred at (2.5, 2.5), between its sampled body points
+    grid = OccupancyGrid(occ, 0.05)
+    robot = DiscRobot(0.2)
+    bad, good, goal = (torch.tensor(p, dtype=F64) for p in ([2.5, 2.5], [1.0, 1.0], [4.0, 4.0]))
+    assert float(grid.occupancy(robot(bad[None])).max()) <= P_SAFE
+    with pytest.raises(InvalidQueryError, match=r"start \[2.5, 2.5\] is not safe for the robot's whole footprint"):
+        torchsgfp.plan(grid, bad, goal, robot)
+    r = torchsgfp.plan(grid, torch.stack([bad, good]), goal, robot, seed=0)
+    assert r.success.tolist() == [False, True] and "whole footprint" in r.reason[0] and r.reason[1] == ""
+    s, g = torchsgfp.sample_queries(grid, 64, robot, generator=torch.Generator().manual_seed(0))
+    ends = torch.cat([s, g])
+    stands = ends.unsqueeze(1).expand(-1, 2, -1).contiguous()
+    assert bool(certify_path(grid, robot, stands, P_SAFE).certified.all())
+    assert bool(((ends - torch.tensor([2.625, 2.575], dtype=F64)).norm(dim=-1) > 0.2).all())  # none covers the cell

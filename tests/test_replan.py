@@ -253,8 +253,9 @@ def test_a_start_whose_footprint_is_not_certified_is_held_without_planning():
     grid = OccupancyGrid(occ, 0.05)
     start, goal = torch.tensor([2.5, 2.5], dtype=torch.float64), torch.tensor([4.0, 4.0], dtype=torch.float64)
     robot = torchsgfp.DiscRobot(0.2)
-    assert float(grid.occupancy(robot(start[None])).max()) <= 0.45  # the sampled points pass: plan() takes it
-    assert not bool(torchsgfp.plan(grid, start, goal, robot, max_iterations=10).success[0])
+    assert float(grid.occupancy(robot(start[None])).max()) <= 0.45  # the sampled points pass...
+    with pytest.raises(InvalidQueryError, match="whole footprint: occupancy bound 0.950"):  # ... the footprint not
+        torchsgfp.plan(grid, start, goal, robot, max_iterations=10)
     rp = Replanner(grid, goal, robot, seed=0, fresh_budget_s=10.0)
     held = rp.replan(start)
     assert held.kind == "held" and not held.success and "not certified" in held.reason

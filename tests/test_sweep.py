@@ -114,8 +114,9 @@ def test_sampled_queries_are_free_apart_and_a_stable_prefix(intel_map):
     assert bool(((goal - start).norm(dim=-1) >= 4.0).all())
     check_query(intel_map, robot, start, "start", 0.45)  # the planners' own validation: raises if not free
     check_query(intel_map, robot, goal, "goal", 0.45)
-    wider = DiscRobot(0.3)  # a 0.1 m clearance around the 0.2 m disc: the rim of a 0.3 m disc is free too
-    check_query(intel_map, wider, start, "start", 0.45)
+    wider = DiscRobot(0.3)  # a 0.1 m clearance around the 0.2 m disc: the sampled rim of a 0.3 m disc is free too
+    with torch.no_grad():
+        assert bool((intel_map(wider(torch.cat([start, goal]))).amax(-1) <= 0.45).all())
     first, _ = draw(5, 5)
     assert torch.equal(first, start[:5])
     assert not torch.equal(draw(5, 6)[0], first)

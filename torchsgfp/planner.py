@@ -245,7 +245,8 @@ def plan(
 
     Queries are independent: each has its own random stream (``seed``, and its own iteration count),
     its own schedule and its own convergence, so a query's plan is the same alone or in any batch.
-    In a batch, a query whose start or goal is invalid (off the map, unsafe, outside the joint limits)
+    In a batch, a query whose start or goal is invalid (off the map, unsafe for a sampled body point
+    or for the whole footprint, outside the joint limits)
     or that the coarse search proves cut off comes back ``success=False`` with its ``reason`` and the
     others are planned; a single invalid query raises :class:`InvalidQueryError`. ``start == goal``
     gives a zero-length path. The caller's tensors and modules are left as they were: gradients are

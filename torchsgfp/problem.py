@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .certify import footprint_verdict
+from .certify import certify_path, footprint_verdict
 from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, path_length
 from . import validate
 from .errors import InvalidInputError, InvalidQueryError
@@ -71,13 +71,34 @@ def as_queries(value, dof: int, name: str, like: torch.Tensor) -> torch.Tensor:
     return value
 
 
+def standing_footprint(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe: float,
+                       rows: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Certify the robot's whole footprint at configurations ``q (B, D)`` (:func:`certify_path` of a
+    path that stays put), for ``rows (B,)`` bool (default all): ``certified (B,)`` (true for the
+    other rows, and for every row when the map or robot offers no bound), ``bound (B,)`` and
+    ``where (B, d)`` of a failure. The sampled body points can all read under ``p_safe`` while the
+    whole body does not: a one-cell obstacle between two rim points of a disc."""
+    certified = torch.ones(q.shape[0], dtype=torch.bool, device=q.device)
+    bound = q.new_zeros(q.shape[0])
+    where = q.new_zeros(q.shape[0], occupancy_map.dim)
+    pick = torch.nonzero(certified if rows is None else rows).flatten()  # a host read: validation, not a loop
+    if len(pick):
+        try:
+            cert = certify_path(occupancy_map, robot, q[pick].unsqueeze(1).expand(-1, 2, -1), p_safe)
+        except NotImplementedError:  # no bound: the planner's own certificate says so at the end
+            return certified, bound, where
+        certified[pick], bound[pick], where[pick] = cert.certified, cert.bound.to(bound), cert.where.to(where)
+    return certified, bound, where
+
+
 def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str | list[str],
                    p_safe: float) -> list[str]:
     """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it can.
 
-    Outside the joint limits, a body point off the map, or a body point above ``p_safe``. ``name``
-    labels the configurations (``name`` for one, ``name[b]`` in a batch), or is a list of ``B`` labels.
-    Checked for the whole batch at once; one host transfer of the verdicts.
+    Outside the joint limits, a body point off the map, a body point above ``p_safe``, or the whole
+    footprint not certified at or under ``p_safe`` (:func:`standing_footprint`: no path from or to
+    it could be). ``name`` labels the configurations (``name`` for one, ``name[b]`` in a batch), or
+    is a list of ``B`` labels. Checked for the whole batch at once; one host transfer of the verdicts.
     """
     B = q.shape[0]
     labels = list(name) if not isinstance(name, str) else [name] if B == 1 else [f"{name}[{b}]" for b in range(B)]
@@ -87,11 +108,14 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
         occ = occupancy_map.occupancy(body).amax(-1)
         excess = limit_excess(q, robot.joint_limits)  # (B, D)
     off_limits = excess.amax(-1) > 1e-9
-    if not bool((off_limits | ~inside | (occ > p_safe)).any()):
+    sampled_ok = ~off_limits & inside & (occ <= p_safe)
+    certified, bound, spot = standing_footprint(occupancy_map, robot, q, p_safe, sampled_ok)
+    if bool(certified.all()) and bool(sampled_ok.all()):
         return [""] * B
     lo_hi = robot.joint_limits.tolist() if robot.joint_limits is not None else None
     joint = (excess > 1e-9).to(torch.int8).argmax(-1).tolist()
     off_limits, inside, occ, values = off_limits.tolist(), inside.tolist(), occ.tolist(), q.tolist()
+    certified, bound, spot = certified.tolist(), bound.tolist(), spot.tolist()
     problems = []
     for b, label in enumerate(labels):
         where = [round(v, 4) for v in values[b]]
@@ -103,6 +127,10 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
             problems.append(f"{label} {where} lies outside the map (bounds {occupancy_map.bounds().tolist()})")
         elif occ[b] > p_safe:
             problems.append(f"{label} {where} is not safe: occupancy {occ[b]:.3f} > p_safe {p_safe}")
+        elif not certified[b]:
+            problems.append(f"{label} {where} is not safe for the robot's whole footprint: occupancy bound "
+                            f"{bound[b]:.3f} > p_safe {p_safe} at {[round(v, 3) for v in spot[b]]} (its sampled "
+                            f"body points read {occ[b]:.3f} at most)")
         else:
             problems.append("")
     return problems

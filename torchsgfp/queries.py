@@ -7,7 +7,7 @@ import torch
 
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap
-from .problem import default_robot
+from .problem import default_robot, standing_footprint
 from .robots.base import Robot
 
 
@@ -45,14 +45,17 @@ def probe_directions(dim: int, like: torch.Tensor) -> torch.Tensor:
 def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe: float,
               clearance: float = 0.0) -> torch.Tensor:
     """``(N,)`` true where configuration ``q (N, D)`` has every body point inside the map at or under
-    ``p_safe``, and so does every point ``clearance`` metres from a body point in :func:`probe_directions`."""
+    ``p_safe``, and so does every point ``clearance`` metres from a body point in :func:`probe_directions`,
+    and the robot's whole footprint there is certified at or under ``p_safe``
+    (:func:`~torchsgfp.problem.standing_footprint`, where the map and robot give a bound): the
+    configurations ``plan()`` accepts as a start or goal."""
     with torch.no_grad():
         body = robot(q)  # (N, U, d)
         if clearance > 0:
             rim = body.unsqueeze(-2) + clearance * probe_directions(body.shape[-1], body)  # (N, U, K, d)
             body = torch.cat([body, rim.flatten(-3, -2)], -2)
-        inside = occupancy_map.contains(body).all(-1)
-        return inside & (occupancy_map.occupancy(body).amax(-1) <= p_safe)
+        free = occupancy_map.contains(body).all(-1) & (occupancy_map.occupancy(body).amax(-1) <= p_safe)
+    return free & standing_footprint(occupancy_map, robot, q, p_safe, free)[0]
 
 
 def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = None, *, generator: torch.Generator,
