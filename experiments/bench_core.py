@@ -16,7 +16,8 @@
 5. ``fail_fast``: a query whose goal lies in a pocket no route reaches, and how fast it fails.
 6. ``smooth``: how much the plans wiggle (``torchsgfp.smoothness``) and how far they keep from walls,
    with the default options and with the paper's plain step, on 64 random pairs of each of
-   ``--smooth-logs`` (Intel, ACES, Freiburg 079), drawn with ``--smooth-seed`` (default 0).
+   ``--smooth-logs`` (default Intel, ACES, Freiburg 079; ``willow``: the Willow Garage ROS map),
+   drawn with ``--smooth-seed`` (default 0).
 
 ``--sections`` runs some of them (default all).
 """
@@ -31,7 +32,7 @@ import time
 import torch
 
 import torchsgfp
-from bench_maps import LOGS, bench_logs
+from bench_maps import LOGS, SHARED, bench_logs
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
 
@@ -191,18 +192,28 @@ def clearance_field(occupancy_map, cell: float = 0.02):
     return at
 
 
+ROS_MAPS = {"willow": os.path.join(SHARED, "ros_maps", "willow-2010-02-18-0.10.yaml")}  # no log: sample_queries
+
+
 def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",)) -> dict:
     """Wiggle (``torchsgfp.smoothness``) and clearance of the default query's plan (Intel) and of a
     batch of random queries' safe plans on each of ``logs`` (names of ``bench_maps.LOGS``, their maps
-    trained or read from the cache with the default options), with the default options and with the
-    paper's plain step (``step_smoothing=0``). Clearance: the least distance from the robot's disc
+    trained or read from the cache with the default options, or of :data:`ROS_MAPS`), with the
+    default options and with the paper's plain step (``step_smoothing=0``). A log's queries are
+    pairs of its robot poses (:func:`batch_queries`); a ROS map's are :func:`torchsgfp.sample_queries`
+    (0.1 m clearance, at least 5 m apart). Clearance: the least distance from the robot's disc
     (0.2 m) to a map point above 0.5, along each safe path (:func:`clearance_field`)."""
     from torchsgfp.smoothness import sign_changes_per_10m, turning_ratio
     out = {}
     for log in logs:
-        path = LOGS[log](None)
-        m = occupancy_map if log == "intel" else torchsgfp.load_map(path)
-        start, goal = batch_queries(m, batch, seed, path)
+        if log in ROS_MAPS:
+            m = torchsgfp.load_map(ROS_MAPS[log])
+            start, goal = torchsgfp.sample_queries(m, batch, generator=torch.Generator().manual_seed(seed),
+                                                   clearance=0.1, min_distance=5.0)
+        else:
+            path = LOGS[log](None)
+            m = occupancy_map if log == "intel" else torchsgfp.load_map(path)
+            start, goal = batch_queries(m, batch, seed, path)
         distance = clearance_field(m)
         for name, options in (("default", {}), ("plain step (step_smoothing=0)", {"step_smoothing": 0.0})):
             row = out.setdefault(log, {})[name] = {}
@@ -221,6 +232,7 @@ def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",))
             clear = [float(distance(w).min()) - 0.2 for w in safe]
             row["batch"] = b = {
                 "queries": batch, "successes": len(safe), "time_s": wall,
+                "cut_off": sum(reason.startswith("no route") for reason in r.reason),
                 "turning_ratio": {"median": statistics.median(ratio), "max": max(ratio),
                                   "share_at_most_1.3": sum(x <= 1.3 for x in ratio) / len(ratio)},
                 "sign_changes_per_10m": {"median": statistics.median(changes), "max": max(changes),
@@ -230,7 +242,7 @@ def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",))
                 "mean_length": statistics.mean(float(x) for x in r.length[r.success])}
             one_line = (f"default query ratio {row['default_query']['turning_ratio']:.2f}, "
                         f"{row['default_query']['sign_changes_per_10m']:.1f} sign changes/10 m; ") if "default_query" in row else ""
-            print(f"smoothness, {log}, {name}: {one_line}{len(safe)}/{batch} safe in {wall:.1f} s, "
+            print(f"smoothness, {log}, {name}: {one_line}{len(safe)}/{batch} safe ({b['cut_off']} cut off) in {wall:.1f} s, "
                   f"ratio median {b['turning_ratio']['median']:.2f} ({b['turning_ratio']['share_at_most_1.3']:.0%} <= 1.3), "
                   f"sign changes median {b['sign_changes_per_10m']['median']:.1f} ({b['sign_changes_per_10m']['share_at_most_2']:.0%} <= 2), "
                   f"clearance median {b['clearance_m']['median']:.3f} m, mean {b['clearance_m']['mean']:.3f} m, least {b['clearance_m']['min']:.3f} m", flush=True)
@@ -247,7 +259,8 @@ def main() -> None:
                         help="logs for the per-log map benchmark (bench_maps.py)")
     parser.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=SECTIONS)
     parser.add_argument("--smooth-logs", nargs="+", default=["intel", "aces", "freiburg"],
-                        choices=[k for k in LOGS if k != "campus"], help="logs of the smooth section")
+                        choices=[k for k in LOGS if k != "campus"] + list(ROS_MAPS),
+                        help="logs (or the Willow Garage ROS map) of the smooth section")
     parser.add_argument("--smooth-seed", type=int, default=0,
                         help="seed of the smooth section's random pairs and of its plans (default 0)")
     args = parser.parse_args()
