@@ -45,7 +45,7 @@ import common  # noqa: E402
 import torchsgfp  # noqa: E402
 from torchsgfp.maps import intel_log, read_carmen  # noqa: E402
 from torchsgfp.optim import RobbinsMonro  # noqa: E402
-from torchsgfp.problem import offset_waypoints, prepare_query  # noqa: E402
+from torchsgfp.problem import Query, default_robot, offset_waypoints  # noqa: E402
 from torchsgfp.viz import draw_map  # noqa: E402
 
 WARM_LR = RobbinsMonro(0.002, tau=50.0, kappa=0.6)  # the default schedule starts at 0.01
@@ -140,8 +140,12 @@ def nearest_points(routes: torch.Tensor, paths: torch.Tensor) -> torch.Tensor:
 
 
 def crude_route(occupancy_map, robot, start, goal):
-    """The planner's coarse-grid route for queries ``(B, 2)``: waypoints ``(B, K', 2)``."""
-    query = prepare_query(occupancy_map, start, goal, robot, 0.45)
+    """The planner's coarse-grid route for queries ``(B, 2)``: waypoints ``(B, K', 2)``. The query is
+    not validated here: the ``plan()`` call that follows does that (a start or goal in the map's
+    dtype and on its device, as ``plan()`` would convert them)."""
+    like = occupancy_map.bounds()
+    robot = default_robot(2).to(like.dtype) if robot is None else robot
+    query = Query(start.to(like), goal.to(like), robot, 0.45, time.perf_counter())
     return offset_waypoints(occupancy_map, query, "search")[0]
 
 
