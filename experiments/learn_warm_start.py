@@ -10,7 +10,7 @@
 3. The network (:class:`Proposer`): the query's crude route (the planner's own coarse-grid route,
    :func:`torchsgfp.problem.offset_waypoints`), resampled at ``--waypoints`` points; each interior
    point moves by a small MLP of what it sees in its own frame (along the route and across it):
-   its neighbours' offsets and a 9 x 9 patch of the map's occupancy, 2 m across, around it. One
+   its neighbours' offsets and a 9 x 9 patch, 2 m across, of the coarse grid's clearance. One
    MLP serves every point, so 512 training paths give some 23,000 examples, and the network learns
    local moves (round a corner, off a wall) rather than the map's coordinates. Trained by mean
    squared error; its last layer starts at zero: before training the proposal is the route itself.
@@ -45,7 +45,7 @@ import common  # noqa: E402
 import torchsgfp  # noqa: E402
 from torchsgfp.maps import intel_log, read_carmen  # noqa: E402
 from torchsgfp.optim import RobbinsMonro  # noqa: E402
-from torchsgfp.problem import Query, default_robot, offset_waypoints  # noqa: E402
+from torchsgfp.problem import Query, default_robot, offset_waypoints, route_grid  # noqa: E402
 from torchsgfp.viz import draw_map  # noqa: E402
 
 WARM_LR = RobbinsMonro(0.002, tau=50.0, kappa=0.6)  # the default schedule starts at 0.01
@@ -93,18 +93,19 @@ class Proposer(nn.Module):
     """A crude route ``(B, K, 2)`` (metres, from start to goal) -> a proposed path ``(B, K, 2)``.
 
     Each interior point ``i`` is described in its own frame (unit tangent ``(p[i+1] - p[i-1])`` and
-    its normal): the offsets of its ``neighbours`` on either side, and the map's occupancy on a
-    ``patch x patch`` grid of ``step`` metres around it (scaled to ``[-1, 1]``). A shared MLP maps
-    that to a move of at most ``reach`` metres per axis in the same frame; the ends stay exact. The
-    map is read, not trained: it is kept out of the module's parameters and ``state_dict``.
+    its normal): the offsets of its ``neighbours`` on either side, and the planner's coarse grid
+    (:func:`torchsgfp.problem.route_grid`: the map inflated by the robot's radius) on a ``patch x
+    patch`` grid of ``step`` metres around it, read as ``1 - min(clearance, 1 m)`` (its distance
+    transform, :meth:`~torchsgfp.offset.CoarseGrid.clearance`: cheaper than the map and already
+    about the robot). A shared MLP maps that to a move of at most ``reach`` metres per axis in the
+    same frame; the ends stay exact. The grid is read, not trained.
     """
 
-    def __init__(self, occupancy_map, num_waypoints: int, hidden: int = 128, reach: float = 1.0,
+    def __init__(self, grid, num_waypoints: int, dtype: torch.dtype, hidden: int = 128, reach: float = 1.0,
                  patch: int = 9, step: float = 0.25, neighbours: int = 3):
         super().__init__()
-        self.map = (occupancy_map,)  # a tuple: not a submodule
+        self.grid = grid
         self.num_waypoints, self.reach, self.neighbours = num_waypoints, reach, neighbours
-        dtype = occupancy_map.bounds().dtype
         side = (torch.arange(patch, dtype=dtype) - (patch - 1) / 2) * step
         self.register_buffer("patch", torch.stack(torch.meshgrid(side, side, indexing="ij"), -1).reshape(-1, 2))
         self.mlp = nn.Sequential(nn.Linear(4 * neighbours + patch * patch, hidden), nn.SiLU(),
@@ -124,7 +125,8 @@ class Proposer(nn.Module):
         shifts = [j for j in range(-self.neighbours, self.neighbours + 1) if j]
         near = [((route[:, (inner + j).clamp(0, K - 1)] - point).unsqueeze(-2) @ frame).squeeze(-2) for j in shifts]
         with torch.no_grad():
-            seen = self.map[0](point.unsqueeze(-2) + self.patch @ frame.transpose(-1, -2))  # (B, K - 2, patch^2)
+            where = point.unsqueeze(-2) + self.patch @ frame.transpose(-1, -2)  # (B, K - 2, patch^2, 2)
+            seen = 1 - self.grid.clearance(where)[0].clamp(max=1.0)
         return torch.cat(near + [2 * seen - 1], -1), frame
 
     def forward(self, route: torch.Tensor, inputs: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
@@ -280,7 +282,8 @@ def main() -> None:
     else:
         r_tr, w_tr, t_plan = planned_targets(m, poses[train_pairs[:, 0]], poses[train_pairs[:, 1]],
                                              args.waypoints, args.seed)
-    net = Proposer(m, args.waypoints)
+    grid = route_grid(m, Query(poses[:1], poses[1:2], robot, 0.45, 0.0))  # the planner's own (cached)
+    net = Proposer(grid, args.waypoints, m.bounds().dtype)
     t0 = time.perf_counter()
     losses = train(net, r_tr, w_tr, args.steps, 1e-3, gen)
     t_train = time.perf_counter() - t0

@@ -81,12 +81,16 @@ def standing_footprint(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tenso
     certified = torch.ones(q.shape[0], dtype=torch.bool, device=q.device)
     bound = q.new_zeros(q.shape[0])
     where = q.new_zeros(q.shape[0], occupancy_map.dim)
-    pick = torch.nonzero(certified if rows is None else rows).flatten()  # a host read: validation, not a loop
-    if len(pick):
-        try:
-            cert = certify_path(occupancy_map, robot, q[pick].unsqueeze(1).expand(-1, 2, -1), p_safe)
-        except NotImplementedError:  # no bound: the planner's own certificate says so at the end
-            return certified, bound, where
+    rows = certified if rows is None else rows
+    try:
+        with torch.no_grad():  # first each body ball's bound as a whole: most configurations pass here
+            centres, radii = robot.footprint_balls(q)  # (B, S, d), (S,)
+            whole = occupancy_map.occupancy_bound(centres, radii.to(centres).expand(centres.shape[:-1])).amax(-1)
+    except NotImplementedError:  # no bound: the planner's own certificate says so at the end
+        return certified, bound, where
+    pick = torch.nonzero(rows & (whole > p_safe)).flatten()  # a host read: validation, not a loop
+    if len(pick):  # branch and bound for the rest
+        cert = certify_path(occupancy_map, robot, q[pick].unsqueeze(1).expand(-1, 2, -1), p_safe)
         certified[pick], bound[pick], where[pick] = cert.certified, cert.bound.to(bound), cert.where.to(where)
     return certified, bound, where
 
