@@ -68,9 +68,8 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
         if len(rows) == 0:
             return
         with torch.no_grad():
-            n = reads[rows].unsqueeze(-1)  # (R, 1): each row's own reads; shorter rows repeat t = 1
-            times = (torch.arange(int(n.max()) + 1, device=n.device) / n).clamp(max=1).to(waypoints)
-            cut = ~free(path(times, rows=rows)).all(-1) & free(waypoints[rows]).all(-1)
+            left = torch.cat([~free(path(times, rows=part)).all(-1) for part, times in _read_times(reads, rows)])
+            cut = left & free(waypoints[rows]).all(-1)
         rows = rows[cut]  # host reads per widening, outside any iteration loop
         if len(rows) == 0:
             return
@@ -80,6 +79,17 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
         with torch.no_grad():
             path.offset_weight[rows] = path.offset_weight_for(waypoints[rows], rows=rows)
         path.fix_boundary(rows)
+
+
+READ_ROWS = 128  # fit_route reads this many rows' offsets at a time: (rows, reads, features) stays bounded
+
+
+def _read_times(reads: torch.Tensor, rows: torch.Tensor):
+    """``(part, times (P, N))`` for ``rows`` in parts of :data:`READ_ROWS`: each row's own ``reads``
+    (``(B,)``) times evenly spaced in ``[0, 1]``, a shorter row repeating ``t = 1`` (one host read a part)."""
+    for part in rows.split(READ_ROWS):
+        n = reads[part].unsqueeze(-1)
+        yield part, (torch.arange(int(n.max()) + 1, device=n.device) / n).clamp(max=1).to(reads)
 
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
