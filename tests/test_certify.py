@@ -293,3 +293,23 @@ def test_starts_and_goals_are_refused_when_the_whole_footprint_is_not_safe():
     stands = ends.unsqueeze(1).expand(-1, 2, -1).contiguous()
     assert bool(certify_path(grid, robot, stands, P_SAFE).certified.all())
     assert bool(((ends - torch.tensor([2.625, 2.575], dtype=F64)).norm(dim=-1) > 0.2).all())  # none covers the cell
+
+
+def test_coarse_grid_blocks_a_gap_between_unknown_cells_that_the_disc_cannot_pass():
+    """A wall of unknown cells (0.5, above p_safe only right at their centres) with a 0.3 m gap: the
+    raster's points, 2.5 cm off the centres, read 0.375, so the gap looked free; the disc (0.4 m
+    across) touches both sides' peaks anywhere in it. The grid now bounds the disc at each free
+    cell's centre: the gap is blocked and the query fails at once, cut off. A point robot passes."""
+    from torchsgfp.offset import coarse_grid
+    from torchsgfp.robots import PointRobot
+
+    occ = torch.zeros((40, 40), dtype=F64)  # 0.1 m cells, rows are y
+    occ[:, 20] = 0.5  # the wall at x in [2.0, 2.1]
+    occ[20:23, 20] = 0.0  # its gap: y in [2.0, 2.3]
+    grid = OccupancyGrid(occ, 0.1)
+    coarse = coarse_grid(grid, 0.2, P_SAFE, 0.1, 0.3)
+    assert not bool(coarse.free(torch.tensor([[2.05, 2.15]], dtype=F64))[0])
+    start, goal = torch.tensor([1.0, 2.15], dtype=F64), torch.tensor([3.2, 2.15], dtype=F64)
+    r = torchsgfp.plan(grid, start, goal, DiscRobot(0.2), seed=0)
+    assert not bool(r.success[0]) and r.reason[0].startswith("no route on the coarse grid") and int(r.iterations[0]) == 0
+    assert bool(torchsgfp.plan(grid, start, goal, PointRobot(2), seed=0).success[0])

@@ -122,10 +122,32 @@ def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell
     grid = _read_grid(disk, cell) if disk else None
     if grid is None:
         grid = _rasterise(occupancy_map, radius, p_block, cell, clearance, chunk)
+        if occupancy_map.cheap_bound:
+            _certify_centres(grid, occupancy_map, radius, p_block, chunk)
         if disk:
             _write_grid(disk, grid)
     entry[key] = (version, grid)
     return grid
+
+
+GRID_VERSION = 2  # of coarse_grid's output (2: _certify_centres); part of the disk cache's key
+
+
+def _certify_centres(grid: CoarseGrid, occupancy_map: OccupancyMap, radius: float, p_block: float,
+                     chunk: int) -> None:
+    """Block the free cells of ``grid`` where a disc of ``radius`` at the cell's centre is not
+    bounded at or under ``p_block`` (:meth:`OccupancyMap.occupancy_bound`), in place.
+
+    The raster reads the map at points half a cell apart; a bilinear grid peaks at its own cells'
+    centres, between those points: an unknown cell (0.5) next to free ones reads 0.375 there, so a
+    gap between a ROS map's unknown cells that the disc does not fit through read as free. Only for
+    maps whose bound is cheap (``cheap_bound``); a point robot (radius 0) keeps a one-cell passage
+    whose centre line is free."""
+    free = torch.nonzero(~grid.blocked)  # (F, d) row-major indices; a host read, once per grid
+    for part in free.split(chunk):
+        centres = grid.centre(part.flip(-1), grid.origin.new_zeros((), dtype=torch.float64))
+        over = occupancy_map.occupancy_bound(centres.to(occupancy_map.bounds()), radius) > p_block
+        grid.blocked[tuple(part[over].unbind(-1))] = True
 
 
 def _disk_path(occupancy_map: OccupancyMap, key: tuple) -> str | None:
@@ -134,7 +156,7 @@ def _disk_path(occupancy_map: OccupancyMap, key: tuple) -> str | None:
     source = getattr(occupancy_map, "cache_file", None)
     if not source:
         return None
-    digest = hashlib.sha256(repr((type(occupancy_map).__qualname__, key)).encode())
+    digest = hashlib.sha256(repr((type(occupancy_map).__qualname__, key, GRID_VERSION)).encode())
     for name, tensor in occupancy_map.state_dict().items():
         if isinstance(tensor, torch.Tensor):
             digest.update(name.encode())

@@ -23,6 +23,9 @@ class OccupancyMap(nn.Module):
     """
 
     dim: int
+    # occupancy_bound costs O(1) a ball (a grid's max-pooled tables): the coarse grid of the offset
+    # search then also bounds the robot's disc at every free cell's centre (offset._certify_centres)
+    cheap_bound: bool = False
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         check_points(points, self.dim, "points", values=False)

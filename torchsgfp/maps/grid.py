@@ -29,6 +29,8 @@ class OccupancyGrid(OccupancyMap):
     Outside the grid the occupancy is the prior 0.5.
     """
 
+    cheap_bound = True  # occupancy_bound reads max-pooled tables: O(1) a ball
+
     def __init__(self, probabilities: torch.Tensor, resolution: float, origin=None, yaw: float = 0.0):
         super().__init__()
         probabilities = _tensor(probabilities, "probabilities")
