@@ -19,10 +19,11 @@
    from its proposal (``plan(..., offset=proposal, lr=WARM_LR, max_iterations=WARM_ITERATIONS,
    check_every=WARM_CHECK_EVERY, step_smoothing=0, check_offset=True)``: a proposal that passes
    the dense check and the footprint certificate as drawn comes back after 0 iterations; one near
-   the answer takes a 5x smaller first step, is tested for convergence after every iteration, gets a short budget, and steps
-   plainly: the smoothing metric damps the small local corrections a proposal needs); if that plan
-   is not a success it plans from the route with the default schedule, as the default does. Its time
-   and samples include the route search, the network and any fallback.
+   the answer takes a 5x smaller first step, is tested for convergence after every iteration, gets
+   a short budget, and steps plainly: the smoothing metric damps the small local corrections a
+   proposal needs); if that plan is not a success it plans from the route with the default
+   schedule, as the default does. Its time and samples include the route search, the network and
+   any fallback.
 
 Writes ``result.json`` (``heldout_queries``, ``default`` and ``learned``: success rate, median
 samples, median wall time; per-query rows; training figures) and ``learn_warm_start.png``.
@@ -45,6 +46,7 @@ import common  # noqa: E402
 import torchsgfp  # noqa: E402
 from torchsgfp.maps import intel_log, read_carmen  # noqa: E402
 from torchsgfp.optim import RobbinsMonro  # noqa: E402
+from torchsgfp.path import resample_by_arc_length as resample  # noqa: E402
 from torchsgfp.problem import Query, default_robot, offset_waypoints, route_grid  # noqa: E402
 from torchsgfp.viz import draw_map  # noqa: E402
 
@@ -74,19 +76,6 @@ def draw_pairs(poses: torch.Tensor, n_train: int, n_heldout: int, min_distance: 
         pairs.append((i, j))
     pairs = torch.tensor(pairs)
     return pairs[:n_train], pairs[n_train:]
-
-
-def resample(waypoints: torch.Tensor, num: int) -> torch.Tensor:
-    """``num`` points evenly spaced by arc length along polylines ``(B, K, D)`` -> ``(B, num, D)``."""
-    seg = (waypoints[:, 1:] - waypoints[:, :-1]).norm(dim=-1)
-    s = torch.cat([seg.new_zeros(len(seg), 1), seg.cumsum(-1)], -1)  # (B, K)
-    target = torch.linspace(0, 1, num, dtype=s.dtype, device=s.device) * s[:, -1:]
-    j = torch.searchsorted(s, target.contiguous(), right=True).clamp(1, s.shape[1] - 1)
-    s0, s1 = s.gather(1, j - 1), s.gather(1, j)
-    frac = ((target - s0) / (s1 - s0).clamp(min=1e-12)).unsqueeze(-1)
-    idx = j.unsqueeze(-1).expand(-1, -1, waypoints.shape[-1])
-    a, b = waypoints.gather(1, idx - 1), waypoints.gather(1, idx)
-    return a + frac * (b - a)
 
 
 class Proposer(nn.Module):
@@ -184,7 +173,7 @@ def sweep_targets(folder: str, occupancy_map, num_waypoints: int, planner: str =
 
 def train(net: Proposer, routes, target, steps: int, lr: float, generator) -> list[float]:
     """Adam on the mean squared waypoint error (m^2), mini-batches of 128; the loss every 100 steps.
-    The network's inputs (neighbours, map patches) are computed once: the routes do not change."""
+    The network's inputs (neighbours, clearance patches) are computed once: the routes do not change."""
     inputs = net.inputs(routes)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)

@@ -354,7 +354,6 @@ def plan(
                 restart = safe_smooth_route(route[rows], free, RESTART_WINDOW_M, clearance=grid.clearance)
                 return path.offset_weight_for(torch.where(keep[rows], restart[:, :1], restart), rows=rows)
 
-
             def search(rows: torch.Tensor, k: int) -> torch.Tensor:  # fit_route's wider routes, for the few it widens
                 band = (ROUTE_CLEARANCE_M if route_clearance is None else route_clearance) * 2**k
                 sub = Query(query.start[rows], query.goal[rows], query.robot, query.p_safe, query.t0)
