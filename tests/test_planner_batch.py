@@ -117,3 +117,32 @@ def test_a_query_with_no_route_fails_fast_and_names_the_cut_off_side():
     assert not result.success[0] and "the goal lies in a free region" in result.reason[0]
     assert int(result.iterations[0]) == 0
     assert bool(result.success[1]), result.reason[1]
+
+
+@pytest.mark.parametrize("robot", [DiscRobot(0.3), torchsgfp.PointRobot(2), torchsgfp.SphereRobot(0.1)],
+                         ids=["disc", "point", "sphere"])
+def test_translating_bodies_move_as_their_body_points_do(robot):
+    """A translating body's shortcut (``|dq|``) is the largest body-point move, as the robot's points say."""
+    gen = torch.Generator().manual_seed(3)
+    q = torch.randn(4, 50, robot.dof, generator=gen, dtype=torch.float64)
+    body = robot(q)
+    expected = (body[:, 1:] - body[:, :-1]).norm(dim=-1).amax(-1)
+    assert robot.sweeps_linearly
+    torch.testing.assert_close(robot.body_moves(q), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_sample_path_reads_each_path_as_the_path_itself_does(intel_map, queries):
+    """Rows of different lengths are evaluated in groups up to their own end: every returned
+    configuration is the path at its own time (times recovered from the path's own samples)."""
+    from torchsgfp.planner import sample_path
+    start, goal = queries
+    result = plan(intel_map, start, goal, seed=0, max_iterations=3)
+    path = result.path
+    robot = DiscRobot(0.2).to(start.dtype)
+    waypoints = sample_path(path, robot, 0.05)
+    lengths = torchsgfp.check.distinct_length(waypoints)
+    assert lengths.min() < lengths.max()  # the batch mixes lengths: some rows padded
+    for b in range(len(start)):
+        own = sample_path(path, robot, 0.05, rows=torch.tensor([b]))[0]
+        torch.testing.assert_close(waypoints[b, : own.shape[0]], own, rtol=0, atol=1e-6)
+        assert torch.equal(waypoints[b, own.shape[0]:], goal[b].expand(waypoints.shape[1] - own.shape[0], -1))

@@ -31,18 +31,18 @@ def check_step(occupancy_map: OccupancyMap) -> float:
     return min(MAX_STEP_M, float(cell)) if cell else MAX_STEP_M
 
 
-def subdivision(body: torch.Tensor, step: float, limit: int = MAX_CONFIGURATIONS
+def subdivision(move: torch.Tensor, step: float, limit: int = MAX_CONFIGURATIONS
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """How to subdivide each of ``B`` polylines so that no body point moves more than ``step`` per piece.
 
-    ``body (B, K, U, d)``: body points at ``K`` consecutive configurations. Each path gets its own
+    ``move (B, K - 1)``: the largest body-point move along each of the ``K - 1`` segments of ``K``
+    consecutive configurations (:meth:`Robot.body_moves`). Each path gets its own
     subdivision, so a path's result never depends on the others in its batch. Returns ``segment
     (B, K')`` and ``fraction (B, K')``: new point ``j`` of path ``b`` lies ``fraction[b, j]`` of the way
     along segment ``segment[b, j]``; the last point of every row is the polyline's end, and shorter
     rows are padded with it. And ``complete (B,)``: whether ``step`` was met; a path that would need
     more than ``limit`` points is thinned to about ``limit``. One host synchronisation (``K'``).
     """
-    move = (body[:, 1:] - body[:, :-1]).norm(dim=-1).amax(dim=-1)  # (B, K-1)
     pieces = torch.ceil(move / step).clamp(min=1)
     total = pieces.sum(-1)  # (B,) nan/inf where the path is not finite
     complete = torch.isfinite(total) & (total <= limit)
@@ -52,11 +52,11 @@ def subdivision(body: torch.Tensor, step: float, limit: int = MAX_CONFIGURATIONS
     pieces = torch.where(complete.unsqueeze(-1), pieces, thinned).long()
     ends = pieces.cumsum(-1)  # (B, K-1): first new-point index past each segment
     count = int(ends[:, -1].max()) + 1  # the sync: the batch's longest subdivision, end point included
-    j = torch.arange(count, device=body.device).expand(body.shape[0], -1).contiguous()
+    j = torch.arange(count, device=move.device).expand(move.shape[0], -1).contiguous()
     segment = torch.searchsorted(ends, j, right=True).clamp(max=pieces.shape[1] - 1)  # (B, K')
     first = ends.gather(1, segment) - pieces.gather(1, segment)
     fraction = ((j - first) / pieces.gather(1, segment)).clamp(max=1.0)  # past the end: 1, the end point
-    return segment, fraction.to(body.dtype), complete
+    return segment, fraction.to(move.dtype), complete
 
 
 def interpolate(waypoints: torch.Tensor, segment: torch.Tensor, fraction: torch.Tensor) -> torch.Tensor:
@@ -78,9 +78,9 @@ def densify(waypoints: torch.Tensor, robot: Robot, step: float) -> torch.Tensor:
 def densify_checked(waypoints: torch.Tensor, robot: Robot, step: float) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`densify`, and whether ``step`` was met within :data:`MAX_CONFIGURATIONS`, ``(B,)``."""
     complete = torch.ones(waypoints.shape[0], dtype=torch.bool, device=waypoints.device)
-    for _ in range(3):  # joint-space interpolation is not linear in the workspace: refine again
-        with torch.no_grad():
-            segment, frac, complete = subdivision(robot(waypoints), step)
+    for _ in range(1 if robot.sweeps_linearly else 3):  # joint-space interpolation is not linear in the
+        with torch.no_grad():                                # workspace: refine again
+            segment, frac, complete = subdivision(robot.body_moves(waypoints), step)
         if segment.shape[1] == waypoints.shape[1]:
             return waypoints, complete
         waypoints = interpolate(waypoints, segment, frac)

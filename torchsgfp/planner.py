@@ -61,14 +61,17 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
     turns round the wall's end in a wider arc. Only those rows pay."""
     waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
-    # each fitted offset is read every half cell of its own route, so that it cannot step over a one-cell wall
-    reads = (2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).ceil().clamp(min=waypoints.shape[1])
+    # each fitted offset is read at least every half cell of its own route, so that it cannot step over a one-cell wall
+    reads = (2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).clamp(min=waypoints.shape[1])
+    reads = (reads / READ_QUANTUM).ceil().long() * READ_QUANTUM
     rows = torch.arange(route.shape[0], device=route.device)[~keep[:, 0, 0]]
     for k in range(1, widen + 1):
         if len(rows) == 0:
             return
         with torch.no_grad():
-            left = torch.cat([~free(path(times, rows=part)).all(-1) for part, times in _read_times(reads, rows)])
+            left = torch.zeros_like(rows, dtype=torch.bool)
+            for mine, times in _read_times(reads[rows]):
+                left[mine] = ~free(path(times, rows=rows[mine])).all(-1)
             cut = left & free(waypoints[rows]).all(-1)
         rows = rows[cut]  # host reads per widening, outside any iteration loop
         if len(rows) == 0:
@@ -81,15 +84,18 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
         path.fix_boundary(rows)
 
 
-READ_ROWS = 128  # fit_route reads this many rows' offsets at a time: (rows, reads, features) stays bounded
+READ_QUANTUM = 256  # fit_route's reads of a route come in multiples of this: rows with as many share their times
+READ_ROWS = 128  # ... and are read this many at a time: (rows, reads, features) stays bounded
 
 
-def _read_times(reads: torch.Tensor, rows: torch.Tensor):
-    """``(part, times (P, N))`` for ``rows`` in parts of :data:`READ_ROWS`: each row's own ``reads``
-    (``(B,)``) times evenly spaced in ``[0, 1]``, a shorter row repeating ``t = 1`` (one host read a part)."""
-    for part in rows.split(READ_ROWS):
-        n = reads[part].unsqueeze(-1)
-        yield part, (torch.arange(int(n.max()) + 1, device=n.device) / n).clamp(max=1).to(reads)
+def _read_times(reads: torch.Tensor):
+    """``(mine, times (N,))`` for rows needing ``reads (R,)`` (multiples of :data:`READ_QUANTUM`) reads:
+    the rows ``mine`` (indices into ``reads``, at most :data:`READ_ROWS`) with the same count share
+    ``N = count + 1`` evenly spaced times in ``[0, 1]``, so their features are evaluated once (one host
+    read of the counts)."""
+    for n in torch.unique(reads).tolist():
+        for mine in torch.nonzero(reads == n).flatten().split(READ_ROWS):
+            yield mine, torch.arange(n + 1, device=reads.device, dtype=torch.float64) / n
 
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
@@ -108,14 +114,29 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
         q = path(grid, rows=rows)  # shared times: the features are evaluated once for all paths
         t = grid.expand(R, -1)
         for _ in range(refinements):
-            segment, frac, _ = subdivision(robot(q), step * 0.9)
+            segment, frac, _ = subdivision(robot.body_moves(q), step * 0.9)
             if segment.shape[1] == t.shape[1]:
                 break
             t = interpolate(t.unsqueeze(-1), segment, frac).squeeze(-1)
-            q = path(t, rows=rows)
+            q = _path_by_length(path, t, rows)
         start, goal = (path.start, path.goal) if rows is None else (path.start[rows], path.goal[rows])
         q = torch.where((t == 0).unsqueeze(-1), start.unsqueeze(1), q)
         return torch.where((t == 1).unsqueeze(-1), goal.unsqueeze(1), q)
+
+
+def _path_by_length(path: KernelPath, t: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+    """``path(t, rows=rows)`` for own times ``t (R, K)`` per path, each row ending in ``t = 1`` and padded
+    with it: rows of about the same length (in :data:`READ_QUANTUM` steps) are evaluated together up
+    to their own end, so a batch's short paths do not pay for its longest; the padding is the goal
+    (one host read of the lengths)."""
+    rows = torch.arange(path.batch_size, device=t.device) if rows is None else rows
+    length = ((t < 1).sum(-1) + 1).clamp(max=t.shape[1])
+    length = ((length + READ_QUANTUM - 1) // READ_QUANTUM * READ_QUANTUM).clamp(max=t.shape[1])
+    out = path.goal[rows].unsqueeze(1).expand(-1, t.shape[1], -1).clone()
+    for n in torch.unique(length).tolist():
+        mine = torch.nonzero(length == n).flatten()
+        out[mine, :n] = path(t[mine, :n], rows=rows[mine])
+    return out
 
 
 def sample_costs(occupancy_map: OccupancyMap, path: KernelPath, robot: Robot, t: torch.Tensor, smoothness: float,

@@ -42,6 +42,18 @@ class Robot(nn.Module):
         (B, K, D)``, 0 only where certified free, or None for a robot that cannot collide with itself."""
         return None
 
+    # Body points are an affine function of the configuration (a translating body): a linear
+    # interpolation in q moves every body point linearly, so the moves between the ends bound
+    # the moves along it, and one subdivision (torchsgfp.check.densify) suffices.
+    sweeps_linearly: bool = False
+
+    def body_moves(self, q: torch.Tensor) -> torch.Tensor:
+        """Largest body-point move between consecutive configurations of ``q (B, K, D)``: ``(B, K - 1)``
+        metres, measured at the configurations themselves (what happens between them is the
+        caller's concern: see :attr:`sweeps_linearly`)."""
+        body = self(q)  # (B, K, U, d)
+        return (body[:, 1:] - body[:, :-1]).norm(dim=-1).amax(dim=-1)
+
     @property
     def num_body_points(self) -> int:
         """``U``, the number of body points per configuration."""
@@ -69,29 +81,11 @@ class Robot(nn.Module):
                 )
 
 
-class PointRobot(Robot):
-    """A point in ``R^d``: the body point is the configuration itself (``U = 1``)."""
-
-    mobile_base = True
-
-    def __init__(self, dim: int = 2):
-        super().__init__()
-        if dim not in (2, 3):
-            raise InvalidInputError(f"dim must be 2 or 3, got {dim}")
-        self.dof = self.workspace_dim = dim
-
-    def forward(self, q: torch.Tensor) -> torch.Tensor:
-        return q.unsqueeze(-2)
-
-    def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The point itself: one ball of radius 0."""
-        return q.unsqueeze(-2), q.new_zeros(1)
-
-
 class _TranslatingBody(Robot):
     """A rigid body that only translates: body points are ``q`` plus fixed ``offsets (U, d)``."""
 
     mobile_base = True
+    sweeps_linearly = True
 
     def __init__(self, offsets: torch.Tensor, radius: float):
         super().__init__()
@@ -105,6 +99,27 @@ class _TranslatingBody(Robot):
     def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One ball of the body's radius at ``q``."""
         return q.unsqueeze(-2), q.new_full((1,), self.radius)
+
+    def body_moves(self, q: torch.Tensor) -> torch.Tensor:
+        """Every body point moves as the configuration does: ``|q_{k+1} - q_k|``, ``(B, K - 1)``."""
+        return (q[:, 1:] - q[:, :-1]).norm(dim=-1)
+
+
+class PointRobot(_TranslatingBody):
+    """A point in ``R^d``: the body point is the configuration itself (``U = 1``)."""
+
+    def __init__(self, dim: int = 2):
+        Robot.__init__(self)  # no offsets: the body point is q itself
+        if dim not in (2, 3):
+            raise InvalidInputError(f"dim must be 2 or 3, got {dim}")
+        self.dof = self.workspace_dim = dim
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        return q.unsqueeze(-2)
+
+    def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The point itself: one ball of radius 0."""
+        return q.unsqueeze(-2), q.new_zeros(1)
 
 
 def _check_radius(radius: float) -> None:
