@@ -37,6 +37,7 @@ from torch import nn
 from . import validate
 from .check import check_step, path_length
 from .errors import InvalidInputError
+from .linalg import spd_solve
 from .maps.base import OccupancyMap
 from .objective import midpoint_times, path_energy
 from .path import KernelPath
@@ -148,7 +149,7 @@ class _ImplicitStationary(torch.autograd.Function):
         overrides = dict(zip(ctx.names, leaves))
         B = w_star.shape[0]
         h = ctx.objective.hessian(overrides, w_star)
-        v = torch.linalg.solve(h, grad_w.reshape(B, -1, 1)).reshape_as(w_star)
+        v = spd_solve(h, grad_w.reshape(B, -1, 1)).reshape_as(w_star)  # h: positive definite at a converged minimum
         with torch.enable_grad():
             _, g = ctx.objective.value_and_grad(overrides, w_star.detach().requires_grad_(True), create_graph=True)
             wanted = [leaf for leaf, n in zip(leaves, need) if n]

@@ -64,7 +64,7 @@ def smoothing_metric_inverse(roughness: torch.Tensor, strength: float) -> torch.
     """
     eye = torch.eye(roughness.shape[-1], dtype=torch.float64, device=roughness.device)
     # Cholesky (the matrix is symmetric positive definite): a batched LU fails on torch 2.13's CPU
-    # build once torch.set_num_threads has lowered and raised the thread count (path._solve_ridge)
+    # build once torch.set_num_threads has lowered and raised the thread count (linalg.spd_solve)
     return torch.cholesky_inverse(torch.linalg.cholesky(eye + strength * roughness.double())).to(roughness.dtype)
 
 

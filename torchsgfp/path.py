@@ -8,6 +8,7 @@ from torch import nn
 
 from .errors import InvalidInputError
 from .features import FeatureMap, FourierFeatures, NystroemFeatures
+from .linalg import spd_solve
 from .maps.base import check_points
 
 TIME_FEATURES = ("fourier", "nystroem")
@@ -36,17 +37,6 @@ def _solve(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """
     wide = torch.float64 if a.device.type != "mps" else a.dtype
     return torch.linalg.solve(a.to(wide), b.to(wide)).to(b.dtype)
-
-
-def _solve_ridge(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """:func:`_solve` for symmetric positive definite ``a`` (a Gram matrix plus a ridge), by Cholesky.
-
-    Also sidesteps a torch 2.13 CPU (MKL) fault: after ``torch.set_num_threads`` lowers and raises
-    the thread count (as the RRT* baseline does around OMPL), a batched LU of a few 442 x 442
-    systems fails ("Pivots given to lu_solve must all be greater or equal to 1"); Cholesky does not.
-    """
-    wide = torch.float64 if a.device.type != "mps" else a.dtype
-    return torch.cholesky_solve(b.to(wide), torch.linalg.cholesky(a.to(wide))).to(b.dtype)
 
 
 OFFSET_POINTS = 256  # an offset polyline is fitted at this many points, equally spaced along it
@@ -295,7 +285,7 @@ class KernelPath(nn.Module):
         t = t.to(self.start)
         phi = self.basis(t, rows=rows)  # (T, M) or (R, T, M)
         phi_t = phi.transpose(-1, -2)
-        solve = _solve_ridge(phi_t @ phi + self._ridge_eye(ridge, rows), phi_t)  # (M, T) or (R, M, T)
+        solve = spd_solve(phi_t @ phi + self._ridge_eye(ridge, rows), phi_t)  # (M, T) or (R, M, T)
         index = slice(None) if rows is None else rows
         for _ in range(rounds):
             q = self(t, rows=rows)
@@ -335,7 +325,7 @@ class KernelPath(nn.Module):
         for s, f in enumerate(self.feature_maps):  # the same times for every path: one solve per scale
             phi = f(t.unsqueeze(-1))  # (K, M_s)
             ridge_eye = ridge * torch.eye(f.num_features, dtype=phi.dtype, device=phi.device)
-            fit = _solve_ridge(phi.T @ phi + ridge_eye, phi.T)  # (M_s, K)
+            fit = spd_solve(phi.T @ phi + ridge_eye, phi.T)  # (M_s, K)
             out.append(nn.functional.pad(fit @ residual, (0, 0, 0, self.num_features - f.num_features)))
         if len(out) == 1:
             return out[0]

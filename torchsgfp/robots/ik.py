@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import torch
 
 from ..errors import InvalidInputError
+from ..linalg import spd_solve
 from .urdf import URDFRobot
 
 
@@ -76,7 +77,7 @@ def solve_ik(robot: URDFRobot, target, q0, *, point=(0.0, 0.0, 0.0), body: int =
         rows = [torch.autograd.grad(e[:, r].sum(), x, retain_graph=r < e.shape[1] - 1)[0] for r in range(e.shape[1])]
         J = torch.stack(rows, 1)[..., mask]  # (B, R, F)
         jt = J.transpose(1, 2)
-        step = torch.linalg.solve(jt @ J + damping * eye, -(jt @ e.detach().unsqueeze(-1))).squeeze(-1)
+        step = spd_solve(jt @ J + damping * eye, -(jt @ e.detach().unsqueeze(-1))).squeeze(-1)
         q = q.detach().clone()
         q[:, mask] = torch.minimum(torch.maximum(q[:, mask] + step, lo[mask]), hi[mask])
     with torch.no_grad():
