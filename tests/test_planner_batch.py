@@ -146,3 +146,37 @@ def test_sample_path_reads_each_path_as_the_path_itself_does(intel_map, queries)
         own = sample_path(path, robot, 0.05, rows=torch.tensor([b]))[0]
         torch.testing.assert_close(waypoints[b, : own.shape[0]], own, rtol=0, atol=1e-6)
         assert torch.equal(waypoints[b, own.shape[0]:], goal[b].expand(waypoints.shape[1] - own.shape[0], -1))
+
+
+def _two_rooms() -> OccupancyGrid:
+    """10 x 6 m, 0.1 m cells, split by a wall with no door at x = 5 m."""
+    grid = torch.zeros(60, 100, dtype=torch.float64)
+    grid[:, 49:51] = 1.0
+    grid[[0, -1], :] = 1.0
+    grid[:, [0, -1]] = 1.0
+    return OccupancyGrid(grid, 0.1)
+
+
+def test_sample_queries_connected_draws_only_pairs_a_route_joins():
+    rooms, robot = _two_rooms(), DiscRobot(0.2)
+    draw = lambda connected: torchsgfp.sample_queries(  # noqa: E731
+        rooms, 32, robot, generator=torch.Generator().manual_seed(1), connected=connected)
+    start, goal = draw(False)
+    straddle = (start[:, 0] < 5) != (goal[:, 0] < 5)
+    assert 4 <= int(straddle.sum()) <= 28  # about half of free pairs lie in two rooms
+    start, goal = draw(True)
+    assert not ((start[:, 0] < 5) != (goal[:, 0] < 5)).any()
+    result = plan(rooms, start[:8], goal[:8], robot, seed=0)
+    assert not any(reason.startswith("no route") for reason in result.reason)
+
+
+def test_sample_queries_connected_needs_a_mobile_base():
+    class Arm(torchsgfp.Robot):
+        dof, workspace_dim = 2, 2
+        joint_limits = torch.tensor([[-1.0, -1.0], [1.0, 1.0]])
+
+        def forward(self, q):
+            return q.unsqueeze(-2)
+
+    with pytest.raises(torchsgfp.InvalidInputError, match="mobile base"):
+        torchsgfp.sample_queries(_two_rooms(), 4, Arm(), generator=torch.Generator().manual_seed(0), connected=True)

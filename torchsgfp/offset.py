@@ -238,6 +238,23 @@ def _components(grid: CoarseGrid) -> np.ndarray:
     return grid.components
 
 
+def _nearest_cells(grid: CoarseGrid, x: torch.Tensor) -> np.ndarray:
+    """``(B,)`` index of the free cell whose centre is nearest to each position ``x (B, d)`` (metres)."""
+    tree = grid.graph[3]
+    return tree.query((x.detach().cpu().double().numpy() - grid.origin.double().cpu().numpy()) / grid.cell - 0.5)[1]
+
+
+def free_region(grid: CoarseGrid, x: torch.Tensor) -> torch.Tensor:
+    """``(B,)`` long: the connected free region of ``grid`` that each position ``x (B, d)`` (metres)
+    joins, as :func:`grid_route` decides (its nearest free cell's component); -1 for all on a grid
+    with no free cell. Two positions of the same region are joined by a route."""
+    if grid.graph is None:
+        grid.graph = (1.0, *_graph(grid, 1.0))  # the weight does not change which cells connect
+    if len(grid.graph[1]) == 0:
+        return torch.full((x.shape[0],), -1, dtype=torch.long, device=x.device)
+    return torch.from_numpy(_components(grid)[_nearest_cells(grid, x)]).to(x.device)
+
+
 def _slow_envelope(half: torch.Tensor, slope: float, spacing: torch.Tensor) -> torch.Tensor:
     """The largest ``h <= half`` (``(B, n)``, metres) that changes by at most ``slope`` metres per metre
     along routes of equally spaced points (``spacing (B,)`` metres): ``h_i = min_j half_j + slope |s_i - s_j|``,
@@ -474,16 +491,12 @@ def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
     if grid.graph is None or grid.graph[0] != penalty_weight:
         grid.graph = (penalty_weight, *_graph(grid, penalty_weight))
         grid.components = None
-    _, cells, matrix, tree, centres = grid.graph
+    _, cells, matrix, _, centres = grid.graph
     B, d = start.shape
     line = start[:, None] + torch.linspace(0, 1, 2, dtype=start.dtype, device=start.device)[:, None] * (goal - start)[:, None]
     if len(cells) == 0:
         return line, torch.zeros(B, dtype=torch.bool, device=start.device), ["the coarse grid has no free cell"] * B
-
-    def nearest(x: torch.Tensor) -> np.ndarray:  # the free cell whose centre is nearest, in cell units
-        return tree.query((x.detach().cpu().double().numpy() - grid.origin.double().cpu().numpy()) / grid.cell - 0.5)[1]
-
-    s_node, g_node = nearest(start), nearest(goal)
+    s_node, g_node = _nearest_cells(grid, start), _nearest_cells(grid, goal)
     component = _components(grid)
     found, nodes = _routes(matrix, s_node, g_node, np.linalg.norm(centres[s_node] - centres[g_node], axis=-1),
                            component[s_node] == component[g_node])

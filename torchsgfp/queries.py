@@ -7,7 +7,8 @@ import torch
 
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap
-from .problem import default_robot, standing_footprint
+from .offset import free_region
+from .problem import Query, default_robot, route_grid, standing_footprint
 from .robots.base import Robot
 
 
@@ -59,7 +60,7 @@ def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe
 
 
 def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = None, *, generator: torch.Generator,
-                   p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0,
+                   p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0, connected: bool = False,
                    chunk: int = 1024, max_draws: int = 1 << 20) -> tuple[torch.Tensor, torch.Tensor]:
     """``n`` start/goal pairs, each drawn uniformly in :func:`configuration_box` and kept when both
     ends are free (:func:`free_mask`) and at least ``min_distance`` apart (configuration units).
@@ -67,13 +68,19 @@ def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = No
     ``robot`` defaults to the planner's (:func:`torchsgfp.problem.default_robot`). Pairs are drawn
     ``chunk`` at a time from ``generator`` and kept in draw order, so the first ``k`` pairs are the same
     whatever ``n >= k``. Free means free in the map, not connected: a pair may lie in two rooms that no
-    route joins (the planner then says which side is cut off). Returns ``start, goal``, each ``(n, D)``
-    in the dtype and device of the map's bounds.
+    route joins (the planner then says which side is cut off). ``connected=True`` (mobile bases) keeps
+    only pairs whose ends join the same free region of the coarse grid that ``plan()``'s default
+    route search uses (:func:`~torchsgfp.offset.free_region`): none is cut off for it, though it may
+    still fail (that grid's own judgement, not a proof that a path exists or not). Returns ``start,
+    goal``, each ``(n, D)`` in the dtype and device of the map's bounds.
 
     Raises:
+        InvalidInputError: ``connected`` for a robot that is not a mobile base (arms have no route grid).
         InvalidQueryError: fewer than ``n`` pairs after ``max_draws`` draws (naming the map's bounds).
     """
     robot = default_robot(occupancy_map.dim) if robot is None else robot
+    if connected and not robot.mobile_base:
+        raise InvalidInputError(f"connected=True needs a mobile base (a route grid); {type(robot).__name__} is not one")
     box = configuration_box(occupancy_map, robot)
     low, span = box[0], box[1] - box[0]
     kept: list[torch.Tensor] = []
@@ -86,11 +93,26 @@ def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = No
         pairs = low + u.to(box) * span  # (chunk, 2, D)
         ok = free_mask(occupancy_map, robot, pairs.flatten(0, 1), p_safe, clearance).view(chunk, 2).all(-1)
         ok &= (pairs[:, 1] - pairs[:, 0]).norm(dim=-1) >= min_distance
+        if connected and bool(ok.any()):
+            ok &= _same_region(occupancy_map, robot, pairs, ok, p_safe)
         kept.append(pairs[ok])
         found += int(ok.sum())  # the loop's one synchronisation per chunk
         drawn += chunk
     pairs = torch.cat(kept)[:n]
     return pairs[:, 0].contiguous(), pairs[:, 1].contiguous()
+
+
+def _same_region(occupancy_map: OccupancyMap, robot: Robot, pairs: torch.Tensor, ok: torch.Tensor, p_safe: float
+                 ) -> torch.Tensor:
+    """``(chunk,)``: the ends of ``pairs (chunk, 2, D)`` join one free region of plan()'s default route
+    grid (checked where ``ok``; false elsewhere)."""
+    rows = torch.nonzero(ok).flatten()
+    start, goal = pairs[rows, 0], pairs[rows, 1]
+    grid = route_grid(occupancy_map, Query(start, goal, robot, float(p_safe), 0.0, [""] * len(rows)))
+    d = occupancy_map.dim
+    same = torch.zeros_like(ok)
+    same[rows] = free_region(grid, start[:, :d]) == free_region(grid, goal[:, :d])
+    return same
 
 
 __all__ = ["configuration_box", "probe_directions", "free_mask", "sample_queries"]
