@@ -63,7 +63,7 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     # each fitted offset is read at least every half cell of its own route, so that it cannot step over a one-cell wall
     reads = (2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).clamp(min=waypoints.shape[1])
-    reads = (reads / READ_QUANTUM).ceil().long() * READ_QUANTUM
+    reads = (reads / TIMES_QUANTUM).ceil().long() * TIMES_QUANTUM
     rows = torch.arange(route.shape[0], device=route.device)[~keep[:, 0, 0]]
     for k in range(1, widen + 1):
         if len(rows) == 0:
@@ -84,12 +84,13 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
         path.fix_boundary(rows)
 
 
-READ_QUANTUM = 256  # fit_route's reads of a route come in multiples of this: rows with as many share their times
-READ_ROWS = 128  # ... and are read this many at a time: (rows, reads, features) stays bounded
+TIMES_QUANTUM = 256  # paths read at own times come in groups of multiples of this many (fit_route, sample_path):
+#                     a group is evaluated together, its features once where its times are shared
+READ_ROWS = 128  # fit_route reads this many rows at a time: (rows, reads, features) stays bounded
 
 
 def _read_times(reads: torch.Tensor):
-    """``(mine, times (N,))`` for rows needing ``reads (R,)`` (multiples of :data:`READ_QUANTUM`) reads:
+    """``(mine, times (N,))`` for rows needing ``reads (R,)`` (multiples of :data:`TIMES_QUANTUM`) reads:
     the rows ``mine`` (indices into ``reads``, at most :data:`READ_ROWS`) with the same count share
     ``N = count + 1`` evenly spaced times in ``[0, 1]``, so their features are evaluated once (one host
     read of the counts)."""
@@ -126,12 +127,12 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
 
 def _path_by_length(path: KernelPath, t: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
     """``path(t, rows=rows)`` for own times ``t (R, K)`` per path, each row ending in ``t = 1`` and padded
-    with it: rows of about the same length (in :data:`READ_QUANTUM` steps) are evaluated together up
+    with it: rows of about the same length (in :data:`TIMES_QUANTUM` steps) are evaluated together up
     to their own end, so a batch's short paths do not pay for its longest; the padding is the goal
     (one host read of the lengths)."""
     rows = torch.arange(path.batch_size, device=t.device) if rows is None else rows
     length = ((t < 1).sum(-1) + 1).clamp(max=t.shape[1])
-    length = ((length + READ_QUANTUM - 1) // READ_QUANTUM * READ_QUANTUM).clamp(max=t.shape[1])
+    length = ((length + TIMES_QUANTUM - 1) // TIMES_QUANTUM * TIMES_QUANTUM).clamp(max=t.shape[1])
     out = path.goal[rows].unsqueeze(1).expand(-1, t.shape[1], -1).clone()
     for n in torch.unique(length).tolist():
         mine = torch.nonzero(length == n).flatten()
