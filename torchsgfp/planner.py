@@ -30,6 +30,7 @@ from .offset import ROUTE_CLEARANCE_M, ROUTE_MARGIN_M, route_free, safe_smooth_r
 from .problem import Query, finish, offset_waypoints, prepare_query, route_grid, self_collision_depth
 from .result import PlanResult
 from .robots.base import Robot
+from .witness import Witnesses
 
 CHECK_TIMES = 128  # times at which the convergence test reads each path
 STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for this many tests stops
@@ -272,7 +273,8 @@ def plan(
     certificate refuses it :data:`STUCK_REFUSALS` times with no progress in its bound, starts again
     from its offset, with fresh samples and a fresh step schedule, up to :data:`RESTARTS` times, then
     stops. A dense check and the footprint certificate then decide success; a path they refuse goes
-    back to optimising while iterations remain. Only
+    back to optimising while iterations remain, each refusal's point kept as a witness that pushes
+    the path's footprint away from it (:mod:`torchsgfp.witness`). Only
     paths still optimising cost map queries.
 
     Queries are independent: each has its own random stream (``seed``, and its own iteration count),
@@ -440,6 +442,7 @@ class _Loop:
         self.refused_best = torch.full_like(path.start[:, 0], float("inf"))  # (B,) lowest refused bound
         self.refused_stale = torch.zeros_like(self.n)  # (B,) refusals since that bound last fell
         self.certify = True  # until the map or robot turns out to have no bound
+        self.witnesses = Witnesses(query.batch_size, occupancy_map.dim, path.start)  # where certificates refused
         self.min_waypoints = 256  # sample_path's base: plan()'s min_waypoints
 
     def dense(self, rows: torch.Tensor) -> torch.Tensor:
@@ -464,6 +467,8 @@ class _Loop:
                 return check.max_occupancy
             self.certified[rows[which]] = cert.certified
             self.count_refusals(rows[which], cert.certified, cert.bound)
+            refused = ~cert.certified
+            self.witnesses.record(rows[which][refused], cert.where[refused])
             failed = colliding.clone()
             failed[which] = ~cert.certified
             return torch.where(failed, torch.ones_like(check.max_occupancy), check.max_occupancy)  # keep going
@@ -497,6 +502,9 @@ class _Loop:
             # the dynamics gradient pulls about as hard per metre as on a route within feature_reach
             cost, occupancy, points = self.costs(path, self.robot, t, self.smoothness / 4**scale, rows, weight, scale)
             (grad,), accepted = safe_gradient(cost, occupancy, self.query.p_safe, [weight])
+            if self.witnesses.any:  # push footprints off the points their certificates refused
+                q = path(t, rows=rows, weight=weight, scale=scale)
+                grad = grad + torch.autograd.grad(self.witnesses.penalty(self.robot, q, rows), weight)[0]
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
             if self.metrics is not None:  # a stuck path's restart steps plainly: a tight doorway may need sharp moves
