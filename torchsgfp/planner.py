@@ -491,9 +491,11 @@ class _Loop:
             out[rows] = torch.cat([w, w[:, -1:].expand(-1, K - w.shape[1], -1)], 1)
         return out, DenseCheck(self.dense_occ, self.dense_where, K, 0, self.dense_complete)
 
-    def iterate(self, rows: torch.Tensor, scale: int, live: torch.Tensor, record: bool) -> None:
+    def iterate(self, rows: torch.Tensor, scale: int, live: torch.Tensor, record: bool,
+                witnessed: torch.Tensor | None = None) -> None:
         """One iteration for paths ``rows (R,)``, all of feature ``scale``; rows with ``live`` false keep
-        their path. No host sync."""
+        their path; ``witnessed`` (positions in ``rows``) are the paths with witnesses, pushed off
+        them. No host sync."""
         path, n = self.path, self.n[rows]
         t = rng.uniform(self.seeds[rows], n, self.base_samples * 2**scale, path.start.dtype)  # (R, N)
         weight = path.weight.detach()[rows].requires_grad_(True)
@@ -502,9 +504,10 @@ class _Loop:
             # the dynamics gradient pulls about as hard per metre as on a route within feature_reach
             cost, occupancy, points = self.costs(path, self.robot, t, self.smoothness / 4**scale, rows, weight, scale)
             (grad,), accepted = safe_gradient(cost, occupancy, self.query.p_safe, [weight])
-            if self.witnesses.any:  # push footprints off the points their certificates refused
-                q = path(t, rows=rows, weight=weight, scale=scale)
-                grad = grad + torch.autograd.grad(self.witnesses.penalty(self.robot, q, rows), weight)[0]
+            if witnessed is not None and len(witnessed):  # push footprints off the points their certificates refused
+                q = path(t[witnessed], rows=rows[witnessed], weight=weight[witnessed], scale=scale)
+                penalty = self.witnesses.penalty(self.robot, q, rows[witnessed])
+                grad = grad + torch.autograd.grad(penalty, weight)[0]
         eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
         with torch.no_grad():
             if self.metrics is not None:  # a stuck path's restart steps plainly: a tight doorway may need sharp moves
@@ -549,8 +552,9 @@ class _Loop:
             if len(rows) == 0:
                 break
             for scale, group in self.by_scale(rows):
+                witnessed = self.witnesses.among(group)  # a host read per cycle, once some path has one
                 for _ in range(check_every):
-                    self.iterate(group, scale, self.n[group] < max_iterations, record)
+                    self.iterate(group, scale, self.n[group] < max_iterations, record, witnessed)
             with torch.no_grad():
                 q = path(self.check_t, rows=rows)  # (R, 128, D)
                 worst[rows] = self.map.occupancy(self.robot(q)).amax(dim=(1, 2))

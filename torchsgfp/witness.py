@@ -38,9 +38,15 @@ class Witnesses:
         self.count[rows] += 1
         self.any = True
 
+    def among(self, rows: torch.Tensor) -> torch.Tensor | None:
+        """Positions in ``rows (R,)`` of the paths that have a witness (long), or None when no path
+        of the batch has one yet (no host read then)."""
+        return torch.nonzero(self.count[rows] > 0).flatten() if self.any else None
+
     def penalty(self, robot: Robot, q: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         """The summed push cost of configurations ``q (R, N, D)`` of paths ``rows (R,)`` (a scalar,
-        differentiable in ``q``; exactly 0 with no gradient for paths without witnesses)."""
+        differentiable in ``q``; exactly 0 with no gradient for paths without witnesses; the planner
+        passes only paths that have one: :meth:`among`)."""
         centres, radii = robot.footprint_balls(q)  # (R, N, S, d), (S,)
         w = self.points[rows]  # (R, K, d)
         gap = (centres.unsqueeze(-2) - w[:, None, None]).norm(dim=-1)  # (R, N, S, K)
