@@ -244,12 +244,23 @@ def _nearest_cells(grid: CoarseGrid, x: torch.Tensor) -> np.ndarray:
     return tree.query((x.detach().cpu().double().numpy() - grid.origin.double().cpu().numpy()) / grid.cell - 0.5)[1]
 
 
+PENALTY_WEIGHT = 3.0  # grid_route's default: a cell's cost is 1 + this times its penalty
+
+
+def _route_graph(grid: CoarseGrid, penalty_weight: float) -> tuple:
+    """``grid.graph`` for ``penalty_weight``, built (and the components reset) when it is not that one."""
+    if grid.graph is None or grid.graph[0] != penalty_weight:
+        grid.graph = (penalty_weight, *_graph(grid, penalty_weight))
+        grid.components = None
+    return grid.graph
+
+
 def free_region(grid: CoarseGrid, x: torch.Tensor) -> torch.Tensor:
     """``(B,)`` long: the connected free region of ``grid`` that each position ``x (B, d)`` (metres)
     joins, as :func:`grid_route` decides (its nearest free cell's component); -1 for all on a grid
     with no free cell. Two positions of the same region are joined by a route."""
-    if grid.graph is None:
-        grid.graph = (1.0, *_graph(grid, 1.0))  # the weight does not change which cells connect
+    if grid.graph is None:  # any weight connects the same cells: the default's graph, for grid_route to reuse
+        _route_graph(grid, PENALTY_WEIGHT)
     if len(grid.graph[1]) == 0:
         return torch.full((x.shape[0],), -1, dtype=torch.long, device=x.device)
     return torch.from_numpy(_components(grid)[_nearest_cells(grid, x)]).to(x.device)
@@ -475,7 +486,7 @@ def _routes(matrix, s_node: np.ndarray, g_node: np.ndarray, straight: np.ndarray
 
 
 def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
-               penalty_weight: float = 3.0) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
+               penalty_weight: float = PENALTY_WEIGHT) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
     """Shortest penalised routes on ``grid`` for ``B`` queries: ``start, goal (B, d)`` metres.
 
     Dijkstra over the free cells (SciPy, on the CPU) from each distinct goal, within growing search
@@ -488,10 +499,7 @@ def grid_route(grid: CoarseGrid, start: torch.Tensor, goal: torch.Tensor,
     two free regions the start and goal lie in, with its area). A query with no route gets the straight
     segment.
     """
-    if grid.graph is None or grid.graph[0] != penalty_weight:
-        grid.graph = (penalty_weight, *_graph(grid, penalty_weight))
-        grid.components = None
-    _, cells, matrix, _, centres = grid.graph
+    _, cells, matrix, _, centres = _route_graph(grid, penalty_weight)
     B, d = start.shape
     line = start[:, None] + torch.linspace(0, 1, 2, dtype=start.dtype, device=start.device)[:, None] * (goal - start)[:, None]
     if len(cells) == 0:

@@ -63,15 +63,15 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
     waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     # each fitted offset is read at least every half cell of its own route, so that it cannot step over a one-cell wall
-    reads = (2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).clamp(min=waypoints.shape[1])
-    reads = (reads / TIMES_QUANTUM).ceil().long() * TIMES_QUANTUM
+    reads = _quantised((2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).ceil().long()
+                       .clamp(min=waypoints.shape[1]))
     rows = torch.arange(route.shape[0], device=route.device)[~keep[:, 0, 0]]
     for k in range(1, widen + 1):
         if len(rows) == 0:
             return
         with torch.no_grad():
             left = torch.zeros_like(rows, dtype=torch.bool)
-            for mine, times in _read_times(reads[rows]):
+            for mine, times in _read_times(reads[rows], path.start.dtype):
                 left[mine] = ~free(path(times, rows=rows[mine])).all(-1)
             cut = left & free(waypoints[rows]).all(-1)
         rows = rows[cut]  # host reads per widening, outside any iteration loop
@@ -90,14 +90,24 @@ TIMES_QUANTUM = 256  # paths read at own times come in groups of multiples of th
 READ_ROWS = 128  # fit_route reads this many rows at a time: (rows, reads, features) stays bounded
 
 
-def _read_times(reads: torch.Tensor):
+def _quantised(count: torch.Tensor) -> torch.Tensor:
+    """Counts ``(R,)`` (long) rounded up to multiples of :data:`TIMES_QUANTUM`."""
+    return (count + TIMES_QUANTUM - 1) // TIMES_QUANTUM * TIMES_QUANTUM
+
+
+def _by_count(count: torch.Tensor):
+    """``(n, mine)`` for each distinct value ``n`` of ``count (R,)`` and the positions holding it (one host read)."""
+    for n in torch.unique(count).tolist():
+        yield n, torch.nonzero(count == n).flatten()
+
+
+def _read_times(reads: torch.Tensor, dtype: torch.dtype):
     """``(mine, times (N,))`` for rows needing ``reads (R,)`` (multiples of :data:`TIMES_QUANTUM`) reads:
     the rows ``mine`` (indices into ``reads``, at most :data:`READ_ROWS`) with the same count share
-    ``N = count + 1`` evenly spaced times in ``[0, 1]``, so their features are evaluated once (one host
-    read of the counts)."""
-    for n in torch.unique(reads).tolist():
-        for mine in torch.nonzero(reads == n).flatten().split(READ_ROWS):
-            yield mine, torch.arange(n + 1, device=reads.device, dtype=torch.float64) / n
+    ``N = count + 1`` evenly spaced times in ``[0, 1]`` (``dtype``), so their features are evaluated once."""
+    for n, rows in _by_count(reads):
+        for mine in rows.split(READ_ROWS):
+            yield mine, torch.arange(n + 1, device=reads.device, dtype=dtype) / n
 
 
 def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor | None = None,
@@ -132,11 +142,9 @@ def _path_by_length(path: KernelPath, t: torch.Tensor, rows: torch.Tensor | None
     to their own end, so a batch's short paths do not pay for its longest; the padding is the goal
     (one host read of the lengths)."""
     rows = torch.arange(path.batch_size, device=t.device) if rows is None else rows
-    length = ((t < 1).sum(-1) + 1).clamp(max=t.shape[1])
-    length = ((length + TIMES_QUANTUM - 1) // TIMES_QUANTUM * TIMES_QUANTUM).clamp(max=t.shape[1])
+    length = _quantised((t < 1).sum(-1) + 1).clamp(max=t.shape[1])
     out = path.goal[rows].unsqueeze(1).expand(-1, t.shape[1], -1).clone()
-    for n in torch.unique(length).tolist():
-        mine = torch.nonzero(length == n).flatten()
+    for n, mine in _by_count(length):
         out[mine, :n] = path(t[mine, :n], rows=rows[mine])
     return out
 
