@@ -84,7 +84,7 @@ def segment_occupancy(occupancy_map: OccupancyMap, robot: Robot, a: torch.Tensor
     s = torch.linspace(0, 1, checks, dtype=a.dtype, device=a.device).view(-1, *([1] * (a.ndim)))
     q = a + s * (b - a)  # (checks, ..., D)
     body = robot(q)  # (checks, ..., U, d)
-    occ = occupancy_map.occupancy(body).masked_fill(~occupancy_map.contains(body), 1.0).amax(-1)
+    occ = occupancy_map.verdict_occupancy(body).masked_fill(~occupancy_map.contains(body), 1.0).amax(-1)
     depth = robot.self_collision(q)  # (checks, ...) or None
     if depth is not None:
         occ = occ.masked_fill(depth > 0, 1.0)
@@ -259,7 +259,7 @@ def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_bloc
     out, clear = [], []
     for a, b in zip(start, goal):
         with torch.no_grad():  # a start or goal near an obstacle must not block its own edges
-            limit = max(p_block, float(occupancy_map.occupancy(robot(torch.stack([a, b]))).max()))
+            limit = max(p_block, float(occupancy_map.verdict_occupancy(robot(torch.stack([a, b]))).max()))
         via: list[torch.Tensor] | None = []
         if not bool(_clear(occupancy_map, robot, a, b, limit, edge_step)):
             for size in (max(SMALL_ROADMAP, samples // 4), samples)[int(samples <= SMALL_ROADMAP):]:

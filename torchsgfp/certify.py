@@ -177,7 +177,7 @@ class _Search:
             # A cube centre inside the uninflated body is a point of the robot: if it reads above
             # p_safe the path is unsafe, whatever the bound.
             inside = group.inside(index, centre)
-            value = torch.where(inside, self.map.occupancy(centre), torch.zeros_like(bound))
+            value = torch.where(inside, self.map.verdict_occupancy(centre), torch.zeros_like(bound))
             self.evaluations += int(inside.sum())
             refute = inside & (value > self.p_safe)
             stuck = ~refute & (half >= 0) & (2 * half <= self.floor)

@@ -118,7 +118,7 @@ def dense_check(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tens
     with torch.no_grad():
         for part, who in zip(configurations.split(max(1, points_per_chunk // U)), owner.split(max(1, points_per_chunk // U))):
             body = robot(part)  # (n, U, d)
-            occ, where = occupancy_map.occupancy(body).max(dim=-1)  # (n,)
+            occ, where = occupancy_map.verdict_occupancy(body).max(dim=-1)  # (n,)
             top = best.scatter_reduce(0, who, occ, "amax")
             # the first configuration of each path attaining its new maximum (deterministic)
             position = torch.arange(len(who), device=who.device)

@@ -426,7 +426,7 @@ def route_free(grid: CoarseGrid, occupancy_map: OccupancyMap, robot: Robot, p_sa
         out = grid.free(q)
         doubt = torch.nonzero(~out, as_tuple=True)  # a host read: outside any iteration loop
         if len(doubt[0]):
-            out[doubt] = occupancy_map.occupancy(robot(q[doubt])).amax(-1) <= p_safe
+            out[doubt] = occupancy_map.verdict_occupancy(robot(q[doubt])).amax(-1) <= p_safe
         return out
     return free
 

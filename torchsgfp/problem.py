@@ -109,7 +109,7 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
     with torch.no_grad():
         body = robot(q)  # (B, U, d)
         inside = occupancy_map.contains(body).all(-1)
-        occ = occupancy_map.occupancy(body).amax(-1)
+        occ = occupancy_map.verdict_occupancy(body).amax(-1)
         excess = limit_excess(q, robot.joint_limits)  # (B, D)
     off_limits = excess.amax(-1) > 1e-9
     sampled_ok = ~off_limits & inside & (occ <= p_safe)

@@ -55,7 +55,7 @@ def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe
         if clearance > 0:
             rim = body.unsqueeze(-2) + clearance * probe_directions(body.shape[-1], body)  # (N, U, K, d)
             body = torch.cat([body, rim.flatten(-3, -2)], -2)
-        free = occupancy_map.contains(body).all(-1) & (occupancy_map.occupancy(body).amax(-1) <= p_safe)
+        free = occupancy_map.contains(body).all(-1) & (occupancy_map.verdict_occupancy(body).amax(-1) <= p_safe)
     return free & standing_footprint(occupancy_map, robot, q, p_safe, free)[0]
 
 

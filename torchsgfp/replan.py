@@ -136,7 +136,7 @@ def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tens
     s = torch.cat([dense.new_zeros(1), (dense[1:] - dense[:-1]).norm(dim=-1).cumsum(0)])
     dense = dense[s <= distance]
     with torch.no_grad():
-        occ = occupancy_map.occupancy(robot(dense)).amax(-1)
+        occ = occupancy_map.verdict_occupancy(robot(dense)).amax(-1)
     bad = torch.nonzero(occ > p_safe).flatten()
     end = int(bad[0]) if len(bad) else len(dense)
     for _ in range(tries):
@@ -321,7 +321,7 @@ class Replanner:
         footprint is not certified at or under ``p_safe``; ``""`` otherwise (a start whose sampled
         points fail is :func:`torchsgfp.plan`'s to refuse)."""
         with torch.no_grad():
-            if float(self.map.occupancy(self.robot(q.unsqueeze(0))).max()) > self.p_safe:
+            if float(self.map.verdict_occupancy(self.robot(q.unsqueeze(0))).max()) > self.p_safe:
                 return ""
         cert = certify_path(self.map, self.robot, q.expand(2, -1).unsqueeze(0), self.p_safe)
         return "" if bool(cert.certified[0]) else (

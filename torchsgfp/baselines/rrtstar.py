@@ -61,7 +61,7 @@ class _Validity:
             body = self.robot(q)  # (n, U, d)
             self.checks += q.shape[0]
             self.queries += body.shape[0] * body.shape[1]
-            return bool((self.map.occupancy(body) <= self.p_safe).all())
+            return bool((self.map.verdict_occupancy(body) <= self.p_safe).all())
 
     def state(self, s, dof: int) -> bool:
         return self._valid(torch.tensor([[s[i] for i in range(dof)]], dtype=self.like.dtype, device=self.like.device))

@@ -32,14 +32,23 @@ class OccupancyMap(nn.Module):
         return self.occupancy(points)
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
-        """``points (..., d)`` in metres -> occupancy probability ``(...)``; no validation."""
+        """``points (..., d)`` in metres -> occupancy probability ``(...)``; no validation. The smooth
+        reading the planner follows (its gradients); the safety verdict reads :meth:`verdict_occupancy`."""
         raise NotImplementedError
 
+    def verdict_occupancy(self, points: torch.Tensor) -> torch.Tensor:
+        """``points (..., d)`` metres -> ``(...)``: the occupancy the safety verdict reads (dense check,
+        footprint certificate, start/goal validation, query sampling): the map as the user gave it
+        (a grid's cells as whole squares, an octree's leaves as cubes, unobserved space unknown), where
+        :meth:`occupancy` may be a smoothed reading of it. Not differentiable in general; no validation.
+        This default is :meth:`occupancy` (maps whose reading is their definition, as a Hilbert map)."""
+        return self.occupancy(points)
+
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
-        """A guaranteed upper bound of the occupancy over each closed ball (no validation).
+        """A guaranteed upper bound of :meth:`verdict_occupancy` over each closed ball (no validation).
 
         ``centres (..., d)`` metres, ``radius (...)`` or a float, metres (>= 0) -> ``(...)`` in
-        ``[0, 1]``: no point of ball ``i`` has an occupancy above entry ``i``. Footprint
+        ``[0, 1]``: no point of ball ``i`` has a verdict occupancy above entry ``i``. Footprint
         certification (:mod:`torchsgfp.certify`) relies on it; a map without one cannot be certified.
         """
         raise NotImplementedError(

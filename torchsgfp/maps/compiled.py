@@ -41,6 +41,9 @@ class CompiledMap(OccupancyMap):
         flat = torch.cat([flat, flat.new_zeros(pad, flat.shape[1])])
         return self._query(flat)[: flat.shape[0] - pad].reshape(points.shape[:-1])
 
+    def verdict_occupancy(self, points: torch.Tensor) -> torch.Tensor:
+        return self.inner.verdict_occupancy(points)
+
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         return self.inner.occupancy_bound(centres, radius)
 
