@@ -7,7 +7,7 @@ goal, every parameter of the occupancy map and a warm start. What it differentia
    the caller's warm start). Its output is used **only as the initial point** of step 2; the
    stochastic iterations carry no gradient (the same seed gives the same result).
 2. A deterministic polish moves the planner's weights ``W (B, M, D)`` to a stationary point
-   ``W*`` of the deterministic objective, per query,
+   ``W*`` of the deterministic objective, per query::
 
        E(W) = int sum_u c(p(x(xi(t), u))) dt + lambda U_dyn + rho / 2 |W|^2,
        c(p) = p + kappa tau softplus((p - p_barrier) / tau)
@@ -173,7 +173,7 @@ class PlanningLayer(nn.Module):
         num_waypoints: ``K``, times of the returned ``waypoints`` (``linspace(0, 1, K)``).
         polish_steps: most Newton steps per query.
         tolerance: stationarity test on ``max |grad_W E|``; default ``eps ** (2/3)`` of the dtype.
-        seed, p_safe, offset, **plan_options: passed to :func:`torchsgfp.plan`.
+        seed, p_safe, offset, plan_options: passed to :func:`torchsgfp.plan` (``plan_options`` as keywords).
     """
 
     def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, *, backward: str = "implicit",

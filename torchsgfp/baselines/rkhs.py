@@ -115,7 +115,7 @@ def plan_rkhs(
     """Plan with the RKHS functional-gradient planner (module docstring), ``B`` queries at once.
 
     Args:
-        occupancy_map, start ``(D,)`` or ``(B, D)``, goal: the query.
+        occupancy_map, start, goal: the query (start and goal ``(D,)`` or ``(B, D)``).
         robot: default as :func:`torchsgfp.plan`: a 0.2 m disc in 2D, a point in 3D.
         p_safe: the dense-check success threshold.
         seed: unused -- the planner is deterministic (kept for the common signature).

@@ -113,7 +113,7 @@ def plan_rrtstar(
     """Plan with OMPL's RRT* (module docstring), one query after the other.
 
     Args:
-        occupancy_map, start ``(D,)`` or ``(B, D)``, goal: the query.
+        occupancy_map, start, goal: the query (start and goal ``(D,)`` or ``(B, D)``).
         robot: default as :func:`torchsgfp.plan`: a 0.2 m disc in 2D, a point in 3D.
         seed: seeds the ``torch.Generator`` that draws each query's OMPL seed.
         p_safe: a configuration is valid when every body point's occupancy is at or under it.

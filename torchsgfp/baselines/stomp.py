@@ -82,7 +82,7 @@ def plan_stomp(
     """Plan with STOMP (module docstring), ``B`` queries at once.
 
     Args:
-        occupancy_map, start ``(D,)`` or ``(B, D)``, goal: the query.
+        occupancy_map, start, goal: the query (start and goal ``(D,)`` or ``(B, D)``).
         robot: default as :func:`torchsgfp.plan`: a 0.2 m disc in 2D, a point in 3D.
         seed: seeds the ``torch.Generator`` of all noise; p_safe: the dense-check success threshold.
         num_waypoints: ``K``, including start and goal; num_rollouts: noisy paths per iteration.

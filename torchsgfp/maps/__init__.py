@@ -1,4 +1,4 @@
-"""Occupancy maps (differentiable ``nn.Module``s) and the readers that build them."""
+"""Occupancy maps (differentiable ``nn.Module`` classes) and the readers that build them."""
 from .base import OccupancyMap, check_points
 from .compiled import CompiledMap, compiled
 from .carmen import LaserScans, read_carmen, training_points
