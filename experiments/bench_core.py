@@ -24,7 +24,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import time
@@ -33,6 +32,7 @@ import torch
 
 import torchsgfp
 from bench_maps import LOGS, SHARED, bench_logs
+from common import write_json
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
 
@@ -282,8 +282,7 @@ def main() -> None:
     if "smooth" in args.sections:
         result["smooth"] = bench_smooth(occupancy_map, seed=args.smooth_seed, logs=args.smooth_logs)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as fh:
-        json.dump(result, fh, indent=1)
+    write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

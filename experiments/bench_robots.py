@@ -18,9 +18,7 @@ Prints a table and writes it all as JSON.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -33,6 +31,7 @@ from torchsgfp.arm_offset import via_offset
 from torchsgfp.robots.loader import load_robot
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
 import robot_tasks  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,26 +155,11 @@ def main() -> None:
                   f"max {p['max_wall_s']:.2f} s, least sphere clearance {p['min_clearance_m']:.3f} m")
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps(
-            {
-                "batch": args.batch,
-                "spheres": robot.num_spheres,
-                "body_points": robot.num_body_points,
-                "dtype": args.dtype,
-                "repeats": args.repeats,
-                "threads": torch.get_num_threads(),
-                "cpus": os.cpu_count(),
-                "torch": torch.__version__,
-                "machine": platform.processor() or platform.machine(),
-                "median_ms": results,
-                "max_centre_difference_m": gap,
-                "panda_tabletop_plan": planning,
-            },
-            indent=2,
-        )
-        + "\n"
-    )
+    common.write_json(str(args.out), {
+        "batch": args.batch, "spheres": robot.num_spheres, "body_points": robot.num_body_points,
+        "dtype": args.dtype, "repeats": args.repeats, "threads": torch.get_num_threads(),
+        "median_ms": results, "max_centre_difference_m": gap, "panda_tabletop_plan": planning,
+    })
     print(f"wrote {args.out}")
 
 

@@ -21,11 +21,13 @@ import argparse
 import json
 import math
 import os
+import platform
 import statistics
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 
 import numpy as np
 import torch
@@ -281,7 +283,9 @@ def output_dir(path: str | None, name: str) -> str:
 
 
 def write_json(path: str, data: dict) -> None:
-    """Write ``data`` as indented JSON (non-finite floats as null)."""
+    """Write ``data`` as indented JSON (non-finite floats as null), with a ``"measured"`` record of
+    where and when (:func:`measured_on`) unless ``data`` has one."""
+    data = {**data, "measured": data.get("measured") or measured_on()}
     def clean(v):
         if isinstance(v, float) and not math.isfinite(v):
             return None
@@ -296,17 +300,33 @@ def write_json(path: str, data: dict) -> None:
         fh.write("\n")
 
 
+def _git(*cmd: str) -> str:
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True, timeout=30).stdout.strip()
+
+
 def git_state() -> dict:
     """The repository's commit and whether the working tree differs from it (None outside git)."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-    def git(*cmd):
-        return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True, timeout=30).stdout.strip()
-
     try:
-        return {"commit": git("rev-parse", "HEAD") or None, "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+        return {"commit": _git("rev-parse", "HEAD") or None, "dirty": bool(_git("status", "--porcelain", "--untracked-files=no"))}
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
+
+
+def measured_on() -> dict:
+    """Where and when a result was measured: the command, the machine (platform, CPU count, torch
+    threads), the torch and torchsgfp versions, ``git describe --always --dirty`` and the UTC time."""
+    try:
+        describe = _git("describe", "--always", "--dirty") or None
+    except (OSError, subprocess.SubprocessError):
+        describe = None
+    cuda = torch.cuda.get_device_name() if torch.cuda.is_available() else None
+    return {"command": " ".join(["python"] + sys.argv),
+            "machine": f"{platform.system()} {platform.machine()} ({platform.processor() or 'cpu'}), "
+                       f"{os.cpu_count()} CPUs" + (f", {cuda}" if cuda else ""),
+            "python": platform.python_version(), "torch": torch.__version__, "torchsgfp": torchsgfp.__version__,
+            "threads": torch.get_num_threads(), "git_describe": describe,
+            "date_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
 
 
 def run_info(args: argparse.Namespace) -> dict:
