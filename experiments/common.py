@@ -315,7 +315,8 @@ def git_state() -> dict:
 
 def measured_on() -> dict:
     """Where and when a result was measured: the command, the machine (platform, CPU count, torch
-    threads), the torch and torchsgfp versions, ``git describe --always --dirty`` and the UTC time."""
+    threads, load average when written), the torch and torchsgfp versions, ``git describe --always
+    --dirty`` and the UTC time."""
     try:
         describe = _git("describe", "--always", "--dirty") or None
     except (OSError, subprocess.SubprocessError):
@@ -325,7 +326,8 @@ def measured_on() -> dict:
             "machine": f"{platform.system()} {platform.machine()} ({platform.processor() or 'cpu'}), "
                        f"{os.cpu_count()} CPUs" + (f", {cuda}" if cuda else ""),
             "python": platform.python_version(), "torch": torch.__version__, "torchsgfp": torchsgfp.__version__,
-            "threads": torch.get_num_threads(), "git_describe": describe,
+            "threads": torch.get_num_threads(), "load_average": [round(v, 1) for v in os.getloadavg()],
+            "git_describe": describe,
             "date_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
 
 

@@ -176,7 +176,8 @@ def provenance(data: dict) -> list[str]:
         m = {"command": run.get("command") or data.get("command"), "torch": run.get("torch") or data.get("torch"),
              "git_describe": git.get("commit"), "threads": run.get("threads") or data.get("threads")}
     fields = [("command", f"`{m.get('command')}`" if m.get("command") else None), ("machine", m.get("machine")),
-              ("torch", m.get("torch")), ("torch threads", m.get("threads")), ("git describe", m.get("git_describe")),
+              ("torch", m.get("torch")), ("torch threads", m.get("threads")),
+              ("load average (1, 5, 15 min) when written", m.get("load_average")), ("git describe", m.get("git_describe")),
               ("date", m.get("date_utc"))]
     return [f"- {name}: {value if value is not None else 'not recorded'}" for name, value in fields]
 
