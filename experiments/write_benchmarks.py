@@ -184,12 +184,12 @@ def provenance(data: dict) -> list[str]:
 
 def section(bench: Benchmark, runs: str) -> list[str]:
     path = result_path(bench, runs)
-    lines = [f"## {bench.title}", "", f"Produced by `{bench.command}` (result: `{os.path.relpath(path, ROOT)}`).", ""]
+    lines = [f"## {bench.title}", "", f"Written by `{bench.command}` to `{os.path.relpath(path, ROOT)}`.", ""]
     if not os.path.isfile(path):
         return lines + ["Not measured in the results this page was written from.", ""]
     with open(path, encoding="utf-8") as fh:
         data = json.load(fh)
-    lines += ["Measured with:", ""] + provenance(data) + [""]
+    lines += ["This result was measured with:", ""] + provenance(data) + [""]
     if isinstance(data.get("markdown"), str):  # the script's own table
         lines += [data["markdown"].strip(), ""]
     body = render(data)
