@@ -135,7 +135,7 @@ def test_no_side_effects(map64, query):
     offsets_before = robot.offsets.clone()
     start = query[0].clone().requires_grad_(True)
     out = PlanningLayer(m, robot)(start, query[1])
-    assert start.grad is None and m.weight.grad is None and not m.weight.requires_grad
+    assert start.grad is None and m.weight.grad is None and m.weight.requires_grad == map64.weight.requires_grad
     assert torch.equal(m.weight, weight_before)
     assert robot.offsets.dtype == torch.float32 and torch.equal(robot.offsets, offsets_before)
     assert out.waypoints.requires_grad  # through the start only
@@ -190,7 +190,7 @@ def test_backward_memory_does_not_grow_with_iterations(map64, query):
 
         goal = query[1].clone().requires_grad_(True)
         with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
-            out = PlanningLayer(map64, polish_steps=steps)(query[0], goal)
+            out = PlanningLayer(map64, polish_steps=steps, invalid_rows="keep")(query[0], goal)  # 3 steps: unconverged, unmasked
         gc.collect()  # the polish's own graphs are gone: what is left is kept for the backward
         alive = {id(r()): n for r, n in saved if r() is not None}
         return sum(alive.values()), out

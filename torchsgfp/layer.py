@@ -26,9 +26,18 @@ goal, every parameter of the occupancy map and a warm start. What it differentia
 
 Success follows the project's one rule (:func:`torchsgfp.problem.finish`): the polished path's
 dense check, not the stochastic planner's.
+
+A row is ``valid`` when its polish converged (stationary, Hessian positive definite) and its
+polished path is safe: only there is step 3's gradient the gradient of a well-defined function. By
+default an invalid row's outputs carry no gradient (zeros reach its inputs, and nothing of it the
+map's weights) and a warning says how many rows were masked; ``invalid_rows="keep"`` keeps them.
+The backward is first order: differentiating it again (``create_graph=True``) raises.
+Under ``torch.no_grad()`` or ``torch.inference_mode()`` the layer still plans and polishes (it
+lifts the mode for its own gradients) and returns plain tensors.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -37,6 +46,7 @@ from torch import nn
 from . import validate
 from .check import check_step, path_length
 from .errors import InvalidInputError
+from .grad_mode import own_autograd, usable
 from .linalg import spd_solve
 from .maps.base import OccupancyMap
 from .objective import midpoint_times, path_energy
@@ -47,6 +57,7 @@ from .result import PlanResult
 from .robots.base import Robot
 
 BACKWARDS = ("implicit",)
+INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
 
 
 @dataclass
@@ -65,6 +76,7 @@ class LayerResult:
     energy: torch.Tensor  # (B,) E(W*), detached
     gradient_norm: torch.Tensor  # (B,) largest |grad_W E| at W*
     converged: torch.Tensor  # (B,) bool: gradient_norm <= tolerance and the Hessian positive definite
+    valid: torch.Tensor  # (B,) bool: converged and success; the rows whose gradients are the module notes'
     polish_steps: torch.Tensor  # (B,) accepted Newton steps
     success: torch.Tensor  # (B,) bool: the polished path's dense check (torchsgfp.problem.finish)
     max_occupancy: torch.Tensor  # (B,) of that dense check
@@ -143,6 +155,9 @@ class _ImplicitStationary(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad_w: torch.Tensor):
+        if torch.is_grad_enabled():  # create_graph=True: the engine runs backward with grad mode on
+            raise RuntimeError("PlanningLayer's implicit backward is first order: create_graph=True (a second "
+                               "derivative through the layer) is not supported")
         w_star, *theta = ctx.saved_tensors
         need = ctx.needs_input_grad[3:]
         leaves = [t.detach().requires_grad_(n) for t, n in zip(theta, need)]
@@ -173,13 +188,15 @@ class PlanningLayer(nn.Module):
         num_waypoints: ``K``, times of the returned ``waypoints`` (``linspace(0, 1, K)``).
         polish_steps: most Newton steps per query.
         tolerance: stationarity test on ``max |grad_W E|``; default ``eps ** (2/3)`` of the dtype.
+        invalid_rows: ``"zero"`` (default): outputs of rows that are not ``valid`` carry no gradient,
+            with a warning naming how many; ``"keep"``: they carry the implicit gradient anyway.
         seed, p_safe, offset, **plan_options: passed to :func:`torchsgfp.plan`.
     """
 
     def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, *, backward: str = "implicit",
                  seed: int = 0, p_safe: float = 0.45, smoothness: float = 1e-3, ridge: float = 1.0, barrier: float = 10.0,
                  num_times: int = 512, num_waypoints: int = 256, polish_steps: int = 100,
-                 tolerance: float | None = None, offset: str = "auto", **plan_options):
+                 tolerance: float | None = None, offset: str = "auto", invalid_rows: str = "zero", **plan_options):
         super().__init__()
         if backward not in BACKWARDS:
             raise InvalidInputError(f"backward must be one of {BACKWARDS}, got {backward!r}")
@@ -194,6 +211,9 @@ class PlanningLayer(nn.Module):
         self.num_waypoints = validate.integer(num_waypoints, "num_waypoints", ge=2)
         self.polish_steps = validate.integer(polish_steps, "polish_steps", ge=0)
         self.tolerance = None if tolerance is None else validate.real(tolerance, "tolerance", gt=0)
+        if invalid_rows not in INVALID_ROWS:
+            raise InvalidInputError(f"invalid_rows must be one of {INVALID_ROWS}, got {invalid_rows!r}")
+        self.invalid_rows = invalid_rows
         self.plan_options = plan_options
 
     def forward(self, start: torch.Tensor, goal: torch.Tensor, warm_start: torch.Tensor | None = None) -> LayerResult:
@@ -204,6 +224,12 @@ class PlanningLayer(nn.Module):
         waypoints through ``p(t, weight=W)``). Without one the offset is the planner's (``offset``),
         its end points tied to ``start`` and ``goal`` and its interior held fixed.
         """
+        if torch.is_inference_mode_enabled():  # plain tensors out, as the mode promises; the polish's autograd inside
+            with torch.inference_mode(False), torch.no_grad():
+                return self._forward(usable(start), usable(goal), usable(warm_start))
+        return self._forward(start, goal, warm_start)
+
+    def _forward(self, start, goal, warm_start) -> LayerResult:
         m = self.occupancy_map
         query = prepare_query(m, _detached(start), _detached(goal), self.robot, self.p_safe)
         start = as_queries(start, query.dof, "start", query.start).expand_as(query.start)
@@ -224,7 +250,8 @@ class PlanningLayer(nn.Module):
                                self.p_safe - 0.2)
         init = (planned.path.offset_weight + planned.path.weight - offset).detach()
         names, theta = self._inputs(start, goal, offset)
-        w_star, stats = self._polish(objective, {k: v.detach() for k, v in zip(names, theta)}, init)
+        with own_autograd():
+            w_star, stats = self._polish(objective, {k: usable(v.detach()) for k, v in zip(names, theta)}, usable(init))
         w = _ImplicitStationary.apply(objective, names, w_star, *theta)
         t = torch.linspace(0, 1, self.num_waypoints, dtype=w.dtype, device=w.device)
         waypoints = torch.func.functional_call(path, {"start": start, "goal": goal, "offset_weight": offset},
@@ -279,10 +306,24 @@ class PlanningLayer(nn.Module):
             dense = sample_path(polished, query.robot, check_step(self.occupancy_map))
         checked = finish(self.occupancy_map, query, dense, samples=planned.samples, iterations=planned.iterations,
                          map_queries=planned.map_queries, path=polished)
+        valid = stats["converged"] & checked.success.to(stats["converged"].device)
+        if self.invalid_rows == "zero" and torch.is_grad_enabled() and waypoints.requires_grad:
+            masked = int((~valid).sum())  # one host read per forward, outside any loop
+            if masked:
+                warnings.warn(f"PlanningLayer: {masked} of {len(valid)} rows are not valid (not converged, not "
+                              "safe or the Hessian not positive definite); their outputs carry no gradient "
+                              "(invalid_rows='keep' keeps it)", stacklevel=3)
+                waypoints, w = _masked(waypoints, valid), _masked(w, valid)
         return LayerResult(waypoints=waypoints, length=path_length(waypoints), weight=w, offset_weight=offset,
                            path=polished, energy=stats["energy"], gradient_norm=stats["gradient_norm"],
-                           converged=stats["converged"], polish_steps=stats["steps"], success=checked.success,
-                           max_occupancy=checked.max_occupancy, reason=checked.reason, planned=planned)
+                           converged=stats["converged"], valid=valid, polish_steps=stats["steps"],
+                           success=checked.success, max_occupancy=checked.max_occupancy, reason=checked.reason,
+                           planned=planned)
+
+
+def _masked(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """``x (B, ...)`` with the rows where ``valid (B,)`` is false detached (the same values, no gradient)."""
+    return torch.where(valid.view(-1, *[1] * (x.ndim - 1)), x, x.detach())
 
 
 def _detached(x):

@@ -31,6 +31,7 @@ from .problem import Query, finish, offset_waypoints, prepare_query, route_grid,
 from .result import PlanResult
 from .robots.base import Robot
 from .witness import Witnesses
+from .grad_mode import with_own_autograd
 
 CHECK_TIMES = 128  # times at which the convergence test reads each path
 STUCK_TESTS = 20  # a path above p_safe whose max occupancy has not fallen for this many tests stops
@@ -240,6 +241,7 @@ def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoo
     return samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr
 
 
+@with_own_autograd
 def plan(
     occupancy_map: OccupancyMap,
     start,

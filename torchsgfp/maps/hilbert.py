@@ -66,10 +66,15 @@ class HilbertMap(OccupancyMap):
                            lr=validate.real(lr, "lr", gt=0),
                            block=None if block is None else validate.integer(block, "block", ge=1))
         self.resolution = resolution
-        self._factory = dict(dtype=dtype or torch.get_default_dtype(), device=device)
+        factory = dict(dtype=dtype or torch.get_default_dtype(), device=device)
         self.features: FeatureMap | None = None
-        self.register_buffer("extent", torch.zeros(2, 0, **self._factory))
-        self.weight = nn.Parameter(torch.zeros(0, **self._factory))
+        self.register_buffer("extent", torch.zeros(2, 0, **factory))
+        self.weight = nn.Parameter(torch.zeros(0, **factory))
+
+    @property
+    def _factory(self) -> dict:
+        """The map's dtype and device as they are now (after ``.to()``), for tensors it builds."""
+        return dict(dtype=self.extent.dtype, device=self.extent.device)
 
     @property
     def dim(self) -> int:
@@ -142,7 +147,7 @@ class HilbertMap(OccupancyMap):
             opt.step(touched, grad, one_cycle(step, steps, cfg["lr"]), rows)
             bar.update()
         bar.close()
-        self.weight = nn.Parameter(opt.weight.clone(), requires_grad=False)
+        self.weight = nn.Parameter(opt.weight.clone())  # a parameter as any module's: requires grad
         return self
 
     @classmethod
@@ -328,8 +333,8 @@ class HilbertMap(OccupancyMap):
             self.set_extra_state(cfg)
             self._build(extent, None, None)
             if prefix + "weight" in state_dict:  # blocked features: as many as were saved
-                self.weight = nn.Parameter(torch.zeros_like(state_dict[prefix + "weight"]),
-                                           requires_grad=self.weight.requires_grad)
+                self.weight = nn.Parameter(torch.zeros(state_dict[prefix + "weight"].shape, **self._factory),
+                                           requires_grad=self.weight.requires_grad)  # this map's dtype, not the state's
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def save(self, path: str) -> None:
@@ -363,7 +368,6 @@ class HilbertMap(OccupancyMap):
             m.load_state_dict(state)
         except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as exc:
             raise MapFormatError(f"{path}: not a saved HilbertMap ({_first_sentence(exc)})") from None
-        m.weight.requires_grad_(False)
         return m
 
 
