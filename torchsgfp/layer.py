@@ -113,33 +113,51 @@ class _Objective(nn.Module):
             (grad,) = torch.autograd.grad(energy.sum(), w, create_graph=create_graph)
         return energy, grad
 
+    def rows(self, index: torch.Tensor, overrides: dict) -> tuple["_Objective", dict]:
+        """The objective of queries ``index (R,)`` alone, and their ``overrides`` (the path's are per query)."""
+        p = self.path
+        sub = KernelPath(p.start[index], p.goal[index], list(p.feature_maps), p.scale[index])
+        mine = _Objective(sub, self.map, self.robot, self.smoothness, self.ridge, self.num_times, self.barrier,
+                          self.p_barrier, self.width)
+        return mine, {k: v[index] if k.startswith("path.") else v for k, v in overrides.items()}
+
+    def configuration_cost_gradient(self, q: torch.Tensor, create_graph: bool = False) -> torch.Tensor:
+        """``grad_q`` of the summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)``: ``(..., D)``."""
+        with torch.enable_grad():
+            q = q if create_graph else q.detach().requires_grad_(True)
+            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum()
+            return torch.autograd.grad(cost, q, create_graph=create_graph)[0]
+
     def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
         """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``).
 
         ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so the obstacle term's Hessian is
         ``1/T sum_t psi(t) psi(t)^T (x) H_c(q_t)`` with ``H_c`` the configuration-space Hessian of the
-        summed body-point cost ``c(p)`` at ``q_t = xi(t)`` (``D`` backward passes), and the dynamics term
-        gives ``lambda / T psi'^T psi' (x) I``.
+        summed body-point cost ``c(p)`` at ``q_t = xi(t)`` (``D`` second backward passes), and the
+        dynamics term gives ``lambda / T psi'^T psi' (x) I``.
         """
         path = self.path
         t = midpoint_times(self.num_times, weight)
         path_values = {k[len("path."):]: v for k, v in overrides.items() if k.startswith("path.")}
         with torch.no_grad():
             q = torch.func.functional_call(path, path_values, (t,), {"weight": weight.detach()})
+        D = q.shape[-1]
         with torch.enable_grad():
             q = q.requires_grad_(True)
-            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum()
-            (gq,) = torch.autograd.grad(cost, q, create_graph=True)
-            rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < q.shape[-1])[0]
-                    for k in range(q.shape[-1])]
+            gq = self.configuration_cost_gradient(q, create_graph=True)
+            rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < D)[0] for k in range(D)]
         hc = torch.stack(rows, -2).detach()  # (B, T, D, D)
         B, D = weight.shape[0], weight.shape[-1]
         # psi = d^order xi / dt^order differentiated by the weights, (B, T, M): the boundary correction folded in
         psi, dpsi = (path.basis(t, order, boundary=True).expand(B, -1, -1) for order in (0, 1))
         T, M = psi.shape[1:]
-        obs = torch.einsum("btm,btn,btde->bmdne", psi, psi, hc) / T
+        # obs[b, m, d, n, e] = 1/T sum_t psi[b,t,m] psi[b,t,n] hc[b,t,d,e], as one batched matrix product
+        # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
+        weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(B, T, M * D * D)
+        obs = (weighted.transpose(1, 2) @ psi).reshape(B, M, D, D, M).permute(0, 1, 2, 4, 3) / T
         eye = torch.eye(D, dtype=weight.dtype, device=weight.device)
-        dyn = self.smoothness / T * torch.einsum("btm,btn,de->bmdne", dpsi, dpsi, eye)
+        gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
+        dyn = self.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
         h = (obs + dyn).reshape(B, M * D, M * D)
         return h + self.ridge * torch.eye(M * D, dtype=weight.dtype, device=weight.device)
 
@@ -269,33 +287,54 @@ class PlanningLayer(nn.Module):
         return tuple(names), theta
 
     def _polish(self, objective: _Objective, fixed: dict, w: torch.Tensor):
-        """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd."""
+        """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd.
+
+        A query leaves as soon as it is stationary (the others' steps cost it nothing); a query whose
+        last step was rejected keeps its Hessian (only its damping changes); the damped system is
+        solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue. The end
+        point's Hessian decides positive definiteness (``converged``)."""
         B = w.shape[0]
         tol = self.tolerance or torch.finfo(w.dtype).eps ** (2 / 3)
         slack = 100 * torch.finfo(w.dtype).eps
         damping = torch.full((B,), self.ridge, dtype=w.dtype, device=w.device)
         steps = torch.zeros(B, dtype=torch.long, device=w.device)
         energy, grad = objective.value_and_grad(fixed, w)
+        w, active, sub = w.clone(), torch.arange(B, device=w.device), None
+        hessian, stale = None, torch.ones(B, dtype=torch.bool, device=w.device)
         for _ in range(self.polish_steps):
-            done = grad.abs().amax(dim=(1, 2)) <= tol
-            if bool(done.all()):
+            still = grad[active].abs().amax(dim=(1, 2)) > tol
+            if not bool(still.all()):  # a host read per step, as the loop's own stopping test
+                active, sub = active[still], None
+            if len(active) == 0:
                 break
-            evals, evecs = torch.linalg.eigh(objective.hessian(fixed, w))
-            shift = (-evals[:, 0]).clamp(min=0) * 1.5 + damping  # positive definite whatever the curvature
-            g = grad.reshape(B, -1, 1)
-            delta = -(evecs @ ((evecs.transpose(1, 2) @ g) / (evals + shift[:, None]).unsqueeze(-1)))
-            trial = w + delta.reshape_as(w)
-            e_new, g_new = objective.value_and_grad(fixed, trial)
-            accept = (e_new <= energy + slack * (1 + energy.abs())) & ~done
+            if sub is None:  # the objective of the queries still polishing, rebuilt when one leaves
+                sub = objective.rows(active, fixed)
+            renew = stale[active]
+            if bool(renew.all()):  # a host read per step: which Hessians moved
+                h = sub[0].hessian(sub[1], w[active])
+            else:
+                h = hessian[active]
+                if bool(renew.any()):
+                    moved = active[renew]
+                    part, values = objective.rows(moved, fixed)
+                    h[renew] = part.hessian(values, w[moved])
+            hessian = h.new_zeros(B, *h.shape[1:]) if hessian is None else hessian
+            hessian[active] = h
+            delta = _damped_newton(h, grad[active], damping[active])
+            trial = w[active] + delta
+            e_new, g_new = sub[0].value_and_grad(sub[1], trial)
+            accept = e_new <= energy[active] + slack * (1 + energy[active].abs())
             a3 = accept.view(-1, 1, 1)
-            w, grad = torch.where(a3, trial, w), torch.where(a3, g_new, grad)
-            energy = torch.where(accept, e_new, energy)
-            damping = torch.where(accept, damping * 0.3, damping * 10).clamp(min=self.ridge * 1e-6)
-            steps += accept.long()
-        hmin = torch.linalg.eigvalsh(objective.hessian(fixed, w))[:, 0]
+            w[active] = torch.where(a3, trial, w[active])
+            grad[active] = torch.where(a3, g_new, grad[active])
+            energy[active] = torch.where(accept, e_new, energy[active])
+            damping[active] = torch.where(accept, damping[active] * 0.3, damping[active] * 10).clamp(min=self.ridge * 1e-6)
+            steps[active] += accept.long()
+            stale[active] = accept
+        positive = torch.linalg.cholesky_ex(objective.hessian(fixed, w)).info == 0
         gnorm = grad.abs().amax(dim=(1, 2))
         return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
-                                converged=(gnorm <= tol) & (hmin > 0))
+                                converged=(gnorm <= tol) & positive)
 
     def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats) -> LayerResult:
         polished = objective.path.like(query.start, query.goal)
@@ -319,6 +358,20 @@ class PlanningLayer(nn.Module):
                            converged=stats["converged"], valid=valid, polish_steps=stats["steps"],
                            success=checked.success, max_occupancy=checked.max_occupancy, reason=checked.reason,
                            planned=planned)
+
+
+def _damped_newton(h: torch.Tensor, grad: torch.Tensor, damping: torch.Tensor) -> torch.Tensor:
+    """The step ``-(H + mu I)^-1 g`` of each query: ``h (R, M D, M D)``, ``grad (R, M, D)``, ``damping
+    (R,)`` -> ``(R, M, D)``. ``mu`` is ``damping``, plus 1.5 times ``-lambda_min(H)`` for a query whose
+    damped ``H`` is not positive definite (found by a failed Cholesky factorisation)."""
+    eye = torch.eye(h.shape[-1], dtype=h.dtype, device=h.device)
+    chol, info = torch.linalg.cholesky_ex(h + damping.view(-1, 1, 1) * eye)
+    bad = torch.nonzero(info).flatten()  # a host read per step: the rare indefinite queries
+    if len(bad):
+        least = torch.linalg.eigvalsh(h[bad])[:, 0]
+        shift = (-least).clamp(min=0) * 1.5 + damping[bad]
+        chol[bad] = torch.linalg.cholesky(h[bad] + shift.view(-1, 1, 1) * eye)
+    return -torch.cholesky_solve(grad.reshape(grad.shape[0], -1, 1), chol).reshape_as(grad)
 
 
 def _masked(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
