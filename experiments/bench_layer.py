@@ -1,10 +1,11 @@
 """Cost of the differentiable planning layer per query: time, polish steps and backward memory.
 
-    python experiments/bench_layer.py [--out runs/bench_layer] [--batches 1 4 16] [--dtype float64]
+    python experiments/bench_layer.py [--out runs/bench_layer] [--batches 1 32 256] [--dtype float64]
 
 Random Intel queries (pairs of the log's robot poses, as in ``learn_warm_start.py``) in batches of each size: the forward
 (``torchsgfp.plan`` plus the Newton polish) and the backward of ``length.sum()`` to start, goal and
-the map's weights. "Saved for backward" sums the tensors autograd saved during the forward that are still
+the map's weights, beside ``torchsgfp.plan`` alone on the same batch in the same run (``plan_s``; the
+issue's target: forward plus backward at most 1.5 times it per query). "Saved for backward" sums the tensors autograd saved during the forward that are still
 alive after it (``torch.autograd.graph.saved_tensors_hooks``; the polish's own graphs are freed); the implicit backward keeps ``W*`` and its
 inputs only, so it does not grow with the number of iterations. "Backward working set" is the
 Hessian the backward solves, ``(M D)^2`` numbers per query. Writes ``result.json``.
@@ -29,6 +30,9 @@ import torchsgfp  # noqa: E402
 
 
 def measure(layer, m, start, goal) -> dict:
+    t0 = time.perf_counter()
+    torchsgfp.plan(m, start, goal, seed=layer.seed, p_safe=layer.p_safe, smoothness=layer.smoothness)
+    t_plan = time.perf_counter() - t0
     saved = []
 
     def pack(t):
@@ -48,8 +52,10 @@ def measure(layer, m, start, goal) -> dict:
     B, M, D = out.weight.shape
     finite = bool(torch.isfinite(g.grad).all() and torch.isfinite(m.weight.grad).all())
     m.weight.grad = None
-    return {"batch": B, "forward_s": t_fwd, "backward_s": t_bwd, "forward_s_per_query": t_fwd / B,
-            "backward_s_per_query": t_bwd / B, "saved_for_backward_bytes": kept,
+    return {"batch": B, "plan_s": t_plan, "forward_s": t_fwd, "backward_s": t_bwd, "forward_s_per_query": t_fwd / B,
+            "backward_s_per_query": t_bwd / B, "plan_s_per_query": t_plan / B,
+            "layer_over_plan": (t_fwd + t_bwd) / t_plan, "polish_steps_mean": float(out.polish_steps.double().mean()),
+            "valid": int(out.valid.sum()), "saved_for_backward_bytes": kept,
             "map_weight_bytes": m.weight.numel() * m.weight.element_size(),
             "backward_hessian_bytes_per_query": (M * D) ** 2 * out.weight.element_size(),
             "polish_steps_max": int(out.polish_steps.max()), "converged": int(out.converged.sum()),
@@ -60,7 +66,7 @@ def measure(layer, m, start, goal) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", help="output folder (default runs/bench_layer/)")
-    parser.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16])
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 32, 256])
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
