@@ -93,3 +93,35 @@ def test_loaded_maps_parameters_require_grad(intel_map, tmp_path):
     again = torchsgfp.HilbertMap.load(str(tmp_path / "m.pt"))
     assert all(p.requires_grad for p in again.parameters())
     assert torch.equal(again.weight, intel_map.weight)
+
+
+def test_energy_function_works_under_torch_func(map64, query):
+    from torch.func import grad, jvp, vmap
+
+    from torchsgfp.layer import energy_function
+    two = (torch.cat([query[0], query[0] + 0.3]), torch.cat([query[1], query[1]]))
+    out = PlanningLayer(map64)(*two)
+    energy, params = energy_function(out)
+    w = out.weight.detach()
+    g = grad(lambda x: energy(params, x).sum())(w)
+    assert float(g.abs().max()) < 1e-6  # W* is stationary
+    # d E / d goal by torch.func against central differences
+    dg = grad(lambda goal: energy({**params, "path.goal": goal}, w).sum())(params["path.goal"])
+    eps = 1e-5
+    step = torch.zeros_like(params["path.goal"])
+    step[0, 0] = eps
+    fd = (energy({**params, "path.goal": params["path.goal"] + step}, w).sum()
+          - energy({**params, "path.goal": params["path.goal"] - step}, w).sum()) / (2 * eps)
+    assert float(dg[0, 0]) == pytest.approx(float(fd), rel=1e-4, abs=1e-8)
+    # forward mode: the directional derivative in a map direction equals grad . direction
+    direction = torch.randn_like(params["map.weight"], generator=torch.Generator().manual_seed(0))
+    _, tangent = jvp(lambda mw: energy({**params, "map.weight": mw}, w).sum(), (params["map.weight"],), (direction,))
+    gm = grad(lambda mw: energy({**params, "map.weight": mw}, w).sum())(params["map.weight"])
+    assert float(tangent) == pytest.approx(float((gm * direction).sum()), rel=1e-8)
+    # vmap over queries equals the batched call
+    per = {k: v for k, v in params.items() if k.startswith("path.")}
+    shared = {k: v for k, v in params.items() if k.startswith("map.")}
+    mapped = vmap(lambda st, go, ow, wi: energy({**shared, "path.start": st[None], "path.goal": go[None],
+                                                 "path.offset_weight": ow[None]}, wi[None])[0])(
+        per["path.start"], per["path.goal"], per["path.offset_weight"], w)
+    assert torch.allclose(mapped, energy(params, w), rtol=1e-10)

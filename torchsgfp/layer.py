@@ -82,6 +82,7 @@ class LayerResult:
     max_occupancy: torch.Tensor  # (B,) of that dense check
     reason: list[str]  # (B,) "" on success
     planned: PlanResult  # the stochastic planner's result (samples, time, its own path)
+    objective: nn.Module | None = None  # E of the module notes for these queries (see energy_function)
 
 
 class _Objective(nn.Module):
@@ -357,7 +358,31 @@ class PlanningLayer(nn.Module):
                            path=polished, energy=stats["energy"], gradient_norm=stats["gradient_norm"],
                            converged=stats["converged"], valid=valid, polish_steps=stats["steps"],
                            success=checked.success, max_occupancy=checked.max_occupancy, reason=checked.reason,
-                           planned=planned)
+                           planned=planned, objective=objective)
+
+
+def energy_function(result: LayerResult):
+    """``E`` of the module notes for ``result``'s queries as a pure function, for ``torch.func``.
+
+    Returns ``(energy, params)``: ``energy(params, weight)`` -> ``(B,)`` with ``weight (B, M, D)`` the
+    planner's weights (``result.weight`` is the polished ``W*``) and ``params`` a dict of tensors: the
+    path's ``"path.start" (B, D)``, ``"path.goal" (B, D)``, ``"path.offset_weight" (B, M, D)`` and the
+    map's parameters under ``"map.<name>"`` (detached copies of the current values). Every entry may
+    be replaced, so ``torch.func.grad``, ``jacrev``, ``jvp`` and ``vmap`` (over a leading query axis
+    of one-row params and weights) apply to it; ``grad`` of ``energy(...).sum()`` in ``weight`` is
+    zero at a converged ``W*``. The planner itself is not traceable by ``torch.func`` (data-dependent
+    stopping, random samples): this is the layer's differentiable part.
+    """
+    objective = result.objective
+    if objective is None:
+        raise InvalidInputError("result carries no objective (not a PlanningLayer result)")
+    params = {"path.start": result.path.start.detach(), "path.goal": result.path.goal.detach(),
+              "path.offset_weight": result.offset_weight.detach()}
+    params.update({"map." + k: v.detach() for k, v in objective.map.named_parameters()})
+
+    def energy(values: dict, weight: torch.Tensor) -> torch.Tensor:
+        return torch.func.functional_call(objective, values, (weight,), strict=False)
+    return energy, params
 
 
 def _damped_newton(h: torch.Tensor, grad: torch.Tensor, damping: torch.Tensor) -> torch.Tensor:
@@ -383,4 +408,4 @@ def _detached(x):
     return x.detach() if isinstance(x, torch.Tensor) else x
 
 
-__all__ = ["PlanningLayer", "LayerResult"]
+__all__ = ["PlanningLayer", "LayerResult", "energy_function"]
