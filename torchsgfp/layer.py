@@ -26,9 +26,18 @@ goal, every parameter of the occupancy map and a warm start. What it differentia
 
 Success follows the project's one rule (:func:`torchsgfp.problem.finish`): the polished path's
 dense check, not the stochastic planner's.
+
+A row is ``valid`` when its polish converged (stationary, Hessian positive definite) and its
+polished path is safe: only there is step 3's gradient the gradient of a well-defined function. By
+default an invalid row's outputs carry no gradient (zeros reach its inputs, and nothing of it the
+map's weights) and a warning says how many rows were masked; ``invalid_rows="keep"`` keeps them.
+The backward is first order: differentiating it again (``create_graph=True``) raises.
+Under ``torch.no_grad()`` or ``torch.inference_mode()`` the layer still plans and polishes (it
+lifts the mode for its own gradients) and returns plain tensors.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -37,6 +46,7 @@ from torch import nn
 from . import validate
 from .check import check_step, path_length
 from .errors import InvalidInputError
+from .grad_mode import own_autograd, usable
 from .linalg import spd_solve
 from .maps.base import OccupancyMap
 from .objective import midpoint_times, path_energy
@@ -47,6 +57,7 @@ from .result import PlanResult
 from .robots.base import Robot
 
 BACKWARDS = ("implicit",)
+INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
 
 
 @dataclass
@@ -65,11 +76,13 @@ class LayerResult:
     energy: torch.Tensor  # (B,) E(W*), detached
     gradient_norm: torch.Tensor  # (B,) largest |grad_W E| at W*
     converged: torch.Tensor  # (B,) bool: gradient_norm <= tolerance and the Hessian positive definite
+    valid: torch.Tensor  # (B,) bool: converged and success; the rows whose gradients are the module notes'
     polish_steps: torch.Tensor  # (B,) accepted Newton steps
     success: torch.Tensor  # (B,) bool: the polished path's dense check (torchsgfp.problem.finish)
     max_occupancy: torch.Tensor  # (B,) of that dense check
     reason: list[str]  # (B,) "" on success
     planned: PlanResult  # the stochastic planner's result (samples, time, its own path)
+    objective: nn.Module | None = None  # E of the module notes for these queries (see energy_function)
 
 
 class _Objective(nn.Module):
@@ -101,33 +114,51 @@ class _Objective(nn.Module):
             (grad,) = torch.autograd.grad(energy.sum(), w, create_graph=create_graph)
         return energy, grad
 
+    def rows(self, index: torch.Tensor, overrides: dict) -> tuple["_Objective", dict]:
+        """The objective of queries ``index (R,)`` alone, and their ``overrides`` (the path's are per query)."""
+        p = self.path
+        sub = KernelPath(p.start[index], p.goal[index], list(p.feature_maps), p.scale[index])
+        mine = _Objective(sub, self.map, self.robot, self.smoothness, self.ridge, self.num_times, self.barrier,
+                          self.p_barrier, self.width)
+        return mine, {k: v[index] if k.startswith("path.") else v for k, v in overrides.items()}
+
+    def configuration_cost_gradient(self, q: torch.Tensor, create_graph: bool = False) -> torch.Tensor:
+        """``grad_q`` of the summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)``: ``(..., D)``."""
+        with torch.enable_grad():
+            q = q if create_graph else q.detach().requires_grad_(True)
+            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum()
+            return torch.autograd.grad(cost, q, create_graph=create_graph)[0]
+
     def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
         """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``).
 
         ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so the obstacle term's Hessian is
         ``1/T sum_t psi(t) psi(t)^T (x) H_c(q_t)`` with ``H_c`` the configuration-space Hessian of the
-        summed body-point cost ``c(p)`` at ``q_t = xi(t)`` (``D`` backward passes), and the dynamics term
-        gives ``lambda / T psi'^T psi' (x) I``.
+        summed body-point cost ``c(p)`` at ``q_t = xi(t)`` (``D`` second backward passes), and the
+        dynamics term gives ``lambda / T psi'^T psi' (x) I``.
         """
         path = self.path
         t = midpoint_times(self.num_times, weight)
         path_values = {k[len("path."):]: v for k, v in overrides.items() if k.startswith("path.")}
         with torch.no_grad():
             q = torch.func.functional_call(path, path_values, (t,), {"weight": weight.detach()})
+        D = q.shape[-1]
         with torch.enable_grad():
             q = q.requires_grad_(True)
-            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum()
-            (gq,) = torch.autograd.grad(cost, q, create_graph=True)
-            rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < q.shape[-1])[0]
-                    for k in range(q.shape[-1])]
+            gq = self.configuration_cost_gradient(q, create_graph=True)
+            rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < D)[0] for k in range(D)]
         hc = torch.stack(rows, -2).detach()  # (B, T, D, D)
         B, D = weight.shape[0], weight.shape[-1]
         # psi = d^order xi / dt^order differentiated by the weights, (B, T, M): the boundary correction folded in
         psi, dpsi = (path.basis(t, order, boundary=True).expand(B, -1, -1) for order in (0, 1))
         T, M = psi.shape[1:]
-        obs = torch.einsum("btm,btn,btde->bmdne", psi, psi, hc) / T
+        # obs[b, m, d, n, e] = 1/T sum_t psi[b,t,m] psi[b,t,n] hc[b,t,d,e], as one batched matrix product
+        # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
+        weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(B, T, M * D * D)
+        obs = (weighted.transpose(1, 2) @ psi).reshape(B, M, D, D, M).permute(0, 1, 2, 4, 3) / T
         eye = torch.eye(D, dtype=weight.dtype, device=weight.device)
-        dyn = self.smoothness / T * torch.einsum("btm,btn,de->bmdne", dpsi, dpsi, eye)
+        gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
+        dyn = self.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
         h = (obs + dyn).reshape(B, M * D, M * D)
         return h + self.ridge * torch.eye(M * D, dtype=weight.dtype, device=weight.device)
 
@@ -143,6 +174,9 @@ class _ImplicitStationary(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad_w: torch.Tensor):
+        if torch.is_grad_enabled():  # create_graph=True: the engine runs backward with grad mode on
+            raise RuntimeError("PlanningLayer's implicit backward is first order: create_graph=True (a second "
+                               "derivative through the layer) is not supported")
         w_star, *theta = ctx.saved_tensors
         need = ctx.needs_input_grad[3:]
         leaves = [t.detach().requires_grad_(n) for t, n in zip(theta, need)]
@@ -173,13 +207,15 @@ class PlanningLayer(nn.Module):
         num_waypoints: ``K``, times of the returned ``waypoints`` (``linspace(0, 1, K)``).
         polish_steps: most Newton steps per query.
         tolerance: stationarity test on ``max |grad_W E|``; default ``eps ** (2/3)`` of the dtype.
+        invalid_rows: ``"zero"`` (default): outputs of rows that are not ``valid`` carry no gradient,
+            with a warning naming how many; ``"keep"``: they carry the implicit gradient anyway.
         seed, p_safe, offset, plan_options: passed to :func:`torchsgfp.plan` (``plan_options`` as keywords).
     """
 
     def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, *, backward: str = "implicit",
                  seed: int = 0, p_safe: float = 0.45, smoothness: float = 1e-3, ridge: float = 1.0, barrier: float = 10.0,
                  num_times: int = 512, num_waypoints: int = 256, polish_steps: int = 100,
-                 tolerance: float | None = None, offset: str = "auto", **plan_options):
+                 tolerance: float | None = None, offset: str = "auto", invalid_rows: str = "zero", **plan_options):
         super().__init__()
         if backward not in BACKWARDS:
             raise InvalidInputError(f"backward must be one of {BACKWARDS}, got {backward!r}")
@@ -194,6 +230,9 @@ class PlanningLayer(nn.Module):
         self.num_waypoints = validate.integer(num_waypoints, "num_waypoints", ge=2)
         self.polish_steps = validate.integer(polish_steps, "polish_steps", ge=0)
         self.tolerance = None if tolerance is None else validate.real(tolerance, "tolerance", gt=0)
+        if invalid_rows not in INVALID_ROWS:
+            raise InvalidInputError(f"invalid_rows must be one of {INVALID_ROWS}, got {invalid_rows!r}")
+        self.invalid_rows = invalid_rows
         self.plan_options = plan_options
 
     def forward(self, start: torch.Tensor, goal: torch.Tensor, warm_start: torch.Tensor | None = None) -> LayerResult:
@@ -204,6 +243,12 @@ class PlanningLayer(nn.Module):
         waypoints through ``p(t, weight=W)``). Without one the offset is the planner's (``offset``),
         its end points tied to ``start`` and ``goal`` and its interior held fixed.
         """
+        if torch.is_inference_mode_enabled():  # plain tensors out, as the mode promises; the polish's autograd inside
+            with torch.inference_mode(False), torch.no_grad():
+                return self._forward(usable(start), usable(goal), usable(warm_start))
+        return self._forward(start, goal, warm_start)
+
+    def _forward(self, start, goal, warm_start) -> LayerResult:
         m = self.occupancy_map
         query = prepare_query(m, _detached(start), _detached(goal), self.robot, self.p_safe)
         start = as_queries(start, query.dof, "start", query.start).expand_as(query.start)
@@ -224,7 +269,8 @@ class PlanningLayer(nn.Module):
                                self.p_safe - 0.2)
         init = (planned.path.offset_weight + planned.path.weight - offset).detach()
         names, theta = self._inputs(start, goal, offset)
-        w_star, stats = self._polish(objective, {k: v.detach() for k, v in zip(names, theta)}, init)
+        with own_autograd():
+            w_star, stats = self._polish(objective, {k: usable(v.detach()) for k, v in zip(names, theta)}, usable(init))
         w = _ImplicitStationary.apply(objective, names, w_star, *theta)
         t = torch.linspace(0, 1, self.num_waypoints, dtype=w.dtype, device=w.device)
         waypoints = torch.func.functional_call(path, {"start": start, "goal": goal, "offset_weight": offset},
@@ -242,33 +288,54 @@ class PlanningLayer(nn.Module):
         return tuple(names), theta
 
     def _polish(self, objective: _Objective, fixed: dict, w: torch.Tensor):
-        """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd."""
+        """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd.
+
+        A query leaves as soon as it is stationary (the others' steps cost it nothing); a query whose
+        last step was rejected keeps its Hessian (only its damping changes); the damped system is
+        solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue. The end
+        point's Hessian decides positive definiteness (``converged``)."""
         B = w.shape[0]
         tol = self.tolerance or torch.finfo(w.dtype).eps ** (2 / 3)
         slack = 100 * torch.finfo(w.dtype).eps
         damping = torch.full((B,), self.ridge, dtype=w.dtype, device=w.device)
         steps = torch.zeros(B, dtype=torch.long, device=w.device)
         energy, grad = objective.value_and_grad(fixed, w)
+        w, active, sub = w.clone(), torch.arange(B, device=w.device), None
+        hessian, stale = None, torch.ones(B, dtype=torch.bool, device=w.device)
         for _ in range(self.polish_steps):
-            done = grad.abs().amax(dim=(1, 2)) <= tol
-            if bool(done.all()):
+            still = grad[active].abs().amax(dim=(1, 2)) > tol
+            if not bool(still.all()):  # a host read per step, as the loop's own stopping test
+                active, sub = active[still], None
+            if len(active) == 0:
                 break
-            evals, evecs = torch.linalg.eigh(objective.hessian(fixed, w))
-            shift = (-evals[:, 0]).clamp(min=0) * 1.5 + damping  # positive definite whatever the curvature
-            g = grad.reshape(B, -1, 1)
-            delta = -(evecs @ ((evecs.transpose(1, 2) @ g) / (evals + shift[:, None]).unsqueeze(-1)))
-            trial = w + delta.reshape_as(w)
-            e_new, g_new = objective.value_and_grad(fixed, trial)
-            accept = (e_new <= energy + slack * (1 + energy.abs())) & ~done
+            if sub is None:  # the objective of the queries still polishing, rebuilt when one leaves
+                sub = objective.rows(active, fixed)
+            renew = stale[active]
+            if bool(renew.all()):  # a host read per step: which Hessians moved
+                h = sub[0].hessian(sub[1], w[active])
+            else:
+                h = hessian[active]
+                if bool(renew.any()):
+                    moved = active[renew]
+                    part, values = objective.rows(moved, fixed)
+                    h[renew] = part.hessian(values, w[moved])
+            hessian = h.new_zeros(B, *h.shape[1:]) if hessian is None else hessian
+            hessian[active] = h
+            delta = _damped_newton(h, grad[active], damping[active])
+            trial = w[active] + delta
+            e_new, g_new = sub[0].value_and_grad(sub[1], trial)
+            accept = e_new <= energy[active] + slack * (1 + energy[active].abs())
             a3 = accept.view(-1, 1, 1)
-            w, grad = torch.where(a3, trial, w), torch.where(a3, g_new, grad)
-            energy = torch.where(accept, e_new, energy)
-            damping = torch.where(accept, damping * 0.3, damping * 10).clamp(min=self.ridge * 1e-6)
-            steps += accept.long()
-        hmin = torch.linalg.eigvalsh(objective.hessian(fixed, w))[:, 0]
+            w[active] = torch.where(a3, trial, w[active])
+            grad[active] = torch.where(a3, g_new, grad[active])
+            energy[active] = torch.where(accept, e_new, energy[active])
+            damping[active] = torch.where(accept, damping[active] * 0.3, damping[active] * 10).clamp(min=self.ridge * 1e-6)
+            steps[active] += accept.long()
+            stale[active] = accept
+        positive = torch.linalg.cholesky_ex(objective.hessian(fixed, w)).info == 0
         gnorm = grad.abs().amax(dim=(1, 2))
         return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
-                                converged=(gnorm <= tol) & (hmin > 0))
+                                converged=(gnorm <= tol) & positive)
 
     def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats) -> LayerResult:
         polished = objective.path.like(query.start, query.goal)
@@ -279,14 +346,66 @@ class PlanningLayer(nn.Module):
             dense = sample_path(polished, query.robot, check_step(self.occupancy_map))
         checked = finish(self.occupancy_map, query, dense, samples=planned.samples, iterations=planned.iterations,
                          map_queries=planned.map_queries, path=polished)
+        valid = stats["converged"] & checked.success.to(stats["converged"].device)
+        if self.invalid_rows == "zero" and torch.is_grad_enabled() and waypoints.requires_grad:
+            masked = int((~valid).sum())  # one host read per forward, outside any loop
+            if masked:
+                warnings.warn(f"PlanningLayer: {masked} of {len(valid)} rows are not valid (not converged, not "
+                              "safe or the Hessian not positive definite); their outputs carry no gradient "
+                              "(invalid_rows='keep' keeps it)", stacklevel=3)
+                waypoints, w = _masked(waypoints, valid), _masked(w, valid)
         return LayerResult(waypoints=waypoints, length=path_length(waypoints), weight=w, offset_weight=offset,
                            path=polished, energy=stats["energy"], gradient_norm=stats["gradient_norm"],
-                           converged=stats["converged"], polish_steps=stats["steps"], success=checked.success,
-                           max_occupancy=checked.max_occupancy, reason=checked.reason, planned=planned)
+                           converged=stats["converged"], valid=valid, polish_steps=stats["steps"],
+                           success=checked.success, max_occupancy=checked.max_occupancy, reason=checked.reason,
+                           planned=planned, objective=objective)
+
+
+def energy_function(result: LayerResult):
+    """``E`` of the module notes for ``result``'s queries as a pure function, for ``torch.func``.
+
+    Returns ``(energy, params)``: ``energy(params, weight)`` -> ``(B,)`` with ``weight (B, M, D)`` the
+    planner's weights (``result.weight`` is the polished ``W*``) and ``params`` a dict of tensors: the
+    path's ``"path.start" (B, D)``, ``"path.goal" (B, D)``, ``"path.offset_weight" (B, M, D)`` and the
+    map's parameters under ``"map.<name>"`` (detached copies of the current values). Every entry may
+    be replaced, so ``torch.func.grad``, ``jacrev``, ``jvp`` and ``vmap`` (over a leading query axis
+    of one-row params and weights) apply to it; ``grad`` of ``energy(...).sum()`` in ``weight`` is
+    zero at a converged ``W*``. The planner itself is not traceable by ``torch.func`` (data-dependent
+    stopping, random samples): this is the layer's differentiable part.
+    """
+    objective = result.objective
+    if objective is None:
+        raise InvalidInputError("result carries no objective (not a PlanningLayer result)")
+    params = {"path.start": result.path.start.detach(), "path.goal": result.path.goal.detach(),
+              "path.offset_weight": result.offset_weight.detach()}
+    params.update({"map." + k: v.detach() for k, v in objective.map.named_parameters()})
+
+    def energy(values: dict, weight: torch.Tensor) -> torch.Tensor:
+        return torch.func.functional_call(objective, values, (weight,), strict=False)
+    return energy, params
+
+
+def _damped_newton(h: torch.Tensor, grad: torch.Tensor, damping: torch.Tensor) -> torch.Tensor:
+    """The step ``-(H + mu I)^-1 g`` of each query: ``h (R, M D, M D)``, ``grad (R, M, D)``, ``damping
+    (R,)`` -> ``(R, M, D)``. ``mu`` is ``damping``, plus 1.5 times ``-lambda_min(H)`` for a query whose
+    damped ``H`` is not positive definite (found by a failed Cholesky factorisation)."""
+    eye = torch.eye(h.shape[-1], dtype=h.dtype, device=h.device)
+    chol, info = torch.linalg.cholesky_ex(h + damping.view(-1, 1, 1) * eye)
+    bad = torch.nonzero(info).flatten()  # a host read per step: the rare indefinite queries
+    if len(bad):
+        least = torch.linalg.eigvalsh(h[bad])[:, 0]
+        shift = (-least).clamp(min=0) * 1.5 + damping[bad]
+        chol[bad] = torch.linalg.cholesky(h[bad] + shift.view(-1, 1, 1) * eye)
+    return -torch.cholesky_solve(grad.reshape(grad.shape[0], -1, 1), chol).reshape_as(grad)
+
+
+def _masked(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """``x (B, ...)`` with the rows where ``valid (B,)`` is false detached (the same values, no gradient)."""
+    return torch.where(valid.view(-1, *[1] * (x.ndim - 1)), x, x.detach())
 
 
 def _detached(x):
     return x.detach() if isinstance(x, torch.Tensor) else x
 
 
-__all__ = ["PlanningLayer", "LayerResult"]
+__all__ = ["PlanningLayer", "LayerResult", "energy_function"]
