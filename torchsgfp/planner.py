@@ -28,7 +28,7 @@ from .optim import RobbinsMonro, functional_step, safe_gradient, smoothing_metri
 from .path import KernelPath, time_features
 from .offset import ROUTE_CLEARANCE_M, ROUTE_MARGIN_M, route_free, safe_smooth_route
 from .problem import Query, finish, offset_waypoints, prepare_query, route_grid, self_collision_depth
-from .result import PlanResult
+from .result import PlanResult, PlanStatus
 from .robots.base import Robot
 from .witness import Witnesses
 from .grad_mode import with_own_autograd
@@ -47,6 +47,7 @@ STEP_SMOOTHING = 8.0  # the default strength of a mobile base's step smoothing m
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
               f"over {STUCK_TESTS} convergence tests, or its footprint certificate refused it {STUCK_REFUSALS} times "
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
+LIMIT_NOTE = "stopped at the iteration limit ({n}) before the path passed its checks"
 
 
 def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Tensor, widen: int = 2,
@@ -361,6 +362,7 @@ def plan(
     """
     query = prepare_query(occupancy_map, start, goal, robot, p_safe)
     seeds = rng.query_seeds(seed, query.batch_size, query.start.device)
+    query.clock.start("route")  # the offset: search, smoothing and fit (a restart's offset: in the loop's time)
     waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell, route_clearance)
     if feature_reach is not None:
         feature_reach = validate.real(feature_reach, "feature_reach", gt=0)
@@ -400,22 +402,29 @@ def plan(
     if still.any():  # a query that goes nowhere: a path that stays put, nothing to optimise
         path.offset_weight[still] = 0.0
         path.fix_boundary()
+    query.clock.stop()
     loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
                  metrics, plain_restarts, fallback, compiled_sample_costs(occupancy_map) if compile else None)
     if not isinstance(check_offset, bool):
         raise InvalidInputError(f"check_offset must be True or False, got {check_offset!r}")
     loop.min_waypoints = validate.integer(min_waypoints, "min_waypoints", ge=2)
-    history = loop.run(~unplanned & ~still, max_iterations, check_every, tolerance, progress, record_samples,
-                       check_offset)
-    waypoints, final = loop.final_check(unplanned)
+    with query.clock.stage("optimisation"):  # its dense checks and certificates count as "checks"
+        history = loop.run(~unplanned & ~still, max_iterations, check_every, tolerance, progress, record_samples,
+                           check_offset)
+    with query.clock.stage("checks"):
+        waypoints, final = loop.final_check(unplanned)
     accepted, rejected = loop.trail(query.batch_size) if record_samples else ([], [])
     failures = [why if cut else "" for why, cut in zip(notes, cut_off.tolist())]
     stuck = [STUCK_NOTE.format(n=n) if s else "" for n, s in zip(loop.n.tolist(), loop.stuck.tolist())]
+    capped = (loop.n >= max_iterations) & ~loop.stuck & ~loop.passed()
+    stuck = [LIMIT_NOTE.format(n=max_iterations) if c else s for s, c in zip(stuck, capped.tolist())]
     notes = ["; ".join(x for x in pair if x) for pair in zip(notes, stuck)]
+    status = torch.where(cut_off, PlanStatus.CUT_OFF, torch.where(
+        loop.stuck, PlanStatus.STUCK, torch.where(capped, PlanStatus.ITERATION_LIMIT, PlanStatus.SUCCESS)))
     return finish(occupancy_map, query, waypoints, samples=loop.n * loop.samples, iterations=loop.n, certified=loop.certified,
                   collision=loop.collision,
                   map_queries=loop.queries, path=path, failures=failures, notes=notes, history=history,
-                  accepted=accepted, rejected=rejected, check=final)
+                  accepted=accepted, rejected=rejected, check=final, status=status)
 
 
 class _Loop:
@@ -455,9 +464,18 @@ class _Loop:
         self.witnesses = Witnesses(query.batch_size, occupancy_map.dim, path.start)  # where certificates refused
         self.min_waypoints = 256  # sample_path's base: plan()'s min_waypoints
 
+    def passed(self) -> torch.Tensor:
+        """``(B,)`` bool: the last dense check of each path passed (the sampled body points at or under
+        ``p_safe``, no self-collision, the footprint certified where the map and robot offer a bound)."""
+        return (self.dense_occ <= self.query.p_safe) & (self.collision <= 0) & (self.certified | (not self.certify))
+
     def dense(self, rows: torch.Tensor) -> torch.Tensor:
         """Dense-check paths ``rows (R,)``, each on its own waypoints, and keep waypoints and verdicts.
         Returns their ``(R,)`` largest occupancy."""
+        with self.query.clock.stage("checks"):
+            return self._dense(rows)
+
+    def _dense(self, rows: torch.Tensor) -> torch.Tensor:
         waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP_M, rows, base=self.min_waypoints)
         check = dense_check(self.map, self.robot, waypoints, step=WAYPOINT_STEP_M)
         self.queries += check.map_queries

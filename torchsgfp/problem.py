@@ -19,8 +19,9 @@ from . import validate
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap, check_points
 from .objective import limit_excess
-from .result import PlanResult
+from .result import PlanResult, PlanStatus
 from .robots.base import DiscRobot, PointRobot, Robot
+from .timing import StageClock
 
 LIMIT_TOLERANCE = 1e-6  # rad or m a dense configuration may exceed a joint limit by
 
@@ -35,6 +36,8 @@ class Query:
     p_safe: float
     t0: float  # time.perf_counter() at the start of the call
     failures: list[str] = field(default_factory=list)  # (B,): "" for a query to plan, else why it is not
+    status: torch.Tensor | None = None  # (B,) long PlanStatus of the failures (SUCCESS: none); None: all SUCCESS
+    clock: StageClock = field(default_factory=StageClock)  # the call's seconds per stage, validation included
 
     @property
     def batch_size(self) -> int:
@@ -97,7 +100,15 @@ def standing_footprint(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tenso
 
 def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str | list[str],
                    p_safe: float) -> list[str]:
-    """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it can.
+    """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it can
+    (:func:`query_verdicts`' prose)."""
+    return query_verdicts(occupancy_map, robot, q, name, p_safe)[0]
+
+
+def query_verdicts(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str | list[str],
+                   p_safe: float) -> tuple[list[str], list[bool]]:
+    """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it
+    can, and ``(B,)`` whether that is because it is outside the joint limits.
 
     Outside the joint limits, a body point off the map, a body point above ``p_safe``, or the whole
     footprint not certified at or under ``p_safe`` (:func:`standing_footprint`: no path from or to
@@ -115,7 +126,7 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
     sampled_ok = ~off_limits & inside & (occ <= p_safe)
     certified, bound, spot = standing_footprint(occupancy_map, robot, q, p_safe, sampled_ok)
     if bool(certified.all()) and bool(sampled_ok.all()):
-        return [""] * B
+        return [""] * B, [False] * B
     lo_hi = robot.joint_limits.tolist() if robot.joint_limits is not None else None
     joint = (excess > 1e-9).to(torch.int8).argmax(-1).tolist()
     off_limits, inside, occ, values = off_limits.tolist(), inside.tolist(), occ.tolist(), q.tolist()
@@ -137,17 +148,31 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
                             f"body points read {occ[b]:.3f} at most)")
         else:
             problems.append("")
-    return problems
+    return problems, off_limits
 
 
 def start_goal_problems(occupancy_map: OccupancyMap, robot: Robot, start: torch.Tensor, goal: torch.Tensor,
                         p_safe: float) -> list[str]:
     """Why each query of ``start, goal (B, D)`` cannot be planned: ``(B,)`` strings, "" when it can
     (its start's and its goal's :func:`query_problems`, joined), both checked in one pass."""
+    return start_goal_verdicts(occupancy_map, robot, start, goal, p_safe)[0]
+
+
+def start_goal_verdicts(occupancy_map: OccupancyMap, robot: Robot, start: torch.Tensor, goal: torch.Tensor,
+                        p_safe: float) -> tuple[list[str], torch.Tensor]:
+    """:func:`start_goal_problems` and each query's :class:`~torchsgfp.result.PlanStatus` ``(B,)``
+    (long, on the host): the start's verdict before the goal's, ``OUTSIDE_LIMITS`` for a
+    configuration outside the joint limits, else ``INVALID_START`` / ``INVALID_GOAL``; ``SUCCESS``
+    for a query that can be planned."""
     B = start.shape[0]
     labels = ["start", "goal"] if B == 1 else [f"{side}[{b}]" for side in ("start", "goal") for b in range(B)]
-    both = query_problems(occupancy_map, robot, torch.cat([start, goal]), labels, p_safe)
-    return [", ".join(p for p in pair if p) for pair in zip(both[:B], both[B:])]
+    both, limits = query_verdicts(occupancy_map, robot, torch.cat([start, goal]), labels, p_safe)
+    status = []
+    for b in range(B):
+        side = b if both[b] else B + b if both[B + b] else None
+        status.append(PlanStatus.SUCCESS if side is None else PlanStatus.OUTSIDE_LIMITS if limits[side]
+                      else PlanStatus.INVALID_START if side < B else PlanStatus.INVALID_GOAL)
+    return [", ".join(p for p in pair if p) for pair in zip(both[:B], both[B:])], torch.tensor(status, dtype=torch.long)
 
 
 def check_query(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str, p_safe: float) -> None:
@@ -201,10 +226,13 @@ def prepare_query(
         robot = robot.to(dtype=start.dtype, device=start.device)
     elif robot.dtype != start.dtype or any(t.device != start.device for t in robot.buffers()):
         robot = copy.deepcopy(robot).to(dtype=start.dtype, device=start.device)  # leave the caller's robot as it is
-    failures = start_goal_problems(occupancy_map, robot, start, goal, p_safe)
+    failures, status = start_goal_verdicts(occupancy_map, robot, start, goal, p_safe)
     if start.shape[0] == 1 and failures[0]:
         raise InvalidQueryError(failures[0])
-    return Query(start, goal, robot, float(p_safe), t0, failures)
+    if start.device.type == "cuda":  # the validation's kernels, waited for where the stage ends (CUDA only)
+        torch.cuda.synchronize(start.device)
+    clock = StageClock(start.device, validation=time.perf_counter() - t0)
+    return Query(start, goal, robot, float(p_safe), t0, failures, status, clock)
 
 
 OFFSETS = ("line", "search", "auto")
@@ -289,6 +317,7 @@ def finish(
     check: DenseCheck | None = None,
     certified: torch.Tensor | None = None,
     collision: torch.Tensor | None = None,
+    status: torch.Tensor | None = None,
 ) -> PlanResult:
     """Dense-check ``waypoints (B, K, D)`` (body points at most :data:`~torchsgfp.check.WAYPOINT_STEP_M`
     apart) and wrap everything into a :class:`PlanResult`.
@@ -302,12 +331,17 @@ def finish(
     found"). ``check``: a dense check of these waypoints already made; ``certified (B,)``: paths whose
     footprint along these waypoints is already certified (:func:`torchsgfp.certify.certify_path`);
     ``collision (B,)``: their self-collision sweep depth (:func:`self_collision_depth`), if already
-    computed along with ``check``. The verdicts are computed for
+    computed along with ``check``. ``status (B,)``: the planner's own
+    :class:`~torchsgfp.result.PlanStatus` per query (``SUCCESS`` where it has none), reported where
+    the query fails, before the checks' (``CUT_OFF``, ``STUCK``, ``ITERATION_LIMIT``); needed for
+    every query with a ``failures`` entry. ``PlanResult.status`` follows the precedence of
+    :class:`~torchsgfp.result.PlanStatus`. The verdicts are computed for
     the whole batch at once; only the reason strings are assembled per query, on the host.
     """
     waypoints = waypoints.detach()
     B = query.batch_size
     failures = [", ".join(f for f in pair if f) for pair in zip(query.failures or [""] * B, failures or [""] * B)]
+    query.clock.start("checks")
     finite = torch.isfinite(waypoints).all(-1).all(-1)
     safe_wp = torch.where(finite.view(-1, 1, 1), waypoints, query.start.unsqueeze(1).expand_as(waypoints))
     if check is None or not bool(finite.all()):
@@ -328,6 +362,11 @@ def finish(
     known = torch.zeros_like(success) if certified is None else certified.to(success.device) & finite
     verdict, uncertified = footprint_verdict(occupancy_map, query.robot, safe_wp, query.p_safe, success & ~known)
     success = success & (verdict | known)
+    query.clock.stop()
+    status = _status(query, failures, status, success, [
+        (~(finite & complete & ends_ok), PlanStatus.DIVERGED), (~(occ <= query.p_safe), PlanStatus.UNSAFE),
+        (excess > LIMIT_TOLERANCE, PlanStatus.OUTSIDE_LIMITS), (collision > 0, PlanStatus.SELF_COLLISION),
+        (~(verdict | known), PlanStatus.UNCERTIFIED)])
     flags = torch.stack([finite, complete, ends_ok, occ <= query.p_safe, excess <= LIMIT_TOLERANCE, collision <= 0], -1)
     flags, occ_l, excess_l, depth_l = flags.tolist(), occ.tolist(), excess.tolist(), collision.tolist()
     where_l = check.worst_point.tolist()
@@ -372,7 +411,28 @@ def finish(
         history=torch.stack(history) if history else None,
         accepted=accepted or [],
         rejected=rejected or [],
+        status=status,
+        timings=dict(query.clock.seconds),
     )
+
+
+def _status(query: Query, failures: list[str], planner: torch.Tensor | None, success: torch.Tensor,
+            checks: list[tuple[torch.Tensor, PlanStatus]]) -> torch.Tensor:
+    """``(B,)`` long :class:`PlanStatus` on the host: the first of the query's validation, the
+    ``planner``'s own verdict and the failed ``checks`` (``(failed (B,) bool, status)`` in order),
+    ``SUCCESS`` where ``success``. Raises ``ValueError`` for a ``failures`` entry without a status."""
+    B = query.batch_size
+    zero = torch.zeros(B, dtype=torch.long)
+    given = [zero if query.status is None else query.status.cpu().long(),
+             zero if planner is None else planner.cpu().long()]
+    out = zero.clone()
+    for code in reversed(given + [torch.where(failed.cpu(), int(s), 0) for failed, s in checks]):
+        out = torch.where(code != 0, code, out)  # the earliest non-SUCCESS wins
+    out = torch.where(success.cpu(), 0, out)
+    unexplained = [b for b, f in enumerate(failures) if f and int(out[b]) == PlanStatus.SUCCESS]
+    if unexplained:
+        raise ValueError(f"finish(): queries {unexplained} failed ({failures[unexplained[0]]!r}) without a status")
+    return out
 
 
 def self_collision_depth(robot: Robot, waypoints: torch.Tensor) -> torch.Tensor:
