@@ -242,9 +242,9 @@ def test_offset_waypoints_are_resampled_by_arc_length(occ_map):
 
     query = prepare_query(occ_map, START, GOAL, None, 0.45)
     corner = torch.tensor([[1.0, 5.0], [1.0, 8.0], [9.0, 8.0], [9.0, 5.0]], dtype=F64)  # 14 m long
-    w, notes = resolve_offset(occ_map, query, corner, 15)
+    w, notes, status = resolve_offset(occ_map, query, corner, 15)
     steps = (w[0, 1:] - w[0, :-1]).norm(dim=-1)
-    assert w.shape == (1, 15, 2) and notes == [""]
+    assert w.shape == (1, 15, 2) and notes == [""] and status.tolist() == [0]
     assert torch.allclose(steps, torch.full_like(steps, 1.0)) and torch.equal(w[0, -1], GOAL)
     with pytest.raises(InvalidInputError):
         resolve_offset(occ_map, query, corner[:-1], 15)  # does not end at the goal

@@ -18,6 +18,7 @@ from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
 from ..path import resample_by_arc_length
 from ..problem import Query, default_robot, finish, offset_waypoints, prepare_query
+from ..result import PlanStatus
 from ..robots.base import Robot
 
 __all__ = ["Query", "default_robot", "finish", "prepare_query", "configuration_bounds", "resolve_offset",
@@ -39,9 +40,13 @@ def configuration_bounds(occupancy_map: OccupancyMap, robot: Robot, like: torch.
 
 
 def resolve_offset(occupancy_map: OccupancyMap, query: Query, offset, num: int, grid_cell: float | None = None):
-    """:func:`torchsgfp.problem.offset_waypoints` resampled to ``num`` waypoints by arc length."""
-    w, notes, _ = offset_waypoints(occupancy_map, query, offset, grid_cell)  # no route: the note says so
-    return (None if w is None else resample_by_arc_length(w, num)), notes
+    """:func:`torchsgfp.problem.offset_waypoints` resampled to ``num`` waypoints by arc length, its notes,
+    and ``(B,)`` ``CUT_OFF`` where the search proved no route (else ``SUCCESS``): the planner's own
+    status for :func:`~torchsgfp.problem.finish` (such a query plans from the straight line)."""
+    with query.clock.stage("route"):
+        w, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell)  # no route: the note says so
+        w = None if w is None else resample_by_arc_length(w, num)
+    return w, notes, torch.where(cut_off, PlanStatus.CUT_OFF, PlanStatus.SUCCESS)
 
 
 class CostQuery:
@@ -137,7 +142,8 @@ class Convergence:
     def check(self, n: int, waypoints: torch.Tensor) -> torch.Tensor:
         """After iteration ``n`` (0-based) with waypoints ``(B, K, D)``: the bool ``(B,)`` mask of
         queries still running."""
-        result = dense_check(self.map, self.query.robot, waypoints)
+        with self.query.clock.stage("checks"):
+            result = dense_check(self.map, self.query.robot, waypoints)
         self.map_queries += result.map_queries
         occ = torch.where(self.done, self._previous, result.max_occupancy)  # finished queries keep their figure
         self.history.append(occ.detach().cpu())

@@ -255,7 +255,7 @@ def plan_gp(
     B, D = query.batch_size, query.dof
     like, robot = query.start, query.robot
     kernel = BridgedRBF(lengthscale)
-    mean, notes = resolve_offset(occupancy_map, query, offset, int(num_waypoints), grid_cell)
+    mean, notes, status = resolve_offset(occupancy_map, query, offset, int(num_waypoints), grid_cell)
     path = GPPath(
         OffsetMean(query.start, query.goal, mean),
         [IncrementalGP(kernel, noise, D, like.dtype, like.device, solver) for _ in range(B)],
@@ -269,6 +269,7 @@ def plan_gp(
     rejected: list[list[torch.Tensor]] = [[] for _ in range(B)]
     running = torch.ones(B, dtype=torch.bool, device=like.device)
     n = 0
+    query.clock.start("optimisation")  # its convergence tests' dense checks count as "checks"
     for n in range(int(max_iterations)):
         if not running.any():
             break
@@ -291,12 +292,13 @@ def plan_gp(
     with torch.no_grad():
         waypoints = path(grid)
     iterations = conv.finalise(n + 1 if max_iterations else 0)
+    query.clock.stop()
     d = occupancy_map.dim
     cat = lambda chunks: torch.cat(chunks) if chunks else torch.zeros(0, d, dtype=like.dtype, device=like.device)
     return finish(
         occupancy_map, query, waypoints,
         samples=samples, iterations=iterations, map_queries=cost.queries + conv.map_queries, path=path, notes=notes,
-        history=conv.history, accepted=[cat(a) for a in accepted], rejected=[cat(r) for r in rejected],
+        history=conv.history, accepted=[cat(a) for a in accepted], rejected=[cat(r) for r in rejected], status=status,
     )
 
 

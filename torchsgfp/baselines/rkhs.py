@@ -146,7 +146,7 @@ def plan_rkhs(
     opts = dict(dtype=like.dtype, device=like.device)
     kernel = BridgedRBF(lengthscale)
     support = torch.arange(1, S + 1, **opts) / (S + 1)
-    mean, notes = resolve_offset(occupancy_map, query, offset, int(num_waypoints), grid_cell)
+    mean, notes, status = resolve_offset(occupancy_map, query, offset, int(num_waypoints), grid_cell)
     path = RKHSPath(OffsetMean(query.start, query.goal, mean), kernel, support, torch.zeros(B, S, D, **opts))
     costq = CostQuery(occupancy_map, cost)
     grid = torch.linspace(0, 1, int(num_waypoints), **opts)
@@ -159,6 +159,7 @@ def plan_rkhs(
         return _largest_local_maxima(c, valid, max_updates)
 
     n = 0
+    query.clock.start("optimisation")  # its convergence tests' dense checks count as "checks"
     for n in range(int(max_iterations)):
         if not running.any():
             break
@@ -178,8 +179,10 @@ def plan_rkhs(
     with torch.no_grad():
         waypoints = path(grid)
     iterations = conv.finalise(n + 1 if max_iterations else 0)
+    query.clock.stop()
     return finish(occupancy_map, query, waypoints, samples=samples, iterations=iterations,
-                  map_queries=costq.queries + conv.map_queries, path=path, notes=notes, history=conv.history)
+                  map_queries=costq.queries + conv.map_queries, path=path, notes=notes, history=conv.history,
+                  status=status)
 
 
 __all__ = ["plan_rkhs", "RKHSPath"]

@@ -27,7 +27,7 @@ import torch
 from ..check import check_step, densify
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
-from ..result import PlanResult
+from ..result import PlanResult, PlanStatus
 from ..robots.base import Robot
 from ._common import configuration_bounds, finish, prepare_query, straight_line
 
@@ -145,11 +145,13 @@ def plan_rrtstar(
     # every callback is a handful of tiny tensor ops: intra-op threads only add wake-up latency
     # (tens of times slower on a busy machine), so plan single-threaded and restore afterwards
     torch.set_num_threads(1)
+    query.clock.start("optimisation")  # the search, its validity checks included
     try:
         paths, failures, samples, iterations, queries = _solve_all(
             ob, og, ou, occupancy_map, query, gen, lo, hi, max_iterations, time_limit_s, range_m,
             goal_bias, rewire_factor, simplify, num_waypoints, edge_resolution)
     finally:
+        query.clock.stop()
         ou.setLogLevel(level)
         torch.set_num_threads(threads)
     K = max([num_waypoints] + [p.shape[0] for p in paths if p is not None])
@@ -159,8 +161,9 @@ def plan_rrtstar(
         if p is not None:
             waypoints[b] = _resample(p, K)
     waypoints[:, 0], waypoints[:, -1] = query.start, query.goal
+    status = torch.tensor([PlanStatus.ITERATION_LIMIT if f else PlanStatus.SUCCESS for f in failures])  # its budget ran out
     return finish(occupancy_map, query, waypoints, samples=torch.tensor(samples),
-                  iterations=torch.tensor(iterations), map_queries=queries, failures=failures)
+                  iterations=torch.tensor(iterations), map_queries=queries, failures=failures, status=status)
 
 
 def _solve_all(ob, og, ou, occupancy_map, query, gen, lo, hi, max_iterations, time_limit_s, range_m,

@@ -116,7 +116,7 @@ def plan_stomp(
     costq = CostQuery(occupancy_map, cost)
     gen = torch.Generator(device=like.device).manual_seed(int(seed))
 
-    theta, notes = resolve_offset(occupancy_map, query, offset, K, grid_cell)
+    theta, notes, status = resolve_offset(occupancy_map, query, offset, K, grid_cell)
     if theta is None:
         theta = straight_line(query.start, query.goal, torch.linspace(0, 1, K, dtype=like.dtype, device=like.device))
     theta[:, 0], theta[:, -1] = query.start, query.goal
@@ -138,6 +138,7 @@ def plan_stomp(
     running = torch.ones(B, dtype=torch.bool, device=like.device)
     samples = torch.zeros(B, dtype=torch.long)
     n = 0
+    query.clock.start("optimisation")  # its convergence tests' dense checks count as "checks"
     for n in range(int(max_iterations)):
         if not running.any():
             break
@@ -164,8 +165,9 @@ def plan_stomp(
     use = q_final < best_q
     best[use] = final[use]
     iterations = conv.finalise(n + 1 if max_iterations else 0)
+    query.clock.stop()
     return finish(occupancy_map, query, best, samples=samples, iterations=iterations,
-                  map_queries=costq.queries + conv.map_queries, notes=notes, history=conv.history)
+                  map_queries=costq.queries + conv.map_queries, notes=notes, history=conv.history, status=status)
 
 
 __all__ = ["plan_stomp", "smoothness_matrices"]
