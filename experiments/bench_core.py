@@ -232,7 +232,7 @@ def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",))
             clear = [float(distance(w).min()) - 0.2 for w in safe]
             row["batch"] = b = {
                 "queries": batch, "successes": len(safe), "time_s": wall,
-                "cut_off": sum(reason.startswith("no route") for reason in r.reason),
+                "cut_off": int((r.status == torchsgfp.PlanStatus.CUT_OFF).sum()),
                 "turning_ratio": {"median": statistics.median(ratio), "max": max(ratio),
                                   "share_at_most_1.3": sum(x <= 1.3 for x in ratio) / len(ratio)},
                 "sign_changes_per_10m": {"median": statistics.median(changes), "max": max(changes),

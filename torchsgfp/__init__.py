@@ -30,7 +30,7 @@ from .optim import RobbinsMonro, StochasticFunctionalGradient
 from .path import KernelPath, time_features
 from .planner import plan
 from .queries import sample_queries
-from .result import PlanResult
+from .result import PlanResult, PlanStatus
 from .robots import DiscRobot, PointRobot, Robot, SE2Robot, SphereRobot, URDFRobot, load_robot
 
 __version__ = "0.1.0"
@@ -41,6 +41,6 @@ __all__ = [
     "OccupancyMap", "HilbertMap", "OccupancyGrid", "load_map", "read_carmen", "read_ros_map",
     "training_points", "read_octomap", "worlds", "KernelPath", "time_features", "Robot", "PointRobot",
     "DiscRobot", "SphereRobot", "SE2Robot", "URDFRobot", "load_robot",
-    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "sample_queries", "PlanResult",
+    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "sample_queries", "PlanResult", "PlanStatus",
     "dense_check", "path_length", "PlanningLayer", "LayerResult", "path_energy",
 ]

@@ -202,7 +202,7 @@ def _plan(args) -> int:
     fig.savefig(os.path.join(args.out_dir, "plan.png"), dpi=130 if occupancy_map.dim == 2 else 100,
                 bbox_inches="tight")
     if not args.quiet:
-        state = "safe path found" if summary["success"] else f"NO SAFE PATH: {summary['reason']}"
+        state = "safe path found" if summary["success"] else f"NO SAFE PATH ({summary['status']}): {summary['reason']}"
         print(f"{state}\n  max occupancy {summary['max_occupancy']:.3f} (p_safe {summary['p_safe']})"
               f"\n  length {summary['length']:.2f}\n  {summary['samples']} samples, {summary['iterations']} "
               f"iterations, {summary['time_s']:.2f} s\n  wrote {args.out_dir}/plan.json and {args.out_dir}/plan.png")

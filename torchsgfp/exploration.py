@@ -34,6 +34,7 @@ from .errors import InvalidQueryError
 from .maps.bayesian import BayesianHilbertMap
 from .maps.raycast import LogOddsGrid, WallDistance
 from .replan import OptimisticMap, Replanner, reanchor, safe_prefix
+from .result import PlanStatus
 from .robots.base import DiscRobot
 
 SURROUNDINGS_M = (0.1, 0.3, 0.5)  # rings past the footprint that make a configuration's surroundings
@@ -110,6 +111,7 @@ class Episode:
     latency_cpu: list[float]  # CPU seconds of this process in each replan (all threads)
     replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe or uncertified)
     reason: str  # why the goal was not reached ("" when it was)
+    status: PlanStatus  # SUCCESS: reached; CUT_OFF: the replanner gave up (the goal cut off); ITERATION_LIMIT: time limit
     stuck_steps: int  # control periods the robot could not move
     retreat_steps: int  # control periods spent backing up (:func:`retreat`)
     min_clearance: float  # least distance from the footprint to a true wall cell
@@ -156,7 +158,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     partly = [torch.zeros(1, dtype=torch.bool)]  # the start: judged before the first scan, not counted
     trail, retreats, still = pose.unsqueeze(0), 0, 0  # the way back; periods in a row without moving
     kinds = {"kept": 0, "warm": 0, "fresh": 0, "partial": 0, "held": 0, "refused": 0, "unreachable": 0}
-    steps, reached, reason = 0, False, ""
+    steps, reached, reason, status = 0, False, "", PlanStatus.SUCCESS
     while steps * period < time_limit:
         angles, ranges = laser.scan(pose.double(), heading, gen)
         bhm.update_scan(pose.double(), angles, ranges, laser.max_range, gen)
@@ -174,7 +176,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
         cpu.append(time.process_time() - c0)
         steps += 1
         if kind == "unreachable":
-            reason = answer.reason
+            reason, status = answer.reason, answer.status
             break
         moved = pose.unsqueeze(0)
         backing = (kind == "refused" or still >= 4) and len(trail) > 1
@@ -203,10 +205,10 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     trajectory, partly = torch.cat(driven), torch.cat(partly)
     clearance = walls(trajectory) - radius
     if not reached and not reason:
-        reason = f"time limit ({time_limit:g} s simulated)"
+        reason, status = f"time limit ({time_limit:g} s simulated)", PlanStatus.ITERATION_LIMIT
     return Episode(reached=reached, steps=steps, driven=float((trajectory[1:] - trajectory[:-1]).norm(dim=-1).sum()),
                    trajectory=trajectory, latency=latency, latency_cpu=cpu, replans=kinds, reason=reason,
-                   stuck_steps=stuck, retreat_steps=retreats,
+                   status=status, stuck_steps=stuck, retreat_steps=retreats,
                    min_clearance=float(clearance.min()), collisions=int((clearance < 0).sum()),
                    near_misses=int((clearance < near_miss).sum()), partly_observed=partly,
                    partly_near_misses=int((clearance[partly] < near_miss).sum()),

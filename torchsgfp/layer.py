@@ -81,6 +81,7 @@ class LayerResult:
     success: torch.Tensor  # (B,) bool: the polished path's dense check (torchsgfp.problem.finish)
     max_occupancy: torch.Tensor  # (B,) of that dense check
     reason: list[str]  # (B,) "" on success
+    status: torch.Tensor  # (B,) long PlanStatus of the polished path (its query's validation, then finish()'s checks)
     planned: PlanResult  # the stochastic planner's result (samples, time, its own path)
     objective: nn.Module | None = None  # E of the module notes for these queries (see energy_function)
 
@@ -358,6 +359,7 @@ class PlanningLayer(nn.Module):
                            path=polished, energy=stats["energy"], gradient_norm=stats["gradient_norm"],
                            converged=stats["converged"], valid=valid, polish_steps=stats["steps"],
                            success=checked.success, max_occupancy=checked.max_occupancy, reason=checked.reason,
+                           status=checked.status,
                            planned=planned, objective=objective)
 
 

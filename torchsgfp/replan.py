@@ -32,7 +32,7 @@ from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
 from .optim import RobbinsMonro
 from .planner import plan
 from .problem import default_robot
-from .result import PlanResult
+from .result import PlanResult, PlanStatus
 from .robots.base import Robot
 
 
@@ -149,7 +149,6 @@ def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tens
 
 
 _PLAN_LR = inspect.signature(plan).parameters["lr"].default
-CUT_OFF = "no route on the coarse grid"  # how plan() reasons begin when the search proves the goal cut off
 
 
 @dataclass
@@ -169,7 +168,10 @@ class Replan:
     ``success``: the path from the robot to the goal (``waypoints (K, D)``) passes on the map now;
     ``certified``: and its whole swept footprint is certified (warm and fresh plans; a kept path is
     only re-checked, not certified again: what the robot executes is certified on its own,
-    :func:`safe_prefix`). ``reason`` why not; ``seconds`` wall time."""
+    :func:`safe_prefix`). ``reason`` why not; ``seconds`` wall time. ``status``: the
+    :class:`~torchsgfp.result.PlanStatus` behind it, for a program (``SUCCESS`` for a kept or safe
+    path, a fresh plan's own, ``INVALID_START`` when held for an uncertified start, ``CUT_OFF`` once
+    unreachable; None when nothing was decided: partial, or held while waiting)."""
 
     kind: str
     success: bool
@@ -177,6 +179,7 @@ class Replan:
     reason: str
     seconds: float
     certified: bool = False
+    status: PlanStatus | None = None
 
 
 class Replanner:
@@ -277,7 +280,8 @@ class Replanner:
         q = torch.as_tensor(q, dtype=self.goal.dtype)
         self.calls += 1
         if self.unreachable:
-            return Replan("unreachable", False, None, self.unreachable, time.perf_counter() - t0)
+            return Replan("unreachable", False, None, self.unreachable, time.perf_counter() - t0,
+                          status=PlanStatus.CUT_OFF)
         if self.waypoints is not None:
             warm = reanchor(self.waypoints, q)
             warm[-1] = self.goal
@@ -285,16 +289,17 @@ class Replanner:
                 check = dense_check(self.map, self.robot, warm.unsqueeze(0), step=WAYPOINT_STEP_M)
                 if bool(torch.as_tensor(check.complete).all()) and float(check.max_occupancy[0]) <= self.p_safe:
                     self.waypoints, self._stage, self._partial = warm, None, None
-                    return Replan("kept", True, warm, "", time.perf_counter() - t0)
+                    return Replan("kept", True, warm, "", time.perf_counter() - t0, status=PlanStatus.SUCCESS)
         why = self._uncertified(q)
         if why:
-            return Replan("held", False, None, why, time.perf_counter() - t0)
+            return Replan("held", False, None, why, time.perf_counter() - t0, status=PlanStatus.INVALID_START)
         if self.waypoints is not None and self._stage is None:
             result = self._timed(q, resample(warm, self.num_waypoints).unsqueeze(0),
                                  max(self.min_iterations, int(self.budget_s / self._iteration_s)))
             if bool(result.success[0]):
                 self.waypoints, self._distrusted = result.waypoints[0], False
-                return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True)
+                return Replan("warm", True, self.waypoints, "", time.perf_counter() - t0, certified=True,
+                              status=PlanStatus.SUCCESS)
             self.warm_failures.append(result.reason[0])
         if self._stage is None and self._hold > 0:
             self._hold -= 1
@@ -310,11 +315,11 @@ class Replanner:
             self._wait, self._cut_off = 1, 0
         else:
             self._hold, self._wait = min(self._wait, self.max_wait), min(2 * self._wait, max(1, self.max_wait))
-            self._cut_off = self._cut_off + 1 if result.reason[0].startswith(CUT_OFF) else 0
+            self._cut_off = self._cut_off + 1 if result.status[0] == PlanStatus.CUT_OFF else 0
             if self._cut_off >= self.give_up:
                 self.unreachable = f"given up after {self._cut_off} fresh plans in a row: {result.reason[0]}"
         return Replan("fresh", ok, result.waypoints[0] if ok else None, result.reason[0], time.perf_counter() - t0,
-                      certified=ok)
+                      certified=ok, status=PlanStatus(int(result.status[0])))
 
     def _uncertified(self, q: torch.Tensor) -> str:
         """Why no plan from ``q (D,)`` could be safe: its sampled body points pass but its
@@ -365,7 +370,7 @@ class Replanner:
                 result = self._timed(q, start, chunk, grid_cell=cell, lr=self._schedule(done))
                 done += int(result.iterations[0])
                 stopped = int(result.iterations[0]) < chunk  # stuck (restarted and stopped), or a start == goal
-                if not (bool(result.success[0]) or result.reason[0].startswith(CUT_OFF) or done >= iterations or stopped):
+                if not (bool(result.success[0]) or result.status[0] == PlanStatus.CUT_OFF or done >= iterations or stopped):
                     self._partial = (done, result.waypoints[0])
                     continue
             else:
@@ -374,7 +379,7 @@ class Replanner:
                 break
             self._partial = None
             self._stage += 1
-            if result.reason[0].startswith(CUT_OFF):
+            if result.status[0] == PlanStatus.CUT_OFF:
                 self._closed.add(cell)
         self._stage, self._partial = None, None
         return result

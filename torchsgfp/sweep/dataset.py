@@ -36,12 +36,13 @@ class PlanDataset(Dataset):
     Args:
         out: a sweep's output folder.
         planner, map, robot: keep only rows with this planner / map / robot label.
+        status: keep only rows of this :class:`~torchsgfp.result.PlanStatus` name (e.g. ``"STUCK"``).
         success_only: keep only safe paths.
         dtype: floating dtype of the tensors.
 
     An item is a dict: ``start (D,)``, ``goal (D,)``, ``waypoints (K, D)`` (metres / radians, evenly
     spaced along the path), ``success`` (bool), ``max_occupancy``, ``length``, ``time_s`` (0-d
-    tensors), ``samples``, ``seed`` (ints), ``map``, ``robot``, ``planner`` (labels) and ``options``
+    tensors), ``samples``, ``seed`` (ints), ``map``, ``robot``, ``planner``, ``status`` (labels) and ``options``
     (a dict). The whole filtered table is :attr:`table`.
 
     Raises:
@@ -49,10 +50,10 @@ class PlanDataset(Dataset):
     """
 
     def __init__(self, out: str, *, planner: str | None = None, map: str | None = None, robot: str | None = None,
-                 success_only: bool = False, dtype: torch.dtype = torch.float32):
+                 status: str | None = None, success_only: bool = False, dtype: torch.dtype = torch.float32):
         table = read_sweep(out)
         keep = pc.is_valid(table["waypoints"])
-        for name, value in (("planner", planner), ("map", map), ("robot", robot)):
+        for name, value in (("planner", planner), ("map", map), ("robot", robot), ("status", status)):
             if value is not None:
                 keep = pc.and_(keep, pc.equal(table[name], value))
         if success_only:
@@ -69,7 +70,7 @@ class PlanDataset(Dataset):
         self.metrics = {name: torch.tensor(self.table[name].to_numpy(), dtype=dtype)
                         for name in ("max_occupancy", "length", "time_s")}
         self.columns = {name: self.table[name].to_pylist()
-                        for name in ("success", "samples", "seed", "map", "robot", "planner", "options")}
+                        for name in ("success", "samples", "seed", "map", "robot", "planner", "status", "options")}
 
     def __len__(self) -> int:
         return len(self.table)
@@ -81,7 +82,7 @@ class PlanDataset(Dataset):
         return {"start": self.start[i], "goal": self.goal[i], "waypoints": self.waypoints[i],
                 "success": torch.tensor(c["success"][i]), **{k: v[i] for k, v in self.metrics.items()},
                 "samples": c["samples"][i], "seed": c["seed"][i], "map": c["map"][i], "robot": c["robot"][i],
-                "planner": c["planner"][i], "options": json.loads(c["options"][i])}
+                "planner": c["planner"][i], "status": c["status"][i], "options": json.loads(c["options"][i])}
 
 
 __all__ = ["PlanDataset", "read_sweep"]

@@ -34,6 +34,7 @@ SCHEMA = pa.schema([
     ("start", pa.list_(pa.float64())),  # (D,) metres / radians
     ("goal", pa.list_(pa.float64())),
     ("success", pa.bool_()),
+    ("status", pa.string()),  # the PlanStatus name: "SUCCESS", "CUT_OFF", "INVALID_START", ...
     ("reason", pa.string()),  # "" on success
     ("max_occupancy", pa.float64()),
     ("length", pa.float64()),  # configuration-space length (metres for a mobile base)

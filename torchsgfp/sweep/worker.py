@@ -18,8 +18,8 @@ from ..arm_offset import resample
 from ..maps import load_map
 from ..maps.base import OccupancyMap
 from ..optim import RobbinsMonro
-from ..problem import default_robot, start_goal_problems
-from ..result import PlanResult
+from ..problem import default_robot, start_goal_verdicts
+from ..result import PlanResult, PlanStatus
 from ..robots import DiscRobot, Robot, SphereRobot, load_robot
 from ..queries import sample_queries
 from .spec import PLANNER_FUNCTIONS, MapEntry, RobotEntry, Task, planner_function
@@ -116,8 +116,9 @@ class SweepWorker:
         occupancy_map = self.map(task.map, task.device)
         robot = self.robot(task.robot, occupancy_map)
         start, goal = self.query_batch(task, occupancy_map, robot)
-        problems = start_goal_problems(occupancy_map, robot, start, goal, task.p_safe)
-        refused = {b: "invalid query: " + why for b, why in enumerate(problems) if why}
+        problems, status = start_goal_verdicts(occupancy_map, robot, start, goal, task.p_safe)
+        refused = {b: (PlanStatus(int(status[b])), "invalid query: " + problems[b])
+                   for b in range(start.shape[0]) if status[b] != PlanStatus.SUCCESS}
         keep = [b for b in range(start.shape[0]) if b not in refused]
         result = None
         if keep:
@@ -125,21 +126,23 @@ class SweepWorker:
             result = fn(occupancy_map, start[keep], goal[keep], robot=robot, seed=task.seed, p_safe=task.p_safe,
                         **planner_options(task.planner.options))
         planned = {b: i for i, b in enumerate(keep)}
-        return [self.row(task, b, start[b], goal[b], result, planned.get(b), refused.get(b, ""))
+        return [self.row(task, b, start[b], goal[b], result, planned.get(b), refused.get(b))
                 for b in range(start.shape[0])]
 
     def row(self, task: Task, b: int, start: torch.Tensor, goal: torch.Tensor, result: PlanResult | None,
-            i: int | None, refused: str) -> dict:
-        """The dataset row of query ``b`` of the task (``i``: its index in ``result``, None if refused)."""
+            i: int | None, refused: tuple[PlanStatus, str] | None) -> dict:
+        """The dataset row of query ``b`` of the task (``i``: its index in ``result``, None if ``refused``:
+        its status and reason)."""
         row = {"task_id": task.id, "query": task.first + b, "map": task.map.key, "robot": task.robot.key,
                "planner": task.planner.name, "planner_function": PLANNER_FUNCTIONS[task.planner.planner],
                "options": json.dumps(task.planner.options, sort_keys=True), "seed": task.seed, "p_safe": task.p_safe,
                "start": start.tolist(), "goal": goal.tolist(), "code_version": self.version, "worker": self.name}
         if i is None:
-            return {**row, "success": False, "reason": refused, "max_occupancy": math.nan, "length": math.nan,
-                    "samples": 0, "iterations": 0, "time_s": 0.0, "batch_size": 0, "waypoints": None}
+            return {**row, "success": False, "status": refused[0].name, "reason": refused[1], "max_occupancy": math.nan,
+                    "length": math.nan, "samples": 0, "iterations": 0, "time_s": 0.0, "batch_size": 0, "waypoints": None}
         wp = resample(result.waypoints[i].detach().double(), task.waypoints)
-        return {**row, "success": bool(result.success[i]), "reason": result.reason[i] if result.reason else "",
+        return {**row, "success": bool(result.success[i]), "status": result.status_name(i),
+                "reason": result.reason[i] if result.reason else "",
                 "max_occupancy": float(result.max_occupancy[i]), "length": float(result.length[i]),
                 "samples": int(result.samples[i]), "iterations": int(result.iterations[i]),
                 "time_s": float(result.time_s), "batch_size": result.batch_size, "waypoints": wp.cpu().tolist()}
