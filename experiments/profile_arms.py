@@ -2,19 +2,15 @@
 
     python experiments/profile_arms.py [--pairs 10] [--robots panda iiwa ur5 mobile] [--seed 0]
 
-Plans the first ``--pairs`` start/goal pairs of each robot exactly as ``bench_arms.py`` plans them
-(``plan_ours``: ``via_offset``, then ``plan()`` with ``ARM_OPTIONS`` on the scene's exact cost map)
-and times each stage by wrapping the functions the planner calls (the process's CPU time, which
-other jobs on a shared machine inflate far less than the wall clock; exclusive: a stage's
-time excludes the wrapped stages it calls):
+Plans the first ``--pairs`` start/goal pairs of each robot as ``bench_arms.py`` plans them
+(``plan_ours``: ``via_offset``, then ``plan()`` with ``ARM_OPTIONS`` at ``bench_arms.P_SAFE`` on the
+scene's exact cost map) and reads the wall seconds of each stage (a shared machine inflates them):
 
-* ``via_offset``: the roadmap search of the offset (:mod:`torchsgfp.arm_offset`);
-* ``iterate``: the optimiser's iterations (``surrogate_cost``, gradient, step, joint-limit pull);
-* ``monitor``: ``_Loop.run`` less the stages it calls: the convergence test (the path at 128
-  times, every body point on the map) and the loop's bookkeeping;
-* ``sample_path``, ``dense_check``, ``self_collision`` and ``certify``: the dense checks, the
-  self-collision checks and the footprint certificates of the planner and of ``finish()``;
-* ``other``: the rest of ``plan()`` (validation, fitting the offset, ``finish()``'s own work).
+* ``via_offset``: the roadmap search of the offset (:mod:`torchsgfp.arm_offset`), timed here;
+* ``validation``, ``route``, ``optimisation``, ``checks``: ``plan()``'s own ``PlanResult.timings``
+  (the start and goal checks; fitting the offset; the iterations and convergence tests; the dense
+  checks, self-collision sweeps and footprint certificates of the loop and of ``finish()``);
+* ``other``: the rest of ``plan()``'s wall time.
 
 Prints per robot the median and the total of every stage over the pairs, the median time per plan
 and the iterations, and per pair its time, iterations and verdict.
@@ -31,29 +27,27 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_arms  # noqa: E402
-from stage_timers import PLANNER_TARGETS, Timers, patched  # noqa: E402
-
 import torchsgfp  # noqa: E402
+from torchsgfp.arm_offset import ARM_OPTIONS, via_offset  # noqa: E402
+from torchsgfp.result import STAGES as PLAN_STAGES  # noqa: E402
 from torchsgfp.robots import load_robot  # noqa: E402
 
-STAGES = ("via_offset", "iterate", "monitor", "sample_path", "dense_check", "self_collision", "certify", "other")
+STAGES = ("via_offset",) + PLAN_STAGES + ("other",)
 
 
 def profile_pair(occupancy_map, robot, start, goal, seed: int) -> tuple[dict, dict]:
-    """Plan one pair as bench_arms does -> ``(seconds per stage, {"time_s", "success", "reason"})``."""
-    timers, results = Timers(), []
-    plan = torchsgfp.plan
-    with patched(timers, [(bench_arms, "via_offset", "via_offset"), *PLANNER_TARGETS]):
-        timed = torchsgfp.plan
-        torchsgfp.plan = lambda *args, **kwargs: results.append(timed(*args, **kwargs)) or results[-1]
-        try:
-            t0 = time.process_time()
-            claimed, _, reason = bench_arms.plan_ours(occupancy_map, robot, start, goal, "via", seed)
-            total = time.process_time() - t0
-        finally:
-            torchsgfp.plan = plan
-    iterations = int(results[-1].iterations[0]) if results else 0
-    return dict(timers.seconds), {"time_s": total, "success": claimed, "reason": reason, "iterations": iterations}
+    """Plan one pair as bench_arms does -> ``(wall seconds per stage, {"time_s", "success", "reason",
+    "iterations"})``."""
+    like = occupancy_map.bounds()
+    start, goal = start.to(like), goal.to(like)
+    t0 = time.perf_counter()
+    offset = via_offset(occupancy_map, robot, start, goal, seed=seed)[0]
+    via = time.perf_counter() - t0
+    result = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=offset, p_safe=bench_arms.P_SAFE,
+                            **ARM_OPTIONS)
+    seconds = {"via_offset": via, **result.timings, "other": result.time_s - sum(result.timings.values())}
+    return seconds, {"time_s": via + result.time_s, "success": bool(result.success[0]), "reason": result.reason[0],
+                     "iterations": int(result.iterations[0])}
 
 
 def main() -> None:

@@ -3,18 +3,17 @@
     cd experiments && OMP_NUM_THREADS=1 python profile_batch.py [--batch 256] [--singles 32] [--seed 0]
 
 Plans ``--batch`` random Intel queries (``bench_gpu.intel_queries``) in one call, and the first
-``--singles`` of them one call each, timing each stage by wrapping the functions the planner calls
-(:mod:`stage_timers`: exclusive CPU time):
+``--singles`` of them one call each, reading each call's wall seconds per stage from
+``PlanResult.timings``:
 
-* ``route_search``: the coarse grid's routes (:func:`~torchsgfp.problem.offset_waypoints`: Dijkstra);
-* ``route_smoothing``: :func:`~torchsgfp.offset.safe_smooth_route` (with its free-space checks);
-* ``offset_fit``: fitting the smoothed routes into the time features;
-* ``iterate``, ``monitor``: the optimiser's iterations, and the convergence tests and bookkeeping;
-* ``sample_path``, ``dense_check``, ``self_collision``, ``certify``: the dense checks and the
-  footprint certificates;
-* ``other``: the rest of ``plan()`` (validation, paths, ``finish()``).
+* ``validation``: the queries' start and goal checks;
+* ``route``: the coarse grid's routes, their smoothing and their fit into the time features;
+* ``optimisation``: the optimiser's iterations, convergence tests and restarts (not their checks);
+* ``checks``: the dense checks, self-collision sweeps and footprint certificates, in the loop and
+  in ``finish()``;
+* ``other``: the rest of the call's wall time (``time_s`` less the stages).
 
-Prints CPU milliseconds per query for each stage in the batch and in single calls, and each
+Prints wall milliseconds per query for each stage in the batch and in single calls, and each
 stage's batch-over-single ratio: a stage whose work is the same per query either way (the
 certificate's branch and bound, the dense check's map reads) bounds how far a batch can fall below
 single queries on a CPU. Writes ``profile_batch.json`` under ``--out``.
@@ -24,30 +23,29 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_gpu import intel_queries  # noqa: E402
 from common import output_dir, write_json  # noqa: E402
-from stage_timers import PLANNER_TARGETS, ROUTE_TARGETS, Timers, patched  # noqa: E402
-
 import torchsgfp  # noqa: E402
+from torchsgfp.result import STAGES as PLAN_STAGES  # noqa: E402
 
-STAGES = ("route_search", "route_smoothing", "offset_fit", "iterate", "monitor", "sample_path", "dense_check",
-          "self_collision", "certify", "other")
+STAGES = PLAN_STAGES + ("other",)
 
 
 def timed_plans(occupancy_map, calls, seed: int) -> tuple[dict, float, int]:
-    """Run ``calls`` (a list of ``(start, goal)``) through plan() -> (CPU s per stage, CPU s, successes)."""
-    timers, successes = Timers(), 0
-    with patched(timers, PLANNER_TARGETS + ROUTE_TARGETS):
-        t0 = time.process_time()
-        for start, goal in calls:
-            successes += int(torchsgfp.plan(occupancy_map, start, goal, seed=seed).success.sum())
-        total = time.process_time() - t0
-    return dict(timers.seconds), total, successes
+    """Run ``calls`` (a list of ``(start, goal)``) through plan() -> (wall s per stage, wall s, successes)."""
+    seconds, total, successes = dict.fromkeys(STAGES, 0.0), 0.0, 0
+    for start, goal in calls:
+        result = torchsgfp.plan(occupancy_map, start, goal, seed=seed)
+        for name, s in result.timings.items():
+            seconds[name] += s
+        seconds["other"] += result.time_s - sum(result.timings.values())
+        total += result.time_s
+        successes += int(result.success.sum())
+    return seconds, total, successes
 
 
 def main(argv=None) -> dict:

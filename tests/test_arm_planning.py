@@ -152,6 +152,20 @@ def test_configuration_outside_the_joint_limits_is_a_query_error(panda, which, j
         torchsgfp.plan(SceneMap(worlds.tabletop_scene()), q["start"], q["goal"], panda)
 
 
+def test_a_batch_outside_the_joint_limits_reads_outside_limits(planar):
+    """In a batch, a start or goal outside the joint limits is OUTSIDE_LIMITS (before any map verdict)."""
+    inside, outside = list(PLANAR_START), [PLANAR_START[0], 3.5, PLANAR_START[2]]  # joint 1 past its 2.6 rad
+    result = torchsgfp.plan(SceneMap(planar_scene()), torch.tensor([outside, inside], dtype=F64),
+                            torch.tensor([PLANAR_GOAL, [PLANAR_GOAL[0], PLANAR_GOAL[1], -3.5]], dtype=F64), planar)
+    assert [result.status_name(b) for b in range(2)] == ["OUTSIDE_LIMITS", "OUTSIDE_LIMITS"]
+    assert not result.success.any() and "violates the joint limits of joint 1" in result.reason[0]
+
+
+def test_a_stalled_planar_arm_is_stuck_and_says_so_first(planar):
+    result = torchsgfp.plan(SceneMap(planar_scene()), PLANAR_START, PLANAR_GOAL, planar, seed=0, **ARM_OPTIONS)
+    assert result.status_name(0) == "STUCK" and result.reason[0].startswith("stopped after")
+
+
 # ------------------------------------------------------------------------------ planar arm
 def test_via_offset_gets_the_planar_arm_past_what_stalls_the_straight_line(planar):
     scene = planar_scene()
@@ -160,6 +174,7 @@ def test_via_offset_gets_the_planar_arm_past_what_stalls_the_straight_line(plana
     options = {**ARM_OPTIONS, "max_iterations": 150}
     stalled = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, offset="line", **options)
     assert not bool(stalled.success[0])
+    assert stalled.status_name(0) in ("STUCK", "ITERATION_LIMIT"), stalled.reason[0]
     waypoints, _ = via_offset(occupancy_map, planar, start, goal, seed=0)
     result = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, offset=waypoints, **options)
     assert bool(result.success[0]), result.reason[0]

@@ -24,7 +24,8 @@ def test_default_plan_writes_json_and_png(tmp_path, capsys, intel_map):
     record = json.loads((tmp_path / "plan.json").read_text())
     for key in ("success", "path", "radius", "max_occupancy", "length", "samples", "iterations", "time_s"):
         assert key in record
-    assert record["success"] is True and record["max_occupancy"] <= 0.45
+    assert record["success"] is True and record["status"] == "SUCCESS" and record["max_occupancy"] <= 0.45
+    assert set(record["timings"]) == {"validation", "route", "optimisation", "checks"}
     assert len(record["path"]) >= 200 and record["radius"] == 0.2
     assert record["path"][0] == pytest.approx([-2.0, -0.5], abs=1e-4)
     assert record["path"][-1] == pytest.approx([12.0, -8.0], abs=1e-4)
@@ -39,8 +40,10 @@ def test_summary_is_printed_unless_quiet(tmp_path, capsys, intel_map):
 
 def test_no_safe_path_exits_1(tmp_path, capsys, intel_map):
     code, out, _ = run(capsys, "plan", "--out-dir", str(tmp_path), "--offset", "line", "--max-iterations", "3")
-    assert code == 1 and "NO SAFE PATH" in out
-    assert json.loads((tmp_path / "plan.json").read_text())["success"] is False
+    assert code == 1 and "NO SAFE PATH (ITERATION_LIMIT)" in out
+    record = json.loads((tmp_path / "plan.json").read_text())
+    assert record["success"] is False and record["status"] == "ITERATION_LIMIT"
+    assert record["reason"].startswith("stopped at the iteration limit (3)")
 
 
 @pytest.mark.parametrize("argv,match", [

@@ -167,7 +167,7 @@ def test_sample_queries_connected_draws_only_pairs_a_route_joins():
     start, goal = draw(True)
     assert not ((start[:, 0] < 5) != (goal[:, 0] < 5)).any()
     result = plan(rooms, start[:8], goal[:8], robot, seed=0)
-    assert not any(reason.startswith("no route") for reason in result.reason)
+    assert not (result.status == torchsgfp.PlanStatus.CUT_OFF).any(), result.reason
 
 
 def test_sample_queries_connected_needs_a_mobile_base():

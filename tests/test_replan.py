@@ -15,6 +15,7 @@ from torchsgfp.maps.base import OccupancyMap
 from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.raycast import LogOddsGrid, traverse
 from torchsgfp.optim import RobbinsMonro
+from torchsgfp.result import PlanStatus
 from torchsgfp.replan import OptimisticMap, Replanner, reanchor, resample, safe_prefix
 
 
@@ -281,7 +282,8 @@ def test_replanner_waits_longer_after_each_failed_fresh_plan_then_gives_up_on_a_
     answers = [rp.replan(start) for _ in range(7)]
     assert [a.kind for a in answers] == ["fresh", "held", "fresh", "held", "held", "fresh", "unreachable"]
     assert not any(a.success for a in answers)
-    assert answers[0].reason.startswith("no route on the coarse grid")
+    assert answers[0].reason.startswith("no route on the coarse grid") and answers[0].status == PlanStatus.CUT_OFF
+    assert answers[-1].status == PlanStatus.CUT_OFF and answers[1].status is None  # held while waiting: undecided
     assert "given up after 3 fresh plans" in answers[-1].reason and "no route on the coarse grid" in answers[-1].reason
     assert rp.fresh_plans == 3
     for bad in ({"max_wait": -1}, {"give_up": 0}, {"quick_iterations": (0,)}, {"quick_iterations": 6}):
@@ -295,7 +297,7 @@ def test_a_rejected_kept_path_is_optimised_not_kept():
     start, goal = torch.tensor([1.0, 1.0], dtype=torch.float64), torch.tensor([4.0, 3.0], dtype=torch.float64)
     rp = Replanner(grid, goal, seed=0, fresh_budget_s=10.0)
     first = rp.replan(start)
-    assert first.kind == "fresh" and first.success and first.certified
+    assert first.kind == "fresh" and first.success and first.certified and first.status == PlanStatus.SUCCESS
     kept = rp.replan(start)
     assert kept.kind == "kept" and kept.success and not kept.certified
     rp.reject()

@@ -137,6 +137,7 @@ def test_worker_rows_plan_good_queries_and_refuse_a_bad_one(intel_map):
     good, bad = out["rows"]
     assert (good["query"], bad["query"]) == (0, 1) and good["task_id"] == bad["task_id"] == task.id
     assert good["success"] is True and good["max_occupancy"] <= 0.45 and good["reason"] == ""
+    assert good["status"] == "SUCCESS" and bad["status"] == "INVALID_START"
     wp = torch.tensor(good["waypoints"], dtype=torch.float64)
     assert wp.shape == (16, 2)
     assert wp[0].tolist() == pytest.approx(FREE_A, abs=1e-4) and wp[-1].tolist() == pytest.approx(FREE_B, abs=1e-4)
@@ -174,6 +175,8 @@ def test_store_writes_whole_shards_and_the_dataset_reads_them(tmp_path, intel_ma
     assert store.finished() == {t.id for t in tasks}
     table = read_sweep(tmp_path / "out")
     assert table.num_rows == 6 and len(set(zip(table["task_id"].to_pylist(), table["query"].to_pylist()))) == 6
+    for status, success, reason in zip(*(table[c].to_pylist() for c in ("status", "success", "reason"))):
+        assert (status == "SUCCESS") == success and (status == "INVALID_START") == reason.startswith("invalid query")
     data = PlanDataset(tmp_path / "out")
     assert len(data) == 4  # the refused query (twice, one per seed) has no path
     item = data[0]
@@ -183,6 +186,8 @@ def test_store_writes_whole_shards_and_the_dataset_reads_them(tmp_path, intel_ma
     safe = PlanDataset(tmp_path / "out", success_only=True, dtype=torch.float64)
     assert all(bool(safe[i]["success"]) and float(safe[i]["max_occupancy"]) <= 0.45 for i in range(len(safe)))
     assert len(PlanDataset(tmp_path / "out", planner="other")) == 0
+    assert {data[i]["status"] for i in range(len(data))} <= {"SUCCESS", "STUCK", "ITERATION_LIMIT", "UNSAFE"}
+    assert len(PlanDataset(tmp_path / "out", status="SUCCESS")) == len(safe)
     loader = torch.utils.data.DataLoader(data, batch_size=2)
     assert next(iter(loader))["waypoints"].shape == (2, 16, 2)
 
