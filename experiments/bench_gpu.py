@@ -70,7 +70,8 @@ def run_one(batch: int, device: str, singles: int, seed: int, compile_map: bool)
         "time_s": wall, "per_query_s": wall / batch, "success_rate": float(result.success.float().mean()),
         "successes": int(result.success.sum()), "iterations_max": int(result.iterations.max()),
         "iterations_median": float(result.iterations.float().median()),
-        "failure_reasons": sorted({r.split(":")[0] for r in result.reason if r}),
+        "failure_statuses": sorted({result.status_name(b) for b in range(batch) if not bool(result.success[b])}),
+        "timings": result.timings,
     })
     if "single_query_s" in out:
         out["batch_over_single"] = out["per_query_s"] / out["single_query_s"]
