@@ -60,9 +60,11 @@ def ball_samples(centre: torch.Tensor, radius: float, generator: torch.Generator
 
 
 def assert_sound(occupancy_map, centre: torch.Tensor, radius: float, seed: int) -> None:
+    """The bound holds over the ball for what the verdict reads (a grid's squares; the smooth reading
+    of a grid may exceed it a cell from a blocked square, and the verdict does not read that)."""
     bound = occupancy_map.occupancy_bound(centre[None], radius)[0]
     with torch.no_grad():
-        inside = occupancy_map.occupancy(ball_samples(centre, radius, torch.Generator().manual_seed(seed)))
+        inside = occupancy_map.verdict_occupancy(ball_samples(centre, radius, torch.Generator().manual_seed(seed)))
     assert float(inside.max()) <= float(bound) + 1e-6, (centre.tolist(), radius)
 
 

@@ -1,4 +1,5 @@
-"""Occupancy grids in 2D and 3D, interpolated (bi/trilinear) so they have spatial gradients."""
+"""Occupancy grids in 2D and 3D: cells as squares (cubes) for the safety verdict, interpolated
+(bi/trilinear) for the planner's gradients."""
 from __future__ import annotations
 
 import math
@@ -16,7 +17,11 @@ if TYPE_CHECKING:
 
 
 class OccupancyGrid(OccupancyMap):
-    """A regular grid of occupancy probabilities, linearly interpolated between cell centres.
+    """A regular grid of occupancy probabilities.
+
+    The safety verdict (:meth:`verdict_occupancy`, :meth:`occupancy_bound`) reads each cell as holding
+    its value over its whole closed square (cube in 3D); the planner's smooth reading
+    (:meth:`occupancy`) interpolates linearly between cell centres, for its gradients.
 
     Args:
         probabilities: ``(H, W)`` (2D, row ``i`` at ``y = origin_y + (i + 0.5) * resolution``, column
@@ -26,10 +31,10 @@ class OccupancyGrid(OccupancyMap):
         origin: world position of the grid's lower corner, ``(d,)`` metres.
         yaw: rotation of the grid about z (2D only), radians (ROS map_server's origin yaw).
 
-    Outside the grid the occupancy is the prior 0.5.
+    Outside the grid both read the prior 0.5 (so do unknown cells: blocked at a ``p_safe`` under 0.5).
     """
 
-    cheap_bound = True  # occupancy_bound reads max-pooled tables: O(1) a ball
+    cheap_bound = True  # occupancy_bound reads max-pooled tables, then at most EXACT_CELLS cells: O(1) a ball
 
     def __init__(self, probabilities: torch.Tensor, resolution: float, origin=None, yaw: float = 0.0):
         super().__init__()
@@ -149,53 +154,98 @@ class OccupancyGrid(OccupancyMap):
         out = F.grid_sample(grid, where, mode="bilinear", padding_mode="zeros", align_corners=False)
         return (out.reshape(shape) + 0.5).clamp(0, 1)
 
-    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
-        """Upper bound of the occupancy over balls (:meth:`OccupancyMap.occupancy_bound`), O(1) each.
+    def verdict_occupancy(self, points: torch.Tensor) -> torch.Tensor:
+        """The grid as given (:meth:`OccupancyMap.verdict_occupancy`): each cell holds its value over its
+        closed square (cube in 3D). ``points (..., d)`` metres -> ``(...)``: the value of the cell holding
+        the point; on a boundary that cells share (to within rounding), the largest of them; outside
+        the grid the prior 0.5."""
+        u = self._to_grid_frame(points.reshape(-1, self.dim)) / self.resolution  # cell units from the corner
+        lo, hi = self._cells(u, u, u.new_zeros(()))
+        return self._range_max(lo, hi, points.dtype, points.device).reshape(points.shape[:-1])
 
-        Bounded over the ball's box in the grid's frame. A box narrower than a cell is exact: the
-        interpolation is multilinear between the grid lines through the cell centres, so its
-        maximum over the box lies at a corner of the box cut by those lines (``3^d`` points). A
-        wider box takes the largest cell whose centre lies within one cell of it along every axis
-        (the interpolated value is a convex combination of those; outside the grid cells read 0.5):
-        the maximum over a cube of ``n`` cells comes from ``2^d`` overlapping windows of a
-        max-pooled table of side ``2^floor(log2 n)``.
+    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
+        """The largest :meth:`verdict_occupancy` over closed balls (:meth:`OccupancyMap.occupancy_bound`):
+        the largest value of the cells whose closed squares (cubes) meet each ball.
+
+        The cells meeting the ball's bounding box give an upper bound, those meeting its inscribed
+        box a lower one, each from ``2^d`` windows of a max-pooled table (O(1) a ball). Where the two
+        differ (a ball near a corner or wall) and the box holds at most :data:`EXACT_CELLS` cells, each
+        of its cells is tested against the ball exactly (the distance from the centre to the cell's
+        square); a larger ball keeps the box's bound, which is conservative.
         """
         d = self.dim
         shape = centres.shape[:-1]
-        rel = self._to_grid_frame(centres.reshape(-1, d))
-        x = rel / self.resolution - 0.5  # continuous cell index
-        r = (ball_radius(centres, radius).reshape(-1, 1) / self.resolution).to(x)
-        padded = self._max_table(0, centres.dtype, centres.device)
-        size = torch.tensor(padded.shape[::-1], device=x.device)  # cells along x, y(, z), with the 0.5 ring
-        lo = torch.floor(x - r).long() + 1  # +1: the ring
-        n = (torch.ceil(x + r).long() + 1 - lo).amax(-1) + 1  # (P,) cube side in cells
-        out = torch.full((len(x),), float(padded.max()), dtype=centres.dtype, device=centres.device)
-        narrow = r[:, 0] < 0.5
-        small = (n < size.min()) & ~narrow  # a larger cube sees the whole grid and its ring
-        level = torch.floor(torch.log2(n.clamp(min=1).to(torch.float64))).long()
-        for k in torch.unique(level[small]).tolist():
-            rows = small & (level == k)
-            table = self._max_table(k, centres.dtype, centres.device)
-            limit = torch.tensor(table.shape[::-1], device=x.device) - 1
-            first = lo[rows].clamp(min=0).minimum(limit)
-            last = (lo[rows] + n[rows, None] - (1 << k)).clamp(min=0).minimum(limit)
-            best = torch.full((int(rows.sum()),), -1.0, dtype=centres.dtype, device=centres.device)
-            for corner in range(1 << d):  # the 2^d windows whose union is the cube
-                pick = [last[:, i] if corner >> i & 1 else first[:, i] for i in range(d)]
-                best = torch.maximum(best, table[tuple(reversed(pick))].to(best))
-            out[rows] = best
-        if narrow.any():
-            out[narrow] = self._box_max(x[narrow], r[narrow]).to(out)
+        u = self._to_grid_frame(centres.reshape(-1, d)) / self.resolution
+        r = (ball_radius(centres, radius).reshape(-1, 1) / self.resolution).to(u)
+        lo, hi = self._cells(u - r, u + r, r)
+        out = self._range_max(lo, hi, centres.dtype, centres.device)
+        inner = self._range_max(*self._cells(u - r / math.sqrt(d), u + r / math.sqrt(d), r), centres.dtype, centres.device,
+                                within=True)
+        doubt = (out > inner) & ((hi - lo + 1).prod(-1) <= EXACT_CELLS)
+        if doubt.any():
+            out[doubt] = self._ball_max(u[doubt], r[doubt, 0], lo[doubt], hi[doubt]).to(out)
         return out.reshape(shape)
 
-    def _box_max(self, x: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
-        """Exact largest occupancy over boxes ``x +- r`` (cell-index units, ``r (P, 1) < 0.5``)."""
-        line = torch.floor(x + r).clamp(min=x - r)  # the grid line (cell centre) in each box, if any
-        ticks = torch.stack([x - r, line, x + r], -1)  # (P, d, 3)
-        corners = torch.cartesian_prod(*[torch.arange(3, device=x.device)] * self.dim).view(1, -1, self.dim)
-        vertex = ticks.gather(-1, corners.expand(len(x), -1, -1).transpose(1, 2)).transpose(1, 2)  # (P, 3^d, d)
-        value = self._interpolate(((vertex + 0.5) * self.resolution).reshape(-1, self.dim))
-        return value.view(len(x), -1).amax(-1)
+    def _cells(self, a: torch.Tensor, b: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Indices into the padded grid (:meth:`_max_table`) of the first and last cell, along each axis,
+        whose closed extent meets ``[a, b]`` (``(P, d)`` cell units from the grid's corner; ``r`` the
+        boxes' half-widths, for the rounding tolerance), widened by that tolerance; the ring stands for
+        everything beyond the grid. Returns ``lo, hi`` long ``(P, d)``."""
+        tol = _tolerance(a, b, r)
+        last = torch.tensor(self.grid.shape[::-1], device=a.device) + 1  # the far ring, x, y(, z)
+        lo = torch.ceil(a - tol).long().clamp(min=0).minimum(last)  # cell ceil(a) - 1, +1 for the ring
+        hi = (torch.floor(b + tol).long() + 1).clamp(min=0).minimum(last)
+        return lo, hi
+
+    def _range_max(self, lo: torch.Tensor, hi: torch.Tensor, dtype: torch.dtype, device: torch.device,
+                   within: bool = False) -> torch.Tensor:
+        """Largest padded-grid value over the boxes of cells ``lo .. hi`` (``(P, d)``, inclusive) -> ``(P,)``,
+        from ``2^d`` windows of the max-pooled table of side ``2^k``, the largest not above the box's
+        shortest side: exact where no side exceeds ``2^(k+1)`` (a ball's box, off the grid's edge).
+        Otherwise the windows cover more than the box (an upper bound), or, ``within``, only the
+        box's first ``2^(k+1)`` cells along its longer sides (a lower bound)."""
+        length = hi - lo + 1
+        level = _log2(length.amin(-1))
+        if within:
+            hi = hi.minimum(lo + (2 << level)[:, None] - 1)
+        else:
+            level = torch.where(length.amax(-1) > 2 << level, _log2(length.amax(-1)), level)
+        out = torch.empty(len(lo), dtype=dtype, device=device)
+        for k in torch.unique(level).tolist():
+            rows = level == k
+            table = self._max_table(k, dtype, device)
+            limit = torch.tensor(table.shape[::-1], device=lo.device) - 1
+            first = lo[rows].minimum(limit)  # a window clamped into the table still covers the box's cells
+            last = (hi[rows] - (1 << k) + 1).clamp(min=0).minimum(limit)
+            best = torch.full((int(rows.sum()),), -1.0, dtype=dtype, device=device)
+            for corner in range(1 << self.dim):
+                pick = [last[:, i] if corner >> i & 1 else first[:, i] for i in range(self.dim)]
+                best = torch.maximum(best, table[tuple(reversed(pick))].to(best))
+            out[rows] = best
+        return out
+
+    def _ball_max(self, u: torch.Tensor, r: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+        """Largest value of the cells ``lo .. hi`` (padded indices, ``(P, d)``) whose closed squares meet
+        the balls ``u (P, d)``, ``r (P,)`` (cell units) -> ``(P,)``; the ring's cells extend to infinity."""
+        d = self.dim
+        padded = self._max_table(0, u.dtype, u.device)
+        last = torch.tensor(padded.shape[::-1], device=u.device) - 1
+        side = int((hi - lo + 1).amax())  # a host read, once a call
+        offsets = torch.stack(torch.meshgrid(*[torch.arange(side, device=u.device)] * d, indexing="ij"), -1).view(-1, d)
+        reach = (r + _tolerance(u, u, r[:, None]).amax(-1)) ** 2
+        out = []
+        for rows in torch.arange(len(u), device=u.device).split(max(1, (1 << 20) // len(offsets))):
+            cell = lo[rows, None] + offsets  # (A, M, d)
+            inside = (cell <= hi[rows, None]).all(-1)
+            cell = cell.minimum(last)
+            low = torch.where(cell == 0, -math.inf, cell - 1.0).to(u)  # the cell's extent, cell units
+            high = torch.where(cell == last, math.inf, cell.to(u))
+            centre = u[rows, None]
+            gap = (low - centre).clamp(min=0) + (centre - high).clamp(min=0)
+            meets = inside & ((gap**2).sum(-1) <= reach[rows, None])
+            value = padded[tuple(reversed(cell.unbind(-1)))].to(u)
+            out.append(torch.where(meets, value, torch.full_like(value, -1.0)).amax(-1))
+        return torch.cat(out)
 
     def _max_table(self, level: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
         """The grid padded by one ring of 0.5 and max-pooled over windows of side ``2^level`` at
@@ -222,6 +272,20 @@ class OccupancyGrid(OccupancyMap):
         rot = torch.tensor([[c, s], [-s, c]], **like)
         world = corners @ rot + self.origin
         return torch.stack([world.amin(0), world.amax(0)])
+
+
+EXACT_CELLS = 1024  # most cells of a ball's box that occupancy_bound tests one by one (32 x 32, about 10^3)
+
+
+def _tolerance(a: torch.Tensor, b: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+    """Cell units by which boxes ``[a, b]`` are widened against rounding (of the frame change and the
+    division by the resolution): a few units in the last place of the largest coordinate."""
+    return 8 * torch.finfo(a.dtype).eps * (torch.maximum(a.abs(), b.abs()) + r + 1)
+
+
+def _log2(n: torch.Tensor) -> torch.Tensor:
+    """``floor(log2 n)`` of positive integers ``n``."""
+    return torch.floor(torch.log2(n.to(torch.float64))).long()
 
 
 def _tensor(value, name: str) -> torch.Tensor:
