@@ -130,7 +130,7 @@ def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell
     return grid
 
 
-GRID_VERSION = 2  # of coarse_grid's output (2: _certify_centres); part of the disk cache's key
+GRID_VERSION = 3  # of coarse_grid's output (2: _certify_centres; 3: rasters of the verdict); part of the disk cache's key
 
 
 def _certify_centres(grid: CoarseGrid, occupancy_map: OccupancyMap, radius: float, p_block: float,
@@ -138,11 +138,10 @@ def _certify_centres(grid: CoarseGrid, occupancy_map: OccupancyMap, radius: floa
     """Block the free cells of ``grid`` where a disc of ``radius`` at the cell's centre is not
     bounded at or under ``p_block`` (:meth:`OccupancyMap.occupancy_bound`), in place.
 
-    The raster reads the map at points half a cell apart; a bilinear grid peaks at its own cells'
-    centres, between those points: an unknown cell (0.5) next to free ones reads 0.375 there, so a
-    gap between a ROS map's unknown cells that the disc does not fit through read as free. Only for
-    maps whose bound is cheap (``cheap_bound``); a point robot (radius 0) keeps a one-cell passage
-    whose centre line is free."""
+    The raster's inflation is a disc over lattice points half a cell apart, which can miss the
+    corner of a blocked cell that the disc at a cell's centre meets (a grid's bound is exact over
+    its squares), so a gap that the disc does not fit through would read as free. Only for maps
+    whose bound is cheap (``cheap_bound``); a point robot (radius 0) keeps a one-cell passage."""
     free = torch.nonzero(~grid.blocked)  # (F, d) row-major indices; a host read, once per grid
     for part in free.split(chunk):
         centres = grid.centre(part.flip(-1), grid.origin.new_zeros((), dtype=torch.float64))
@@ -204,9 +203,25 @@ def _neighbours(d: int) -> np.ndarray:
     return np.array([s for s in itertools.product((-1, 0, 1), repeat=d) if any(s)])  # (S, d), x, y[, z]
 
 
+def _corners(step: np.ndarray) -> list[np.ndarray]:
+    """The offsets ``(d,)`` of the cells a move by ``step`` (one of :func:`_neighbours`) touches: every
+    nonzero part of it (a diagonal move passes the corner of the cells beside it), itself last."""
+    axes = np.nonzero(step)[0]
+    parts = []
+    for mask in range(1, 1 << len(axes)):
+        part = np.zeros_like(step)
+        for k, axis in enumerate(axes):
+            if mask >> k & 1:
+                part[axis] = step[axis]
+        parts.append(part)
+    return parts
+
+
 def _graph(grid: CoarseGrid, penalty_weight: float):
-    """Sparse graph of the free cells: nodes ``(F,)`` flat cell indices, edges to free neighbours.
-    Symmetric: an edge weighs its length times the mean cost of its two cells, both ways."""
+    """Sparse graph of the free cells: nodes ``(F,)`` flat cell indices, edges to free neighbours, a
+    diagonal one only where the cells beside it are free too (no cutting of a blocked cell's corner,
+    which a move between cell centres would pass through). Symmetric: an edge weighs its length
+    times the mean cost of its two cells, both ways."""
     free = ~grid.blocked.cpu().numpy()
     cost = 1.0 + penalty_weight * grid.penalty.double().cpu().numpy()
     shape = np.array(free.shape[::-1])  # x, y[, z]
@@ -216,14 +231,17 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
     node[flat] = np.arange(len(cells))
     rows, cols, weights = [], [], []
     for step in _neighbours(len(shape)):
-        other = cells + step
-        ok = ((other >= 0) & (other < shape)).all(1)
-        j = node[np.ravel_multi_index(tuple(other[ok][:, ::-1].T), free.shape)]
-        keep = j >= 0
-        i = np.nonzero(ok)[0][keep]
+        keep = np.ones(len(cells), dtype=bool)
+        for part in _corners(step):  # a diagonal move needs every cell it passes the corner of free
+            other = cells + part
+            ok = ((other >= 0) & (other < shape)).all(1)
+            keep &= ok
+            keep[ok] &= node[np.ravel_multi_index(tuple(other[ok][:, ::-1].T), free.shape)] >= 0
+        i = np.nonzero(keep)[0]
+        j = node[np.ravel_multi_index(tuple((cells[i] + step)[:, ::-1].T), free.shape)]
         rows.append(i)
-        cols.append(j[keep])
-        ci, cj = cost.reshape(-1)[flat[i]], cost.reshape(-1)[flat[j[keep]]]
+        cols.append(j)
+        ci, cj = cost.reshape(-1)[flat[i]], cost.reshape(-1)[flat[j]]
         weights.append(np.linalg.norm(step) * grid.cell * 0.5 * (ci + cj))
     n = len(cells)
     matrix = csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
@@ -418,13 +436,28 @@ def safe_smooth_route(waypoints: torch.Tensor, free, widest: float | torch.Tenso
     return out
 
 
+ROUTE_SLACK_M = 0.015  # metres: on a map with a cheap bound, a route's footprint is kept this far off what
+#                         the verdict blocks. The certificate covers a sweep to within half its 1 cm check
+#                         step (and its 2 mm floor): a route grazing a blocked square could not be certified
+
+
 def route_free(grid: CoarseGrid, occupancy_map: OccupancyMap, robot: Robot, p_safe: float):
     """``(B, n, D) -> (B, n)`` bool for :func:`safe_smooth_route`: a configuration is free when its
     cell of ``grid`` is, or, in a blocked cell (the grid's inflation is conservative, and a start
-    near a wall may lie in one), when the robot there reads at most ``p_safe`` on the map."""
+    near a wall may lie in one), when the robot there reads at most ``p_safe`` on the map. On a map
+    whose bound is cheap (``cheap_bound``: a grid), a configuration in a free cell is free only when
+    its footprint balls grown by :data:`ROUTE_SLACK_M` are bounded at or under ``p_safe``: a free
+    cell beside a blocked one is free only that far off it (a one-cell door keeps all but 3 cm)."""
+    slack = occupancy_map.cheap_bound
+
     def free(q: torch.Tensor) -> torch.Tensor:
         out = grid.free(q)
-        doubt = torch.nonzero(~out, as_tuple=True)  # a host read: outside any iteration loop
+        doubt = torch.nonzero(~out, as_tuple=True)  # host reads: outside any iteration loop
+        if slack:
+            held = torch.nonzero(out, as_tuple=True)
+            centres, radii = robot.footprint_balls(q[held])
+            grown = (radii.to(centres) + ROUTE_SLACK_M).expand(centres.shape[:-1])
+            out[held] = occupancy_map.occupancy_bound(centres.to(occupancy_map.bounds()), grown).amax(-1) <= p_safe
         if len(doubt[0]):
             out[doubt] = occupancy_map.verdict_occupancy(robot(q[doubt])).amax(-1) <= p_safe
         return out

@@ -57,17 +57,18 @@ class OccupancyMap(nn.Module):
         )
 
     def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
-        """Occupancy at the centres ``lower + (k + 1/2) step`` of a lattice of ``counts[i]`` cells
-        along axis ``i`` (``lower (d,)`` metres), in image order ``(counts[d-1], ..., counts[0])``
-        (``(H, W)`` in 2D), in the map's dtype and on its device. This default queries the points in
-        chunks of ``chunk``; maps with a faster way override it."""
+        """The verdict's occupancy (:meth:`verdict_occupancy`, what route grids are built from) at the
+        centres ``lower + (k + 1/2) step`` of a lattice of ``counts[i]`` cells along axis ``i``
+        (``lower (d,)`` metres), in image order ``(counts[d-1], ..., counts[0])`` (``(H, W)`` in 2D),
+        in the map's dtype and on its device. This default queries the points in chunks of
+        ``chunk``; maps with a faster or a more faithful way (a grid's cells) override it."""
         like = next(itertools.chain(self.parameters(), self.buffers()))
         axes = [lower[i].to(like) + (torch.arange(n, dtype=like.dtype, device=like.device) + 0.5) * step
                 for i, n in enumerate(counts)]
         mesh = torch.stack(torch.meshgrid(*axes[::-1], indexing="ij")[::-1], -1)  # (..., d), axis order x, y, z
         with torch.no_grad():
             flat = mesh.reshape(-1, len(counts))
-            return torch.cat([self.occupancy(c) for c in flat.split(chunk)]).reshape(mesh.shape[:-1])
+            return torch.cat([self.verdict_occupancy(c) for c in flat.split(chunk)]).reshape(mesh.shape[:-1])
 
     def raster_strips(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18
                       ) -> Iterator[tuple[int, torch.Tensor]]:

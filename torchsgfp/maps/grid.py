@@ -142,7 +142,24 @@ class OccupancyGrid(OccupancyMap):
         return rel
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
-        return self._interpolate(self._to_grid_frame(points.reshape(-1, self.dim))).reshape(points.shape[:-1])
+        """The smooth reading the planner follows: the largest, over the cells within a cell of the
+        point, of the cell's value times :func:`edge_profile` of the distance from the point to the
+        cell's square (cube). ``points (..., d)`` metres -> ``(...)``. At least the verdict everywhere
+        (a point's own cells are at distance 0); a cell's value falls to ``EDGE`` of it within
+        ``band`` of its square (:func:`edge_band`) and to 0 a cell out, so a free 1-cell aisle between
+        blocked cells reads under ``EDGE`` over all but ``band`` along each side."""
+        d = self.dim
+        u = self._to_grid_frame(points.reshape(-1, d)) / self.resolution
+        padded = self._max_table(0, u.dtype, u.device)
+        last = torch.tensor(padded.shape[::-1], device=u.device) - 1
+        near = torch.stack(torch.meshgrid(*[torch.arange(-1, 2, device=u.device)] * d, indexing="ij"), -1).view(-1, d)
+        cell = (torch.floor(u.detach()).long()[:, None] + 1 + near).clamp(min=0).minimum(last)  # (P, 3^d, d)
+        low = torch.where(cell == 0, -math.inf, cell - 1.0).to(u)  # the cells' extents; the ring's reach out
+        high = torch.where(cell == last, math.inf, cell.to(u))
+        gap = (low - u[:, None]).clamp(min=0) + (u[:, None] - high).clamp(min=0)
+        distance = (gap**2).sum(-1).clamp_min(1e-30).sqrt() * self.resolution  # metres; no NaN gradient at 0
+        value = padded[tuple(reversed(cell.unbind(-1)))]
+        return (value * edge_profile(distance, self.resolution)).amax(-1).reshape(points.shape[:-1])
 
     def _interpolate(self, rel: torch.Tensor) -> torch.Tensor:
         """Occupancy at points ``rel (P, d)`` given in the grid's frame (metres from its corner) -> ``(P,)``."""
@@ -185,6 +202,27 @@ class OccupancyGrid(OccupancyMap):
         if doubt.any():
             out[doubt] = self._ball_max(u[doubt], r[doubt, 0], lo[doubt], hi[doubt]).to(out)
         return out.reshape(shape)
+
+    def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
+        """:meth:`OccupancyMap.raster` read over the lattice's cells, not at their centres: each lattice
+        cell gets the largest value of the grid's cells that meet its interior (its bounding box in
+        the grid's frame, for a yawed grid), so that no blocked cell lies between lattice points. A
+        lattice cell that only touches a grid cell, to within :data:`RASTER_SLACK` of a cell, does not
+        read it: a lattice aligned with the grid reads each cell's own value."""
+        d = self.dim
+        axes = [lower[i].to(self.grid) + (torch.arange(n, dtype=self.grid.dtype, device=self.grid.device) + 0.5) * step
+                for i, n in enumerate(counts)]
+        mesh = torch.stack(torch.meshgrid(*axes[::-1], indexing="ij")[::-1], -1)  # (..., d), axis order x, y, z
+        spread = abs(math.cos(self.yaw)) + abs(math.sin(self.yaw)) if self.yaw else 1.0
+        half = step / 2 * spread / self.resolution - RASTER_SLACK  # cell units
+        last = torch.tensor(self.grid.shape[::-1], device=mesh.device) + 1
+        out = []
+        for part in mesh.reshape(-1, d).split(chunk):
+            u = self._to_grid_frame(part) / self.resolution
+            lo = (torch.floor(u - half).long() + 1).clamp(min=0).minimum(last)  # padded index: cell + 1
+            hi = (torch.ceil(u + half).long()).clamp(min=0).minimum(last).maximum(lo)
+            out.append(self._range_max(lo, hi, self.grid.dtype, self.grid.device))
+        return torch.cat(out).reshape(mesh.shape[:-1])
 
     def _cells(self, a: torch.Tensor, b: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Indices into the padded grid (:meth:`_max_table`) of the first and last cell, along each axis,
@@ -274,6 +312,28 @@ class OccupancyGrid(OccupancyMap):
         return torch.stack([world.amin(0), world.amax(0)])
 
 
+EDGE = 0.4  # share of a cell's value that the smooth reading keeps edge_band() off its square
+BAND_M = 0.015  # metres: edge_band() where cells are coarse. The certificate's sweep margin is half its
+#                 1 cm check step: a reading still above p_safe 1.5 cm off a blocked square keeps the
+#                 samples the planner accepts where a certificate can succeed
+
+
+def edge_band(resolution: float) -> float:
+    """Metres off a cell's square within which the smooth reading falls from the cell's value to
+    ``EDGE`` of it: :data:`BAND_M`, at most 0.4 of a cell."""
+    return min(BAND_M, 0.4 * resolution)
+
+
+def edge_profile(distance: torch.Tensor, resolution: float) -> torch.Tensor:
+    """Share of a cell's value that the smooth reading keeps at ``distance`` metres off its square:
+    1 on it, ``EDGE`` at :func:`edge_band`, 0 from a cell out, linear in between."""
+    band = edge_band(resolution)
+    steep = 1 - (1 - EDGE) * distance / band
+    gentle = EDGE * (resolution - distance) / (resolution - band)
+    return torch.where(distance <= band, steep, gentle).clamp(min=0)
+
+
+RASTER_SLACK = 1e-3  # cells: how far a lattice cell may overlap a grid cell in raster() without reading it
 EXACT_CELLS = 1024  # most cells of a ball's box that occupancy_bound tests one by one (32 x 32, about 10^3)
 
 
