@@ -142,24 +142,7 @@ class OccupancyGrid(OccupancyMap):
         return rel
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
-        """The smooth reading the planner follows: the largest, over the cells within a cell of the
-        point, of the cell's value times :func:`edge_profile` of the distance from the point to the
-        cell's square (cube). ``points (..., d)`` metres -> ``(...)``. At least the verdict everywhere
-        (a point's own cells are at distance 0); a cell's value falls to ``EDGE`` of it within
-        ``band`` of its square (:func:`edge_band`) and to 0 a cell out, so a free 1-cell aisle between
-        blocked cells reads under ``EDGE`` over all but ``band`` along each side."""
-        d = self.dim
-        u = self._to_grid_frame(points.reshape(-1, d)) / self.resolution
-        padded = self._max_table(0, u.dtype, u.device)
-        last = torch.tensor(padded.shape[::-1], device=u.device) - 1
-        near = torch.stack(torch.meshgrid(*[torch.arange(-1, 2, device=u.device)] * d, indexing="ij"), -1).view(-1, d)
-        cell = (torch.floor(u.detach()).long()[:, None] + 1 + near).clamp(min=0).minimum(last)  # (P, 3^d, d)
-        low = torch.where(cell == 0, -math.inf, cell - 1.0).to(u)  # the cells' extents; the ring's reach out
-        high = torch.where(cell == last, math.inf, cell.to(u))
-        gap = (low - u[:, None]).clamp(min=0) + (u[:, None] - high).clamp(min=0)
-        distance = (gap**2).sum(-1).clamp_min(1e-30).sqrt() * self.resolution  # metres; no NaN gradient at 0
-        value = padded[tuple(reversed(cell.unbind(-1)))]
-        return (value * edge_profile(distance, self.resolution)).amax(-1).reshape(points.shape[:-1])
+        return self._interpolate(self._to_grid_frame(points.reshape(-1, self.dim))).reshape(points.shape[:-1])
 
     def _interpolate(self, rel: torch.Tensor) -> torch.Tensor:
         """Occupancy at points ``rel (P, d)`` given in the grid's frame (metres from its corner) -> ``(P,)``."""
@@ -310,27 +293,6 @@ class OccupancyGrid(OccupancyMap):
         rot = torch.tensor([[c, s], [-s, c]], **like)
         world = corners @ rot + self.origin
         return torch.stack([world.amin(0), world.amax(0)])
-
-
-EDGE = 0.4  # share of a cell's value that the smooth reading keeps edge_band() off its square
-BAND_M = 0.015  # metres: edge_band() where cells are coarse. The certificate's sweep margin is half its
-#                 1 cm check step: a reading still above p_safe 1.5 cm off a blocked square keeps the
-#                 samples the planner accepts where a certificate can succeed
-
-
-def edge_band(resolution: float) -> float:
-    """Metres off a cell's square within which the smooth reading falls from the cell's value to
-    ``EDGE`` of it: :data:`BAND_M`, at most 0.4 of a cell."""
-    return min(BAND_M, 0.4 * resolution)
-
-
-def edge_profile(distance: torch.Tensor, resolution: float) -> torch.Tensor:
-    """Share of a cell's value that the smooth reading keeps at ``distance`` metres off its square:
-    1 on it, ``EDGE`` at :func:`edge_band`, 0 from a cell out, linear in between."""
-    band = edge_band(resolution)
-    steep = 1 - (1 - EDGE) * distance / band
-    gentle = EDGE * (resolution - distance) / (resolution - band)
-    return torch.where(distance <= band, steep, gentle).clamp(min=0)
 
 
 RASTER_SLACK = 1e-3  # cells: how far a lattice cell may overlap a grid cell in raster() without reading it
