@@ -39,10 +39,18 @@ def test_witnesses_keep_the_latest_per_path_and_reach_through_a_rotating_body():
 def test_an_isolated_unknown_cell_between_rim_points_no_longer_leaves_a_query_stuck():
     """Willow Garage: the start lies 0.2 m from a lone unknown cell, which the disc's eight rim points
     (0.15 m apart) never read while the footprint certificate refuses every path past it; without the
-    witnesses this query stopped stuck after 171 iterations (3 attempts)."""
+    witnesses this query stopped stuck after 171 iterations (3 attempts).
+
+    With cells read as whole squares that start's own disc overlaps the unknown cell (row 122, column
+    303: [30.3, 30.4] x [12.2, 12.3] m) by 5.5 cm, and the goal's overlaps unknown cells too, so the
+    query is refused; with the start 9 cm lower (its disc 2.7 cm clear of that cell) and the goal
+    10 cm higher (over 6 cm clear of any), the query past the cell must plan."""
     willow = read_ros_map(shared_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
     start = torch.tensor([30.47469353874528, 12.075688593525264], dtype=F64)
     goal = torch.tensor([24.293836560053503, 52.07221832961961], dtype=F64)
+    with pytest.raises(torchsgfp.InvalidQueryError, match="start .* is not safe"):
+        torchsgfp.plan(willow, start, goal, seed=0)
+    start, goal = start - torch.tensor([0.0, 0.09], dtype=F64), goal + torch.tensor([0.0, 0.1], dtype=F64)
     result = torchsgfp.plan(willow, start, goal, seed=0)
     assert bool(result.success[0]), result.reason[0]
     assert float(result.max_occupancy[0]) <= 0.45
