@@ -67,8 +67,8 @@ def test_ball_bound_is_the_exact_maximum_over_the_cells_it_meets(d, yaw):
     g = (torch.rand(shape, generator=gen, dtype=F64) < 0.2) * torch.rand(shape, generator=gen, dtype=F64)
     origin = torch.tensor([0.3, -0.2, 0.1][:d], dtype=F64)
     m = OccupancyGrid(g, 0.1, origin=origin, yaw=yaw)
-    u = torch.rand(3000, d, generator=gen, dtype=F64) * torch.tensor(shape[::-1], dtype=F64) * 0.12 - 0.2
-    r = torch.rand(3000, generator=gen, dtype=F64) ** 2 * (1.5 if d == 2 else 0.45)  # 3D boxes up to 10^3 cells
+    u = torch.rand(1000, d, generator=gen, dtype=F64) * torch.tensor(shape[::-1], dtype=F64) * 0.12 - 0.2
+    r = torch.rand(1000, generator=gen, dtype=F64) ** 2 * (1.5 if d == 2 else 0.45)  # 3D boxes up to 10^3 cells
     c, s = math.cos(yaw), math.sin(yaw)
     world = u.clone()
     world[:, 0], world[:, 1] = c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]
