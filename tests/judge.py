@@ -80,14 +80,17 @@ def densify(robot, waypoints, step: float = STEP_M) -> tuple[np.ndarray, np.ndar
 class Verdict:
     """One path's judgement. ``depth``: worst ball depth at a checked configuration (m; ``-inf`` when
     no ball came near anything blocked); ``where``: that ball's centre ``(d,)``; ``occupancy``: largest
-    trained-map occupancy at a body point (:class:`LogJudge` only, else NaN); ``violation``: a checked
-    ball touches something blocked (depth >= 0), a sweep between checked configurations may touch it
-    at the finest step, or the occupancy is above ``p_safe``."""
+    trained-map occupancy at a body point (:class:`LogJudge` only, else NaN); ``self_contact``: deepest
+    self-penetration of the real meshes at a checked configuration (m, :class:`SelfContact`; 0 when
+    none or not checked); ``violation``: a checked ball touches something blocked (depth >= 0), a
+    sweep between checked configurations may touch it at the finest step, the occupancy is above
+    ``p_safe``, or the self-contact is deeper than its tolerance."""
 
     violation: bool
     depth: float
     where: np.ndarray
     occupancy: float = math.nan
+    self_contact: float = 0.0
 
 
 def judge_path(judge, robot, waypoints, step: float = STEP_M, finest: float = 1e-4) -> Verdict:
@@ -99,6 +102,8 @@ def judge_path(judge, robot, waypoints, step: float = STEP_M, finest: float = 1e
     """
     q, centres, radii, half = densify(robot, waypoints, step)
     occupancy = judge.occupancy(robot, q) if hasattr(judge, "occupancy") else math.nan
+    contact = getattr(judge, "contact", None)
+    self_contact = 0.0 if contact is None else float(contact.depth(q).max())
     worst, where, unsure = -np.inf, centres[0, 0], False
     while True:
         bare = judge.depth(centres, np.broadcast_to(radii, half.shape))  # (N, S)
@@ -117,8 +122,9 @@ def judge_path(judge, robot, waypoints, step: float = STEP_M, finest: float = 1e
         pieces = [densify(robot, q[max(k - 1, 0):k + 2], step) for k in np.flatnonzero(near)]
         q = np.concatenate([p[0] for p in pieces])
         centres, half = np.concatenate([p[1] for p in pieces]), np.concatenate([p[3] for p in pieces])
-    bad = worst >= 0 or unsure or (not math.isnan(occupancy) and occupancy > judge.p_safe)
-    return Verdict(bool(bad), worst, np.asarray(where), occupancy)
+    bad = (worst >= 0 or unsure or (not math.isnan(occupancy) and occupancy > judge.p_safe)
+           or (contact is not None and self_contact > contact.tolerance))
+    return Verdict(bool(bad), worst, np.asarray(where), occupancy, self_contact)
 
 
 def judge_result(judge, robot, result) -> list[Verdict | None]:
@@ -136,16 +142,18 @@ class GridJudge:
         resolution: cell side, metres.
         origin: the grid's lower corner ``(d,)``, metres.
         yaw: the grid's rotation about its origin (2D), radians.
-        p_safe: cells above it are blocked.
-        unknown_blocked: cells of exactly 0.5 (unknown), and everything outside the grid, are blocked.
+        p_safe: known cells above it are blocked.
+        unknown_blocked: cells of exactly 0.5 (unknown), and everything outside the grid, are blocked
+            (``False``: free, whatever ``p_safe``).
     """
 
     def __init__(self, values, resolution: float, origin, yaw: float = 0.0, p_safe: float = 0.45,
                  unknown_blocked: bool = True):
         values = _numpy(values)
         self.dim = values.ndim
-        self.blocked = (values > p_safe) | (unknown_blocked & (values == 0.5))
-        self.outside_blocked = bool(unknown_blocked or p_safe < 0.5)
+        unknown = values == 0.5
+        self.blocked = np.where(unknown, unknown_blocked, values > p_safe)
+        self.outside_blocked = bool(unknown_blocked)
         self.resolution = float(resolution)
         self.origin = _numpy(origin).reshape(self.dim)
         self.yaw = float(yaw)
@@ -167,8 +175,10 @@ class GridJudge:
         return rel / self.resolution
 
     def depth(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """Ball depth ``radius - distance to the nearest blocked cell`` for centres ``(..., d)`` and radii
-        ``(...)``, metres; ``-inf`` where no blocked cell lies within the ball's bounding box."""
+        """Ball depth ``radius - signed distance to the nearest blocked cell`` for centres ``(..., d)`` and
+        radii ``(...)``, metres; ``-inf`` where no blocked cell lies within the ball's bounding box. A centre
+        inside blocked cells adds its distance to the boundary of the cell holding it (a lower bound of its
+        depth in their union)."""
         shape = radii.shape
         x = self.to_cells(centres.reshape(-1, self.dim))
         r = radii.reshape(-1, 1) / self.resolution
@@ -182,8 +192,7 @@ class GridJudge:
             inside = ((cell >= 0) & (cell < size)).all(-1)
             index = tuple(np.clip(cell, 0, size - 1).T[::-1])
             blocked = np.where(inside, self.blocked[index], self.outside_blocked) & near
-            gap = np.maximum(np.abs(x - (cell + 0.5)) - 0.5, 0.0)
-            d = radii.reshape(-1) - np.linalg.norm(gap, axis=-1) * self.resolution
+            d = radii.reshape(-1) - _box_sdf(x - (cell + 0.5), 0.5) * self.resolution
             best = np.where(blocked, np.maximum(best, d), best)
         return best.reshape(shape)
 
@@ -235,10 +244,12 @@ class SceneJudge:
 
     The bounds are walls (the floor included) for every ball of the robot but its mounting: the
     balls whose centres do not move with the configuration (checked at 8 random configurations
-    within the joint limits) are judged against the primitives only.
+    within the joint limits) are judged against the primitives only. ``contact`` (a
+    :class:`SelfContact`) also judges the arm's self-contact at every checked configuration.
     """
 
-    def __init__(self, path: str, robot):
+    def __init__(self, path: str, robot, contact: "SelfContact | None" = None):
+        self.contact = contact
         with open(path) as fh:
             spec = json.load(fh)
         self.primitives = spec["primitives"]
@@ -338,15 +349,57 @@ def _mark_crossings(seen: np.ndarray, a: np.ndarray, b: np.ndarray, axis: int) -
     k = np.arange(max(int(count.max(initial=0)), 0))
     if len(k) == 0:
         return
-    line = first[:, None] + k  # (R, K)
-    valid = k < count[:, None]
-    delta = b[:, axis] - a[:, axis]
-    t = (line - a[:, axis:axis + 1]) / np.where(delta == 0, 1.0, delta)[:, None]
+    row, k = np.nonzero(k < count[:, None])  # the R x K crossings that exist
+    line = first[row] + k
+    t = (line - a[row, axis]) / (b[row, axis] - a[row, axis])
     other = 1 - axis
-    across = np.floor(a[:, other:other + 1] + t * (b[:, other] - a[:, other])[:, None]).astype(np.int64)
-    line, across = line[valid], across[valid]
+    across = np.floor(a[row, other] + t * (b[row, other] - a[row, other])).astype(np.int64)
     for side in (line - 1, line):
         if axis == 0:
             seen[across, side] = True
         else:
             seen[side, across] = True
+
+
+class SelfContact:
+    """Self-contact of an arm's real collision meshes, measured by pybullet (loaded from ``urdf``, a
+    URDF with meshes, e.g. pybullet_data's; its joints named as ``robot.joint_names``).
+
+    Link pairs checked: all but parent and child, and but the pairs already in contact at the
+    reference configuration (the middle of the joint limits: parts that touch by design).
+    ``fixed`` joint values (m / rad) are set once (held fingers; mimic joints named too).
+    ``tolerance``: self-penetration (m) allowed before a configuration counts as self-colliding.
+    """
+
+    def __init__(self, robot, urdf: str, fixed: dict[str, float] | None = None, tolerance: float = 1e-3):
+        import pybullet
+
+        self.pb, self.tolerance = pybullet, tolerance
+        self.client = pybullet.connect(pybullet.DIRECT)
+        flags = pybullet.URDF_USE_SELF_COLLISION | pybullet.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        self.body = pybullet.loadURDF(urdf, useFixedBase=True, flags=flags, physicsClientId=self.client)
+        index = {pybullet.getJointInfo(self.body, i, physicsClientId=self.client)[1].decode(): i
+                 for i in range(pybullet.getNumJoints(self.body, physicsClientId=self.client))}
+        self.joints = [index[name] for name in robot.joint_names]
+        for name, value in (fixed or {}).items():
+            pybullet.resetJointState(self.body, index[name], value, physicsClientId=self.client)
+        lo, hi = _numpy(robot.joint_limits)
+        self.ignored: set[tuple[int, int]] = set()
+        self.ignored = {pair for pair, _ in self._contacts((lo + hi) / 2)}
+
+    def _contacts(self, q: np.ndarray) -> list[tuple[tuple[int, int], float]]:
+        """``((link a, link b), penetration m)`` of every self-contact at configuration ``q (D,)``."""
+        pb = self.pb
+        for joint, value in zip(self.joints, q):
+            pb.resetJointState(self.body, joint, float(value), physicsClientId=self.client)
+        pb.performCollisionDetection(physicsClientId=self.client)
+        out = []
+        for c in pb.getContactPoints(self.body, self.body, physicsClientId=self.client):
+            pair = (min(c[3], c[4]), max(c[3], c[4]))
+            if c[8] < 0 and pair not in self.ignored:
+                out.append((pair, -c[8]))
+        return out
+
+    def depth(self, q: np.ndarray) -> np.ndarray:
+        """Deepest self-penetration (m, 0 when none) at each configuration of ``q (N, D)``: ``(N,)``."""
+        return np.array([max((d for _, d in self._contacts(row)), default=0.0) for row in _numpy(q)])
