@@ -20,7 +20,8 @@ The rule, per map kind (a ball is one of the robot's footprint discs / spheres):
 - OctoMap (:func:`octomap_judge`): each leaf is a cube of its own size; occupied leaves are
   blocked, and so (by default) is space no leaf covers (unobserved);
 - scene file (:class:`SceneJudge`): exact signed distance to each primitive; the scene's bounds
-  are walls (the floor included) for every ball that moves;
+  are walls (the floor included) for every ball that moves; for an arm, also no self-contact of
+  its real collision meshes deeper than 1 mm (:class:`SelfContact`, pybullet);
 - Hilbert map of a CARMEN log (:class:`LogJudge`): occupancy at the robot's body points of the
   densified path at most ``p_safe``, and every ball inside space the log observed (see there).
 

@@ -30,13 +30,14 @@ def repo_file(*parts: str) -> str:
 
 @dataclass
 class MapCase:
-    """One shipped map and the robot planned on it: ``robot()`` builds the robot, ``judge(m)`` the
-    judge of the loaded map ``m``."""
+    """One shipped map and the robot planned on it: ``robot()`` builds the robot, ``judge(m, path,
+    robot)`` the judge of the loaded map ``m``; ``arm``: the robot is an arm (far slower to plan)."""
 
     name: str
     path: tuple[str, ...]
     robot: Callable[[], torchsgfp.Robot]
     judge: Callable[[torchsgfp.OccupancyMap, str, torchsgfp.Robot], object]
+    arm: bool = False
 
     def load(self):
         """``(map, robot, judge)``."""
@@ -102,8 +103,8 @@ CASES = [
     MapCase("geb079", ("data", "octomap", "geb079.bt"), _ball, _octomap),
     MapCase("fr_078_tidyup", ("data", "octomap", "fr_078_tidyup.bt"), _ball, _octomap),
     MapCase("fig1", ("scenes", "fig1.json"), _disc, _scene),
-    MapCase("tabletop-panda", ("scenes", "tabletop.json"), _arm("panda.yaml"), _scene),
-    MapCase("tabletop-iiwa", ("scenes", "tabletop.json"), _arm("kuka_iiwa.yaml"), _scene),
+    MapCase("tabletop-panda", ("scenes", "tabletop.json"), _arm("panda.yaml"), _scene, arm=True),
+    MapCase("tabletop-iiwa", ("scenes", "tabletop.json"), _arm("kuka_iiwa.yaml"), _scene, arm=True),
     MapCase("intel", ("data", "carmen", "intel.gfs.log.gz"), _disc, _log),
     MapCase("aces", ("data", "carmen", "aces-corrected.log.gz"), _disc, _log),
     MapCase("freiburg-079", ("data", "carmen", "freiburg-079-corrected.log.gz"), _disc, _log),
@@ -134,5 +135,6 @@ def sweep(case: MapCase, n: int, seed: int = 0) -> dict:
         "worst_depth_m": None if depth is None or not np.isfinite(depth) else round(float(depth), 5),
         "worst_at": None if worst is None else [round(float(x), 4) for x in worst.where],
         "max_occupancy": round(max(occupancy), 4) if occupancy else None,
+        "max_self_contact_m": round(max(v.self_contact for v in verdicts), 5) if verdicts else None,
         "reasons": sorted({r for r in result.reason if r})[:5],
     }
