@@ -1,7 +1,8 @@
 """Independent safety judge over every shipped map: plan ``N`` random queries per map with ``plan()``'s
 defaults and judge each success (``tests/judge.py``; maps, robots and judges in ``tests/judge_maps.py``).
 
-    cd experiments && OMP_NUM_THREADS=1 python judge_sweep.py [--n 12] [--arm-n 4] [--seed 0] [--maps NAME ...] [--out DIR]
+    cd experiments && OMP_NUM_THREADS=1 python judge_sweep.py [--n 12] [--arm-n 4] [--seed 0] [--maps NAME ...]
+        [--out DIR]
 
 Per map: queries, successes, judge violations (successes the judge calls unsafe), the worst
 penetration depth among them (m) and where, the largest trained-map occupancy (CARMEN logs), the

@@ -288,7 +288,7 @@ class LogJudge:
         self.map = trained_map
         self.p_safe = p_safe
         seen, origin = observed_cells(scans, cell)
-        self.cells = GridJudge(np.where(seen, 0.0, 0.5), cell, origin, p_safe=p_safe)
+        self.cells = GridJudge(np.where(seen, np.float32(0.0), np.float32(0.5)), cell, origin, p_safe=p_safe)
 
     def depth(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """How far each ball ``(..., d)`` reaches into unobserved cells, metres."""

@@ -31,13 +31,16 @@ def repo_file(*parts: str) -> str:
 @dataclass
 class MapCase:
     """One shipped map and the robot planned on it: ``robot()`` builds the robot, ``judge(m, path,
-    robot)`` the judge of the loaded map ``m``; ``arm``: the robot is an arm (far slower to plan)."""
+    robot)`` the judge of the loaded map ``m``; ``arm``: the robot is an arm (far slower to plan);
+    ``lenient``: the judge with unknown / unobserved space free (grids, OctoMaps), to tell the two
+    kinds of violation apart."""
 
     name: str
     path: tuple[str, ...]
     robot: Callable[[], torchsgfp.Robot]
     judge: Callable[[torchsgfp.OccupancyMap, str, torchsgfp.Robot], object]
     arm: bool = False
+    lenient: Callable[[torchsgfp.OccupancyMap, str, torchsgfp.Robot], object] | None = None
 
     def load(self):
         """``(map, robot, judge)``."""
@@ -53,6 +56,14 @@ def _grid(m, path, robot):
 
 def _octomap(m, path, robot):
     return judge.octomap_judge(torchsgfp.read_octomap(path))
+
+
+def _grid_known(m, path, robot):
+    return judge.GridJudge.of(m, unknown_blocked=False)
+
+
+def _octomap_observed(m, path, robot):
+    return judge.octomap_judge(torchsgfp.read_octomap(path), unobserved_blocked=False)
 
 
 def _scene(m, path, robot):
@@ -95,13 +106,14 @@ def _arm(name: str):
 
 
 CASES = [
-    MapCase("willow", ("data", "ros_maps", "willow-2010-02-18-0.10.yaml"), _disc, _grid),
-    MapCase("arena", ("data", "movingai", "arena.map"), _disc, _grid),
-    MapCase("maze512-32-9", ("data", "movingai", "maze512-32-9.map"), _disc, _grid),
-    MapCase("room-64-64-8", ("data", "movingai", "room-64-64-8.map"), _point, _grid),
-    MapCase("warehouse-10-20-10-2-1", ("data", "movingai", "warehouse-10-20-10-2-1.map"), _point, _grid),
-    MapCase("geb079", ("data", "octomap", "geb079.bt"), _ball, _octomap),
-    MapCase("fr_078_tidyup", ("data", "octomap", "fr_078_tidyup.bt"), _ball, _octomap),
+    MapCase("willow", ("data", "ros_maps", "willow-2010-02-18-0.10.yaml"), _disc, _grid, lenient=_grid_known),
+    MapCase("arena", ("data", "movingai", "arena.map"), _disc, _grid, lenient=_grid_known),
+    MapCase("maze512-32-9", ("data", "movingai", "maze512-32-9.map"), _disc, _grid, lenient=_grid_known),
+    MapCase("room-64-64-8", ("data", "movingai", "room-64-64-8.map"), _point, _grid, lenient=_grid_known),
+    MapCase("warehouse-10-20-10-2-1", ("data", "movingai", "warehouse-10-20-10-2-1.map"), _point, _grid,
+            lenient=_grid_known),
+    MapCase("geb079", ("data", "octomap", "geb079.bt"), _ball, _octomap, lenient=_octomap_observed),
+    MapCase("fr_078_tidyup", ("data", "octomap", "fr_078_tidyup.bt"), _ball, _octomap, lenient=_octomap_observed),
     MapCase("fig1", ("scenes", "fig1.json"), _disc, _scene),
     MapCase("tabletop-panda", ("scenes", "tabletop.json"), _arm("panda.yaml"), _scene, arm=True),
     MapCase("tabletop-iiwa", ("scenes", "tabletop.json"), _arm("kuka_iiwa.yaml"), _scene, arm=True),
@@ -125,6 +137,9 @@ def sweep(case: MapCase, n: int, seed: int = 0) -> dict:
     result = plan_random(m, robot, n, seed)
     verdicts = [v for v in judge.judge_result(jd, robot, result) if v is not None]
     bad = [v for v in verdicts if v.violation]
+    known = None if case.lenient is None else case.lenient(m, repo_file(*case.path), robot)
+    known_bad = None if known is None else sum(v.violation for v in judge.judge_result(known, robot, result)
+                                                if v is not None)
     depth = max((v.depth for v in bad), default=None)
     worst = max(bad, key=lambda v: v.depth) if bad else None
     occupancy = [v.occupancy for v in verdicts if not np.isnan(v.occupancy)]
@@ -132,6 +147,7 @@ def sweep(case: MapCase, n: int, seed: int = 0) -> dict:
         "queries": n,
         "successes": len(verdicts),
         "violations": len(bad),
+        "violations_unknown_free": known_bad,
         "worst_depth_m": None if depth is None or not np.isfinite(depth) else round(float(depth), 5),
         "worst_at": None if worst is None else [round(float(x), 4) for x in worst.where],
         "max_occupancy": round(max(occupancy), 4) if occupancy else None,

@@ -205,7 +205,8 @@ def test_observed_cells_of_a_hand_made_log(tmp_path):
         return 0 <= i < seen.shape[0] and 0 <= j < seen.shape[1] and bool(seen[i, j])
 
     assert at(1.01, 1.01) and at(1.414, 1.414) and at(0.3, -0.3)  # along hit beams (45 degrees), end cells included
-    assert at(50.0, 50.0 * math.tan(math.radians(4))) and at(81.5 * math.cos(math.radians(5)), -81.5 * math.sin(math.radians(5)))  # no-returns
+    five = math.radians(5)
+    assert at(50.0, 50.0 * math.tan(math.radians(4))) and at(81.5 * math.cos(five), -81.5 * math.sin(five))  # no-returns
     assert not at(1.5, 1.5) and not at(-0.5, -0.5)  # beyond a hit, behind the sensor
     assert not at(60.0, 60.0 * math.tan(math.radians(3.5)))  # between two no-return beams, 0.5 m from each ...
     assert not at(84.0, 0.0)  # ... and past their max range (81.85 m), where a no-return has no end point
