@@ -39,6 +39,7 @@ import torch
 
 STEP_M = 0.01  # largest ball-centre move between two checked configurations, metres
 MAX_REFINEMENTS = 20
+SELF_CONTACT_M = 1e-3  # self-penetration of the real meshes allowed before a configuration self-collides, metres
 
 
 def _numpy(x) -> np.ndarray:
@@ -372,7 +373,7 @@ class SelfContact:
     ``tolerance``: self-penetration (m) allowed before a configuration counts as self-colliding.
     """
 
-    def __init__(self, robot, urdf: str, fixed: dict[str, float] | None = None, tolerance: float = 1e-3):
+    def __init__(self, robot, urdf: str, fixed: dict[str, float] | None = None, tolerance: float = SELF_CONTACT_M):
         import pybullet
 
         self.pb, self.tolerance = pybullet, tolerance
