@@ -91,7 +91,7 @@ def test_sphere_shapes_are_kept_exactly(tmp_path):
 def test_fits_are_cached_by_content_and_options(private_cache):
     model = read_urdf(ROBOTS / "planar_3link.urdf")
     first = fit_link(model.links["link2"], model.path, tolerance=0.02)
-    files = list((private_cache / "spheres").glob("*.json"))
+    files = list(private_cache.glob("spheres-*.json"))
     assert len(files) == 1
     marker = [([9.0, 9.0, 9.0], 0.5)]
     files[0].write_text(json.dumps(marker))  # a second fit with the same inputs reads the file
@@ -99,7 +99,7 @@ def test_fits_are_cached_by_content_and_options(private_cache):
     files[0].unlink()
     assert fit_link(model.links["link2"], model.path, tolerance=0.02) == first  # same seed: same fit
     fit_link(model.links["link2"], model.path, tolerance=0.03)
-    assert len(list((private_cache / "spheres").glob("*.json"))) == 2
+    assert len(list(private_cache.glob("spheres-*.json"))) == 2
 
 
 def test_missing_and_unreadable_meshes_are_named(tmp_path):

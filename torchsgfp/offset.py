@@ -8,11 +8,8 @@ so routes keep to the middle of corridors).
 """
 from __future__ import annotations
 
-import hashlib
 import itertools
 import math
-import os
-import pickle
 import weakref
 from dataclasses import dataclass
 
@@ -22,6 +19,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
+from . import cache as disk_cache
 from .maps.base import OccupancyMap
 from .maps.morphology import inflate_and_pool
 from .robots.base import Robot
@@ -85,15 +83,15 @@ class CoarseGrid:
 _CACHE: "weakref.WeakKeyDictionary[OccupancyMap, dict]" = weakref.WeakKeyDictionary()
 
 
-def _version(m: OccupancyMap) -> tuple:
-    return tuple(t._version for t in itertools.chain(m.parameters(), m.buffers()))
-
-
-def robot_radius(robot: Robot, q: torch.Tensor) -> float:
-    """Largest distance of a body point from the base position ``q[..., :d]`` over configurations ``q``."""
+def robot_radius(robot: Robot) -> float:
+    """Largest distance (metres) of a body point from a mobile base's position: the robot's body at
+    its zero configuration, in float64 whatever the robot's dtype. For the rigid mobile bases
+    (points, discs, SE(2) footprints) the same at every configuration, and one number per robot, so
+    the coarse grid of every query of that robot is the same one."""
+    device = next((t.device for t in itertools.chain(robot.parameters(), robot.buffers())), None)
     with torch.no_grad():
-        body = robot(q)
-        return float((body - q[..., None, : body.shape[-1]]).norm(dim=-1).max())
+        body = robot(torch.zeros(1, robot.dof, dtype=torch.float64, device=device))  # (1, U, d)
+        return float(body.norm(dim=-1).max())
 
 
 ROUTE_CLEARANCE_M = 0.3  # metres past the robot's radius within which a route is penalised near obstacles.
@@ -101,36 +99,47 @@ ROUTE_CLEARANCE_M = 0.3  # metres past the robot's radius within which a route i
 # wiggles with the clutter; the push (_keep_clearance) now keeps the margin, so 0.3 m suffices:
 # ACES turning ratio 1.40 -> 1.25, mean clearance 0.140 -> 0.152 m (bench_core --sections smooth)
 
+RADIUS_DECIMALS = 6  # coarse_grid builds with the radius rounded to a micrometre: float noise in it
+# (a float32 robot's 0.2000000030) names and builds the same grid
+
 
 def coarse_grid(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float = 0.1,
                 clearance: float = ROUTE_CLEARANCE_M, chunk: int = 1 << 20) -> CoarseGrid:
     """Rasterise ``occupancy_map`` at half the cell size, inflate by ``radius`` and max-pool to ``cell``.
 
     A cell is blocked when the map exceeds ``p_block`` within ``radius`` of some point of the cell
-    (a disc-shaped inflation, so doorways a robot fits through stay open). Cached per map (until its
-    tensors change), radius, threshold and cell size: in memory, and for a map read from the map
-    cache (:func:`torchsgfp.maps.load_map` with ``cache=True``) also on disk beside it
-    (``coarse-<key>.pt``, keyed by the map's type and tensors), so another process reads it instead
-    of rasterising again.
+    (a disc-shaped inflation, so doorways a robot fits through stay open); ``radius`` is first
+    rounded to :data:`RADIUS_DECIMALS` places and the grid built with the rounded value.
+
+    Cached under exactly what builds it (the map's tensors, the rounded radius, threshold, cell
+    size, clearance band and chunk): in memory per map (until its tensors change), and, for a map
+    whose tensors are those it was last saved or loaded with (:func:`torchsgfp.cache.mark_saved`:
+    :func:`torchsgfp.maps.load_map`'s trained maps, :meth:`HilbertMap.load`), also on disk
+    (:mod:`torchsgfp.cache`, ``coarse-<key>.pt``) with its route graph (:func:`grid_route`'s
+    default), so another process reads both instead of building them again. A map changed since
+    (a training step, a finite difference) writes nothing.
     """
-    key = (round(radius, 4), p_block, cell, clearance)
+    radius = round(float(radius), RADIUS_DECIMALS)
+    key = (radius, float(p_block), float(cell), float(clearance), int(chunk))
     entry = _CACHE.setdefault(occupancy_map, {})
-    version = _version(occupancy_map)
-    if key in entry and entry[key][0] == version:
+    state = disk_cache.state_token(occupancy_map)
+    if key in entry and entry[key][0] == state:
         return entry[key][1]
-    disk = _disk_path(occupancy_map, key)
-    grid = _read_grid(disk, cell) if disk else None
+    disk = _disk_key(occupancy_map, key)
+    grid = disk_cache.read("coarse", disk, ".pt", _read_grid) if disk else None
     if grid is None:
         grid = _rasterise(occupancy_map, radius, p_block, cell, clearance, chunk)
         if occupancy_map.cheap_bound:
             _certify_centres(grid, occupancy_map, radius, p_block, chunk)
         if disk:
-            _write_grid(disk, grid)
-    entry[key] = (version, grid)
+            _route_graph(grid, PENALTY_WEIGHT)
+            _components(grid)
+            disk_cache.write("coarse", disk, ".pt", lambda path: _write_grid(path, grid))
+    entry[key] = (state, grid)
     return grid
 
 
-GRID_VERSION = 2  # of coarse_grid's output (2: _certify_centres); part of the disk cache's key
+GRID_VERSION = 3  # of coarse_grid's output (2: _certify_centres; 3: saved with its route graph); in the disk key
 
 
 def _certify_centres(grid: CoarseGrid, occupancy_map: OccupancyMap, radius: float, p_block: float,
@@ -150,40 +159,35 @@ def _certify_centres(grid: CoarseGrid, occupancy_map: OccupancyMap, radius: floa
         grid.blocked[tuple(part[over].unbind(-1))] = True
 
 
-def _disk_path(occupancy_map: OccupancyMap, key: tuple) -> str | None:
-    """``coarse-<sha256 of the map's type, tensors and key>.pt`` beside the map's cache file, or
-    None for a map that was not read from the cache."""
-    source = getattr(occupancy_map, "cache_file", None)
-    if not source:
+def _disk_key(occupancy_map: OccupancyMap, key: tuple) -> str | None:
+    """The disk cache key of ``occupancy_map``'s grid for ``key``: its saved contents, where it is
+    computed (a raster on another device may round differently), torch's version and
+    :data:`GRID_VERSION`; None for a map not as last saved or loaded."""
+    saved = disk_cache.saved_fingerprint(occupancy_map)
+    if saved is None:
         return None
-    digest = hashlib.sha256(repr((type(occupancy_map).__qualname__, key, GRID_VERSION)).encode())
-    for name, tensor in occupancy_map.state_dict().items():
-        if isinstance(tensor, torch.Tensor):
-            digest.update(name.encode())
-            digest.update(tensor.detach().cpu().contiguous().view(-1).view(torch.uint8).numpy().tobytes())
-    return os.path.join(os.path.dirname(source), f"coarse-{digest.hexdigest()[:24]}.pt")
+    return disk_cache.key("coarse grid", GRID_VERSION, torch.__version__, occupancy_map.bounds().device.type, saved, key)
 
 
-def _read_grid(path: str, cell: float) -> CoarseGrid | None:
-    """The grid saved at ``path``, or None when there is none (or it does not read)."""
-    if not os.path.isfile(path):
-        return None
-    try:
-        saved = torch.load(path, weights_only=True)
-        return CoarseGrid(saved["origin"], cell, saved["blocked"], saved["penalty"])
-    except (OSError, RuntimeError, KeyError, EOFError, pickle.UnpicklingError):
-        return None
+def _write_grid(path, grid: CoarseGrid) -> None:
+    """Save ``grid`` and its route graph (built) at ``path``."""
+    weight, cells, matrix, _, centres = grid.graph
+    torch.save({"origin": grid.origin.cpu(), "cell": grid.cell, "blocked": grid.blocked.cpu(),
+                "penalty": grid.penalty.cpu(), "weight": weight, "cells": torch.from_numpy(cells),
+                "data": torch.from_numpy(matrix.data), "indices": torch.from_numpy(matrix.indices),
+                "indptr": torch.from_numpy(matrix.indptr), "centres": torch.from_numpy(centres),
+                "components": torch.from_numpy(grid.components)}, path)
 
 
-def _write_grid(path: str, grid: CoarseGrid) -> None:
-    """Save ``grid`` at ``path`` atomically; a read-only or missing cache folder is skipped."""
-    try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        tmp = f"{path}.{os.getpid()}.tmp"
-        torch.save({"origin": grid.origin.cpu(), "blocked": grid.blocked.cpu(), "penalty": grid.penalty.cpu()}, tmp)
-        os.replace(tmp, path)
-    except OSError:
-        pass
+def _read_grid(path) -> CoarseGrid:
+    """The grid :func:`_write_grid` saved at ``path``, its route graph with it (the k-d tree rebuilt)."""
+    saved = torch.load(path, weights_only=True)
+    cells = saved["cells"].numpy()
+    n = len(cells)
+    matrix = csr_matrix((saved["data"].numpy(), saved["indices"].numpy(), saved["indptr"].numpy()), shape=(n, n))
+    graph = (saved["weight"], cells, matrix, cKDTree(cells) if n else None, saved["centres"].numpy())
+    return CoarseGrid(saved["origin"], saved["cell"], saved["blocked"], saved["penalty"], graph,
+                      saved["components"].numpy())
 
 
 def _rasterise(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float, clearance: float,
@@ -205,28 +209,27 @@ def _neighbours(d: int) -> np.ndarray:
 
 
 def _graph(grid: CoarseGrid, penalty_weight: float):
-    """Sparse graph of the free cells: nodes ``(F,)`` flat cell indices, edges to free neighbours.
-    Symmetric: an edge weighs its length times the mean cost of its two cells, both ways."""
-    free = ~grid.blocked.cpu().numpy()
-    cost = 1.0 + penalty_weight * grid.penalty.double().cpu().numpy()
-    shape = np.array(free.shape[::-1])  # x, y[, z]
-    cells = np.ascontiguousarray(np.argwhere(free)[:, ::-1])  # (F, d) in x, y[, z] order
-    node = -np.ones(free.size, dtype=np.int64)
-    flat = np.ravel_multi_index(tuple(cells[:, ::-1].T), free.shape)
-    node[flat] = np.arange(len(cells))
-    rows, cols, weights = [], [], []
-    for step in _neighbours(len(shape)):
-        other = cells + step
-        ok = ((other >= 0) & (other < shape)).all(1)
-        j = node[np.ravel_multi_index(tuple(other[ok][:, ::-1].T), free.shape)]
-        keep = j >= 0
-        i = np.nonzero(ok)[0][keep]
-        rows.append(i)
-        cols.append(j[keep])
-        ci, cj = cost.reshape(-1)[flat[i]], cost.reshape(-1)[flat[j[keep]]]
-        weights.append(np.linalg.norm(step) * grid.cell * 0.5 * (ci + cj))
-    n = len(cells)
-    matrix = csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    """Sparse graph of the free cells: nodes ``(F,)`` free cells in row-major order, edges to free
+    neighbours. Symmetric: an edge weighs its length times the mean cost of its two cells, both ways.
+    Built row by row (a node's edges in order of their neighbour, as a sorted CSR holds them), one
+    array operation per neighbour direction: linear in the cells."""
+    free = np.pad(~grid.blocked.cpu().numpy(), 1)  # a ring of blocked cells round the grid
+    cost = np.pad(1.0 + penalty_weight * grid.penalty.double().cpu().numpy(), 1).reshape(-1)
+    at = np.flatnonzero(free)  # (F,) the free cells, row-major, in the padded grid
+    n = len(at)
+    node = np.full(free.size, -1, dtype=np.int64)
+    node[at] = np.arange(n)
+    stride = np.array(free.strides[::-1]) // free.itemsize  # x, y[, z]
+    steps = sorted(_neighbours(free.ndim).tolist(), key=lambda s: int(np.dot(s, stride)))  # by neighbour: ascending nodes
+    columns, weights = np.empty((n, len(steps)), dtype=np.int64), np.empty((n, len(steps)))
+    own = cost[at]
+    for k, step in enumerate(steps):
+        other = at + int(np.dot(step, stride))
+        columns[:, k] = node[other]
+        weights[:, k] = np.linalg.norm(step) * grid.cell * 0.5 * (own + cost[other])
+    edge = columns >= 0
+    matrix = csr_matrix((weights[edge], columns[edge], np.concatenate([[0], np.cumsum(edge.sum(1))])), shape=(n, n))
+    cells = np.ascontiguousarray(np.stack(np.unravel_index(at, free.shape)[::-1], 1) - 1)  # (F, d) in x, y[, z] order
     centres = grid.centre(torch.from_numpy(cells), torch.zeros((), dtype=torch.float64)).numpy()
     return cells, matrix, cKDTree(cells) if n else None, centres
 

@@ -218,7 +218,7 @@ def route_grid(occupancy_map: OccupancyMap, query: Query, grid_cell: float | Non
     from .offset import ROUTE_CLEARANCE_M, coarse_grid, robot_radius
 
     cell = grid_cell or (0.1 if occupancy_map.dim == 2 else 0.25)  # a 3D raster at 5 cm would be millions of queries
-    return coarse_grid(occupancy_map, robot_radius(query.robot, torch.cat([query.start, query.goal])), query.p_safe,
+    return coarse_grid(occupancy_map, robot_radius(query.robot), query.p_safe,
                        cell, ROUTE_CLEARANCE_M if route_clearance is None else route_clearance)
 
 

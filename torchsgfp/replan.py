@@ -397,7 +397,7 @@ class Replanner:
         """The searched route from ``q (D,)`` to the goal on the ``cell`` coarse grid (the one
         :func:`torchsgfp.plan` searched, read from its cache), not smoothed: ``(1, K, D)``."""
         d = self.map.dim
-        radius = robot_radius(self.robot, torch.stack([q, self.goal]))
+        radius = robot_radius(self.robot)
         clearance = self.options.get("route_clearance", ROUTE_CLEARANCE_M)
         grid = coarse_grid(self.map, radius, self.p_safe, cell or (0.1 if d == 2 else 0.25), clearance)
         route = grid_route(grid, q[None, :d], self.goal[None, :d])[0][0]

@@ -1,15 +1,17 @@
 """The bundled Intel Research Lab log, and one loader for every map file torchsgfp reads."""
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from importlib import resources
+from pathlib import Path
 from typing import Any, Callable
 
 import torch
 
+from .. import cache as disk_cache
 from .. import validate
+from ..cache import cache_dir
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
 from .hilbert import HilbertMap
@@ -32,25 +34,18 @@ def intel_log() -> str:
     return str(resources.files("torchsgfp.maps") / "data" / "intel.gfs.log.gz")
 
 
-def cache_dir() -> str:
-    """Where trained maps are cached: ``$TORCHSGFP_CACHE``, else ``$XDG_CACHE_HOME/torchsgfp``."""
-    root = os.environ.get("TORCHSGFP_CACHE")
-    if not root:
-        root = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "torchsgfp")
-    return root
-
-
 def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int, cache: bool,
                        train: Callable[[], HilbertMap]) -> HilbertMap:
     """``train()``'s map for the file ``path``, from the cache when the same file, kind, options
     and seed were seen.
 
-    The cache entry is ``<cache_dir()>/hilbert-<key>.pt``, the key a SHA-256 over the file's
-    bytes, ``kind`` (the loader: ``"carmen"``, ``"octomap"``, ``"scene"``), ``options`` (JSON, any
-    value ``str()``-ed), ``seed`` and :data:`CACHE_VERSION`. ``cache=False`` always trains and
-    writes nothing; an unreadable entry is retrained and overwritten. Writes are atomic. A cached
-    map's ``cache_file`` names its entry (the coarse grid of :mod:`torchsgfp.offset` is cached
-    beside it).
+    The cache entry is ``hilbert-<key>.pt`` of :mod:`torchsgfp.cache` (atomic, bounded, least
+    recently used evicted first), the key a SHA-256 over the file's bytes, ``kind`` (the loader:
+    ``"carmen"``, ``"octomap"``, ``"scene"``), ``options`` (JSON, any value ``str()``-ed), ``seed``
+    and :data:`CACHE_VERSION`. ``cache=False`` always trains and writes nothing; an unreadable
+    entry is retrained and overwritten. A cached map's ``cache_file`` names its entry; a map read
+    from or written to the cache (:meth:`HilbertMap.load`, :meth:`HilbertMap.save`) has its coarse
+    grid (:mod:`torchsgfp.offset`) disk-cached too, until its weights change.
 
     Raises:
         MapFormatError: ``path`` is missing.
@@ -59,27 +54,16 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
     seed = validate.seed(seed)
     if not os.path.isfile(path):
         raise MapFormatError(f"map file not found: {path}")
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    digest.update(json.dumps({"kind": kind, "seed": seed, "cache_version": CACHE_VERSION, **options},
-                             sort_keys=True, default=str).encode())
-    cached = os.path.join(cache_dir(), f"hilbert-{digest.hexdigest()[:24]}.pt")
-    if cache and os.path.isfile(cached):
-        try:
-            m = HilbertMap.load(cached)
-            m.cache_file = cached  # derived caches (the planner's coarse grid) go beside it
-            return m if options.get("device") is None else m.to(device=options["device"])
-        except MapFormatError:
-            pass  # a stale or partial cache entry: retrain below and overwrite it
+    entry = disk_cache.key(Path(path), json.dumps({"kind": kind, "seed": seed, "cache_version": CACHE_VERSION,
+                                                   **options}, sort_keys=True, default=str))
+    m = disk_cache.read("hilbert", entry, ".pt", lambda file: HilbertMap.load(str(file))) if cache else None
+    if m is not None:
+        m.cache_file = str(disk_cache.entry_path("hilbert", entry, ".pt"))
+        return m if options.get("device") is None else m.to(device=options["device"])
     m = train()
     if cache:
-        os.makedirs(cache_dir(), exist_ok=True)
-        tmp = f"{cached}.{os.getpid()}.tmp"
-        m.save(tmp)
-        os.replace(tmp, cached)
-        m.cache_file = cached
+        written = disk_cache.write("hilbert", entry, ".pt", lambda file: m.save(str(file)))
+        m.cache_file = None if written is None else str(written)
     return m
 
 

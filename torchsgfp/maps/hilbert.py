@@ -10,6 +10,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from .. import validate
+from ..cache import mark_saved
 from ..errors import InvalidInputError, MapFormatError
 from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFFeatures
 from ..invariant import aligned
@@ -333,8 +334,10 @@ class HilbertMap(OccupancyMap):
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def save(self, path: str) -> None:
-        """Write the fitted map (config and tensors) to ``path``."""
+        """Write the fitted map (config and tensors) to ``path``. Until its tensors change, what is
+        derived from the map (the planner's coarse grid) may be disk-cached (:mod:`torchsgfp.cache`)."""
         torch.save(self.state_dict(), path)
+        mark_saved(self)
 
     @classmethod
     def load(cls, path: str, map_location: str | torch.device | None = None) -> "HilbertMap":
@@ -364,6 +367,7 @@ class HilbertMap(OccupancyMap):
         except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as exc:
             raise MapFormatError(f"{path}: not a saved HilbertMap ({_first_sentence(exc)})") from None
         m.weight.requires_grad_(False)
+        mark_saved(m)
         return m
 
 

@@ -14,8 +14,8 @@ clearance); a smaller one hugs the surface with more, smaller spheres. ``experim
 measures count, coverage, protrusion and volume for several tolerances.
 
 A mesh that is not watertight is replaced by its convex hull (its inside is otherwise undefined).
-Fits are cached on disk in ``spheres/`` of the map cache folder (:func:`torchsgfp.maps.datasets.cache_dir`),
-one JSON file per link, keyed by the shapes (mesh file bytes included) and the options.
+Fits are cached on disk (:mod:`torchsgfp.cache`, entries ``spheres-<key>.json``), one JSON file per
+link, keyed by the shapes (mesh file bytes included), the options and :data:`FIT_VERSION`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -32,8 +31,8 @@ import numpy as np
 import torch
 import trimesh
 
+from .. import cache as disk_cache
 from ..errors import RobotDescriptionError
-from ..maps.datasets import cache_dir
 from .urdf_model import Shape, URDFModel, resolve_mesh, rpy_matrix
 
 log = logging.getLogger(__name__)
@@ -192,19 +191,13 @@ def fit_link(
         return exact
     meshes = [shape_mesh(s, urdf_path, package_dirs) for s in others]
     key = _cache_key(others, urdf_path, package_dirs, tolerance, coverage)
-    cached = _cache_path(key)
-    if cached.is_file():
-        try:
-            return exact + [(c, r) for c, r in json.loads(cached.read_text())]
-        except (ValueError, TypeError):
-            log.warning("ignoring a corrupt sphere cache file %s", cached)
+    cached = disk_cache.read("spheres", key, ".json", lambda path: [(c, r) for c, r in json.loads(path.read_text())])
+    if cached is not None:
+        return exact + cached
     generator = torch.Generator().manual_seed(int(key[:12], 16))
     fitted = fit_solid(Solid(meshes), tolerance, coverage, generator)
     fitted = [([round(v, 5) for v in c], round(r, 5)) for c, r in fitted]
-    cached.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cached.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(fitted))
-    tmp.replace(cached)
+    disk_cache.write("spheres", key, ".json", lambda path: path.write_text(json.dumps(fitted)))
     return exact + fitted
 
 
@@ -237,16 +230,14 @@ def fit_spheres(
 
 
 def _cache_key(shapes, urdf_path, package_dirs, tolerance, coverage) -> str:
+    """The fit's cache key (and its generator's seed): a SHA-256 over the fit's version and options,
+    each shape, and each mesh file's bytes."""
     h = hashlib.sha256(f"v{FIT_VERSION} tol={tolerance!r} cov={coverage!r} n={SURFACE_SAMPLES},{CANDIDATES},{REFINE_ROUNDS}".encode())
     for s in shapes:
         h.update(repr((s.kind, s.origin, s.size, s.scale)).encode())
         if s.kind == "mesh":
             h.update(resolve_mesh(s.filename, urdf_path, package_dirs).read_bytes())
     return h.hexdigest()
-
-
-def _cache_path(key: str) -> Path:
-    return Path(cache_dir()) / "spheres" / f"{key}.json"
 
 
 __all__ = ["BodySphere", "DEFAULT_TOLERANCE", "DEFAULT_COVERAGE", "Solid", "shape_mesh", "fit_solid", "fit_link",
