@@ -161,8 +161,8 @@ def read(kind: str, entry_key: str, suffix: str, load: Callable[[Path], T]) -> T
 
 def write(kind: str, entry_key: str, suffix: str, save: Callable[[Path], None]) -> Path | None:
     """``save(tmp)`` then rename ``tmp`` to the entry's path, atomically, and trim the folder to
-    :func:`size_limit` (this entry too, when it alone is over the limit). Returns the entry's path,
-    or None where nothing was kept (a limit of 0, a read-only or full folder)."""
+    :func:`size_limit`, least recently used first. Returns the entry's path, or None where nothing
+    was kept (a limit of 0, an entry alone over the limit, a read-only or full folder)."""
     limit = size_limit()
     if limit == 0:
         return None
@@ -171,6 +171,9 @@ def write(kind: str, entry_key: str, suffix: str, save: Callable[[Path], None]) 
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         save(tmp)
+        if tmp.stat().st_size > limit:
+            _remove(tmp)
+            return None
         os.replace(tmp, path)
     except OSError as exc:
         log.warning("not caching %s (%s)", path, exc)

@@ -171,23 +171,22 @@ def _disk_key(occupancy_map: OccupancyMap, key: tuple) -> str | None:
 
 def _write_grid(path, grid: CoarseGrid) -> None:
     """Save ``grid`` and its route graph (built) at ``path``."""
-    weight, cells, matrix, _, centres = grid.graph
+    weight, _, matrix, _, _ = grid.graph
     torch.save({"origin": grid.origin.cpu(), "cell": grid.cell, "blocked": grid.blocked.cpu(),
-                "penalty": grid.penalty.cpu(), "weight": weight, "cells": torch.from_numpy(cells),
-                "data": torch.from_numpy(matrix.data), "indices": torch.from_numpy(matrix.indices),
-                "indptr": torch.from_numpy(matrix.indptr), "centres": torch.from_numpy(centres),
+                "penalty": grid.penalty.cpu(), "weight": weight, "data": torch.from_numpy(matrix.data),
+                "indices": torch.from_numpy(matrix.indices), "indptr": torch.from_numpy(matrix.indptr),
                 "components": torch.from_numpy(grid.components)}, path)
 
 
 def _read_grid(path) -> CoarseGrid:
-    """The grid :func:`_write_grid` saved at ``path``, its route graph with it (the k-d tree rebuilt)."""
+    """The grid :func:`_write_grid` saved at ``path``, its route graph with it (cells and k-d tree rebuilt)."""
     saved = torch.load(path, weights_only=True)
-    cells = saved["cells"].numpy()
-    n = len(cells)
+    n = len(saved["indptr"]) - 1
+    grid = CoarseGrid(saved["origin"], saved["cell"], saved["blocked"], saved["penalty"],
+                      components=saved["components"].numpy())
     matrix = csr_matrix((saved["data"].numpy(), saved["indices"].numpy(), saved["indptr"].numpy()), shape=(n, n))
-    graph = (saved["weight"], cells, matrix, cKDTree(cells) if n else None, saved["centres"].numpy())
-    return CoarseGrid(saved["origin"], saved["cell"], saved["blocked"], saved["penalty"], graph,
-                      saved["components"].numpy())
+    grid.graph = (saved["weight"], *_with_cells(grid, matrix))
+    return grid
 
 
 def _rasterise(occupancy_map: OccupancyMap, radius: float, p_block: float, cell: float, clearance: float,
@@ -229,9 +228,15 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
         weights[:, k] = np.linalg.norm(step) * grid.cell * 0.5 * (own + cost[other])
     edge = columns >= 0
     matrix = csr_matrix((weights[edge], columns[edge], np.concatenate([[0], np.cumsum(edge.sum(1))])), shape=(n, n))
-    cells = np.ascontiguousarray(np.stack(np.unravel_index(at, free.shape)[::-1], 1) - 1)  # (F, d) in x, y[, z] order
+    return _with_cells(grid, matrix)
+
+
+def _with_cells(grid: CoarseGrid, matrix) -> tuple:
+    """``(cells (F, d) x, y[, z] order, matrix, k-d tree of the cells, centres (F, d) float64 metres)``
+    for the graph ``matrix`` of ``grid``'s free cells (row-major, as :func:`_graph` numbers them)."""
+    cells = np.ascontiguousarray(np.argwhere(~grid.blocked.cpu().numpy())[:, ::-1])
     centres = grid.centre(torch.from_numpy(cells), torch.zeros((), dtype=torch.float64)).numpy()
-    return cells, matrix, cKDTree(cells) if n else None, centres
+    return cells, matrix, cKDTree(cells) if len(cells) else None, centres
 
 
 def _components(grid: CoarseGrid) -> np.ndarray:
