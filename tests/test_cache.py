@@ -19,7 +19,11 @@ def folder(tmp_path, monkeypatch):
 
 
 def put(name: str, size: int) -> Path | None:
-    return cache.write("test", name, ".bin", lambda path: path.write_bytes(b"x" * size))
+    return cache.write("test", cache.key(name), ".bin", lambda path: path.write_bytes(b"x" * size))
+
+
+def name(entry: str) -> str:
+    return f"test-{cache.key(entry)}.bin"
 
 
 def entries(folder: Path) -> list[str]:
@@ -40,13 +44,22 @@ def test_least_recently_used_entries_go_first(folder, monkeypatch):
     monkeypatch.setenv(cache.LIMIT_VARIABLE, "250")
     put("a", 100)
     put("b", 100)
-    os.utime(folder / "test-a.bin", ns=(1, 1))  # a is older than b ...
-    os.utime(folder / "test-b.bin", ns=(2, 2))
-    assert cache.read("test", "a", ".bin", Path.read_bytes) == b"x" * 100  # ... until it is read
+    os.utime(folder / name("a"), ns=(1, 1))  # a is older than b ...
+    os.utime(folder / name("b"), ns=(2, 2))
+    assert cache.read("test", cache.key("a"), ".bin", Path.read_bytes) == b"x" * 100  # ... until it is read
     assert put("c", 100) is not None
-    assert entries(folder) == ["test-a.bin", "test-c.bin"]  # b, the least recently used, went
-    assert put("huge", 300) is None and entries(folder) == ["test-a.bin", "test-c.bin"]  # over the limit alone
-    assert cache.read("test", "b", ".bin", Path.read_bytes) is None
+    assert entries(folder) == sorted([name("a"), name("c")])  # b, the least recently used, went
+    assert put("huge", 300) is None and entries(folder) == sorted([name("a"), name("c")])  # over the limit alone
+    assert cache.read("test", cache.key("b"), ".bin", Path.read_bytes) is None
+
+
+def test_files_the_cache_did_not_write_are_left_alone(folder, monkeypatch):
+    folder.mkdir()
+    (folder / "notes.txt").write_bytes(b"y" * 500)
+    monkeypatch.setenv(cache.LIMIT_VARIABLE, "150")
+    put("a", 100)
+    put("b", 100)
+    assert entries(folder) == sorted(["notes.txt", name("b")])
 
 
 def test_a_limit_of_zero_writes_nothing(folder, monkeypatch):
@@ -59,14 +72,14 @@ def test_a_failed_write_leaves_no_entry_and_a_bad_entry_is_removed(folder):
         path.write_bytes(b"half")
         raise OSError("disk full")
 
-    assert cache.write("test", "a", ".bin", broken) is None
+    assert cache.write("test", cache.key("a"), ".bin", broken) is None
     assert entries(folder) == []  # neither the entry nor its temporary file
     put("b", 10)
 
     def refuse(path: Path) -> bytes:
         raise ValueError("not this format")
 
-    assert cache.read("test", "b", ".bin", refuse) is None
+    assert cache.read("test", cache.key("b"), ".bin", refuse) is None
     assert entries(folder) == []
 
 

@@ -183,21 +183,40 @@ def write(kind: str, entry_key: str, suffix: str, save: Callable[[Path], None]) 
     return path if path.is_file() else None
 
 
-def trim(limit: int | None = None) -> None:
-    """Remove least recently used files of the cache folder (subfolders included) until it holds at
-    most ``limit`` bytes (default :func:`size_limit`); temporary files still being written are left."""
-    limit = size_limit() if limit is None else limit
-    now, files = time.time(), []
-    for folder, _, names in os.walk(cache_dir()):
+_ENTRY = re.compile(r"[a-z]+-[0-9a-f]{24,64}\.[a-z]+")  # <kind>-<key><suffix>: what write() names
+_TEMPORARY = re.compile(r"\.[a-z]+-[0-9a-f]{24,64}\.[a-z]+\.\d+\.[0-9a-f]{8}\.tmp")  # write()'s files in flight
+_LEGACY = ("spheres", re.compile(r"[0-9a-f]{64}\.json"))  # fitted spheres as cached before this module
+
+
+def _entries() -> list[tuple[int, int, str]]:
+    """``(mtime ns, bytes, path)`` of every file of the cache folder that this module wrote (nothing
+    else there is touched): entries, temporary files left by a crashed writer, legacy sphere fits."""
+    now, out = time.time(), []
+    root = cache_dir()
+    for folder, pattern in ((root, None), (os.path.join(root, _LEGACY[0]), _LEGACY[1])):
+        try:
+            names = os.listdir(folder)
+        except OSError:
+            continue
         for name in names:
+            temporary = pattern is None and _TEMPORARY.fullmatch(name)
+            if not (temporary or (_ENTRY if pattern is None else pattern).fullmatch(name)):
+                continue
             path = os.path.join(folder, name)
             try:
                 stat = os.stat(path)
             except OSError:
                 continue  # removed by another process meanwhile
-            if name.endswith(".tmp") and now - stat.st_mtime < STALE_TEMPORARY_S:
-                continue
-            files.append((stat.st_mtime_ns, stat.st_size, path))
+            if not temporary or now - stat.st_mtime > STALE_TEMPORARY_S:  # a recent one is being written
+                out.append((stat.st_mtime_ns, stat.st_size, path))
+    return out
+
+
+def trim(limit: int | None = None) -> None:
+    """Remove the least recently used entries of the cache folder until they take at most ``limit``
+    bytes (default :func:`size_limit`). Only files this module names are counted or removed."""
+    limit = size_limit() if limit is None else limit
+    files = _entries()
     total = sum(size for _, size, _ in files)
     for _, size, path in sorted(files):
         if total <= limit:
