@@ -144,7 +144,8 @@ def test_sample_path_reads_each_path_as_the_path_itself_does(intel_map, queries)
     assert lengths.min() < lengths.max()  # the batch mixes lengths: some rows padded
     for b in range(len(start)):
         own = sample_path(path, robot, 0.05, rows=torch.tensor([b]))[0]
-        torch.testing.assert_close(waypoints[b, : own.shape[0]], own, rtol=0, atol=1e-6)
+        # to a float32 ulp or two: a group's paths are evaluated in one product, a lone path in its own
+        torch.testing.assert_close(waypoints[b, : own.shape[0]], own, rtol=2.5e-7, atol=1e-6)
         assert torch.equal(waypoints[b, own.shape[0]:], goal[b].expand(waypoints.shape[1] - own.shape[0], -1))
 
 
