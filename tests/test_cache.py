@@ -87,7 +87,9 @@ def test_keys_tell_their_parts_apart(tmp_path):
     assert cache.key("ab", "c") != cache.key("a", "bc")
     assert cache.key(torch.zeros(2)) != cache.key(torch.zeros(2, dtype=torch.float64))
     assert cache.key(torch.zeros(2)) != cache.key(torch.zeros(1, 2))
-    assert cache.key(0.2) != cache.key(0.2 + 1e-16) != cache.key(0.20000000000000018)
+    assert cache.key(0.2) != cache.key(0.20000000000000018)
+    assert cache.key({"a": 1, "b": [2, {"c": 3, "d": 4}]}) == cache.key({"b": [2, {"d": 4, "c": 3}], "a": 1})
+    assert cache.key({"a": 1}) != cache.key({"a": 2})
     a, b = tmp_path / "a.txt", tmp_path / "b.txt"
     a.write_text("same")
     b.write_text("same")

@@ -70,7 +70,7 @@ def size_limit() -> int:
 def key(*parts: Any) -> str:
     """A hex SHA-256 (24 digits) over ``parts``, each hashed by kind: a tensor or array by its dtype,
     shape and bytes (wherever it lives), a :class:`~pathlib.Path` by the file's bytes, ``bytes`` as
-    they are, anything else by its ``repr``. Each part is tagged and length-prefixed, so different
+    they are, anything else by its ``repr`` (dicts with their keys sorted: insertion order is no part of a key). Each part is tagged and length-prefixed, so different
     sequences of parts never hash alike by concatenation."""
     digest = hashlib.sha256()
     for part in parts:
@@ -84,10 +84,19 @@ def key(*parts: Any) -> str:
         elif isinstance(part, (bytes, bytearray)):
             tag, data = "bytes", bytes(part)
         else:
-            tag, data = "repr", repr(part).encode()
+            tag, data = "repr", repr(_sorted(part)).encode()
         digest.update(f"{tag} {len(data)}:".encode())
         digest.update(data)
     return digest.hexdigest()[:24]
+
+
+def _sorted(value: Any) -> Any:
+    """``value`` with every dict in it (within lists and tuples too) as a tuple of its items sorted by key."""
+    if isinstance(value, dict):
+        return tuple(sorted(((repr(k), _sorted(v)) for k, v in value.items())))
+    if isinstance(value, (list, tuple)):
+        return type(value)(_sorted(v) for v in value)
+    return value
 
 
 def _file_digest(path: Path) -> bytes:
