@@ -41,6 +41,7 @@ __all__ = [
     "OccupancyMap", "HilbertMap", "OccupancyGrid", "load_map", "read_carmen", "read_ros_map",
     "training_points", "read_octomap", "worlds", "KernelPath", "time_features", "Robot", "PointRobot",
     "DiscRobot", "SphereRobot", "SE2Robot", "URDFRobot", "load_robot",
-    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "sample_queries", "PlanResult", "PlanStatus",
+    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "sample_queries", "PlanResult",
+    "PlanStatus",
     "dense_check", "path_length", "PlanningLayer", "LayerResult", "path_energy",
 ]

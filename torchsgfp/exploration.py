@@ -111,7 +111,7 @@ class Episode:
     latency_cpu: list[float]  # CPU seconds of this process in each replan (all threads)
     replans: dict  # replans by kind (Replan.kind; "refused": the robot's spot read unsafe or uncertified)
     reason: str  # why the goal was not reached ("" when it was)
-    status: PlanStatus  # SUCCESS: reached; CUT_OFF: the replanner gave up (the goal cut off); ITERATION_LIMIT: time limit
+    status: PlanStatus  # SUCCESS: reached; CUT_OFF: the replanner gave up (goal cut off); ITERATION_LIMIT: time limit
     stuck_steps: int  # control periods the robot could not move
     retreat_steps: int  # control periods spent backing up (:func:`retreat`)
     min_clearance: float  # least distance from the footprint to a true wall cell

@@ -161,7 +161,8 @@ def plan_rrtstar(
         if p is not None:
             waypoints[b] = _resample(p, K)
     waypoints[:, 0], waypoints[:, -1] = query.start, query.goal
-    status = torch.tensor([PlanStatus.ITERATION_LIMIT if f else PlanStatus.SUCCESS for f in failures])  # its budget ran out
+    # no exact solution: its iteration or time budget ran out
+    status = torch.tensor([PlanStatus.ITERATION_LIMIT if f else PlanStatus.SUCCESS for f in failures])
     return finish(occupancy_map, query, waypoints, samples=torch.tensor(samples),
                   iterations=torch.tensor(iterations), map_queries=queries, failures=failures, status=status)
 
