@@ -176,7 +176,7 @@ def test_short_exploration_reaches_without_collision(intel_start):
     occ = torch.nonzero(world.occupied).double()
     region = torch.stack([world.lower + occ.amin(0) * world.cell, world.lower + (occ.amax(0) + 1) * world.cell])
     ep = explore(world, walls, SimulatedLaser(world, noise=0.02), start, goal, region, time_limit=20.0, seed=0)
-    assert ep.reached and ep.collisions == 0
+    assert ep.reached and ep.collisions == 0 and ep.status == PlanStatus.SUCCESS and ep.reason == ""
     assert ep.driven >= float((goal - start).norm()) - 1e-3
     # independent clearance: every driven disc against the solid cells' squares
     solid = torch.nonzero(world.solid()).double()
