@@ -1,24 +1,24 @@
-# Franka Emika Panda with its gripper, fingers held fully open (0.04 m each: the widest hand).
-# Body spheres hand-placed from the URDF's kinematic skeleton and inertial origins at the zero
-# configuration (the URDF ships without meshes): 45 spheres, 6-8 cm on the arm, covering each link
-# with some margin; centres are in each link's own frame. Load with torchsgfp.robots.load_robot.
+# panda: 342 body spheres fitted to the collision geometry of
+# panda.urdf by `torchsgfp spheres` (sphere_tolerance 0.01 m: no sphere sticks out
+# of its link by more than that). Edit freely: centres are in each link's frame, metres.
+# self_collision_ignore: link pairs overlapping at the home configuration or never overlapping
+# in random configurations (recompute after editing spheres).
 type: urdf
 urdf: franka_panda/panda.urdf
-fixed_joints: {panda_finger_joint1: 0.04}   # panda_finger_joint2 mimics it
-base_xyz: [0, 0, 0]       # the base link in the map frame, metres
-base_rpy: [0, 0, 0]
+fixed_joints: {panda_finger_joint1: 0.04}
+base_xyz: [0, 0, 0.02]   # on a 2 cm mounting plate: the fitted base spheres clear the floor z = 0 by 1 cm
 workspace_dim: 3
-surface_points: 6         # samples per sphere surface besides its centre: 0, 6, 14 or 26
-# Link pairs never checked for self-collision besides adjacent ones: overlapping at the home
-# configuration (all zeros) or never overlapping in 20000 random configurations
-# (torchsgfp.robots.self_collision.default_ignore, seed 0). Recompute after editing the spheres.
+surface_points: 6
+sphere_tolerance: 0.01
 self_collision_ignore:
   - [panda_hand, panda_link3]
   - [panda_hand, panda_link4]
   - [panda_hand, panda_link5]
   - [panda_leftfinger, panda_link3]
+  - [panda_leftfinger, panda_link4]
   - [panda_link0, panda_link2]
   - [panda_link0, panda_link3]
+  - [panda_link0, panda_link4]
   - [panda_link1, panda_link3]
   - [panda_link1, panda_link4]
   - [panda_link2, panda_link4]
@@ -28,64 +28,361 @@ self_collision_ignore:
   - [panda_link3, panda_rightfinger]
   - [panda_link4, panda_link6]
   - [panda_link4, panda_link7]
+  - [panda_link4, panda_rightfinger]
   - [panda_link5, panda_link7]
   - [panda_link5, panda_rightfinger]
   - [panda_link6, panda_rightfinger]
 spheres:
-  # panda_link0 (the fixed base: its spheres stay above the mounting plane z = 0, by 1 cm, so
-  # that a map whose data ends at the floor contains every body point)
-  - {link: panda_link0, centre: [0, 0, 0.09], radius: 0.08}
-  - {link: panda_link0, centre: [-0.08, 0, 0.08], radius: 0.07}
-  - {link: panda_link0, centre: [0.06, 0, 0.07], radius: 0.06}
-  - {link: panda_link0, centre: [0, 0, 0.15], radius: 0.07}
-  - {link: panda_link0, centre: [-0.06, 0, 0.15], radius: 0.06}
+  # panda_link0
+  - {link: panda_link0, centre: [-0.04349, 0.00043, 0.05966], radius: 0.06968}
+  - {link: panda_link0, centre: [-0.08564, 0.032, 0.03437], radius: 0.04438}
+  - {link: panda_link0, centre: [-0.00063, 0.03346, 0.04373], radius: 0.05264}
+  - {link: panda_link0, centre: [-0.03083, -0.03853, 0.04371], radius: 0.05235}
+  - {link: panda_link0, centre: [0.03272, -0.02106, 0.0286], radius: 0.03798}
+  - {link: panda_link0, centre: [-0.12004, -0.00653, 0.02064], radius: 0.03065}
+  - {link: panda_link0, centre: [-0.003, -0.02215, 0.0965], radius: 0.0535}
+  - {link: panda_link0, centre: [0.0275, 0.01545, 0.11431], radius: 0.03569}
+  - {link: panda_link0, centre: [0.00066, -0.04885, 0.02997], radius: 0.03996}
+  - {link: panda_link0, centre: [-0.11868, -0.03614, 0.01894], radius: 0.02894}
+  - {link: panda_link0, centre: [-0.0376, 0.05351, 0.02476], radius: 0.03476}
+  - {link: panda_link0, centre: [0.00139, 0.03654, 0.10841], radius: 0.03686}
+  - {link: panda_link0, centre: [-0.07149, -0.01005, 0.04489], radius: 0.0549}
+  - {link: panda_link0, centre: [0.04307, 0.02534, 0.02275], radius: 0.02884}
+  - {link: panda_link0, centre: [-0.12616, 0.02752, 0.01898], radius: 0.02564}
+  - {link: panda_link0, centre: [-0.00082, 0.06029, 0.02488], radius: 0.03489}
+  - {link: panda_link0, centre: [0.05505, -0.00579, 0.01702], radius: 0.02411}
+  - {link: panda_link0, centre: [-0.1095, -0.05379, 0.01642], radius: 0.02643}
+  - {link: panda_link0, centre: [-0.02347, -0.06837, 0.01911], radius: 0.02914}
+  - {link: panda_link0, centre: [0.04205, -0.011, 0.12238], radius: 0.02345}
+  - {link: panda_link0, centre: [-0.06769, 0.06835, 0.01065], radius: 0.02065}
+  - {link: panda_link0, centre: [-0.12722, 0.05333, 0.00911], radius: 0.01911}
+  - {link: panda_link0, centre: [-0.14268, -0.03546, 0.0074], radius: 0.01607}
+  - {link: panda_link0, centre: [-0.01806, -0.0105, 0.06578], radius: 0.07361}
+  - {link: panda_link0, centre: [-0.02012, 0.08273, 0.00772], radius: 0.01705}
+  - {link: panda_link0, centre: [-0.06547, -0.06803, 0.0097], radius: 0.01972}
+  - {link: panda_link0, centre: [-0.05284, 0.01181, 0.05749], radius: 0.06436}
+  - {link: panda_link0, centre: [-0.1051, 0.06522, 0.00691], radius: 0.01691}
+  - {link: panda_link0, centre: [0.03354, 0.0519, 0.00936], radius: 0.01873}
+  - {link: panda_link0, centre: [0.00154, -0.07988, 0.00753], radius: 0.01751}
+  - {link: panda_link0, centre: [0.02827, -0.05877, 0.00897], radius: 0.01844}
+  - {link: panda_link0, centre: [-0.02705, -0.01969, 0.1102], radius: 0.0398}
+  - {link: panda_link0, centre: [-0.03171, 0.01223, 0.09404], radius: 0.05557}
+  - {link: panda_link0, centre: [-0.14335, 0.00932, 0.00623], radius: 0.01624}
+  - {link: panda_link0, centre: [0.03141, -0.03242, 0.12508], radius: 0.02171}
+  - {link: panda_link0, centre: [-0.06027, -0.04508, 0.05123], radius: 0.04053}
+  - {link: panda_link0, centre: [-0.09256, 0.00759, 0.03956], radius: 0.04655}
+  - {link: panda_link0, centre: [0.06305, 0.02129, 0.00881], radius: 0.01405}
+  - {link: panda_link0, centre: [0.05289, -0.03675, 0.00941], radius: 0.01597}
+  - {link: panda_link0, centre: [-0.00014, -0.00085, 0.07199], radius: 0.07216}
+  - {link: panda_link0, centre: [-0.13728, 0.04042, 0.00779], radius: 0.0178}
+  - {link: panda_link0, centre: [0.02828, 0.04267, 0.13295], radius: 0.01503}
+  - {link: panda_link0, centre: [-0.05237, -0.07609, 0.01127], radius: 0.01724}
+  - {link: panda_link0, centre: [-0.1349, -0.06067, 0.0061], radius: 0.01352}
+  - {link: panda_link0, centre: [-0.01339, 0.03196, 0.0774], radius: 0.0473}
+  - {link: panda_link0, centre: [-0.10489, -0.03153, 0.04079], radius: 0.0314}
+  - {link: panda_link0, centre: [0.02547, 0.07412, 0.00624], radius: 0.01006}
+  - {link: panda_link0, centre: [0.05075, 0.04498, 0.00963], radius: 0.01274}
+  - {link: panda_link0, centre: [-0.08444, -0.05782, 0.01747], radius: 0.02748}
+  - {link: panda_link0, centre: [-0.00926, 0.03024, 0.1132], radius: 0.0368}
+  - {link: panda_link0, centre: [0.04492, -0.05235, 0.00129], radius: 0.01044}
+  - {link: panda_link0, centre: [-0.04243, 0.08531, 0.00226], radius: 0.0109}
+  - {link: panda_link0, centre: [0.04281, 0.00731, 0.12347], radius: 0.02335}
+  - {link: panda_link0, centre: [-0.10313, 0.04699, 0.02517], radius: 0.03047}
+  - {link: panda_link0, centre: [-0.14867, 0.0249, 0.00084], radius: 0.01084}
+  - {link: panda_link0, centre: [-0.04205, 0.03481, 0.03801], radius: 0.04802}
+  - {link: panda_link0, centre: [-0.03652, 0.00012, 0.08508], radius: 0.05973}
+  - {link: panda_link0, centre: [0.00064, -0.03616, 0.11475], radius: 0.03525}
+  - {link: panda_link0, centre: [-0.06294, 0.07484, 0.00739], radius: 0.01658}
+  - {link: panda_link0, centre: [-0.14, -0.01037, 0.01171], radius: 0.0194}
+  - {link: panda_link0, centre: [-0.06733, -0.04189, 0.03054], radius: 0.04056}
+  - {link: panda_link0, centre: [-0.04197, -0.07866, 0.00389], radius: 0.01391}
+  - {link: panda_link0, centre: [0.01863, -0.0769, 0.00508], radius: 0.01295}
+  - {link: panda_link0, centre: [-0.00945, -0.08102, 0.01525], radius: 0.01997}
+  - {link: panda_link0, centre: [0.05979, -0.02081, 0.00143], radius: 0.0103}
+  - {link: panda_link0, centre: [0.05439, 0.00405, 0.01045], radius: 0.01943}
+  - {link: panda_link0, centre: [-0.00331, -0.02893, 0.0644], radius: 0.05535}
+  - {link: panda_link0, centre: [-0.08843, 0.07051, 0.00756], radius: 0.01586}
+  - {link: panda_link0, centre: [0.0091, 0.04053, 0.05848], radius: 0.03913}
+  - {link: panda_link0, centre: [0.0053, 0.00361, 0.05603], radius: 0.06593}
+  - {link: panda_link0, centre: [0.04931, 0.03237, 0.00783], radius: 0.0169}
+  - {link: panda_link0, centre: [0.00388, 0.08345, 0.00885], radius: 0.01803}
   # panda_link1
-  - {link: panda_link1, centre: [0, 0, -0.153], radius: 0.07}
-  - {link: panda_link1, centre: [0, 0, -0.093], radius: 0.07}
-  - {link: panda_link1, centre: [0, -0.03, -0.043], radius: 0.07}
-  - {link: panda_link1, centre: [0, -0.05, 0], radius: 0.06}
+  - {link: panda_link1, centre: [-0.00066, -0.01471, -0.13248], radius: 0.0642}
+  - {link: panda_link1, centre: [0.0028, -0.03595, 0.00191], radius: 0.05935}
+  - {link: panda_link1, centre: [0.00057, -0.02249, -0.07936], radius: 0.06446}
+  - {link: panda_link1, centre: [0.00158, 0.0051, -0.14531], radius: 0.05669}
+  - {link: panda_link1, centre: [0.00122, -0.02542, -0.03825], radius: 0.06115}
+  - {link: panda_link1, centre: [0.00217, -0.00563, -0.10992], radius: 0.06288}
+  - {link: panda_link1, centre: [0.00045, -0.03827, -0.10129], radius: 0.05974}
+  - {link: panda_link1, centre: [-0.00594, -0.07333, 0.00175], radius: 0.05608}
+  - {link: panda_link1, centre: [-0.01165, -0.0258, -0.15498], radius: 0.04701}
+  - {link: panda_link1, centre: [-0.02744, 0.01649, -0.17096], radius: 0.03104}
+  - {link: panda_link1, centre: [-0.00943, -0.02785, -0.00351], radius: 0.05273}
+  - {link: panda_link1, centre: [0.03371, -0.00778, -0.17271], radius: 0.02929}
+  - {link: panda_link1, centre: [-0.03111, -0.00038, -0.04598], radius: 0.03276}
+  - {link: panda_link1, centre: [0.01636, 0.03368, -0.17203], radius: 0.02757}
+  - {link: panda_link1, centre: [0.01502, -0.0315, -0.16116], radius: 0.03899}
+  - {link: panda_link1, centre: [-0.01421, 0.04135, -0.1831], radius: 0.0189}
+  - {link: panda_link1, centre: [-0.03184, 0.00147, -0.16968], radius: 0.03232}
+  - {link: panda_link1, centre: [0.0005, -0.01476, 0.03634], radius: 0.02827}
+  - {link: panda_link1, centre: [0.03953, 0.01151, -0.17886], radius: 0.02313}
+  - {link: panda_link1, centre: [-0.02207, -0.01515, 0.0212], radius: 0.0321}
+  - {link: panda_link1, centre: [0.00603, -0.08658, 0.00832], radius: 0.04964}
+  - {link: panda_link1, centre: [0.00108, -0.04264, -0.06838], radius: 0.06276}
+  - {link: panda_link1, centre: [-0.04253, -0.00446, -0.01504], radius: 0.02228}
+  - {link: panda_link1, centre: [-0.00873, -0.00525, -0.09204], radius: 0.05615}
+  - {link: panda_link1, centre: [-0.04478, -0.01894, -0.1839], radius: 0.01684}
+  - {link: panda_link1, centre: [0.02613, -0.01292, 0.04009], radius: 0.01717}
+  - {link: panda_link1, centre: [0.03209, -0.02756, -0.1815], radius: 0.0205}
+  - {link: panda_link1, centre: [-0.03412, 0.03325, -0.18459], radius: 0.01726}
+  - {link: panda_link1, centre: [0.02447, -0.00773, -0.06283], radius: 0.04052}
+  - {link: panda_link1, centre: [0.03559, 0.03153, -0.18268], radius: 0.01723}
+  - {link: panda_link1, centre: [-0.0003, 0.04646, -0.18356], radius: 0.01844}
+  - {link: panda_link1, centre: [-0.04493, -0.01127, 0.01216], radius: 0.01818}
+  - {link: panda_link1, centre: [0.00161, -0.06498, -0.0266], radius: 0.06058}
+  - {link: panda_link1, centre: [-0.00568, -0.05216, -0.18377], radius: 0.01547}
+  - {link: panda_link1, centre: [0.02232, -0.01977, -0.01087], radius: 0.04261}
+  - {link: panda_link1, centre: [-0.04763, 0.01652, -0.18292], radius: 0.0147}
+  - {link: panda_link1, centre: [0.03991, -0.00118, 0.02853], radius: 0.01281}
   # panda_link2
-  - {link: panda_link2, centre: [0, 0, 0.05], radius: 0.065}
-  - {link: panda_link2, centre: [0, 0, 0], radius: 0.07}
-  - {link: panda_link2, centre: [0, -0.057, 0], radius: 0.065}
-  - {link: panda_link2, centre: [0, -0.107, 0.02], radius: 0.065}
-  - {link: panda_link2, centre: [0, -0.157, 0], radius: 0.065}
+  - {link: panda_link2, centre: [-0.00095, -0.14227, 0.02019], radius: 0.0614}
+  - {link: panda_link2, centre: [-0.00342, -0.00288, 0.05595], radius: 0.06135}
+  - {link: panda_link2, centre: [-0.00063, -0.11752, 0.00212], radius: 0.06209}
+  - {link: panda_link2, centre: [0.0062, -0.00997, 0.08178], radius: 0.05326}
+  - {link: panda_link2, centre: [0.00102, -0.01951, 0.03478], radius: 0.0639}
+  - {link: panda_link2, centre: [0.00517, -0.09312, 0.04209], radius: 0.05769}
+  - {link: panda_link2, centre: [-0.00394, -0.06182, 0.04536], radius: 0.06004}
+  - {link: panda_link2, centre: [-0.00869, -0.15659, -0.01543], radius: 0.04713}
+  - {link: panda_link2, centre: [0.00687, -0.06039, 0.01199], radius: 0.05443}
+  - {link: panda_link2, centre: [-0.00586, 0.02213, 0.02554], radius: 0.04191}
+  - {link: panda_link2, centre: [-0.00779, 0.0094, 0.09174], radius: 0.04437}
+  - {link: panda_link2, centre: [-0.01322, -0.05668, 0.0125], radius: 0.05173}
+  - {link: panda_link2, centre: [0.03186, -0.16701, -0.00906], radius: 0.03176}
+  - {link: panda_link2, centre: [6e-05, -0.04902, 0.06592], radius: 0.05447}
+  - {link: panda_link2, centre: [0.02523, 0.01818, 0.0148], radius: 0.03203}
+  - {link: panda_link2, centre: [0.01222, -0.16965, -0.02676], radius: 0.03435}
+  - {link: panda_link2, centre: [0.03342, -0.17545, 0.01868], radius: 0.02855}
+  - {link: panda_link2, centre: [-0.02914, -0.17077, 0.01773], radius: 0.03323}
+  - {link: panda_link2, centre: [-0.02096, 0.00921, 0.02231], radius: 0.04195}
+  - {link: panda_link2, centre: [0.01111, 0.00737, 0.08611], radius: 0.04676}
+  - {link: panda_link2, centre: [-0.0331, -0.18561, -0.03213], radius: 0.01839}
+  - {link: panda_link2, centre: [0.02493, -0.03246, 0.00893], radius: 0.03991}
+  - {link: panda_link2, centre: [-0.0483, -0.18434, -0.01361], radius: 0.01469}
+  - {link: panda_link2, centre: [-0.01462, -0.02078, 0.07307], radius: 0.0467}
+  - {link: panda_link2, centre: [-0.01691, -0.10162, 0.03968], radius: 0.04617}
+  - {link: panda_link2, centre: [0.00018, -0.09132, 0.00483], radius: 0.05704}
+  - {link: panda_link2, centre: [-0.00676, -0.17278, -0.03316], radius: 0.03107}
+  - {link: panda_link2, centre: [-0.01279, -0.01794, 0.02475], radius: 0.05211}
+  - {link: panda_link2, centre: [0.01658, -0.00162, 0.0287], radius: 0.0483}
+  - {link: panda_link2, centre: [0.04676, -0.18717, -0.01381], radius: 0.01607}
+  - {link: panda_link2, centre: [0.02676, -0.19159, 0.04297], radius: 0.01241}
+  - {link: panda_link2, centre: [0.03035, -0.17728, -0.02193], radius: 0.02672}
+  - {link: panda_link2, centre: [-0.02432, -0.17521, 0.03429], radius: 0.02796}
+  - {link: panda_link2, centre: [0.00985, -0.12875, -0.00397], radius: 0.05414}
+  - {link: panda_link2, centre: [0.0181, 0.02033, 0.02563], radius: 0.03762}
+  - {link: panda_link2, centre: [0.00886, -0.18573, 0.04893], radius: 0.01766}
+  - {link: panda_link2, centre: [0.04266, -0.18671, 0.00781], radius: 0.01729}
+  - {link: panda_link2, centre: [0.01985, -0.18228, -0.04014], radius: 0.02003}
+  - {link: panda_link2, centre: [-0.05134, -0.18866, 0.00728], radius: 0.01359}
+  - {link: panda_link2, centre: [0.01226, 0.03468, 0.00501], radius: 0.01984}
   # panda_link3
-  - {link: panda_link3, centre: [0, 0, -0.109], radius: 0.065}
-  - {link: panda_link3, centre: [0, 0, -0.059], radius: 0.065}
-  - {link: panda_link3, centre: [0.04, 0.02, -0.019], radius: 0.065}
-  - {link: panda_link3, centre: [0.0825, 0.04, 0], radius: 0.06}
+  - {link: panda_link3, centre: [0.04545, 0.02751, -0.04009], radius: 0.06732}
+  - {link: panda_link3, centre: [0.08747, 0.05808, 0.0008], radius: 0.05741}
+  - {link: panda_link3, centre: [0.00085, -0.0045, -0.07389], radius: 0.05629}
+  - {link: panda_link3, centre: [0.02568, 0.01263, -0.06853], radius: 0.06247}
+  - {link: panda_link3, centre: [0.00342, 0.00309, -0.05746], radius: 0.05837}
+  - {link: panda_link3, centre: [0.06917, 0.0441, -0.0191], radius: 0.06159}
+  - {link: panda_link3, centre: [0.10363, 0.02229, -0.00464], radius: 0.04247}
+  - {link: panda_link3, centre: [0.04572, 0.01551, -0.0193], radius: 0.05399}
+  - {link: panda_link3, centre: [0.03429, -0.01457, -0.09347], radius: 0.03753}
+  - {link: panda_link3, centre: [0.02054, 0.02712, -0.08144], radius: 0.04956}
+  - {link: panda_link3, centre: [0.09072, 0.02665, 0.01492], radius: 0.04697}
+  - {link: panda_link3, centre: [-0.02014, -0.02712, -0.1004], radius: 0.03026}
+  - {link: panda_link3, centre: [0.07552, 0.00419, -0.04354], radius: 0.03807}
+  - {link: panda_link3, centre: [0.0742, 0.07055, 0.01166], radius: 0.04612}
+  - {link: panda_link3, centre: [-0.04028, -0.00919, -0.1119], radius: 0.01907}
+  - {link: panda_link3, centre: [0.07018, 0.01416, 0.02141], radius: 0.03668}
+  - {link: panda_link3, centre: [-0.00882, 0.04879, -0.10699], radius: 0.01859}
+  - {link: panda_link3, centre: [0.04224, 0.01498, -0.05649], radius: 0.05991}
+  - {link: panda_link3, centre: [0.00701, -0.00513, -0.01889], radius: 0.03129}
+  - {link: panda_link3, centre: [0.0989, 0.01195, -0.0227], radius: 0.03586}
+  - {link: panda_link3, centre: [-0.03077, 0.035, -0.11129], radius: 0.01814}
+  - {link: panda_link3, centre: [0.04746, 0.05888, 0.00794], radius: 0.03303}
+  - {link: panda_link3, centre: [-0.00493, -0.04127, -0.10574], radius: 0.02292}
+  - {link: panda_link3, centre: [0.0625, 0.02335, -0.00218], radius: 0.05325}
+  - {link: panda_link3, centre: [-0.04509, 0.0069, -0.10808], radius: 0.01897}
+  - {link: panda_link3, centre: [0.01857, -0.03895, -0.11242], radius: 0.01859}
+  - {link: panda_link3, centre: [0.121, 0.00268, 0.02629], radius: 0.01473}
+  - {link: panda_link3, centre: [-0.03526, -0.03077, -0.11232], radius: 0.01773}
+  - {link: panda_link3, centre: [-0.01496, 0.00278, -0.08203], radius: 0.04707}
+  - {link: panda_link3, centre: [0.00091, 0.01906, -0.08014], radius: 0.04857}
+  - {link: panda_link3, centre: [-0.03397, 0.02087, -0.10561], radius: 0.02449}
   # panda_link4
-  - {link: panda_link4, centre: [0, 0, 0.03], radius: 0.065}
-  - {link: panda_link4, centre: [-0.0225, 0.041, 0.02], radius: 0.065}
-  - {link: panda_link4, centre: [-0.0525, 0.081, 0], radius: 0.06}
-  - {link: panda_link4, centre: [-0.0825, 0.111, 0], radius: 0.06}
+  - {link: panda_link4, centre: [-0.02097, 0.02065, 0.03634], radius: 0.06653}
+  - {link: panda_link4, centre: [-0.00376, -0.00652, 0.0605], radius: 0.05492}
+  - {link: panda_link4, centre: [-0.06875, 0.06371, 0.00772], radius: 0.06304}
+  - {link: panda_link4, centre: [-0.05095, 0.06782, 0.0288], radius: 0.05796}
+  - {link: panda_link4, centre: [-0.09563, 0.08742, -0.00889], radius: 0.04658}
+  - {link: panda_link4, centre: [0.00793, 0.00312, 0.03632], radius: 0.05502}
+  - {link: panda_link4, centre: [-0.05075, 0.09011, -0.00501], radius: 0.04389}
+  - {link: panda_link4, centre: [-0.00409, -0.01859, 0.02306], radius: 0.04499}
+  - {link: panda_link4, centre: [-0.0587, 0.0387, 0.00906], radius: 0.05708}
+  - {link: panda_link4, centre: [0.00997, 0.0044, 0.06145], radius: 0.0513}
+  - {link: panda_link4, centre: [-0.02383, 0.05744, 0.00747], radius: 0.04797}
+  - {link: panda_link4, centre: [-0.08308, 0.05581, -0.00385], radius: 0.05387}
+  - {link: panda_link4, centre: [-0.03527, -0.00363, 0.0066], radius: 0.038}
+  - {link: panda_link4, centre: [-0.11295, 0.10204, 0.0081], radius: 0.03196}
+  - {link: panda_link4, centre: [0.01707, 0.00564, 0.02451], radius: 0.04605}
+  - {link: panda_link4, centre: [-0.07622, 0.11127, 0.04695], radius: 0.02259}
+  - {link: panda_link4, centre: [-0.11306, 0.11552, -0.0366], radius: 0.017}
+  - {link: panda_link4, centre: [0.0333, -0.02891, 0.00617], radius: 0.01878}
+  - {link: panda_link4, centre: [0.00361, 0.03261, 0.01108], radius: 0.04019}
+  - {link: panda_link4, centre: [-0.01465, 0.03741, 0.06293], radius: 0.04278}
+  - {link: panda_link4, centre: [-0.12635, 0.11558, -0.01259], radius: 0.01841}
+  - {link: panda_link4, centre: [-0.06435, 0.10324, -0.02888], radius: 0.03075}
+  - {link: panda_link4, centre: [-0.09145, 0.10067, -0.03067], radius: 0.03206}
+  - {link: panda_link4, centre: [-0.04915, 0.05071, 0.02693], radius: 0.06146}
+  - {link: panda_link4, centre: [-0.03368, 0.11116, 0.01226], radius: 0.02167}
+  - {link: panda_link4, centre: [-0.09293, 0.10723, 0.03551], radius: 0.02676}
+  - {link: panda_link4, centre: [0.01042, -0.03363, 0.01797], radius: 0.02909}
+  - {link: panda_link4, centre: [-0.04893, 0.10182, -0.02391], radius: 0.02952}
+  - {link: panda_link4, centre: [-0.09068, 0.11555, -0.04587], radius: 0.01813}
+  - {link: panda_link4, centre: [0.03527, -0.01052, 0.01098], radius: 0.02584}
+  - {link: panda_link4, centre: [-0.09605, 0.07168, 0.01938], radius: 0.03767}
+  - {link: panda_link4, centre: [-0.05402, 0.0857, 0.03756], radius: 0.04122}
+  - {link: panda_link4, centre: [-0.11528, 0.11266, 0.02763], radius: 0.02131}
+  - {link: panda_link4, centre: [0.00281, -0.00156, 0.07039], radius: 0.05017}
   # panda_link5
-  - {link: panda_link5, centre: [0, 0.02, -0.233], radius: 0.06}
-  - {link: panda_link5, centre: [0, 0.04, -0.173], radius: 0.06}
-  - {link: panda_link5, centre: [0, 0.05, -0.113], radius: 0.055}
-  - {link: panda_link5, centre: [0, 0.03, -0.063], radius: 0.055}
-  - {link: panda_link5, centre: [0, 0, -0.033], radius: 0.06}
+  - {link: panda_link5, centre: [-0.00071, 0.0157, -0.18442], radius: 0.06261}
+  - {link: panda_link5, centre: [-0.00064, 0.06099, -0.08796], radius: 0.05908}
+  - {link: panda_link5, centre: [0.00073, 0.04559, -0.14237], radius: 0.05929}
+  - {link: panda_link5, centre: [0.00299, 0.0515, 0.00688], radius: 0.05173}
+  - {link: panda_link5, centre: [0.0063, -0.01247, -0.22185], radius: 0.04845}
+  - {link: panda_link5, centre: [0.0018, 0.03065, -0.0845], radius: 0.05726}
+  - {link: panda_link5, centre: [0.00498, 0.09109, 0.00328], radius: 0.04851}
+  - {link: panda_link5, centre: [-0.00021, 0.03555, -0.19603], radius: 0.05558}
+  - {link: panda_link5, centre: [0.00237, 0.04218, -0.03732], radius: 0.05665}
+  - {link: panda_link5, centre: [-0.00487, 0.01776, -0.14272], radius: 0.05726}
+  - {link: panda_link5, centre: [-0.01043, 0.00608, -0.2179], radius: 0.05362}
+  - {link: panda_link5, centre: [0.01455, 0.01985, -0.2292], radius: 0.0416}
+  - {link: panda_link5, centre: [-0.01761, 0.03723, 0.00083], radius: 0.04079}
+  - {link: panda_link5, centre: [-0.01688, 0.03125, -0.2341], radius: 0.03701}
+  - {link: panda_link5, centre: [-0.02675, -0.03442, -0.24585], radius: 0.02143}
+  - {link: panda_link5, centre: [-0.02116, 0.02529, -0.03922], radius: 0.0381}
+  - {link: panda_link5, centre: [-0.01112, 0.02439, -0.09786], radius: 0.04986}
+  - {link: panda_link5, centre: [0.04776, -0.00032, -0.25017], radius: 0.01711}
+  - {link: panda_link5, centre: [-0.04207, -0.00886, -0.25394], radius: 0.01995}
+  - {link: panda_link5, centre: [0.0212, 0.03258, -0.00625], radius: 0.03733}
+  - {link: panda_link5, centre: [-0.00157, -0.03566, -0.24173], radius: 0.02871}
+  - {link: panda_link5, centre: [0.01363, 0.07815, -0.04241], radius: 0.04743}
+  - {link: panda_link5, centre: [0.03651, -0.01721, -0.2462], radius: 0.02358}
+  - {link: panda_link5, centre: [-0.00225, 0.04032, -0.16476], radius: 0.05707}
+  - {link: panda_link5, centre: [-0.00678, 0.07375, -0.05007], radius: 0.05421}
+  - {link: panda_link5, centre: [-0.04242, 0.02078, -0.25242], radius: 0.01856}
+  - {link: panda_link5, centre: [-0.008, 0.08846, 0.00592], radius: 0.04995}
+  - {link: panda_link5, centre: [0.03412, 0.01817, -0.23731], radius: 0.02893}
+  - {link: panda_link5, centre: [-0.01993, 0.02307, 0.03159], radius: 0.01985}
+  - {link: panda_link5, centre: [0.00504, 0.03466, -0.23792], radius: 0.03262}
+  - {link: panda_link5, centre: [0.01092, 0.02353, -0.09563], radius: 0.05001}
+  - {link: panda_link5, centre: [0.03891, 0.00923, -0.05239], radius: 0.01934}
+  - {link: panda_link5, centre: [0.01433, 0.01106, -0.14439], radius: 0.04768}
+  - {link: panda_link5, centre: [0.02547, -0.03005, -0.2511], radius: 0.01886}
+  - {link: panda_link5, centre: [0.00175, 0.06394, -0.12333], radius: 0.0486}
+  - {link: panda_link5, centre: [0.00161, 0.02617, 0.03386], radius: 0.02343}
+  - {link: panda_link5, centre: [-0.00081, 0.00056, -0.20672], radius: 0.05831}
+  - {link: panda_link5, centre: [-0.02749, 0.08635, -0.01134], radius: 0.03273}
+  - {link: panda_link5, centre: [0.0134, -0.04592, -0.25565], radius: 0.01391}
+  - {link: panda_link5, centre: [0.0034, 0.07333, -0.00358], radius: 0.05633}
+  - {link: panda_link5, centre: [0.02105, 0.03582, 0.01454], radius: 0.03311}
+  - {link: panda_link5, centre: [0.0242, 0.03353, -0.25127], radius: 0.01858}
+  - {link: panda_link5, centre: [0.02815, 0.03283, -0.02066], radius: 0.03084}
+  - {link: panda_link5, centre: [-0.01776, 0.02424, -0.06436], radius: 0.04223}
+  - {link: panda_link5, centre: [0.01387, 0.01668, -0.13514], radius: 0.04804}
+  - {link: panda_link5, centre: [0.01789, 0.01723, -0.21553], radius: 0.04587}
+  - {link: panda_link5, centre: [-0.00233, 0.04306, -0.10342], radius: 0.05936}
   # panda_link6
-  - {link: panda_link6, centre: [0, 0.017, 0], radius: 0.06}
-  - {link: panda_link6, centre: [0, 0, 0.05], radius: 0.05}
-  - {link: panda_link6, centre: [0.04, 0.017, 0], radius: 0.06}
-  - {link: panda_link6, centre: [0.088, 0.027, 0], radius: 0.055}
+  - {link: panda_link6, centre: [0.086, 0.01772, 0.00021], radius: 0.05299}
+  - {link: panda_link6, centre: [-0.00947, -0.00171, 0.01583], radius: 0.04646}
+  - {link: panda_link6, centre: [0.03962, -0.00659, 0.01174], radius: 0.05331}
+  - {link: panda_link6, centre: [0.02969, 0.02403, 0.00884], radius: 0.04857}
+  - {link: panda_link6, centre: [0.09793, -0.01953, -0.00565], radius: 0.04167}
+  - {link: panda_link6, centre: [0.09351, -0.02522, 0.01936], radius: 0.03377}
+  - {link: panda_link6, centre: [0.06988, -0.03182, -0.01934], radius: 0.02938}
+  - {link: panda_link6, centre: [0.00818, -0.02977, -0.00724], radius: 0.02899}
+  - {link: panda_link6, centre: [-0.01326, 0.02026, 0.00446], radius: 0.03399}
+  - {link: panda_link6, centre: [0.05791, 0.0313, 0.00714], radius: 0.05141}
+  - {link: panda_link6, centre: [0.08415, 0.03936, 0.00125], radius: 0.04887}
+  - {link: panda_link6, centre: [0.06476, -0.03091, 0.02814], radius: 0.0303}
+  - {link: panda_link6, centre: [0.01024, -0.00233, 0.01633], radius: 0.04938}
+  - {link: panda_link6, centre: [0.09261, -0.0428, -0.03412], radius: 0.0184}
+  - {link: panda_link6, centre: [-0.0128, -0.01127, 0.01038], radius: 0.04103}
+  - {link: panda_link6, centre: [0.03511, -0.02325, -0.0064], radius: 0.03623}
+  - {link: panda_link6, centre: [0.12224, -0.04043, 0.00506], radius: 0.01978}
+  - {link: panda_link6, centre: [0.11527, -0.04075, -0.02173], radius: 0.01939}
+  - {link: panda_link6, centre: [-0.03284, 0.00401, -0.00467], radius: 0.02297}
+  - {link: panda_link6, centre: [-0.00176, 0.02456, 0.00907], radius: 0.03503}
+  - {link: panda_link6, centre: [0.11334, -0.04624, 0.02782], radius: 0.01496}
+  - {link: panda_link6, centre: [0.08349, -0.02643, 0.02049], radius: 0.03478}
+  - {link: panda_link6, centre: [0.05223, -0.02572, -0.0099], radius: 0.03548}
+  - {link: panda_link6, centre: [0.01946, 0.03582, -0.00273], radius: 0.03375}
+  - {link: panda_link6, centre: [0.07481, 0.05751, -0.01369], radius: 0.03261}
+  - {link: panda_link6, centre: [0.10283, -0.03878, 0.03297], radius: 0.01806}
+  - {link: panda_link6, centre: [-0.00629, -0.02109, -0.00479], radius: 0.02867}
+  - {link: panda_link6, centre: [0.09158, 0.00103, -0.00507], radius: 0.04749}
   # panda_link7
-  - {link: panda_link7, centre: [0, 0, 0.033], radius: 0.05}
-  - {link: panda_link7, centre: [0, 0, 0.068], radius: 0.05}
-  - {link: panda_link7, centre: [0, 0, 0.098], radius: 0.05}
-  # panda_hand (placed in its own frame)
-  - {link: panda_hand, centre: [0, -0.08, 0.035], radius: 0.04}
-  - {link: panda_hand, centre: [0, -0.04, 0.035], radius: 0.04}
-  - {link: panda_hand, centre: [0, 0, 0.035], radius: 0.04}
-  - {link: panda_hand, centre: [0, 0.04, 0.035], radius: 0.04}
-  - {link: panda_hand, centre: [0, 0.08, 0.035], radius: 0.04}
-  # panda_leftfinger (placed in its own frame)
-  - {link: panda_leftfinger, centre: [0, 0.012, 0.015], radius: 0.015}
-  - {link: panda_leftfinger, centre: [0, 0.012, 0.033], radius: 0.013}
-  - {link: panda_leftfinger, centre: [0, 0.008, 0.049], radius: 0.012}
-  # panda_rightfinger (placed in its own frame)
-  - {link: panda_rightfinger, centre: [0, -0.012, 0.015], radius: 0.015}
-  - {link: panda_rightfinger, centre: [0, -0.012, 0.033], radius: 0.013}
-  - {link: panda_rightfinger, centre: [0, -0.008, 0.049], radius: 0.012}
+  - {link: panda_link7, centre: [0.00904, 0.02841, 0.07834], radius: 0.03619}
+  - {link: panda_link7, centre: [0.02514, 0.00563, 0.07819], radius: 0.03619}
+  - {link: panda_link7, centre: [0.05613, 0.03319, 0.08486], radius: 0.02465}
+  - {link: panda_link7, centre: [-0.00129, -0.01892, 0.07829], radius: 0.03496}
+  - {link: panda_link7, centre: [-0.01467, 0.00827, 0.07856], radius: 0.03656}
+  - {link: panda_link7, centre: [0.03535, 0.06508, 0.08642], radius: 0.02139}
+  - {link: panda_link7, centre: [0.03172, 0.04459, 0.0818], radius: 0.02965}
+  - {link: panda_link7, centre: [0.01694, -0.01657, 0.07359], radius: 0.03015}
+  - {link: panda_link7, centre: [0.03621, 0.01666, 0.0756], radius: 0.03213}
+  - {link: panda_link7, centre: [0.06391, 0.04246, 0.08626], radius: 0.02084}
+  - {link: panda_link7, centre: [-0.01828, 0.02432, 0.06189], radius: 0.01986}
+  - {link: panda_link7, centre: [0.00163, -0.0312, 0.06638], radius: 0.02259}
+  - {link: panda_link7, centre: [0.01321, -0.0162, 0.0904], radius: 0.0264}
+  - {link: panda_link7, centre: [-0.03352, 0.00597, 0.06014], radius: 0.01807}
+  - {link: panda_link7, centre: [0.05674, 0.0513, 0.08526], radius: 0.02135}
+  - {link: panda_link7, centre: [-0.01595, -0.01785, 0.07771], radius: 0.03463}
+  - {link: panda_link7, centre: [0.03555, -0.01508, 0.06296], radius: 0.01634}
+  - {link: panda_link7, centre: [0.01929, 0.05868, 0.08255], radius: 0.0177}
+  - {link: panda_link7, centre: [-0.03779, -0.01395, 0.06103], radius: 0.01482}
+  - {link: panda_link7, centre: [-0.02347, -0.02797, 0.06179], radius: 0.01977}
+  - {link: panda_link7, centre: [-0.02611, 0.0148, 0.0658], radius: 0.02372}
+  # panda_hand
+  - {link: panda_hand, centre: [-0.00258, 0.0675, 0.01397], radius: 0.03269}
+  - {link: panda_hand, centre: [-6e-05, -0.08062, 0.04029], radius: 0.02966}
+  - {link: panda_hand, centre: [0.00061, 0.03292, 0.01177], radius: 0.03578}
+  - {link: panda_hand, centre: [-0.00034, -0.05351, 0.00248], radius: 0.03087}
+  - {link: panda_hand, centre: [0.00024, -0.04728, 0.04172], radius: 0.03171}
+  - {link: panda_hand, centre: [-0.00032, 0.05045, 0.04506], radius: 0.03083}
+  - {link: panda_hand, centre: [0.00524, 0.08268, 0.04162], radius: 0.02608}
+  - {link: panda_hand, centre: [-0.0015, -0.08093, -0.00095], radius: 0.0247}
+  - {link: panda_hand, centre: [0.00015, -0.01406, 0.04181], radius: 0.03175}
+  - {link: panda_hand, centre: [-0.00654, 0.08357, 0.04245], radius: 0.0245}
+  - {link: panda_hand, centre: [-0.00085, -0.02007, 0.00965], radius: 0.03769}
+  - {link: panda_hand, centre: [0.00387, 0.07364, 0.01518], radius: 0.0309}
+  - {link: panda_hand, centre: [-0.00102, -0.07664, 0.02392], radius: 0.02889}
+  - {link: panda_hand, centre: [-0.00164, 0.00813, 0.00966], radius: 0.03731}
+  - {link: panda_hand, centre: [0.00503, 0.05954, 0.01169], radius: 0.03117}
+  - {link: panda_hand, centre: [-0.00944, 0.0866, 0.05772], radius: 0.01806}
+  - {link: panda_hand, centre: [0.00058, 0.01835, 0.04157], radius: 0.03135}
+  - {link: panda_hand, centre: [0.00278, -0.07409, 0.0461], radius: 0.02772}
+  - {link: panda_hand, centre: [-0.01823, 0.08721, 0.01538], radius: 0.01533}
+  - {link: panda_hand, centre: [-0.00207, -0.07768, -0.01717], radius: 0.01601}
+  - {link: panda_hand, centre: [-0.01305, 0.03976, 0.00528], radius: 0.02538}
+  - {link: panda_hand, centre: [0.00012, -0.09053, 0.05731], radius: 0.0183}
+  - {link: panda_hand, centre: [-0.001, -0.0968, 0.00101], radius: 0.01647}
+  - {link: panda_hand, centre: [-0.00111, 0.0065, 0.05289], radius: 0.02304}
+  - {link: panda_hand, centre: [-0.00166, -0.05778, 0.03972], radius: 0.03083}
+  - {link: panda_hand, centre: [0.00038, 0.06062, 0.0396], radius: 0.03197}
+  - {link: panda_hand, centre: [-0.00365, -0.03264, 0.05155], radius: 0.02434}
+  # panda_leftfinger
+  - {link: panda_leftfinger, centre: [0.00021, 0.01218, 0.01622], radius: 0.02019}
+  - {link: panda_leftfinger, centre: [0.00011, 0.00994, 0.04039], radius: 0.01818}
+  - {link: panda_leftfinger, centre: [-0.00087, 0.01378, 0.0093], radius: 0.01916}
+  # panda_rightfinger
+  - {link: panda_rightfinger, centre: [-0.00029, -0.0136, 0.01394], radius: 0.02018}
+  - {link: panda_rightfinger, centre: [-0.00062, -0.0092, 0.04081], radius: 0.01858}

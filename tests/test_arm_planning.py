@@ -21,6 +21,7 @@ from torchsgfp.arm_offset import ARM_OPTIONS, resample, segment_occupancy, via_o
 from torchsgfp.check import densify
 from torchsgfp.cli import main
 from torchsgfp.maps.base import OccupancyMap
+from torchsgfp.problem import finish, prepare_query
 from torchsgfp.robots.ik import solve_ik
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
@@ -229,6 +230,28 @@ def test_joint_limits_hold_along_a_planned_path(planar):
         lo, hi = planar.joint_limits
         assert bool(((result.waypoints >= lo) & (result.waypoints <= hi)).all())
         assert bool(result.success[0]), result.reason[0]
+
+
+def test_a_path_just_past_a_limit_is_clamped_onto_it_and_checked_there(planar):
+    """A path leaving joint 2's limit by 4.8e-5 rad (as optimised paths did) comes back inside it
+    exactly, a success; one leaving it by 0.01 rad fails naming the limits."""
+    occupancy_map = SceneMap(worlds.Scene([worlds.Circle((1.2, -1.2), 0.1)], bounds=[[-1.6, -1.6], [1.6, 1.6]]))
+    hi = float(planar.joint_limits[1, 1])
+    start, goal = torch.tensor([-0.3, 2.5, 0.0], dtype=F64), torch.tensor([0.3, 2.5, 0.0], dtype=F64)
+    query = prepare_query(occupancy_map, start, goal, planar, 0.45)
+    for past, ok in ((4.8e-5, True), (1e-2, False)):
+        u = torch.linspace(0, 1, 41, dtype=F64)[:, None]
+        waypoints = start + u * (goal - start)
+        waypoints[:, 1] = 2.5 + (hi + past - 2.5) * torch.sin(math.pi * u[:, 0])  # up past the limit and back
+        result = finish(occupancy_map, query, waypoints.unsqueeze(0), samples=torch.zeros(1), iterations=torch.zeros(1),
+                        map_queries=0)
+        assert bool(result.success[0]) == ok, result.reason[0]
+        if ok:
+            assert float(result.waypoints[0, :, 1].max()) == hi  # on the limit, not past it
+            assert float(result.waypoints[0, 0, 1]) == 2.5 and torch.equal(result.waypoints[0, :, [0, 2]],
+                                                                           waypoints[:, [0, 2]])
+        else:
+            assert "leaves the joint limits by up to 0.01" in result.reason[0]
 
 
 # ---------------------------------------------------------------------------- check_offset

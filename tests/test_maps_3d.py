@@ -245,6 +245,18 @@ def test_load_map_fig1_scene(monkeypatch):
     assert torch.equal(load_map(path, seed=1).weight, m.weight)
 
 
+def test_a_scene_maps_bounds_are_the_files(tmp_path):
+    small = small_3d()
+    sf = SceneFile(small.scene, small.viewpoints, {**small.sensor, "max_range": 1.0}, small.map_options)
+    path = tmp_path / "short.json"
+    sf.save(path)
+    points, _ = sf.training_points(torch.Generator().manual_seed(0))
+    bounds = sf.scene.bounds()
+    assert bool((points.amax(0) < bounds[1] - 0.1).all())  # the beams fall short of the bounds
+    m = load_map(path, seed=0, cache=False)
+    torch.testing.assert_close(m.bounds(), sf.scene.bounds(m.bounds().dtype), rtol=0, atol=0)
+
+
 def test_load_map_3d_scene_and_cache(tmp_path, monkeypatch):
     sf = small_3d()
     path = tmp_path / "small.json"

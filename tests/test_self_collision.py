@@ -11,7 +11,8 @@ import torch
 from torchsgfp.check import densify
 from torchsgfp.problem import self_collision_depth
 from torchsgfp.robots import DiscRobot, load_robot
-from torchsgfp.robots.self_collision import adjacent_links, candidate_pairs, default_ignore, enabled_pairs
+from torchsgfp.robots.self_collision import (adjacent_links, candidate_pairs, default_ignore, enabled_pairs,
+                                             pair_depths, random_configurations)
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 # the hand folded back onto link 2 (found by random search; pybullet's meshes overlap by 4 cm)
@@ -75,6 +76,30 @@ def test_depth_is_the_deepest_sphere_overlap_over_enabled_pairs(panda):
     assert (best > 0).any() and (best == 0).any()
 
 
+# a default-option tabletop plan reported safe went through this pose, where pybullet's meshes of
+# panda_link1 and panda_link5 overlap by 2.4 cm; the hand-placed spheres read 0 there (issue 21)
+LINK1_LINK5 = [-2.2434, 1.4473, -1.8631, -3.0946, -0.5076, 2.2671, 1.7184]
+
+
+def test_the_link1_link5_contact_is_a_collision(panda):
+    assert mesh_gap(LINK1_LINK5, "panda_link1", "panda_link5") < -0.02
+    q = torch.tensor(LINK1_LINK5, dtype=torch.float64)
+    assert panda.self_collision(q).item() > 0.02
+    assert ("panda_link1", "panda_link5") in {(a, b) for a, b, _ in panda.self_collision_pairs(q)}
+
+
+def test_coarse_to_fine_gives_every_pairs_value(panda):
+    """The bounding-sphere pruning of penetration changes nothing: the same depth as all the enabled
+    pairs at once, and the same gradient."""
+    q = random_configurations(panda, 300, torch.Generator().manual_seed(3)).requires_grad_()
+    every = pair_depths(panda, q, enabled_pairs(panda)).amax(-1).clamp(min=0)
+    pruned = panda.self_collision(q)
+    assert torch.equal(pruned, every) and (every > 0).sum() > 20 and (every == 0).sum() > 20
+    g1, = torch.autograd.grad(every.sum(), q)
+    g2, = torch.autograd.grad(panda.self_collision(q).sum(), q)
+    torch.testing.assert_close(g1, g2, rtol=0, atol=1e-12)
+
+
 def test_batched_and_differentiable(panda):
     folded = torch.tensor(FOLDED, dtype=torch.float64)
     q = folded.expand(2, 3, -1).clone().requires_grad_()
@@ -100,8 +125,7 @@ def test_adjacent_and_same_body_links_are_never_paired(panda):
 
 @pytest.mark.parametrize(
     "name",
-    ["panda", "kuka_iiwa",
-     pytest.param("panda_fitted", marks=pytest.mark.slow), pytest.param("kuka_iiwa_fitted", marks=pytest.mark.slow)],
+    ["ur5", "mobile_ur5", pytest.param("panda", marks=pytest.mark.slow), pytest.param("kuka_iiwa", marks=pytest.mark.slow)],
 )
 def test_shipped_ignore_lists_are_the_default_ones(name):
     robot = load_robot(ROBOTS / f"{name}.yaml").double()
@@ -110,15 +134,16 @@ def test_shipped_ignore_lists_are_the_default_ones(name):
 
 
 def test_robot_without_a_list_computes_it_on_first_use():
-    desc = (ROBOTS / "panda.yaml").read_text()
-    robot = load_robot(ROBOTS / "panda.yaml").double()
-    bare = type(robot).from_urdf(ROBOTS / "franka_panda" / "panda.urdf",
+    desc = (ROBOTS / "ur5.yaml").read_text()
+    robot = load_robot(ROBOTS / "ur5.yaml").double()
+    bare = type(robot).from_urdf(ROBOTS / "example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf",
                                  {"spheres": [{"link": s.link, "centre": list(s.centre), "radius": s.radius}
-                                              for s in robot.spheres],
-                                  "fixed_joints": {"panda_finger_joint1": 0.04}}).double()
+                                              for s in robot.spheres]}).double()
     assert bare.self_collision_ignore is None
-    folded = torch.tensor(FOLDED, dtype=torch.float64)
-    assert bare.self_collision(folded).item() == pytest.approx(robot.self_collision(folded).item())
+    q = random_configurations(robot, 200, torch.Generator().manual_seed(0))
+    depth = robot.self_collision(q)
+    assert (depth > 0).any()
+    torch.testing.assert_close(bare.self_collision(q), depth)
     assert sorted(bare.self_collision_ignore) == sorted(robot.self_collision_ignore)
     assert "self_collision_ignore" in desc
 
@@ -127,12 +152,12 @@ def test_rigid_robots_have_no_self_collision():
     assert DiscRobot(0.2).self_collision(torch.zeros(4, 2)) is None
 
 
-@pytest.mark.parametrize("name", ["panda_fitted", "kuka_iiwa_fitted"])
+@pytest.mark.parametrize("name", ["panda", "kuka_iiwa"])
 def test_fitted_descriptions_are_free_at_home_and_see_the_fold(name):
     robot = load_robot(ROBOTS / f"{name}.yaml").double()
     assert robot.num_spheres > 100 and robot.self_collision_ignore
     assert robot.self_collision(torch.zeros(robot.dof, dtype=torch.float64)).item() == 0.0
-    if name == "panda_fitted":
+    if name == "panda":
         assert robot.self_collision(torch.tensor(FOLDED, dtype=torch.float64)).item() > 0.02
 
 

@@ -58,6 +58,22 @@ def test_pybullet_data_robots_load(rel, dof):
         assert robot.dof == dof
 
 
+@pytest.mark.parametrize("rel", ["cube.urdf", "objects/mug.urdf", "sphere2.urdf"])
+def test_a_urdf_without_a_movable_joint_is_refused_at_load_time(rel):
+    path = PYBULLET / rel
+    with pytest.raises(RobotDescriptionError, match=rf"{path}: no movable joint"):
+        URDFRobot.from_urdf(path, one_sphere(path))
+    with pytest.raises(RobotDescriptionError, match="no movable joint"):  # before any sphere fit
+        URDFRobot.from_urdf(path)
+
+
+def test_holding_every_joint_still_leaves_no_configuration():
+    path = PYBULLET / "kuka_iiwa" / "model.urdf"
+    held = {f"lbr_iiwa_joint_{i}": 0.0 for i in range(1, 8)}
+    with pytest.raises(RobotDescriptionError, match="no movable joint .fixed_joints holds"):
+        URDFRobot.from_urdf(path, {**one_sphere(path), "fixed_joints": held})
+
+
 def test_continuous_joints_are_unbounded_without_a_position_limit():
     path = PYBULLET / "r2d2.urdf"
     robot = URDFRobot.from_urdf(path, one_sphere(path))

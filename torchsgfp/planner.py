@@ -352,6 +352,10 @@ def plan(
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
         under ``p_safe`` and its whole swept footprint is certified so (:mod:`torchsgfp.certify`).
+        Waypoints that leave the joint limits by at most
+        :data:`~torchsgfp.problem.LIMIT_TOLERANCE` (1e-3 rad or m) are clamped onto them before
+        every check, so a returned path lies inside the limits exactly; one that leaves them by
+        more fails.
 
     Raises:
         InvalidInputError: malformed arguments. InvalidQueryError: a single query whose start or goal

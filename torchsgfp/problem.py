@@ -22,7 +22,7 @@ from .objective import limit_excess
 from .result import PlanResult
 from .robots.base import DiscRobot, PointRobot, Robot
 
-LIMIT_TOLERANCE = 1e-6  # rad or m a dense configuration may exceed a joint limit by
+LIMIT_TOLERANCE = 1e-3  # rad or m: waypoints leaving a joint limit by at most this are clamped onto it (finish)
 
 
 @dataclass
@@ -297,7 +297,9 @@ def finish(
     reported no failure (``failures[b] == ""``), the waypoints are finite, they start and end at the
     query's start and goal, the dense check stays at or under ``p_safe``, the whole swept footprint
     is certified at or under it (:func:`torchsgfp.certify.footprint_verdict`), no waypoint leaves the joint
-    limits and the robot never collides with itself (the rules of :func:`torchsgfp.plan`); otherwise
+    limits (paths leaving them by at most :data:`LIMIT_TOLERANCE` are first clamped onto them, and every
+    verdict is on the clamped path: :func:`clamp_to_limits`) and the robot never collides with itself
+    (the rules of :func:`torchsgfp.plan`); otherwise
     ``reason[b]`` says every reason why not, after the planner's ``notes[b]`` (e.g. "no grid route
     found"). ``check``: a dense check of these waypoints already made; ``certified (B,)``: paths whose
     footprint along these waypoints is already certified (:func:`torchsgfp.certify.certify_path`);
@@ -307,6 +309,10 @@ def finish(
     """
     waypoints = waypoints.detach()
     B = query.batch_size
+    waypoints, clamped = clamp_to_limits(waypoints, query.robot.joint_limits)
+    if bool(clamped.any()):  # the verdicts made before the clamp were for another path
+        check = collision = None
+        certified = None if certified is None else certified & ~clamped.to(certified.device)
     failures = [", ".join(f for f in pair if f) for pair in zip(query.failures or [""] * B, failures or [""] * B)]
     finite = torch.isfinite(waypoints).all(-1).all(-1)
     safe_wp = torch.where(finite.view(-1, 1, 1), waypoints, query.start.unsqueeze(1).expand_as(waypoints))
@@ -324,11 +330,11 @@ def finish(
     if collision is None:
         collision = self_collision_depth(query.robot, safe_wp)  # (B,) metres, 0 when free
     planned = torch.tensor([not f for f in failures], device=waypoints.device)
-    success = planned & finite & complete & ends_ok & (occ <= query.p_safe) & (excess <= LIMIT_TOLERANCE) & (collision <= 0)
+    success = planned & finite & complete & ends_ok & (occ <= query.p_safe) & (excess <= 0) & (collision <= 0)
     known = torch.zeros_like(success) if certified is None else certified.to(success.device) & finite
     verdict, uncertified = footprint_verdict(occupancy_map, query.robot, safe_wp, query.p_safe, success & ~known)
     success = success & (verdict | known)
-    flags = torch.stack([finite, complete, ends_ok, occ <= query.p_safe, excess <= LIMIT_TOLERANCE, collision <= 0], -1)
+    flags = torch.stack([finite, complete, ends_ok, occ <= query.p_safe, excess <= 0, collision <= 0], -1)
     flags, occ_l, excess_l, depth_l = flags.tolist(), occ.tolist(), excess.tolist(), collision.tolist()
     where_l = check.worst_point.tolist()
     reason = []
@@ -373,6 +379,20 @@ def finish(
         accepted=accepted or [],
         rejected=rejected or [],
     )
+
+
+def clamp_to_limits(waypoints: torch.Tensor, joint_limits: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """``waypoints (B, K, D)`` with the paths that leave ``joint_limits (2, D)`` by at most
+    :data:`LIMIT_TOLERANCE` clamped onto them, and which paths were clamped ``(B,)`` bool; paths
+    that leave them by more (or hold NaN) are returned unchanged."""
+    if joint_limits is None:
+        return waypoints, torch.zeros(waypoints.shape[0], dtype=torch.bool, device=waypoints.device)
+    excess = limit_excess(waypoints, joint_limits).amax(dim=(1, 2))
+    near = (excess > 0) & (excess <= LIMIT_TOLERANCE)
+    if not bool(near.any()):
+        return waypoints, near
+    lo, hi = joint_limits.to(waypoints)
+    return torch.where(near.view(-1, 1, 1), torch.minimum(torch.maximum(waypoints, lo), hi), waypoints), near
 
 
 def self_collision_depth(robot: Robot, waypoints: torch.Tensor) -> torch.Tensor:

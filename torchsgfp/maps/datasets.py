@@ -17,7 +17,7 @@ from .hilbert import HilbertMap
 CARMEN_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz", ".gfs", ".gz")
 OCTOMAP_SUFFIXES = (".bt",)
 SCENE_SUFFIXES = (".json",)
-CACHE_VERSION = 5  # part of every cache key: bump when training changes for the same options
+CACHE_VERSION = 6  # part of every cache key: bump when training changes for the same options
 # (3: LazyAdam; 4: LazyAdam's packed rows and looked-up bias corrections, which round differently;
 # 5: HilbertMap's schedule of 2 epochs of 32 768 points at peak 0.3)
 
@@ -142,6 +142,7 @@ def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = F
 
 def train_scene(scene_file, seed: int = 0, progress: bool = False, **options) -> HilbertMap:
     """Fit a :class:`HilbertMap` (2D or 3D, as the scene) to what a scene file's sensors see.
+    Its bounds are the scene file's (grown only where a simulated point falls outside them).
 
     Args:
         scene_file: :class:`torchsgfp.worlds.SceneFile`.
@@ -153,7 +154,8 @@ def train_scene(scene_file, seed: int = 0, progress: bool = False, **options) ->
     gen = torch.Generator().manual_seed(seed)
     points, labels = scene_file.training_points(generator=gen)
     return HilbertMap(**{**scene_file.hilbert_options(), **options}).fit(points, labels, generator=gen,
-                                                                        progress=progress)
+                                                                        progress=progress,
+                                                                        extent=scene_file.scene.bounds(points.dtype))
 
 
 def scene_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:

@@ -116,15 +116,23 @@ class HilbertMap(OccupancyMap):
         return points.to(device=dev, dtype=dt), labels.to(device=dev, dtype=dt)
 
     def fit(self, points: torch.Tensor, labels: torch.Tensor, generator: torch.Generator | None = None,
-            progress: bool = False) -> "HilbertMap":
+            progress: bool = False, extent: torch.Tensor | None = None) -> "HilbertMap":
         """Train on labelled points: ``points (N, d)`` metres, ``labels (N,)`` 1 occupied / 0 free.
 
-        The map's extent is inferred from the points. Classes are weighted equally. Returns self.
+        The map's extent (:meth:`bounds`) is ``extent (2, d)`` metres (lower, upper corner; a scene
+        file's bounds), grown where a point lies outside it; without it, the points' least and
+        greatest coordinates. Classes are weighted equally. Returns self.
         """
         points, labels = self.labelled(points, labels)
         if labels.min() == labels.max():
             raise InvalidInputError("labels must contain both occupied (1) and free (0) points")
-        self._build(torch.stack([points.amin(0), points.amax(0)]).detach(), points, generator)
+        lower, upper = points.amin(0), points.amax(0)
+        if extent is not None:
+            extent = torch.as_tensor(extent).to(points)
+            if extent.shape != (2, points.shape[1]) or not bool(torch.isfinite(extent).all()):
+                raise InvalidInputError(f"extent must be a finite (2, {points.shape[1]}) tensor, got {extent.tolist()}")
+            lower, upper = torch.minimum(lower, extent[0]), torch.maximum(upper, extent[1])
+        self._build(torch.stack([lower, upper]).detach(), points, generator)
         cfg = self.config
         sample_weight = balanced_weights(labels)
         order = space_order(self.features, points)

@@ -18,6 +18,7 @@ degree of freedom), and ``self_collision_ignore`` (a list of link pairs or None)
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from itertools import combinations
 
 import torch
@@ -26,6 +27,7 @@ DEFAULT_SAMPLES = 20000  # random configurations of :func:`default_ignore`
 HOME_MARGIN = 0.0  # metres: a pair overlapping by more than this at home is ignored
 PAIR_BUDGET = 4_000_000  # sphere pairs x configurations evaluated at once (default_ignore, sweep_penetration)
 SWEEP_ROUNDS = 12  # halvings of a segment sweep_penetration may make to certify it (5 cm -> about 0.01 mm)
+BOUND_SLACK = 1e-4  # metres added to a link's bounding radius: float32 rounding never hides an overlap
 SWEEP_SEGMENTS = 1 << 16  # ... and the most segments it splits in one round (past that, what is left is refused)
 
 
@@ -56,8 +58,11 @@ def candidate_pairs(robot, ignore=()) -> torch.Tensor:
 def pair_depths(robot, q: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
     """Overlap ``r_i + r_j - |c_i - c_j|`` ``(..., P)`` metres of each sphere pair at ``q (..., D)``."""
     centres = robot.sphere_centres(q)  # (..., S, 3)
-    pairs = pairs.to(centres.device)
-    radii = robot.radii.to(centres)
+    return _centre_depths(centres, robot.radii.to(centres), pairs.to(centres.device))
+
+
+def _centre_depths(centres: torch.Tensor, radii: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+    """:func:`pair_depths` from sphere ``centres (..., S, 3)`` and ``radii (S,)``: ``(..., P)``."""
     i, j = pairs[:, 0], pairs[:, 1]
     # index_select and a sum of squares: about twice as fast as advanced indexing and norm; the clamp
     # keeps the gradient finite where two centres meet
@@ -65,22 +70,94 @@ def pair_depths(robot, q: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
     return radii[i] + radii[j] - gap.clamp(min=torch.finfo(gap.dtype).tiny).sqrt()
 
 
-def enabled_pairs(robot) -> torch.Tensor:
-    """The robot's enabled sphere pairs ``(P, 2)``, built once (and its default ignore list with them)."""
+@dataclass(frozen=True)
+class PairGroups:
+    """The enabled sphere pairs grouped by link pair, with one bounding sphere per link.
+
+    ``pairs (P, 2)``: sphere indices, contiguous per link pair; ``groups``: per enabled link pair,
+    ``(start, stop)`` of its rows in ``pairs``; ``links (G, 2)``: the two bounding spheres of each
+    group (indices into ``weights``); ``weights (L, S)`` float64: a link's bounding centre is the mean
+    of its sphere centres, ``weights @ centres`` (a point fixed in the link, as they are);
+    ``radii (L,)`` float64: the bounding radius, so that every sphere of the link lies inside. Two
+    spheres overlap by at most as much as their links' bounding spheres do.
+    """
+
+    pairs: torch.Tensor
+    groups: list[tuple[int, int]]
+    links: torch.Tensor
+    weights: torch.Tensor
+    radii: torch.Tensor
+
+
+def pair_groups(robot) -> PairGroups:
+    """The robot's enabled pairs (:class:`PairGroups`), built once (and its default ignore list with them)."""
     if robot._self_pairs is None:
         if robot.self_collision_ignore is None:
             robot.self_collision_ignore = default_ignore(robot)
-        robot._self_pairs = candidate_pairs(robot, robot.self_collision_ignore)
+        robot._self_pairs = _group(robot, candidate_pairs(robot, robot.self_collision_ignore))
     return robot._self_pairs
 
 
+def _group(robot, pairs: torch.Tensor) -> PairGroups:
+    links = [s.link for s in robot.spheres]
+    names = sorted(set(links))
+    index = {name: k for k, name in enumerate(names)}
+    weights = torch.zeros(len(names), len(links), dtype=torch.float64)
+    for s, link in enumerate(links):
+        weights[index[link], s] = 1.0
+    weights = weights / weights.sum(-1, keepdim=True)
+    home = robot.sphere_centres(home_configuration(robot).to(robot.radii)).detach().double().cpu()  # (S, 3)
+    centre = weights @ home
+    member = weights > 0
+    reach = (home[None] - centre[:, None]).norm(dim=-1) + robot.radii.detach().double().cpu()[None]  # (L, S)
+    radii = torch.where(member, reach, torch.zeros_like(reach)).amax(-1) + BOUND_SLACK
+    key = [(index[links[i]], index[links[j]]) for i, j in pairs.tolist()]
+    order = sorted(range(len(key)), key=lambda k: key[k])
+    pairs = pairs[torch.tensor(order, dtype=torch.long)] if order else pairs
+    key = [key[k] for k in order]
+    groups, heads = [], []
+    for k, link_pair in enumerate(key):
+        if not heads or heads[-1] != link_pair:
+            heads.append(link_pair)
+            groups.append([k, k])
+        groups[-1][1] = k + 1
+    return PairGroups(pairs, [tuple(g) for g in groups], torch.tensor(heads, dtype=torch.long).reshape(-1, 2),
+                      weights, radii)
+
+
+def enabled_pairs(robot) -> torch.Tensor:
+    """The robot's enabled sphere pairs ``(P, 2)``, built once (and its default ignore list with them)."""
+    return pair_groups(robot).pairs
+
+
+def _bound_depths(robot, groups: PairGroups, centres: torch.Tensor) -> torch.Tensor:
+    """Overlap ``(N, G)`` metres of each group's two bounding spheres, from sphere ``centres (N, S, 3)``."""
+    bound = groups.weights.to(centres) @ centres  # (N, L, 3)
+    radii = groups.radii.to(centres)
+    a, b = groups.links[:, 0].to(centres.device), groups.links[:, 1].to(centres.device)
+    return radii[a] + radii[b] - (bound.index_select(-2, a) - bound.index_select(-2, b)).norm(dim=-1)
+
+
 def penetration(robot, q: torch.Tensor) -> torch.Tensor:
-    """Largest overlap ``(...,)`` metres over the enabled pairs at ``q (..., D)``; 0 when free."""
-    pairs = enabled_pairs(robot)
-    depth = pair_depths(robot, q, pairs)  # (..., P)
-    if pairs.shape[0] == 0:
-        return depth.new_zeros(depth.shape[:-1])
-    return depth.amax(-1).clamp(min=0)
+    """Largest overlap ``(...,)`` metres over the enabled pairs at ``q (..., D)``; 0 when free.
+
+    Coarse to fine: a link pair's sphere pairs are evaluated only at the configurations where the
+    two links' bounding spheres overlap (elsewhere none of them can); the same value as every pair.
+    """
+    groups = pair_groups(robot)
+    centres = robot.sphere_centres(q)  # (..., S, 3)
+    flat = centres.reshape(-1, *centres.shape[-2:])
+    out = flat.new_zeros(flat.shape[0])
+    if not groups.groups:
+        return out.reshape(centres.shape[:-2])
+    active = _bound_depths(robot, groups, flat.detach()) > 0  # (N, G)
+    pairs, radii = groups.pairs.to(flat.device), robot.radii.to(flat)
+    for g in active.any(0).nonzero().flatten().tolist():
+        rows = active[:, g].nonzero().flatten()
+        start, stop = groups.groups[g]
+        depth = _centre_depths(flat.index_select(0, rows), radii, pairs[start:stop]).amax(-1)
+        out = out.index_put((rows,), torch.maximum(out.index_select(0, rows), depth))
+    return out.reshape(centres.shape[:-2])
 
 
 def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS,
@@ -101,14 +178,14 @@ def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS
     left after the last round (an overlap that could not be ruled out); 0 when certified.
     ``budget`` bounds the pair distances evaluated at once (configurations x pairs).
     """
-    pairs = enabled_pairs(robot)
     B, K, D = waypoints.shape
     out = waypoints.new_zeros(B)
-    if pairs.shape[0] == 0 or K == 0:
-        return out
-    step = max(1, budget // pairs.shape[0])
     with torch.no_grad():
         flat = waypoints.reshape(-1, D)
+        pairs = _sweep_pairs(robot, flat, B, K) if K else enabled_pairs(robot)[:0]
+        if pairs.shape[0] == 0:
+            return out
+        step = max(1, budget // pairs.shape[0])
         depth = torch.cat([pair_depths(robot, part, pairs) for part in flat.split(step)])  # (B * K, P)
         out = depth.amax(-1).view(B, K).amax(-1).clamp(min=0)
         if K == 1:
@@ -133,6 +210,33 @@ def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS
             owner = torch.cat([owner, owner])
         left = torch.zeros_like(out).scatter_reduce(0, owner, bound.clamp(min=0) * open_, "amax")
         return torch.where(out > 0, out, left)
+
+
+def _sweep_pairs(robot, flat: torch.Tensor, B: int, K: int) -> torch.Tensor:
+    """The enabled pairs ``(P', 2)`` of the link pairs whose bounding spheres (:class:`PairGroups`) may
+    overlap somewhere on the sweeps of the waypoints ``flat (B * K, D)``: at a waypoint, or on a
+    segment by :func:`sweep_penetration`'s bound (a bounding centre, the mean of its link's sphere
+    centres, travels at most as far as the farthest of them). Pairs of the other link pairs are
+    certified free along every segment and are not evaluated."""
+    groups = pair_groups(robot)
+    if not groups.groups:
+        return groups.pairs
+    parts = []
+    for part in flat.split(max(1, PAIR_BUDGET // max(1, robot.num_spheres))):
+        parts.append(_bound_depths(robot, groups, robot.sphere_centres(part)))
+    depth = torch.cat(parts).view(B, K, -1)  # (B, K, G)
+    keep = (depth > 0).flatten(0, 1).any(0)
+    if K > 1:
+        ends = flat.view(B, K, -1)
+        a, b = ends[:, :-1].flatten(0, 1), ends[:, 1:].flatten(0, 1)
+        member = groups.weights.to(flat) > 0  # (L, S)
+        travel = torch.cat([(robot.sphere_travel(x, y)[:, None, :] * member).amax(-1)
+                            for x, y in zip(a.split(4096), b.split(4096))])  # (n, L)
+        i, j = groups.links[:, 0].to(flat.device), groups.links[:, 1].to(flat.device)
+        bound = 0.5 * (depth[:, :-1] + depth[:, 1:]).flatten(0, 1) + 0.5 * (travel[:, i] + travel[:, j])
+        keep |= (bound > 0).any(0)
+    rows = [torch.arange(*groups.groups[g]) for g in keep.nonzero().flatten().tolist()]
+    return groups.pairs[torch.cat(rows)] if rows else groups.pairs[:0]
 
 
 def _segment_bound(robot, pairs: torch.Tensor, a, b, depth_a, depth_b) -> torch.Tensor:
@@ -196,7 +300,7 @@ def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list
 
 
 __all__ = [
-    "adjacent_links", "candidate_pairs", "pair_depths", "enabled_pairs", "penetration", "sweep_penetration",
+    "adjacent_links", "candidate_pairs", "pair_depths", "PairGroups", "pair_groups", "enabled_pairs", "penetration", "sweep_penetration",
     "colliding_links",
     "default_ignore", "home_configuration", "random_configurations",
 ]

@@ -454,6 +454,12 @@ class _Tree:
         self.limits: list[tuple[float, float]] = []
         self.dof_bodies: list[int] = []
         self._visit(model.root, -1, torch.eye(4, dtype=torch.float64), keep)
+        if not self.dofs:  # a rigid object: an obstacle for a map, not a robot to plan for
+            held = f" (fixed_joints holds {sorted(fixed)})" if fixed else ""
+            raise RobotDescriptionError(
+                f"{model.path}: no movable joint{held}, so there is no configuration to plan; a URDFRobot needs "
+                f"at least one revolute, continuous, prismatic, planar or floating joint"
+            )
         self.gain = torch.zeros(len(self.motions), len(self.dofs), dtype=torch.float64)
         self.bias = torch.zeros(len(self.motions), dtype=torch.float64)
         for m, motion in enumerate(self.motions):
