@@ -1,17 +1,19 @@
-"""Panda sphere sets against the collision meshes: fitted ones, the hand-placed one, VAMP's.
+"""Sphere sets against the collision meshes of the shipped arms: the shipped descriptions, fresh fits, VAMP's.
 
-    python experiments/fit_spheres.py [--out runs/fit_spheres] [--tolerances 0.01 0.02] [--samples 20000]
+    python experiments/fit_spheres.py [--robots panda iiwa ur5] [--out runs/fit_spheres]
+                                      [--tolerances 0.01 0.02] [--samples 20000]
 
-For each set and each link of ``robots/franka_panda/panda.urdf`` (pybullet_data's Panda and its
-collision meshes): the number of spheres; coverage, the fraction of ``--samples`` points drawn
-uniformly on the link's collision surface (``trimesh.sample``) that lie inside a sphere of the
-link; protrusion, how far points drawn uniformly on the boundary of the union of the link's spheres
-lie outside the mesh (``trimesh.proximity.signed_distance``; 95th percentile and maximum, 0 for
-points inside); and the union's volume (Monte Carlo, 200 000 points in its bounding box) against
-the mesh's. Totals: coverage and protrusion pooled over links by surface area, volumes summed.
-Sets: ``fitted@TOL`` (``torchsgfp.robots.spheres.fit_spheres``, cached), ``hand-placed``
-(``robots/panda.yaml``), ``vamp`` (``robots/reference/vamp_panda_spheres.yaml``).
-Writes ``result.json`` (per set: totals, per link rows, fit time).
+For each arm (:data:`ARMS`: the URDF and its shipped description ``robots/panda.yaml``,
+``robots/kuka_iiwa.yaml``, ``robots/ur5.yaml``), each sphere set and each link with collision
+geometry: the number of spheres; coverage, the fraction of ``--samples`` points drawn uniformly on
+the link's collision surface (``trimesh.sample``) that lie inside a sphere of the link; protrusion,
+how far points drawn uniformly on the boundary of the union of the link's spheres lie outside the
+mesh (``trimesh.proximity.signed_distance``; 95th percentile and maximum, 0 for points inside); and
+the union's volume (Monte Carlo, 200 000 points in its bounding box) against the mesh's. Totals:
+coverage and protrusion pooled over links by surface area, volumes summed. Sets: ``shipped`` (the
+description), ``fitted@TOL`` (``torchsgfp.robots.spheres.fit_spheres``, cached; ``--tolerances``,
+none with an empty list), and for the Panda ``vamp`` (``robots/reference/vamp_panda_spheres.yaml``).
+Writes ``result.json`` (per arm and set: totals, per link rows, fit time).
 """
 from __future__ import annotations
 
@@ -33,7 +35,8 @@ from torchsgfp.robots.spheres import fit_spheres, shape_mesh  # noqa: E402
 from torchsgfp.robots.urdf_model import read_urdf  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-URDF = ROOT / "robots" / "franka_panda" / "panda.urdf"
+ARMS = {"panda": "panda.yaml", "iiwa": "kuka_iiwa.yaml", "ur5": "ur5.yaml"}  # in robots/
+VAMP = ROOT / "robots" / "reference" / "vamp_panda_spheres.yaml"
 
 
 def union_boundary(centres: np.ndarray, radii: np.ndarray, count: int, rng) -> np.ndarray:
@@ -92,38 +95,49 @@ def measure(spheres: list[dict], meshes: dict[str, trimesh.Trimesh], samples: in
     return {"total": total, "links": rows}
 
 
+def measure_arm(name: str, tolerances, samples: int, seed: int) -> dict:
+    """Every sphere set of one arm, measured."""
+    yaml = ROOT / "robots" / ARMS[name]
+    desc = read_yaml(yaml)
+    urdf = yaml.parent / desc["urdf"]
+    model = read_urdf(urdf)
+    meshes = {}
+    for link, shapes in model.links.items():
+        if shapes:
+            meshes[link] = trimesh.util.concatenate([shape_mesh(s, urdf) for s in shapes])
+    sets, fit_time = {"shipped": desc["spheres"]}, {}
+    for tol in tolerances:
+        start = time.perf_counter()
+        fitted = fit_spheres(model, tolerance=tol)
+        fit_time[f"fitted@{tol}"] = time.perf_counter() - start
+        sets[f"fitted@{tol}"] = [{"link": s.link, "centre": s.centre, "radius": s.radius} for s in fitted]
+    if name == "panda":
+        sets["vamp"] = read_yaml(VAMP)["spheres"]
+    out = {"urdf": str(urdf.relative_to(ROOT)), "description": str(yaml.relative_to(ROOT)),
+           "fit_seconds": fit_time, "sets": {}}
+    for key, spheres in sets.items():
+        out["sets"][key] = measure(spheres, meshes, samples, seed)
+        t = out["sets"][key]["total"]
+        print(f"{name:>6} {key:>13}: {t['spheres']:4d} spheres, coverage {t['coverage']:.4f} (worst link "
+              f"{t['worst_link_coverage']:.3f}), protrusion p95 {100 * t['worst_link_protrusion_p95_m']:.2f} cm "
+              f"(worst link), max {100 * t['protrusion_max_m']:.2f} cm, union volume "
+              f"{1e3 * t['union_volume_m3']:.2f} L vs mesh {1e3 * t['mesh_volume_m3']:.2f} L")
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", nargs="+", choices=tuple(ARMS), default=list(ARMS))
     parser.add_argument("--out")
-    parser.add_argument("--tolerances", type=float, nargs="+", default=[0.01, 0.02])
+    parser.add_argument("--tolerances", type=float, nargs="*", default=[0.01, 0.02])
     parser.add_argument("--samples", type=int, default=20000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     out = common.output_dir(args.out, "fit_spheres")
-    model = read_urdf(URDF)
-    meshes = {}
-    for link, shapes in model.links.items():
-        if shapes:
-            meshes[link] = trimesh.util.concatenate([shape_mesh(s, URDF) for s in shapes])
-    sets, fit_time = {}, {}
-    for tol in args.tolerances:
-        start = time.perf_counter()
-        fitted = fit_spheres(model, tolerance=tol)
-        fit_time[f"fitted@{tol}"] = time.perf_counter() - start
-        sets[f"fitted@{tol}"] = [{"link": s.link, "centre": s.centre, "radius": s.radius} for s in fitted]
-    sets["hand-placed"] = read_yaml(ROOT / "robots" / "panda.yaml")["spheres"]
-    sets["vamp"] = read_yaml(ROOT / "robots" / "reference" / "vamp_panda_spheres.yaml")["spheres"]
-    result = {"urdf": str(URDF.relative_to(ROOT)), "samples": args.samples, "seed": args.seed,
-              "fit_seconds": fit_time, "git": common.git_state(), "sets": {}}
-    for name, spheres in sets.items():
-        result["sets"][name] = measure(spheres, meshes, args.samples, args.seed)
-        t = result["sets"][name]["total"]
-        print(f"{name:>13}: {t['spheres']:4d} spheres, coverage {t['coverage']:.4f} (worst link "
-              f"{t['worst_link_coverage']:.3f}), protrusion p95 {100 * t['worst_link_protrusion_p95_m']:.2f} cm "
-              f"(worst link), max {100 * t['protrusion_max_m']:.2f} cm, union volume "
-              f"{1e3 * t['union_volume_m3']:.2f} L vs mesh {1e3 * t['mesh_volume_m3']:.2f} L")
+    result = {"samples": args.samples, "seed": args.seed, "git": common.git_state(),
+              "arms": {name: measure_arm(name, args.tolerances, args.samples, args.seed) for name in args.robots}}
     common.write_json(os.path.join(out, "result.json"), result)
 
 
