@@ -181,11 +181,12 @@ def judge_set(judge: Judge, robot, q: torch.Tensor, allowed: bool = False) -> di
         centres = robot.sphere_centres(q)[:, moving]
         lowest = (centres[..., 2] - robot.radii[moving]).amin(-1).tolist()
     missed, pairs, alarms, floor_missed, floor_alarm, deepest = 0, {}, [0] * len(ALARM_MM), 0, 0, 0.0
-    colliding, contacts = 0, {}
+    colliding, contacts, below = 0, {}, 0
     for qi, depth, low in zip(q, ours, lowest):
         d, close = judge.self_distance(qi)
         f = judge.floor_distance(qi)
         colliding += d < -MISS_MM / 1000
+        below += f < -MISS_MM / 1000
         if depth <= 0 and d < -MISS_MM / 1000:
             missed += 1
             deepest = max(deepest, -d)
@@ -204,6 +205,7 @@ def judge_set(judge: Judge, robot, q: torch.Tensor, allowed: bool = False) -> di
             "missed": missed, "missed_deepest_mm": 1000 * deepest, "missed_pairs": pairs,
             **{f"false_alarm_{m:g}mm": a for m, a in zip(ALARM_MM, alarms)},
             **{f"false_alarm_rate_{m:g}mm": a / max(1, said) for m, a in zip(ALARM_MM, alarms)},
+            "pybullet_below_floor": below, "project_below_floor": sum(low < 0 for low in lowest),
             "floor_missed": floor_missed, "floor_false_alarm": floor_alarm,
             **({"ignored_pair_contacts": contacts} if allowed else {})}
 
@@ -247,7 +249,7 @@ def main() -> None:
     out = common.output_dir(args.out, "bench_self_collision")
     result = {**common.run_info(args), "miss_mm": MISS_MM, "near_mm": NEAR_MM, "arms": {}}
     print(f"{'arm':6} {'set':10} {'n':>5} {'pb hit':>6} {'ours hit':>8} {'missed':>6} {'alarm>1mm':>9} "
-          f"{'alarm>1cm':>9} {'floor miss':>10}")
+          f"{'alarm>1cm':>9} {'pb floor':>8} {'ours floor':>10} {'floor miss':>10}")
     for name in args.robots:
         arm = run_arm(name, args.uniform, args.near, args.floor_near, args.seed)
         result["arms"][name] = arm
@@ -256,7 +258,8 @@ def main() -> None:
                 r = arm[key]
                 print(f"{name:6} {key:10} {r['configurations']:5d} {r['pybullet_colliding']:6d} "
                       f"{r['project_colliding']:8d} {r['missed']:6d} {r['false_alarm_rate_1mm']:9.3f} "
-                      f"{r['false_alarm_rate_10mm']:9.3f} {r['floor_missed']:10d}")
+                      f"{r['false_alarm_rate_10mm']:9.3f} {r['pybullet_below_floor']:8d} {r['project_below_floor']:10d} "
+                      f"{r['floor_missed']:10d}")
         common.write_json(os.path.join(out, "result.json"), result)
     print(f"wrote {os.path.join(out, 'result.json')}")
 

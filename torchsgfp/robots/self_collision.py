@@ -153,10 +153,10 @@ def penetration(robot, q: torch.Tensor) -> torch.Tensor:
     active = _bound_depths(robot, groups, flat.detach()) > 0  # (N, G)
     pairs, radii = groups.pairs.to(flat.device), robot.radii.to(flat)
     for g in active.any(0).nonzero().flatten().tolist():
-        rows = active[:, g].nonzero().flatten()
         start, stop = groups.groups[g]
-        depth = _centre_depths(flat.index_select(0, rows), radii, pairs[start:stop]).amax(-1)
-        out = out.index_put((rows,), torch.maximum(out.index_select(0, rows), depth))
+        for rows in active[:, g].nonzero().flatten().split(max(1, PAIR_BUDGET // (stop - start))):  # bounded memory
+            depth = _centre_depths(flat.index_select(0, rows), radii, pairs[start:stop]).amax(-1)
+            out = out.index_put((rows,), torch.maximum(out.index_select(0, rows), depth))
     return out.reshape(centres.shape[:-2])
 
 
