@@ -127,7 +127,7 @@ def test_panda_tabletop_in_the_trained_hilbert_map(panda, offset):
 
 
 def test_panda_ik_puts_the_fingertips_where_asked(panda):
-    targets = torch.tensor([[0.5, -0.5, 0.3], [0.5, 0.1, 0.3]], dtype=F64)
+    targets = torch.tensor([[0.5, -0.5, 0.3], [0.5, 0.1, 0.3]], dtype=F64) + panda.base_pose[:3, 3]  # on its plate
     seed_q = torch.tensor([0.0, 0.2, 0.0, -2.2, 0.0, 2.4, 0.785], dtype=F64).expand(2, -1)
     free = torch.tensor([True] * 6 + [False])
     ik = solve_ik(panda, targets, seed_q, point=(0, 0, 0.21), direction=(0, 0, -1.0), free=free)

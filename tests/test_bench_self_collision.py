@@ -19,7 +19,7 @@ def test_the_judge_sees_the_folded_hand_and_a_link_in_the_floor():
     try:
         home = torch.zeros(7, dtype=torch.float64)
         folded = torch.tensor([2.771, -1.131, 2.638, -3.117, 0.147, 0.507, -0.321], dtype=torch.float64)
-        assert judge.self_distance(home)[0] > 0.01 and judge.floor_distance(home) > 0.2
+        assert judge.self_distance(home)[0] > 0.01 and judge.floor_distance(home) == bench.REACH_M  # far
         depth, pairs = judge.self_distance(folded)
         assert depth < -0.01 and "panda_link2-panda_hand" in pairs
         down = torch.tensor([0.0, 1.8, 0.0, -0.1, 0.0, 1.0, 0.0], dtype=torch.float64)  # reaching into the floor

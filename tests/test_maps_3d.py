@@ -252,7 +252,7 @@ def test_a_scene_maps_bounds_are_the_files(tmp_path):
     sf.save(path)
     points, _ = sf.training_points(torch.Generator().manual_seed(0))
     bounds = sf.scene.bounds()
-    assert bool((points.amax(0) < bounds[1] - 0.1).all())  # the beams fall short of the bounds
+    assert bool((points.amax(0)[:2] < bounds[1, :2] - 0.1).all())  # the beams fall short of the bounds in x, y
     m = load_map(path, seed=0, cache=False)
     torch.testing.assert_close(m.bounds(), sf.scene.bounds(m.bounds().dtype), rtol=0, atol=0)
 

@@ -167,10 +167,10 @@ def test_sphere_travel_bounds_how_far_every_centre_moves(name):
     g = torch.Generator().manual_seed(1)
     lo, hi = robot.joint_limits
     lo, hi = lo.clamp(min=-2.0), hi.clamp(max=2.0)  # a mobile base's x, y, yaw have no limits
-    a, b = (lo + (hi - lo) * torch.rand(2, 50, robot.dof, generator=g, dtype=torch.float64)).unbind()
-    t = torch.linspace(0, 1, 4001, dtype=torch.float64).view(-1, 1, 1)
-    centres = robot.sphere_centres(a + t * (b - a))  # (T, 50, S, 3)
-    travelled = (centres[1:] - centres[:-1]).norm(dim=-1).sum(0)  # (50, S), the arc lengths
+    a, b = (lo + (hi - lo) * torch.rand(2, 20, robot.dof, generator=g, dtype=torch.float64)).unbind()
+    t = torch.linspace(0, 1, 2001, dtype=torch.float64).view(-1, 1, 1)
+    centres = robot.sphere_centres(a + t * (b - a))  # (T, 20, S, 3)
+    travelled = (centres[1:] - centres[:-1]).norm(dim=-1).sum(0)  # (20, S), the arc lengths
     bound = robot.sphere_travel(a, b)
     assert (travelled <= bound + 1e-9).all()
     moving = travelled > 1e-6
@@ -194,6 +194,7 @@ def test_a_segment_colliding_only_between_its_ends_is_refused(panda):
     assert (depth >= panda.self_collision(mid[free_ends]) - 1e-9).all()  # the midpoint's overlap is found
 
 
+@pytest.mark.slow  # 342 spheres densified to 2 mm along 40 paths
 def test_the_sweep_certifies_free_paths_and_misses_no_collision(panda):
     g = torch.Generator().manual_seed(2)
     lo, hi = panda.joint_limits

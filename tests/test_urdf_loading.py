@@ -35,10 +35,13 @@ def test_example_robot_data_loads():
         except RobotDescriptionError as e:
             failed[path.name] = str(e)
             assert str(path) in str(e)  # every refusal names its file
-    assert len(failed) <= 3, failed
+    assert len(failed) <= 4, failed
     assert sum(d >= 6 for d in loaded) >= 50  # arms, legged robots, humanoids: real joint spaces
     # the two real faults in the set: an empty <robot>, a mimic joint whose master does not exist
     assert "no <link> elements" in failed.get("ur3.urdf", "")
+    # and two rigid bodies (drones) with no movable joint: nothing to plan
+    assert "no movable joint" in failed.get("iris_simple.urdf", "") and "no movable joint" in failed.get(
+        "quadrotor_base.urdf", "")
 
 
 @pytest.mark.parametrize(

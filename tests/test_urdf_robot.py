@@ -103,6 +103,8 @@ def test_fk_agrees_with_pytorch_kinematics(panda):
         ],
         dim=1,
     )
+    base = panda.base_pose  # the description's mounting plate
+    expected = expected @ base[:3, :3].T + base[:3, 3]
     # pytorch-kinematics rounds the URDF's origins to float32 (about 1e-8 m); ours stay float64
     torch.testing.assert_close(panda.sphere_centres(q), expected, atol=1e-6, rtol=0)
 
@@ -196,7 +198,7 @@ def test_spheres_move_rigidly_with_their_links(panda):
         idx = [i for i, name in enumerate(links) if name == link]
         if len(idx) < 2:
             continue
-        d = torch.cdist(centres[:, idx], centres[:, idx])  # (20, n, n)
+        d = torch.cdist(centres[:, idx], centres[:, idx], compute_mode="donot_use_mm_for_euclid_dist")  # (20, n, n)
         torch.testing.assert_close(d, d[:1].expand_as(d), atol=1e-9, rtol=0)
         checked += 1
     assert checked >= 8
