@@ -99,6 +99,8 @@ def pair_groups(robot) -> PairGroups:
 
 
 def _group(robot, pairs: torch.Tensor) -> PairGroups:
+    """:class:`PairGroups` of the sphere pairs ``pairs (P, 2)``: sorted by link pair; the bounding
+    spheres measured at the home configuration (they are rigid in their links)."""
     links = [s.link for s in robot.spheres]
     names = sorted(set(links))
     index = {name: k for k, name in enumerate(names)}
