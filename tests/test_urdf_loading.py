@@ -35,10 +35,13 @@ def test_example_robot_data_loads():
         except RobotDescriptionError as e:
             failed[path.name] = str(e)
             assert str(path) in str(e)  # every refusal names its file
-    assert len(failed) <= 3, failed
+    assert len(failed) <= 4, failed
     assert sum(d >= 6 for d in loaded) >= 50  # arms, legged robots, humanoids: real joint spaces
     # the two real faults in the set: an empty <robot>, a mimic joint whose master does not exist
     assert "no <link> elements" in failed.get("ur3.urdf", "")
+    # and two rigid bodies (drones) with no movable joint: nothing to plan
+    assert "no movable joint" in failed.get("iris_simple.urdf", "") and "no movable joint" in failed.get(
+        "quadrotor_base.urdf", "")
 
 
 @pytest.mark.parametrize(
@@ -56,6 +59,22 @@ def test_pybullet_data_robots_load(rel, dof):
     robot = URDFRobot.from_urdf(path, one_sphere(path))
     if dof is not None:
         assert robot.dof == dof
+
+
+@pytest.mark.parametrize("rel", ["cube.urdf", "objects/mug.urdf", "sphere2.urdf"])
+def test_a_urdf_without_a_movable_joint_is_refused_at_load_time(rel):
+    path = PYBULLET / rel
+    with pytest.raises(RobotDescriptionError, match=rf"{path}: no movable joint"):
+        URDFRobot.from_urdf(path, one_sphere(path))
+    with pytest.raises(RobotDescriptionError, match="no movable joint"):  # before any sphere fit
+        URDFRobot.from_urdf(path)
+
+
+def test_holding_every_joint_still_leaves_no_configuration():
+    path = PYBULLET / "kuka_iiwa" / "model.urdf"
+    held = {f"lbr_iiwa_joint_{i}": 0.0 for i in range(1, 8)}
+    with pytest.raises(RobotDescriptionError, match="no movable joint .fixed_joints holds"):
+        URDFRobot.from_urdf(path, {**one_sphere(path), "fixed_joints": held})
 
 
 def test_continuous_joints_are_unbounded_without_a_position_limit():
