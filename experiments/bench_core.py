@@ -32,7 +32,8 @@ import time
 import torch
 
 import torchsgfp
-from bench_maps import LOGS, SHARED, bench_logs
+from bench_maps import LOGS, bench_logs
+from common import data_file
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
 
@@ -192,7 +193,7 @@ def clearance_field(occupancy_map, cell: float = 0.02):
     return at
 
 
-ROS_MAPS = {"willow": os.path.join(SHARED, "ros_maps", "willow-2010-02-18-0.10.yaml")}  # no log: sample_queries
+ROS_MAPS = {"willow": data_file("ros_maps", "willow-2010-02-18-0.10.yaml")}  # no log: sample_queries
 
 
 def bench_smooth(occupancy_map, batch: int = 64, seed: int = 0, logs=("intel",)) -> dict:

@@ -25,19 +25,17 @@ import sys
 import time
 
 import torch
-from common import output_dir, write_json
+from common import data_file, output_dir, write_json
 
 from torchsgfp.maps import HilbertMap, read_carmen, training_points
 from torchsgfp.maps.datasets import intel_log, write_campus_log
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
 from torchsgfp.offset import coarse_grid
 
-SHARED = os.environ.get("TORCHSGFP_SHARED_DATA",
-                        os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data"))
 GRID = {"radius": 0.2, "p_block": 0.45, "cell": 0.1}  # the CLI's default disc, p_safe and plan()'s 2D grid_cell
 LOGS = {"intel": lambda out: intel_log(),
-        "aces": lambda out: os.path.join(SHARED, "carmen", "aces-corrected.log.gz"),
-        "freiburg": lambda out: os.path.join(SHARED, "carmen", "freiburg-079-corrected.log.gz"),
+        "aces": lambda out: data_file("carmen", "aces-corrected.log.gz"),
+        "freiburg": lambda out: data_file("carmen", "freiburg-079-corrected.log.gz"),
         "campus": lambda out: campus_log(out)}
 
 

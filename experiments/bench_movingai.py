@@ -2,7 +2,7 @@
 
     python experiments/bench_movingai.py [--per-bucket N ...] [--bucket-stride K ...] [--resolution R] [--options JSON]
 
-Maps and scenarios: ``../shared/data/movingai/{arena,maze512-32-9}.map(.scen)``, read with cells of
+Maps and scenarios: the repository's ``data/movingai/{arena,maze512-32-9}.map(.scen)``, read with cells of
 ``--resolution`` metres (default the reader's, 0.1 m: :func:`torchsgfp.maps.movingai.read_movingai_map`),
 so that plan()'s metric defaults apply as on any metric map. From each map's scenario file, every
 ``bucket-stride``-th bucket is kept and ``per-bucket`` of its scenarios are drawn (seeded). Each
@@ -31,15 +31,13 @@ import time
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import output_dir, run_info, write_json  # noqa: E402
+from common import data_file, output_dir, run_info, write_json  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.maps.movingai import RESOLUTION, read_movingai_map, read_scenarios  # noqa: E402
 from torchsgfp.optim import RobbinsMonro  # noqa: E402
 from torchsgfp.robots import PointRobot  # noqa: E402
 
-DATA = os.path.join(os.environ.get("TORCHSGFP_SHARED_DATA", os.path.join(
-    os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data")), "movingai")
 MAPS = ("arena", "maze512-32-9")
 
 
@@ -64,8 +62,8 @@ def plan_options(text: str | None) -> dict:
 def bench_map(name: str, per_bucket: int, stride: int, batch: int, resolution: float, options: dict,
               seed: int) -> dict:
     """Plan the picked scenarios of map ``name``; lengths in cells, per scenario and summed up."""
-    grid = read_movingai_map(os.path.join(DATA, f"{name}.map"), resolution)
-    scenarios = read_scenarios(os.path.join(DATA, f"{name}.map.scen"), resolution)
+    grid = read_movingai_map(data_file("movingai", f"{name}.map"), resolution)
+    scenarios = read_scenarios(data_file("movingai", f"{name}.map.scen"), resolution)
     rows = pick(scenarios, per_bucket, stride, torch.Generator().manual_seed(seed))
     robot = PointRobot(2)
     records = []

@@ -47,6 +47,12 @@ WALL_THRESHOLD = 0.65  # occupancy above which a raster cell is a wall point
 WALL_CELL = 0.025  # m, raster cell of the wall points
 CLEARANCE_STEP = 0.01  # m, largest body-point move between two configurations measured
 METRICS = ("max_occupancy", "length", "samples", "time_s", "min_clearance_m")
+DATA = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")  # the repository's data/
+
+
+def data_file(*parts: str) -> str:
+    """Path of a file under the repository's ``data/``, e.g. ``data_file("carmen", "aces-corrected.log.gz")``."""
+    return os.path.join(DATA, *parts)
 
 
 # --------------------------------------------------------------------------------------------

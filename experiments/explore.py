@@ -42,15 +42,13 @@ import time
 import torch
 
 import torchsgfp
-from common import git_state, output_dir, write_json
+from common import data_file, git_state, output_dir, write_json
 from torchsgfp.exploration import SimulatedLaser, explore
 from torchsgfp.maps import carmen_map, intel_log, read_carmen
 from torchsgfp.maps.raycast import LogOddsGrid, range_noise
 
-SHARED = os.environ.get("TORCHSGFP_SHARED_DATA",
-                        os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data"))
-WORLDS = {"intel": intel_log, "aces": lambda: os.path.join(SHARED, "carmen", "aces-corrected.log.gz"),
-          "freiburg079": lambda: os.path.join(SHARED, "carmen", "freiburg-079-corrected.log.gz")}
+WORLDS = {"intel": intel_log, "aces": lambda: data_file("carmen", "aces-corrected.log.gz"),
+          "freiburg079": lambda: data_file("carmen", "freiburg-079-corrected.log.gz")}
 RADIUS, SPEED, PERIOD, MAX_RANGE = 0.2, 1.0, 0.1, 20.0
 CLEARANCE = 0.45  # m from solid cells, for a pose to be a start or goal
 

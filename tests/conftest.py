@@ -5,9 +5,8 @@ import torch
 
 import torchsgfp
 
-# the real data sets lie in shared/ beside the repository (as in CI); $TORCHSGFP_SHARED_DATA overrides
-SHARED = os.environ.get("TORCHSGFP_SHARED_DATA",
-                        os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data"))
+# the real data sets the tests read: the repository's data/ (one PROVENANCE.md per folder)
+DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "data")
 
 
 @pytest.fixture(scope="session")
@@ -21,10 +20,11 @@ def generator():
     return torch.Generator().manual_seed(1234)
 
 
-def shared_file(*parts: str) -> str:
-    path = os.path.join(SHARED, *parts)
+def data_file(*parts: str) -> str:
+    """Path of a file under the repository's ``data/``, e.g. ``data_file("octomap", "geb079.bt")``."""
+    path = os.path.normpath(os.path.join(DATA, *parts))
     if not os.path.isfile(path):
-        pytest.fail(f"shared data file missing: {path}")
+        pytest.fail(f"data file missing: {path}")
     return path
 
 

@@ -16,7 +16,7 @@ from torchsgfp.maps import HilbertMap, OccupancyGrid, read_carmen, read_octomap,
 from torchsgfp.maps.datasets import intel_log
 from torchsgfp.robots import DiscRobot, PointRobot, Robot, SE2Robot, SphereRobot, load_robot
 
-from conftest import shared_file
+from conftest import data_file
 
 F64 = torch.float64
 P_SAFE = 0.45
@@ -113,7 +113,7 @@ def test_hilbert_bound_outside_the_data_extent(intel_map):
 
 @pytest.fixture(scope="module")
 def willow():
-    return read_ros_map(shared_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
+    return read_ros_map(data_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
 
 
 @settings(**SETTINGS)
@@ -126,7 +126,7 @@ def test_grid_bound_holds_over_every_ball(willow, u, v, radius, yaw):
 
 @pytest.fixture(scope="module")
 def geb079_grid():
-    return OccupancyGrid.from_octomap(read_octomap(shared_file("octomap", "geb079.bt")), dtype=F64)
+    return OccupancyGrid.from_octomap(read_octomap(data_file("octomap", "geb079.bt")), dtype=F64)
 
 
 @settings(**SETTINGS)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SHARED
+from conftest import data_file
 from torchsgfp import HilbertMap
 from torchsgfp.cli import main
 from torchsgfp.maps import intel_log
@@ -164,7 +164,7 @@ def test_map_command_refuses_a_folder_as_out_before_training(tmp_path, capsys):
 
 
 def test_movingai_map_plans_on_the_command_line(tmp_path, capsys):
-    arena = os.path.join(SHARED, "movingai", "arena.map")
+    arena = data_file("movingai", "arena.map")
     # cells (1, 11) and (20, 30) at the reader's 0.1 m a cell
     code, _, err = run(capsys, "plan", "--map", arena, "--start", "0.15", "1.15", "--goal", "2.05", "3.05",
                        "--radius", "0.03", "--out-dir", str(tmp_path), "--quiet")
@@ -176,7 +176,7 @@ def test_movingai_map_plans_on_the_command_line(tmp_path, capsys):
 
 
 def test_map_resolution_scales_a_movingai_grid(tmp_path, capsys):
-    arena = os.path.join(SHARED, "movingai", "arena.map")
+    arena = data_file("movingai", "arena.map")
     # cells (1, 11) and (20, 30) at 1 m a cell (MovingAI's own units)
     code, _, err = run(capsys, "plan", "--map", arena, "--map-resolution", "1", "--start", "1.5", "11.5",
                        "--goal", "20.5", "30.5", "--radius", "0.3", "--out-dir", str(tmp_path), "--quiet")
@@ -193,7 +193,7 @@ def test_map_resolution_scales_a_movingai_grid(tmp_path, capsys):
     ("inf", r"--map-resolution must be a finite real number > 0, got inf"),
 ])
 def test_bad_map_resolution_exits_2_naming_the_flag(tmp_path, capsys, value, match):
-    arena = os.path.join(SHARED, "movingai", "arena.map")
+    arena = data_file("movingai", "arena.map")
     code, _, err = run(capsys, "plan", "--map", arena, "--map-resolution", value, "--out-dir", str(tmp_path))
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert re.search(match, err), err

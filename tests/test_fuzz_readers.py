@@ -15,7 +15,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from conftest import shared_file
+from conftest import data_file
 from torchsgfp import HilbertMap, MapFormatError, OccupancyGrid, RobotDescriptionError, Robot, load_robot, read_carmen
 from torchsgfp.maps import read_octomap, read_ros_map
 from torchsgfp.maps.movingai import read_movingai_map, read_scenarios
@@ -159,7 +159,7 @@ def check_octomap(data) -> None:
 
 
 @settings(FUZZ, max_examples=25)
-@given(data=st.one_of(st.binary(max_size=2048), mutated(open(shared_file("octomap", "geb079.bt"), "rb").read())))
+@given(data=st.one_of(st.binary(max_size=2048), mutated(open(data_file("octomap", "geb079.bt"), "rb").read())))
 def test_octomap_reader(data):
     with tempfile.TemporaryDirectory() as tmp:
         reads_or_names(tmp, "map.bt", data, read_octomap, MapFormatError, check_octomap)
@@ -211,8 +211,8 @@ def test_robot_description_reader(data):
 
 
 # --------------------------------------------------------------------------------- MovingAI
-MOVINGAI_MAP = open(shared_file("movingai", "arena.map"), "rb").read()
-MOVINGAI_SCEN = b"".join(open(shared_file("movingai", "arena.map.scen"), "rb").readlines()[:30])
+MOVINGAI_MAP = open(data_file("movingai", "arena.map"), "rb").read()
+MOVINGAI_SCEN = b"".join(open(data_file("movingai", "arena.map.scen"), "rb").readlines()[:30])
 
 
 @FUZZ

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import shared_file
+from conftest import data_file
 from torchsgfp import InvalidInputError, MapFormatError, OccupancyGrid, read_ros_map
 
 
@@ -84,7 +84,7 @@ def test_ros_map_negate_and_scale_mode(tmp_path):
 
 
 def test_real_willow_garage_map():
-    m = read_ros_map(shared_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
+    m = read_ros_map(data_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
     assert tuple(m.grid.shape) == (608, 566)
     assert m.resolution == pytest.approx(0.1)
     assert set(torch.unique(m.grid).tolist()) <= {0.0, 0.5, 1.0}
@@ -141,7 +141,7 @@ def test_png_reads_as_the_same_pgm(tmp_path):
 def test_real_willow_garage_map_as_png_and_rotated(tmp_path):
     from PIL import Image
 
-    yaml_path = shared_file("ros_maps", "willow-2010-02-18-0.10.yaml")
+    yaml_path = data_file("ros_maps", "willow-2010-02-18-0.10.yaml")
     original = read_ros_map(yaml_path)
     Image.open(yaml_path.replace(".yaml", ".pgm")).save(tmp_path / "willow.png")
     import yaml as pyyaml

@@ -26,7 +26,7 @@ from torchsgfp.worlds import (
     write_example_scenes,
 )
 
-from conftest import shared_file
+from conftest import data_file
 
 SCENES = os.path.join(os.path.dirname(__file__), "..", "scenes")
 CROP = ((0.0, -2.0, -0.4), (4.0, 2.0, 2.8))  # a room of geb079
@@ -40,7 +40,7 @@ def private_cache(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="module")
 def geb079_path() -> str:
-    return shared_file("octomap", "geb079.bt")
+    return data_file("octomap", "geb079.bt")
 
 
 @pytest.fixture(scope="module")
@@ -351,4 +351,4 @@ def test_bad_map_files_name_the_file(tmp_path):
         (tmp_path / "map.ot").write_bytes(b"# Octomap OcTree file\n")
         load_map(str(tmp_path / "map.ot"))
     with pytest.raises(InvalidInputError, match="training options"):
-        load_map(shared_file("ros_maps", "willow-2010-02-18-0.10.yaml"), resolution=0.2)
+        load_map(data_file("ros_maps", "willow-2010-02-18-0.10.yaml"), resolution=0.2)

@@ -3,13 +3,13 @@ import re
 import pytest
 import torch
 
-from conftest import shared_file
+from conftest import data_file
 from torchsgfp import InvalidInputError, MapFormatError, OccupancyGrid, load_map
 from torchsgfp.maps.movingai import cell_centres, read_movingai_map, read_scenarios
 
 
 def test_arena_cells_in_movingai_coordinates():
-    m = read_movingai_map(shared_file("movingai", "arena.map"), resolution=1)
+    m = read_movingai_map(data_file("movingai", "arena.map"), resolution=1)
     assert isinstance(m, OccupancyGrid) and tuple(m.grid.shape) == (49, 49) and m.resolution == 1.0
     # line 0 is all trees; line 1 is "TTT............TTTT.TTT..." (cells x = 0..2 trees, 3..14 free)
     assert (m.grid[0] == 1).all()
@@ -20,27 +20,27 @@ def test_arena_cells_in_movingai_coordinates():
 
 
 def test_default_resolution_is_metric_and_scales_positions_and_lengths():
-    m = read_movingai_map(shared_file("movingai", "arena.map"))
+    m = read_movingai_map(data_file("movingai", "arena.map"))
     assert m.resolution == 0.1 and m.bounds().flatten().tolist() == pytest.approx([0.0, 0.0, 4.9, 4.9])
     # the same cells as above, now 0.1 m apart: cell (3, 1) is free, (2, 1) a tree
     assert m(torch.tensor([[0.35, 0.15], [0.25, 0.15]])).tolist() == pytest.approx([0.0, 1.0], abs=1e-5)
-    s = read_scenarios(shared_file("movingai", "arena.map.scen"), resolution=0.25)
+    s = read_scenarios(data_file("movingai", "arena.map.scen"), resolution=0.25)
     assert s.resolution == 0.25 and s.start[0].tolist() == pytest.approx([0.375, 2.875])
     assert s.optimal[2].item() == pytest.approx(3.41421 * 0.25)
     for reader in (read_movingai_map, read_scenarios):
         with pytest.raises(InvalidInputError, match="resolution"):
-            reader(shared_file("movingai", "arena.map.scen"), resolution=0)
+            reader(data_file("movingai", "arena.map.scen"), resolution=0)
 
 
 def test_scenarios_of_the_real_files():
-    s = read_scenarios(shared_file("movingai", "arena.map.scen"), resolution=1)
+    s = read_scenarios(data_file("movingai", "arena.map.scen"), resolution=1)
     assert len(s) == 160 and s.size == (49, 49) and s.map_name[0] == "maps/dao/arena.map"
     # first line: bucket 0, start (1, 11), goal (1, 12), optimal 1
     assert s.bucket[0] == 0 and s.start[0].tolist() == [1.5, 11.5] and s.goal[0].tolist() == [1.5, 12.5]
     assert s.optimal[2].item() == pytest.approx(3.41421)
-    grid = read_movingai_map(shared_file("movingai", "arena.map"), resolution=1)
+    grid = read_movingai_map(data_file("movingai", "arena.map"), resolution=1)
     assert (grid(s.start) < 1e-9).all() and (grid(s.goal) < 1e-9).all()  # every scenario joins free cells
-    maze = read_scenarios(shared_file("movingai", "maze512-32-9.map.scen"))
+    maze = read_scenarios(data_file("movingai", "maze512-32-9.map.scen"))
     assert len(maze) == 8010 and maze.size == (512, 512) and int(maze.bucket.max()) == 800
     # octile lengths are at least the straight line between the cell centres (both in metres)
     assert ((maze.goal - maze.start).norm(dim=-1) <= maze.optimal + 1e-5).all()
@@ -48,7 +48,7 @@ def test_scenarios_of_the_real_files():
 
 
 def test_load_map_reads_map_files_by_suffix():
-    m = load_map(shared_file("movingai", "maze512-32-9.map"))
+    m = load_map(data_file("movingai", "maze512-32-9.map"))
     assert tuple(m.grid.shape) == (512, 512) and 0 < float(m.grid.mean()) < 0.1 and m.resolution == 0.1
 
 
@@ -88,8 +88,8 @@ def test_route_clearance_zero_gives_the_octile_shortest_route():
     from torchsgfp.problem import offset_waypoints, prepare_query
     from torchsgfp.robots import PointRobot
 
-    grid = read_movingai_map(shared_file("movingai", "arena.map"))
-    s = read_scenarios(shared_file("movingai", "arena.map.scen"))
+    grid = read_movingai_map(data_file("movingai", "arena.map"))
+    s = read_scenarios(data_file("movingai", "arena.map.scen"))
     query = prepare_query(grid, s.start[-40:], s.goal[-40:], PointRobot(2), 0.45)  # the 40 longest
     shortest = path_length(offset_waypoints(grid, query, "search", route_clearance=0)[0]) / s.optimal[-40:]
     assert shortest.tolist() == pytest.approx([1.0] * 40, abs=1e-3)
@@ -104,7 +104,7 @@ def test_route_graph_is_symmetric_so_a_directed_search_is_exact():
     call): that is exact only while every edge weighs the same both ways, with a clearance band."""
     from torchsgfp.offset import coarse_grid, grid_route
 
-    grid = coarse_grid(read_movingai_map(shared_file("movingai", "arena.map")), 0.2, 0.45, 0.1, 0.3)
+    grid = coarse_grid(read_movingai_map(data_file("movingai", "arena.map")), 0.2, 0.45, 0.1, 0.3)
     grid_route(grid, torch.tensor([[1.0, 1.0]]), torch.tensor([[3.0, 3.0]]))  # builds the graph
     matrix = grid.graph[2]
     assert matrix.nnz > 1000 and grid.penalty.max() > 0
@@ -119,8 +119,8 @@ def test_long_maze_routes_round_thin_wall_ends_safely():
     import torchsgfp
     from torchsgfp.robots import PointRobot
 
-    grid = read_movingai_map(shared_file("movingai", "maze512-32-9.map"))
-    s = read_scenarios(shared_file("movingai", "maze512-32-9.map.scen"))
+    grid = read_movingai_map(data_file("movingai", "maze512-32-9.map"))
+    s = read_scenarios(data_file("movingai", "maze512-32-9.map.scen"))
     rows = torch.tensor([7007, 7200, 7603])
     r = torchsgfp.plan(grid, s.start[rows], s.goal[rows], PointRobot(2), seed=0)
     assert r.success.all() and (r.max_occupancy <= 0.45).all()

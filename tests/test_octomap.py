@@ -8,7 +8,7 @@ import torch
 from torchsgfp.errors import InvalidInputError, MapFormatError
 from torchsgfp.maps.octomap import OctoMapData, octomap_training_points, read_octomap
 
-from conftest import shared_file
+from conftest import data_file
 
 FREE, OCC, INNER = 1, 2, 3
 
@@ -102,7 +102,7 @@ def test_empty_tree(tmp_path):
 # ------------------------------------------------------------------------------ the real map
 @pytest.fixture(scope="module")
 def geb079_path() -> str:
-    return shared_file("octomap", "geb079.bt")
+    return data_file("octomap", "geb079.bt")
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import torchsgfp
 from torchsgfp.maps import read_ros_map
 from torchsgfp.robots import DiscRobot, SE2Robot
 from torchsgfp.witness import CLEARANCE_M, GAIN, Witnesses
-from conftest import shared_file
+from conftest import data_file
 
 F64 = torch.float64
 
@@ -40,7 +40,7 @@ def test_an_isolated_unknown_cell_between_rim_points_no_longer_leaves_a_query_st
     """Willow Garage: the start lies 0.2 m from a lone unknown cell, which the disc's eight rim points
     (0.15 m apart) never read while the footprint certificate refuses every path past it; without the
     witnesses this query stopped stuck after 171 iterations (3 attempts)."""
-    willow = read_ros_map(shared_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
+    willow = read_ros_map(data_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
     start = torch.tensor([30.47469353874528, 12.075688593525264], dtype=F64)
     goal = torch.tensor([24.293836560053503, 52.07221832961961], dtype=F64)
     result = torchsgfp.plan(willow, start, goal, seed=0)
