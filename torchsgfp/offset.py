@@ -18,9 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components, dijkstra
-from scipy.spatial import cKDTree
 
 from .maps.base import OccupancyMap
 from .maps.morphology import inflate_and_pool
@@ -207,6 +204,9 @@ def _neighbours(d: int) -> np.ndarray:
 def _graph(grid: CoarseGrid, penalty_weight: float):
     """Sparse graph of the free cells: nodes ``(F,)`` flat cell indices, edges to free neighbours.
     Symmetric: an edge weighs its length times the mean cost of its two cells, both ways."""
+    from scipy.sparse import csr_matrix  # SciPy's graph code where a route is searched, not at import
+    from scipy.spatial import cKDTree
+
     free = ~grid.blocked.cpu().numpy()
     cost = 1.0 + penalty_weight * grid.penalty.double().cpu().numpy()
     shape = np.array(free.shape[::-1])  # x, y[, z]
@@ -234,6 +234,8 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
 def _components(grid: CoarseGrid) -> np.ndarray:
     """Connected component of every free cell, ``(F,)`` (computed once per grid)."""
     if grid.components is None:
+        from scipy.sparse.csgraph import connected_components
+
         grid.components = connected_components(grid.graph[2], directed=False)[1]
     return grid.components
 
@@ -447,6 +449,8 @@ def _routes(matrix, s_node: np.ndarray, g_node: np.ndarray, straight: np.ndarray
     and a short query does not pay for a search of the whole map. The loop is over radii, not queries.
     Queries whose ends are not ``connected (B,)`` (different components) are not searched.
     """
+    from scipy.sparse.csgraph import dijkstra
+
     B = len(s_node)
     found = np.zeros(B, dtype=bool)
     chains: list[tuple[np.ndarray, np.ndarray]] = []

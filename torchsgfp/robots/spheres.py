@@ -26,15 +26,17 @@ import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import torch
-import trimesh
 
 from ..errors import RobotDescriptionError
 from ..maps.datasets import cache_dir
 from .urdf_model import Shape, URDFModel, resolve_mesh, rpy_matrix
+
+if TYPE_CHECKING:  # trimesh is imported where meshes are read: about 1 s a robot's given spheres never need
+    import trimesh
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +64,8 @@ def _origin_matrix(shape: Shape) -> np.ndarray:
 
 def shape_mesh(shape: Shape, urdf_path: Path, package_dirs: Sequence[str | Path] = ()) -> trimesh.Trimesh:
     """A collision shape as a closed triangle mesh in its link's frame (metres)."""
+    import trimesh
+
     if shape.kind == "box":
         mesh = trimesh.creation.box(extents=shape.size)
     elif shape.kind == "cylinder":
@@ -106,6 +110,8 @@ class Solid:
 
     def signed_distance(self, points: torch.Tensor) -> torch.Tensor:
         """``points (N, 3)`` -> ``(N,)``: negative inside the union, positive outside."""
+        import trimesh
+
         inside = np.max([trimesh.proximity.signed_distance(m, points.numpy()) for m in self.meshes], axis=0)
         return -torch.as_tensor(inside, dtype=torch.float64)
 

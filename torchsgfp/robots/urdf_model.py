@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-import pytorch_kinematics as pk
 import torch
 
 from ..errors import RobotDescriptionError
@@ -87,6 +86,8 @@ class URDFModel:
 
 def rpy_matrix(xyz: Sequence[float], rpy: Sequence[float]) -> torch.Tensor:
     """URDF origin (``xyz`` metres, fixed-axis roll-pitch-yaw radians) -> ``(4, 4)`` float64 transform."""
+    import pytorch_kinematics as pk  # here, not at import: 1-2 s that a 2D plan never needs
+
     out = torch.eye(4, dtype=torch.float64)
     roll, pitch, yaw = (float(a) for a in rpy)
     out[:3, :3] = pk.euler_angles_to_matrix(torch.tensor([yaw, pitch, roll], dtype=torch.float64), "ZYX")
