@@ -318,8 +318,9 @@ def test_cli_plans_the_se2_base_in_the_intel_map(tmp_path, capsys, intel_map):
 
 
 @pytest.mark.slow
-def test_cli_plans_the_panda_in_the_tabletop_scene(tmp_path, capsys):
-    code, out, err = run(capsys, "plan", "--robot", ROBOTS / "panda.yaml", "--map", SCENES / "tabletop.json",
+def test_cli_plans_the_panda_in_the_tabletop_scene(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the bundled robot and scene by name, from a folder without them
+    code, out, err = run(capsys, "plan", "--robot", "panda", "--map", "tabletop",
                          "--start", *PANDA_START, "--goal", *PANDA_GOAL, "--out-dir", tmp_path, "--quiet")
     assert code == 0, err
     record = json.loads((tmp_path / "plan.json").read_text())

@@ -1,4 +1,4 @@
-"""The ``torchsgfp`` command line: ``torchsgfp plan``, ``map``, ``sweep`` and ``spheres``.
+"""The ``torchsgfp`` command line: ``torchsgfp plan``, ``map``, ``sweep``, ``spheres`` and ``list``.
 
 Exit codes: 0 success, 1 no safe path found, 2 bad input (one line on stderr, no traceback).
 """
@@ -12,8 +12,8 @@ import sys
 
 import torch
 
-from . import validate
-from .errors import TorchSGFPError
+from . import bundled, validate
+from .errors import MapFormatError, TorchSGFPError
 
 DEFAULT_START = (-2.0, -0.5)
 DEFAULT_GOAL = (12.0, -8.0)
@@ -41,11 +41,12 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="torchsgfp", description="Stochastic functional-gradient path planning in occupancy maps.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     pl = sub.add_parser("plan", help="plan a path (default: a query on the bundled Intel Research Lab map)")
-    pl.add_argument("--map", help="CARMEN log, OctoMap .bt, scene .json, ROS map .yaml, MovingAI .map or saved "
-                                  "map .pt (default: bundled Intel lab)")
+    pl.add_argument("--map", help="CARMEN log, OctoMap .bt, scene .json, ROS map .yaml, MovingAI .map, saved "
+                                  "map .pt, or a bundled scene's name (default: bundled Intel lab)")
     pl.add_argument("--map-resolution", type=float, metavar="METRES",
                     help="metres per cell of a MovingAI .map grid (default 0.1; 1 gives MovingAI's own units)")
-    pl.add_argument("--robot", help="robot description YAML, e.g. robots/panda.yaml (default: a disc of --radius)")
+    pl.add_argument("--robot", help="robot description YAML, or a bundled robot's name, e.g. panda "
+                                    "(default: a disc of --radius)")
     pl.add_argument("--start", nargs="+", type=float, metavar="Q", help=f"start configuration (default {DEFAULT_START})")
     pl.add_argument("--goal", nargs="+", type=float, metavar="Q", help=f"goal configuration (default {DEFAULT_GOAL})")
     pl.add_argument("--radius", type=float, default=0.2, help="radius of the default robot (a disc in 2D maps, a ball in 3D), metres (default 0.2)")
@@ -77,6 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--fixed-joint", action="append", default=[], metavar="NAME=VALUE", help="hold a joint still")
     sp.add_argument("--end-link", help="keep only the chain from the root to this link")
     sp.add_argument("--quiet", action="store_true")
+    sub.add_parser("list", help="print the bundled robots (--robot NAME) and scenes (--map NAME)")
     mp = sub.add_parser("map", help="train a Hilbert map from a CARMEN log, save and render it")
     mp.add_argument("log", help="CARMEN log (plain or gzipped)")
     mp.add_argument("--out", required=True, help="where to save the map (.pt); a .png is written beside it")
@@ -166,6 +168,8 @@ def _plan(args) -> int:
     from .planner import plan
     from .records import options_record, plan_record
 
+    if args.map:  # a bundled scene by name: its file, for the checks and the picture below
+        args.map = bundled.locate(args.map, "scenes", MapFormatError)
     _numbers(args)
     device = _device(args.device)
     os.makedirs(args.out_dir, exist_ok=True)
@@ -227,6 +231,15 @@ def _map(args) -> int:
     return 0
 
 
+def _list() -> int:
+    """Print the bundled robot descriptions and scenes, one name a line under each heading."""
+    for kind, use in (("robots", "--robot NAME, load_robot(NAME)"), ("scenes", "--map NAME, load_map(NAME)")):
+        print(f"{kind} ({use}):")
+        for name in bundled.names(kind):
+            print(f"  {name}")
+    return 0
+
+
 def _sweep(args) -> int:
     try:
         from .sweep.command import sweep_command
@@ -241,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
         args = _parser().parse_args(argv)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "list":
+            return _list()
         if args.command == "spheres":
             from .robots.describe import spheres_command
 

@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 import torch
 
-from .. import validate
+from .. import bundled, validate
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
 from .hilbert import HilbertMap
@@ -178,7 +178,9 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
     - a CARMEN log (``.log``, ``.gz``, ``.clf``): a trained (cached) 2D Hilbert map (:func:`carmen_map`);
     - an OctoMap binary tree (``.bt``): a trained (cached) 3D Hilbert map (:func:`octomap_map`);
     - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): a Hilbert map trained on
-      simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`);
+      simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`); a bundled scene
+      by name (``"tabletop"``: ``scenes/tabletop.json``, listed by ``torchsgfp list``) when no
+      file of that name exists;
     - a ROS map_server ``.yaml``: an :class:`OccupancyGrid`;
     - a MovingAI ``.map`` grid: an :class:`OccupancyGrid` of 0.1 m a cell (:func:`read_movingai_map`);
     - a ``.pt`` written by :meth:`HilbertMap.save`.
@@ -192,7 +194,7 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
     """
     if path is None:
         return carmen_map(intel_log(), seed=seed, cache=cache, progress=progress, **options)
-    path = os.fspath(path)
+    path = bundled.locate(path, "scenes", MapFormatError)
     if not os.path.isfile(path):
         raise MapFormatError(f"map file not found: {path}")
     lower = path.lower()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from .. import bundled
 from ..errors import InvalidInputError, RobotDescriptionError
 from .base import DiscRobot, PointRobot, Robot
 from .description import read_yaml
@@ -15,12 +16,15 @@ from .urdf import URDFRobot
 def load_robot(path: str | Path) -> Robot:
     """Build the robot a YAML description names with its ``type`` key (``robots/README.md``).
 
+    ``path``: a description file, or the name of a bundled one (``"panda"``: ``robots/panda.yaml``,
+    listed by ``torchsgfp list``); a file of that name in the working directory comes first.
+
     ``type: point`` (``dim``), ``disc`` (``radius``, ``num_rim``): :class:`PointRobot`, :class:`DiscRobot`;
     ``se2`` (``footprint`` ...): :class:`SE2Robot`; ``urdf`` (``urdf``, a path relative to the YAML
     file, and the body-point keys of :meth:`URDFRobot.from_urdf`): :class:`URDFRobot`.
     Raises :class:`RobotDescriptionError` for a missing or malformed file, an unknown type or key.
     """
-    path = Path(path)
+    path = Path(bundled.locate(path, "robots", RobotDescriptionError))
     if path.suffix.lower() == ".urdf" and path.is_file():
         raise RobotDescriptionError(f"{path}: a URDF is not a robot description: write a YAML file with "
                                     f"'type: urdf' and 'urdf: {path.name}' (robots/README.md)")
