@@ -30,6 +30,8 @@ def python(code: str, cwd: Path) -> str:
 
 def test_robots_and_scenes_load_by_name_from_another_directory(tmp_path):
     (tmp_path / "panda.yaml").write_text("type: disc\nradius: 0.3\n")  # a file of that name comes first
+    (tmp_path / "panda").mkdir()  # a folder does not (`torchsgfp plan --out-dir panda --robot panda`)
+    (tmp_path / "tabletop").mkdir()
     out = python(
         "import json, torchsgfp\n"
         "panda, local = torchsgfp.load_robot('panda'), torchsgfp.load_robot('panda.yaml')\n"

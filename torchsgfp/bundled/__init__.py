@@ -20,7 +20,7 @@ def names(kind: str) -> list[str]:
 
 
 def locate(path: str | os.PathLike, kind: str, error: type[Exception]) -> str:
-    """``path`` itself when a file of that name exists or it has a folder part; else the bundled
+    """``path`` itself when it is a file or has a folder part; else the bundled
     file of ``kind`` it names (``"panda"`` or ``"panda.yaml"`` -> ``.../robots/panda.yaml``).
 
     Raises:
@@ -28,7 +28,7 @@ def locate(path: str | os.PathLike, kind: str, error: type[Exception]) -> str:
             bundled names).
     """
     path = os.fspath(path)
-    if os.path.exists(path) or os.path.dirname(path):
+    if os.path.isfile(path) or os.path.dirname(path):
         return path
     for candidate in (ROOT / kind / path, ROOT / kind / f"{path}{SUFFIX[kind]}"):
         if candidate.is_file() and candidate.suffix == SUFFIX[kind]:
