@@ -1,0 +1,115 @@
+"""Start-up cost: ``import torchsgfp`` against ``import torch`` alone, and the command line's wall time.
+
+    python experiments/bench_startup.py [--reps 5] [--threads 1] [--out runs/bench_startup]
+
+Every case runs ``--reps`` times in a fresh interpreter (this checkout's torchsgfp on
+``PYTHONPATH``), timed from outside: wall clock around the child and its CPU time (user + system,
+``RUSAGE_CHILDREN``), so interpreter start-up is included alike in every case. The cases:
+``python -c pass``; ``import torch``; ``import torchsgfp`` (and which of the libraries a 2D plan does
+not need at import are loaded after it); ``torchsgfp plan --help``; ``torchsgfp plan`` on the
+default Intel query with the map and its coarse grid already cached (one untimed run first fills
+the cache); and the same ``plan()`` call alone, timed inside its process, which is "the plan
+itself". The overhead of the command is its time less ``import torch`` less the plan itself
+(target: at most 1 s). Medians and minima over the repetitions; on a shared machine the CPU
+figures are the ones to read (the wall clock waits for other jobs). Writes ``<out>/result.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+from common import output_dir, run_info, write_json
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+HEAVY = ("pytorch_kinematics", "trimesh", "matplotlib", "ray", "pyarrow", "scipy.sparse.csgraph")
+TARGET_S = 1.0  # most a cached-map `torchsgfp plan` may spend beyond import torch and the plan itself
+PLAN_ALONE = """
+import json, resource, time
+import torchsgfp
+from torchsgfp.cli import DEFAULT_GOAL, DEFAULT_START
+m, robot = torchsgfp.load_map(), torchsgfp.DiscRobot(0.2)
+def clocks():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return time.perf_counter(), r.ru_utime + r.ru_stime
+w0, c0 = clocks()
+result = torchsgfp.plan(m, list(DEFAULT_START), list(DEFAULT_GOAL), robot, seed=0, p_safe=0.45, offset="auto",
+                        max_iterations=500, record_samples=True)
+w1, c1 = clocks()
+print(json.dumps({"wall_s": w1 - w0, "cpu_s": c1 - c0, "success": bool(result.success[0])}))
+"""
+
+
+def timed(argv: list[str], env: dict) -> tuple[float, float, str]:
+    """Run ``argv``; its wall and CPU seconds and its stdout."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)} exited {done.returncode}: {done.stderr[-2000:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, done.stdout
+
+
+def stats(values: list[float]) -> dict:
+    return {"median": statistics.median(values), "min": min(values), "all": values}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reps", type=int, default=5, help="runs of every case (default 5)")
+    parser.add_argument("--threads", type=int, default=1, help="OMP_NUM_THREADS of the children (default 1)")
+    parser.add_argument("--out", help="output folder (default runs/bench_startup/)")
+    args = parser.parse_args()
+    out = output_dir(args.out, "bench_startup")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([ROOT] + ([os.environ["PYTHONPATH"]] if os.environ.get(
+        "PYTHONPATH") else [])), "OMP_NUM_THREADS": str(args.threads), "MPLBACKEND": "Agg"}
+    py = sys.executable
+    with tempfile.TemporaryDirectory() as tmp:
+        cli_plan = [py, "-m", "torchsgfp.cli", "plan", "--quiet", "--out-dir", tmp]
+        cases = {"python": [py, "-c", "pass"], "import_torch": [py, "-c", "import torch"],
+                 "import_torchsgfp": [py, "-c", f"import sys, torchsgfp; print([m for m in {HEAVY!r} if m in sys.modules])"],
+                 "cli_plan_help": [py, "-m", "torchsgfp.cli", "plan", "--help"], "cli_plan": cli_plan,
+                 "plan_alone": [py, "-c", PLAN_ALONE]}
+        timed(cli_plan, env)  # fills the map and coarse-grid caches
+        runs: dict[str, dict[str, list]] = {name: {"wall_s": [], "cpu_s": [], "stdout": []} for name in cases}
+        for _ in range(args.reps):  # interleaved, so that a busy spell of the machine hits every case
+            for name, argv in cases.items():
+                wall, cpu, stdout = timed(argv, env)
+                runs[name]["wall_s"].append(wall)
+                runs[name]["cpu_s"].append(cpu)
+                runs[name]["stdout"].append(stdout)
+        record = json.load(open(os.path.join(tmp, "plan.json")))
+    inner = [json.loads(s.splitlines()[-1]) for s in runs["plan_alone"]["stdout"]]
+    result = {name: {"wall_s": stats(r["wall_s"]), "cpu_s": stats(r["cpu_s"])} for name, r in runs.items()}
+    result["plan_alone"]["plan_call"] = {"wall_s": stats([i["wall_s"] for i in inner]),
+                                         "cpu_s": stats([i["cpu_s"] for i in inner])}
+    result["heavy_modules_after_import"] = json.loads(runs["import_torchsgfp"]["stdout"][-1].replace("'", '"'))
+    median = lambda name, clock: result[name][clock]["median"]  # noqa: E731
+    overhead = {clock: median("cli_plan", clock) - median("import_torch", clock)
+                - result["plan_alone"]["plan_call"][clock]["median"] for clock in ("wall_s", "cpu_s")}
+    summary = {
+        "import_torchsgfp_beyond_torch": {c: median("import_torchsgfp", c) - median("import_torch", c)
+                                          for c in ("wall_s", "cpu_s")},
+        "import_torchsgfp_over_torch_cpu_ratio": median("import_torchsgfp", "cpu_s") / median("import_torch", "cpu_s"),
+        "cli_plan_beyond_torch_and_plan": overhead, "target_s": TARGET_S,
+        "target_met_cpu": overhead["cpu_s"] <= TARGET_S, "plan_success": [record["success"]] + [i["success"] for i in inner],
+    }
+    data = {"summary": summary, "cases": result, "reps": args.reps,
+            "timing_note": "medians over interleaved runs; on a shared machine read the CPU figures",
+            "load_average_1min": os.getloadavg()[0], "run": run_info(args)}
+    write_json(os.path.join(out, "result.json"), data)
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {out}/result.json")
+
+
+if __name__ == "__main__":
+    main()
