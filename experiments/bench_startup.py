@@ -8,9 +8,9 @@ Every case runs ``--reps`` times in a fresh interpreter (this checkout's torchsg
 ``python -c pass``; ``import torch``; ``import torchsgfp`` (and which of the libraries a 2D plan does
 not need at import are loaded after it); ``torchsgfp plan --help``; ``torchsgfp plan`` on the
 default Intel query with the map and its coarse grid already cached (one untimed run first fills
-the cache); and the same ``plan()`` call alone, timed inside its process, which is "the plan
-itself". The overhead of the command is its time less ``import torch`` less the plan itself
-(target: at most 1 s). Medians and minima over the repetitions; on a shared machine the CPU
+the cache), with its picture (``plan.png``, the default) and with ``--no-picture``; and the same
+``plan()`` call alone, timed inside its process, which is "the plan itself". The overhead of the
+command is its time less ``import torch`` less the plan itself (target: at most 1 s). Medians and minima over the repetitions; on a shared machine the CPU
 figures are the ones to read (the wall clock waits for other jobs). Writes ``<out>/result.json``.
 """
 from __future__ import annotations
@@ -78,6 +78,7 @@ def main() -> None:
         cases = {"python": [py, "-c", "pass"], "import_torch": [py, "-c", "import torch"],
                  "import_torchsgfp": [py, "-c", f"import sys, torchsgfp; print([m for m in {HEAVY!r} if m in sys.modules])"],
                  "cli_plan_help": [py, "-m", "torchsgfp.cli", "plan", "--help"], "cli_plan": cli_plan,
+                 "cli_plan_no_picture": cli_plan + ["--no-picture"],
                  "plan_alone": [py, "-c", PLAN_ALONE]}
         timed(cli_plan, env)  # fills the map and coarse-grid caches
         runs: dict[str, dict[str, list]] = {name: {"wall_s": [], "cpu_s": [], "stdout": []} for name in cases}
@@ -94,14 +95,15 @@ def main() -> None:
                                          "cpu_s": stats([i["cpu_s"] for i in inner])}
     result["heavy_modules_after_import"] = json.loads(runs["import_torchsgfp"]["stdout"][-1].replace("'", '"'))
     median = lambda name, clock: result[name][clock]["median"]  # noqa: E731
-    overhead = {clock: median("cli_plan", clock) - median("import_torch", clock)
-                - result["plan_alone"]["plan_call"][clock]["median"] for clock in ("wall_s", "cpu_s")}
+    overhead = {case: {clock: median(case, clock) - median("import_torch", clock)
+                       - result["plan_alone"]["plan_call"][clock]["median"] for clock in ("wall_s", "cpu_s")}
+                for case in ("cli_plan", "cli_plan_no_picture")}
     summary = {
         "import_torchsgfp_beyond_torch": {c: median("import_torchsgfp", c) - median("import_torch", c)
                                           for c in ("wall_s", "cpu_s")},
         "import_torchsgfp_over_torch_cpu_ratio": median("import_torchsgfp", "cpu_s") / median("import_torch", "cpu_s"),
         "cli_plan_beyond_torch_and_plan": overhead, "target_s": TARGET_S,
-        "target_met_cpu": overhead["cpu_s"] <= TARGET_S, "plan_success": [record["success"]] + [i["success"] for i in inner],
+        "target_met_cpu": {case: o["cpu_s"] <= TARGET_S for case, o in overhead.items()}, "plan_success": [record["success"]] + [i["success"] for i in inner],
     }
     data = {"summary": summary, "cases": result, "reps": args.reps,
             "timing_note": "medians over interleaved runs; on a shared machine read the CPU figures",

@@ -32,6 +32,14 @@ def test_default_plan_writes_json_and_png(tmp_path, capsys, intel_map):
     assert out == ""
 
 
+def test_no_picture_writes_the_record_only(tmp_path, capsys, intel_map):
+    code, out, err = run(capsys, "plan", "--out-dir", str(tmp_path), "--no-picture")
+    assert code == 0, err
+    assert json.loads((tmp_path / "plan.json").read_text())["success"] is True
+    assert not (tmp_path / "plan.png").exists()
+    assert out.splitlines()[-1].strip() == f"wrote {tmp_path / 'plan.json'}"
+
+
 def test_summary_is_printed_unless_quiet(tmp_path, capsys, intel_map):
     code, out, _ = run(capsys, "plan", "--out-dir", str(tmp_path), "--start", "5", "0.5", "--goal", "12", "-8")
     assert code == 0 and "safe path found" in out and "max occupancy" in out

@@ -38,8 +38,6 @@ import math
 
 import numpy as np
 import torch
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap, check_points
@@ -158,6 +156,9 @@ def _roadmap(occupancy_map, robot, a, b, lo, hi, p_block, samples, neighbours, u
 def _shortest(weight: np.ndarray) -> list[int] | None:
     """The shortest route from node 0 to node 1 of the undirected graph ``weight (n, n)`` (``inf``: no
     edge), as node indices, or ``None`` when none joins them."""
+    from scipy.sparse import csr_matrix  # SciPy's graph code where a roadmap is searched, not at import
+    from scipy.sparse.csgraph import dijkstra
+
     finite = np.isfinite(weight)
     graph = csr_matrix((weight[finite], np.nonzero(finite)), shape=weight.shape)
     cost, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)

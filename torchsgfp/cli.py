@@ -61,6 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--max-iterations", type=int, default=500)
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--out-dir", default="out", help="where plan.json and plan.png go (default ./out)")
+    pl.add_argument("--no-picture", action="store_true",
+                    help="write plan.json only, no plan.png (saves importing matplotlib and drawing: about 1.3 s)")
     pl.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
     pl.add_argument("--quiet", action="store_true", help="no progress bars or summary")
     sw = sub.add_parser("sweep", help="plan the maps x robots x queries x planners x seeds of a YAML spec on Ray")
@@ -202,14 +204,18 @@ def _plan(args) -> int:
                    "options": {**options_record(options), "offset": args.offset}})
     with open(os.path.join(args.out_dir, "plan.json"), "w") as fh:
         json.dump(record, fh, indent=1)
-    fig = _picture(args, result, occupancy_map, robot)
-    fig.savefig(os.path.join(args.out_dir, "plan.png"), dpi=130 if occupancy_map.dim == 2 else 100,
-                bbox_inches="tight")
+    written = ["plan.json"]
+    if not args.no_picture:
+        fig = _picture(args, result, occupancy_map, robot)
+        fig.savefig(os.path.join(args.out_dir, "plan.png"), dpi=130 if occupancy_map.dim == 2 else 100,
+                    bbox_inches="tight")
+        written.append("plan.png")
     if not args.quiet:
         state = "safe path found" if summary["success"] else f"NO SAFE PATH: {summary['reason']}"
         print(f"{state}\n  max occupancy {summary['max_occupancy']:.3f} (p_safe {summary['p_safe']})"
               f"\n  length {summary['length']:.2f}\n  {summary['samples']} samples, {summary['iterations']} "
-              f"iterations, {summary['time_s']:.2f} s\n  wrote {args.out_dir}/plan.json and {args.out_dir}/plan.png")
+              f"iterations, {summary['time_s']:.2f} s\n  wrote "
+              f"{' and '.join(os.path.join(args.out_dir, name) for name in written)}")
     return 0 if summary["success"] else 1
 
 
