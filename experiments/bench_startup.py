@@ -10,7 +10,8 @@ not need at import are loaded after it); ``torchsgfp plan --help``; ``torchsgfp 
 default Intel query with the map and its coarse grid already cached (one untimed run first fills
 the cache), with its picture (``plan.png``, the default) and with ``--no-picture``; and the same
 ``plan()`` call alone, timed inside its process, which is "the plan itself". The overhead of the
-command is its time less ``import torch`` less the plan itself (target: at most 1 s). Medians and minima over the repetitions; on a shared machine the CPU
+command is its time less ``import torch`` less the plan itself (target: at most 1 s). The summary takes each case's least time over the repetitions (the run
+least disturbed by other jobs; medians and every run are kept too); on a shared machine the CPU
 figures are the ones to read (the wall clock waits for other jobs). Writes ``<out>/result.json``.
 """
 from __future__ import annotations
@@ -94,19 +95,19 @@ def main() -> None:
     result["plan_alone"]["plan_call"] = {"wall_s": stats([i["wall_s"] for i in inner]),
                                          "cpu_s": stats([i["cpu_s"] for i in inner])}
     result["heavy_modules_after_import"] = json.loads(runs["import_torchsgfp"]["stdout"][-1].replace("'", '"'))
-    median = lambda name, clock: result[name][clock]["median"]  # noqa: E731
-    overhead = {case: {clock: median(case, clock) - median("import_torch", clock)
-                       - result["plan_alone"]["plan_call"][clock]["median"] for clock in ("wall_s", "cpu_s")}
+    least = lambda name, clock: result[name][clock]["min"]  # noqa: E731
+    overhead = {case: {clock: least(case, clock) - least("import_torch", clock)
+                       - result["plan_alone"]["plan_call"][clock]["min"] for clock in ("wall_s", "cpu_s")}
                 for case in ("cli_plan", "cli_plan_no_picture")}
     summary = {
-        "import_torchsgfp_beyond_torch": {c: median("import_torchsgfp", c) - median("import_torch", c)
+        "import_torchsgfp_beyond_torch": {c: least("import_torchsgfp", c) - least("import_torch", c)
                                           for c in ("wall_s", "cpu_s")},
-        "import_torchsgfp_over_torch_cpu_ratio": median("import_torchsgfp", "cpu_s") / median("import_torch", "cpu_s"),
+        "import_torchsgfp_over_torch_cpu_ratio": least("import_torchsgfp", "cpu_s") / least("import_torch", "cpu_s"),
         "cli_plan_beyond_torch_and_plan": overhead, "target_s": TARGET_S,
         "target_met_cpu": {case: o["cpu_s"] <= TARGET_S for case, o in overhead.items()}, "plan_success": [record["success"]] + [i["success"] for i in inner],
     }
     data = {"summary": summary, "cases": result, "reps": args.reps,
-            "timing_note": "medians over interleaved runs; on a shared machine read the CPU figures",
+            "timing_note": "summary: least time of interleaved runs; on a shared machine read the CPU figures",
             "load_average_1min": os.getloadavg()[0], "run": run_info(args)}
     write_json(os.path.join(out, "result.json"), data)
     print(json.dumps(summary, indent=1))
