@@ -10,9 +10,9 @@ not need at import are loaded after it); ``torchsgfp plan --help``; ``torchsgfp 
 default Intel query with the map and its coarse grid already cached (one untimed run first fills
 the cache), with its picture (``plan.png``, the default) and with ``--no-picture``; and the same
 ``plan()`` call alone, timed inside its process, which is "the plan itself". The overhead of the
-command is its time less ``import torch`` less the plan itself (target: at most 1 s). The summary takes each case's least time over the repetitions (the run
-least disturbed by other jobs; medians and every run are kept too); on a shared machine the CPU
-figures are the ones to read (the wall clock waits for other jobs). Writes ``<out>/result.json``.
+command is its time less ``import torch`` less the plan itself (target: at most 1 s). The summary gives these from each case's least time over the repetitions
+(the run least disturbed by other jobs) and from its median; every run is kept too. On a shared
+machine the CPU figures are the ones to read (the wall clock waits for other jobs). Writes ``<out>/result.json``.
 """
 from __future__ import annotations
 
@@ -64,6 +64,20 @@ def stats(values: list[float]) -> dict:
     return {"median": statistics.median(values), "min": min(values), "all": values}
 
 
+def figures(result: dict, stat: str) -> dict:
+    """The import's cost beyond torch and the command's beyond ``import torch`` and the plan itself,
+    from each case's ``stat`` (``"min"`` or ``"median"``) over the repetitions."""
+    time_of = lambda name, clock: result[name][clock][stat]  # noqa: E731
+    clocks = ("wall_s", "cpu_s")
+    overhead = {case: {c: time_of(case, c) - time_of("import_torch", c) - result["plan_alone"]["plan_call"][c][stat]
+                       for c in clocks} for case in ("cli_plan", "cli_plan_no_picture")}
+    return {"import_torchsgfp_beyond_torch": {c: time_of("import_torchsgfp", c) - time_of("import_torch", c)
+                                              for c in clocks},
+            "import_torchsgfp_over_torch_cpu_ratio": time_of("import_torchsgfp", "cpu_s") / time_of("import_torch", "cpu_s"),
+            "cli_plan_beyond_torch_and_plan": overhead, "target_s": TARGET_S,
+            "target_met_cpu": {case: o["cpu_s"] <= TARGET_S for case, o in overhead.items()}}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=5, help="runs of every case (default 5)")
@@ -95,19 +109,10 @@ def main() -> None:
     result["plan_alone"]["plan_call"] = {"wall_s": stats([i["wall_s"] for i in inner]),
                                          "cpu_s": stats([i["cpu_s"] for i in inner])}
     result["heavy_modules_after_import"] = json.loads(runs["import_torchsgfp"]["stdout"][-1].replace("'", '"'))
-    least = lambda name, clock: result[name][clock]["min"]  # noqa: E731
-    overhead = {case: {clock: least(case, clock) - least("import_torch", clock)
-                       - result["plan_alone"]["plan_call"][clock]["min"] for clock in ("wall_s", "cpu_s")}
-                for case in ("cli_plan", "cli_plan_no_picture")}
-    summary = {
-        "import_torchsgfp_beyond_torch": {c: least("import_torchsgfp", c) - least("import_torch", c)
-                                          for c in ("wall_s", "cpu_s")},
-        "import_torchsgfp_over_torch_cpu_ratio": least("import_torchsgfp", "cpu_s") / least("import_torch", "cpu_s"),
-        "cli_plan_beyond_torch_and_plan": overhead, "target_s": TARGET_S,
-        "target_met_cpu": {case: o["cpu_s"] <= TARGET_S for case, o in overhead.items()}, "plan_success": [record["success"]] + [i["success"] for i in inner],
-    }
+    summary = {stat: figures(result, stat) for stat in ("min", "median")}
+    summary["plan_success"] = [record["success"]] + [i["success"] for i in inner]
     data = {"summary": summary, "cases": result, "reps": args.reps,
-            "timing_note": "summary: least time of interleaved runs; on a shared machine read the CPU figures",
+            "timing_note": "interleaved runs; on a shared machine read the CPU figures",
             "load_average_1min": os.getloadavg()[0], "run": run_info(args)}
     write_json(os.path.join(out, "result.json"), data)
     print(json.dumps(summary, indent=1))
