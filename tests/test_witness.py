@@ -6,7 +6,7 @@ import torchsgfp
 from torchsgfp.maps import read_ros_map
 from torchsgfp.robots import DiscRobot, SE2Robot
 from torchsgfp.witness import CLEARANCE_M, GAIN, Witnesses
-from conftest import shared_file
+from conftest import data_file
 
 F64 = torch.float64
 
@@ -45,7 +45,7 @@ def test_an_isolated_unknown_cell_between_rim_points_no_longer_leaves_a_query_st
     303: [30.3, 30.4] x [12.2, 12.3] m) by 5.5 cm, and the goal's overlaps unknown cells too, so the
     query is refused; with the start 9 cm lower (its disc 2.7 cm clear of that cell) and the goal
     10 cm higher (over 6 cm clear of any), the query past the cell must plan."""
-    willow = read_ros_map(shared_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
+    willow = read_ros_map(data_file("ros_maps", "willow-2010-02-18-0.10.yaml"))
     start = torch.tensor([30.47469353874528, 12.075688593525264], dtype=F64)
     goal = torch.tensor([24.293836560053503, 52.07221832961961], dtype=F64)
     with pytest.raises(torchsgfp.InvalidQueryError, match="start .* is not safe"):

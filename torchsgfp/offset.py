@@ -15,9 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components, dijkstra
-from scipy.spatial import cKDTree
 
 from . import cache as disk_cache
 from .maps.base import OccupancyMap
@@ -180,6 +177,8 @@ def _write_grid(path, grid: CoarseGrid) -> None:
 
 def _read_grid(path) -> CoarseGrid:
     """The grid :func:`_write_grid` saved at ``path``, its route graph with it (cells and k-d tree rebuilt)."""
+    from scipy.sparse import csr_matrix
+
     saved = torch.load(path, weights_only=True)
     n = len(saved["indptr"]) - 1
     grid = CoarseGrid(saved["origin"], saved["cell"], saved["blocked"], saved["penalty"],
@@ -228,6 +227,8 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
     its length times the mean cost of its two cells, both ways.
     Built row by row (a node's edges in order of their neighbour, as a sorted CSR holds them), one
     array operation per neighbour direction: linear in the cells."""
+    from scipy.sparse import csr_matrix  # SciPy's graph code where a route is searched, not at import
+
     free = np.pad(~grid.blocked.cpu().numpy(), 1)  # a ring of blocked cells round the grid
     cost = np.pad(1.0 + penalty_weight * grid.penalty.double().cpu().numpy(), 1).reshape(-1)
     at = np.flatnonzero(free)  # (F,) the free cells, row-major, in the padded grid
@@ -253,6 +254,8 @@ def _graph(grid: CoarseGrid, penalty_weight: float):
 def _with_cells(grid: CoarseGrid, matrix) -> tuple:
     """``(cells (F, d) x, y[, z] order, matrix, k-d tree of the cells, centres (F, d) float64 metres)``
     for the graph ``matrix`` of ``grid``'s free cells (row-major, as :func:`_graph` numbers them)."""
+    from scipy.spatial import cKDTree
+
     cells = np.ascontiguousarray(np.argwhere(~grid.blocked.cpu().numpy())[:, ::-1])
     centres = grid.centre(torch.from_numpy(cells), torch.zeros((), dtype=torch.float64)).numpy()
     return cells, matrix, cKDTree(cells) if len(cells) else None, centres
@@ -261,6 +264,8 @@ def _with_cells(grid: CoarseGrid, matrix) -> tuple:
 def _components(grid: CoarseGrid) -> np.ndarray:
     """Connected component of every free cell, ``(F,)`` (computed once per grid)."""
     if grid.components is None:
+        from scipy.sparse.csgraph import connected_components
+
         grid.components = connected_components(grid.graph[2], directed=False)[1]
     return grid.components
 
@@ -489,6 +494,8 @@ def _routes(matrix, s_node: np.ndarray, g_node: np.ndarray, straight: np.ndarray
     and a short query does not pay for a search of the whole map. The loop is over radii, not queries.
     Queries whose ends are not ``connected (B,)`` (different components) are not searched.
     """
+    from scipy.sparse.csgraph import dijkstra
+
     B = len(s_node)
     found = np.zeros(B, dtype=bool)
     chains: list[tuple[np.ndarray, np.ndarray]] = []
