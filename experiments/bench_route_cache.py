@@ -21,11 +21,9 @@ import subprocess
 import sys
 import time
 
-from common import output_dir, write_json
+from common import data_file, output_dir, write_json
 
-SHARED = os.environ.get("TORCHSGFP_SHARED_DATA",
-                        os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data"))
-MAPS = {"intel": None, "freiburg": os.path.join(SHARED, "carmen", "freiburg-079-corrected.log.gz")}
+MAPS = {"intel": None, "freiburg": data_file("carmen", "freiburg-079-corrected.log.gz")}
 
 
 def child(path: str | None) -> dict:

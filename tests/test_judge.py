@@ -159,14 +159,11 @@ def test_scene_table_top_and_floor():
     assert depth[0].tolist() == pytest.approx([0.01, 0.05, -0.3])  # the table; the floor z = 0; the wall x = -0.4
 
 
-def test_arm_mounting_is_not_judged_against_the_floor():
-    robot = torchsgfp.load_robot(repo_file("robots", "panda_fitted.yaml"))  # link0's spheres reach z = -0.01
+def test_the_shipped_panda_stands_clear_of_the_floor():
+    robot = torchsgfp.load_robot(repo_file("robots", "panda.yaml"))  # fitted spheres on a 2 cm plate
     jd = judge.SceneJudge(repo_file("scenes", "tabletop.json"), robot)
     centres, radii = judge.robot_balls(robot, np.zeros((1, robot.dof)))
-    assert jd.mounted.any() and not jd.mounted.all()
-    assert (centres[0, jd.mounted, 2] < radii[jd.mounted]).any()  # a base sphere dips below z = 0 ...
-    below = centres[0, :, 2] < radii
-    assert not (below & ~jd.mounted).any()  # ... but no moving one does, upright at q = 0
+    assert not (centres[0, :, 2] < radii).any()  # no sphere dips below z = 0, upright at q = 0
     depth = jd.depth(centres, np.broadcast_to(radii, centres.shape[:-1]))
     assert depth.max() < 0
 
