@@ -1,9 +1,11 @@
 """The bundled Intel Research Lab log, and one loader for every map file torchsgfp reads."""
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
+import pickle
 from importlib import resources
 from typing import Any, Callable
 
@@ -12,7 +14,9 @@ import torch
 from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
+from .grid import OccupancyGrid
 from .hilbert import HilbertMap
+from .verdict import VerdictMap
 
 CARMEN_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz", ".gfs", ".gz")
 OCTOMAP_SUFFIXES = (".bt",)
@@ -40,6 +44,24 @@ def cache_dir() -> str:
     return root
 
 
+def _cache_key(path: str, kind: str, options: dict[str, Any], seed: int) -> str:
+    """24 hex digits of a SHA-256 over the file's bytes, ``kind``, ``options`` (JSON, any value
+    ``str()``-ed), ``seed`` and :data:`CACHE_VERSION`: the name of a cache entry built from them.
+
+    Raises:
+        MapFormatError: ``path`` is missing.
+    """
+    if not os.path.isfile(path):
+        raise MapFormatError(f"map file not found: {path}")
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    digest.update(json.dumps({"kind": kind, "seed": seed, "cache_version": CACHE_VERSION, **options},
+                             sort_keys=True, default=str).encode())
+    return digest.hexdigest()[:24]
+
+
 def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int, cache: bool,
                        train: Callable[[], HilbertMap]) -> HilbertMap:
     """``train()``'s map for the file ``path``, from the cache when the same file, kind, options
@@ -57,15 +79,7 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
         InvalidInputError: ``seed`` is not a seed (:func:`torchsgfp.validate.seed`).
     """
     seed = validate.seed(seed)
-    if not os.path.isfile(path):
-        raise MapFormatError(f"map file not found: {path}")
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    digest.update(json.dumps({"kind": kind, "seed": seed, "cache_version": CACHE_VERSION, **options},
-                             sort_keys=True, default=str).encode())
-    cached = os.path.join(cache_dir(), f"hilbert-{digest.hexdigest()[:24]}.pt")
+    cached = os.path.join(cache_dir(), f"hilbert-{_cache_key(path, kind, options, seed)}.pt")
     if cache and os.path.isfile(cached):
         try:
             m = HilbertMap.load(cached)
@@ -124,11 +138,16 @@ def train_octomap(data, seed: int = 0, progress: bool = False, **options) -> Hil
     return HilbertMap(**options).fit(points, labels, generator=gen, progress=progress)
 
 
-def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
-    """A 3D :class:`HilbertMap` trained on an OctoMap ``.bt`` file (:func:`read_octomap`, then
-    :func:`train_octomap` with ``options``), cached by :func:`cached_hilbert_map`.
+def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> VerdictMap:
+    """An OctoMap ``.bt`` file as a map: the planner follows a 3D :class:`HilbertMap` trained on its
+    leaves (:func:`read_octomap`, then :func:`train_octomap` with ``options``), the safety verdict
+    reads the OctoMap itself (:func:`octomap_grid`: occupied leaves are cubes of their own size, free
+    leaves free, space no leaf covers unknown, 0.5).
 
-    The cache key holds the options with :data:`OCTOMAP_DEFAULTS` filled in.
+    Returns:
+        ``VerdictMap(hilbert, grid, combine="verdict")``; both parts cached (:func:`cached_hilbert_map`,
+        whose key holds the options with :data:`OCTOMAP_DEFAULTS` filled in, and :func:`octomap_grid`),
+        the map's ``cache_file`` the Hilbert map's entry. Its bounds are the Hilbert map's.
 
     Raises:
         MapFormatError: naming the file, when it is missing or not an OctoMap binary tree.
@@ -136,8 +155,42 @@ def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = F
     from .octomap import read_octomap
 
     options = {**OCTOMAP_DEFAULTS, **options}
-    return cached_hilbert_map(path, "octomap", options, seed, cache,
-                              lambda: train_octomap(read_octomap(path), seed=seed, progress=progress, **options))
+    leaves = functools.cache(lambda: read_octomap(path))  # read once, only if something is built
+    reading = cached_hilbert_map(path, "octomap", options, seed, cache,
+                                 lambda: train_octomap(leaves(), seed=seed, progress=progress, **options))
+    grid = octomap_grid(path, cache, leaves).to(device=options.get("device"))
+    m = VerdictMap(reading, grid, combine="verdict")
+    if getattr(reading, "cache_file", None):
+        m.cache_file = reading.cache_file  # the coarse grid of torchsgfp.offset is cached beside it
+    return m
+
+
+def octomap_grid(path: str, cache: bool = True, leaves: Callable[[], Any] | None = None) -> OccupancyGrid:
+    """:meth:`OccupancyGrid.from_octomap` of an OctoMap ``.bt`` file at its own resolution (pruned
+    leaves expanded into their voxels), float32, cached as ``<cache_dir()>/octogrid-<key>.pt`` (the
+    key over the file's bytes, :func:`_cache_key`; one byte a cell on disk). ``leaves``: a callable
+    giving the file's :class:`~torchsgfp.maps.OctoMapData`, when the caller has read it.
+
+    Raises:
+        MapFormatError: naming the file, when it is missing or not an OctoMap binary tree.
+    """
+    from .octomap import read_octomap
+
+    cached = os.path.join(cache_dir(), f"octogrid-{_cache_key(path, 'octomap-grid', {}, 0)}.pt")
+    if cache and os.path.isfile(cached):
+        try:
+            saved = torch.load(cached, weights_only=True)
+            return OccupancyGrid(saved["codes"].float() / 2, float(saved["resolution"]), saved["origin"])
+        except (OSError, RuntimeError, KeyError, EOFError, pickle.UnpicklingError, InvalidInputError):
+            pass  # a stale or partial entry: rebuilt below and overwritten
+    grid = OccupancyGrid.from_octomap(leaves() if leaves else read_octomap(path))
+    if cache:
+        os.makedirs(cache_dir(), exist_ok=True)
+        tmp = f"{cached}.{os.getpid()}.tmp"
+        codes = (grid.grid * 2).round().to(torch.uint8)  # 0 free, 1 unknown, 2 occupied
+        torch.save({"codes": codes, "resolution": torch.tensor(grid.resolution), "origin": grid.origin}, tmp)
+        os.replace(tmp, cached)
+    return grid
 
 
 def train_scene(scene_file, seed: int = 0, progress: bool = False, **options) -> HilbertMap:
@@ -176,7 +229,8 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
 
     - ``None``: the bundled Intel Research Lab log, as a trained (cached) Hilbert map;
     - a CARMEN log (``.log``, ``.gz``, ``.clf``): a trained (cached) 2D Hilbert map (:func:`carmen_map`);
-    - an OctoMap binary tree (``.bt``): a trained (cached) 3D Hilbert map (:func:`octomap_map`);
+    - an OctoMap binary tree (``.bt``): a trained (cached) 3D Hilbert map for the planner, the
+      OctoMap's own leaves for the safety verdict (:func:`octomap_map`);
     - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): a Hilbert map trained on
       simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`);
     - a ROS map_server ``.yaml``: an :class:`OccupancyGrid`;
@@ -298,5 +352,5 @@ def write_campus_log(path: str, size: float = 300.0, spacing: float = 3.0, beams
 
 
 __all__ = ["intel_log", "cache_dir", "cached_hilbert_map", "carmen_map", "train_octomap", "octomap_map",
-           "train_scene", "scene_map", "load_map", "OCTOMAP_DEFAULTS", "campus_scene",
+           "octomap_grid", "train_scene", "scene_map", "load_map", "OCTOMAP_DEFAULTS", "campus_scene",
            "write_campus_log"]
