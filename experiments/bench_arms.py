@@ -72,7 +72,7 @@ import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.arm_offset import ARM_OPTIONS, resample, via_offset  # noqa: E402
-from torchsgfp.baselines.costmap import CostMap  # noqa: E402
+from torchsgfp.maps.costmap import CostMap  # noqa: E402
 from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  # noqa: E402
 from torchsgfp.check import densify, path_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402

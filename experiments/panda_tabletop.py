@@ -3,7 +3,7 @@
     python experiments/panda_tabletop.py [--out runs/panda_tabletop] [--seed 0] [--offset line|via]
 
 The task (``robot_tasks.panda_tabletop``): ``scenes/tabletop.json`` scanned by three depth cameras
-(:func:`torchsgfp.load_map` simulates them and trains a 0.05 m Hilbert map, cached), the Panda of
+(:func:`torchsgfp.maps.scene_hilbert_map` simulates them and trains a 0.05 m Hilbert map, cached), the Panda of
 ``robots/panda.yaml`` (45 body spheres, 315 body points) from fingertips 20 cm on one side of the
 box to 20 cm on the other, 10 cm below the box's top. The planner runs in joint space with
 ``ARM_OPTIONS`` (``torchsgfp.arm_offset``) from the straight line in joint space (``--offset

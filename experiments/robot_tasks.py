@@ -3,9 +3,9 @@
 Used by ``panda_tabletop.py``, ``planar_arm.py``, ``se2_intel.py`` and ``bench_robots.py``.
 
 * :func:`panda_tabletop`: the Panda (``robots/panda.yaml``) reaches over the box on the table of
-  ``scenes/tabletop.json``, in the 3D Hilbert map :func:`torchsgfp.load_map` trains on that file's
-  simulated depth cameras. Start and goal put the fingertips 10 cm above the table top, 20 cm
-  either side of the box (whose top is 10 cm above them), hand pointing down; they are solved by
+  ``scenes/tabletop.json``, in the 3D Hilbert map :func:`torchsgfp.maps.scene_hilbert_map` trains
+  on that file's simulated depth cameras. Start and goal put the fingertips 10 cm above the table
+  top, 20 cm either side of the box (whose top is 10 cm above them), hand pointing down; they are solved by
   :func:`torchsgfp.robots.ik.solve_ik` from one seed configuration, so the task is a fixed
   function of the files. The straight line between them in joint space drives the hand through
   the box.
@@ -36,7 +36,7 @@ import torchsgfp
 from torchsgfp.arm_offset import ARM_OPTIONS
 from torchsgfp.check import densify
 from torchsgfp.maps.base import OccupancyMap
-from torchsgfp.maps.datasets import train_scene
+from torchsgfp.maps.datasets import scene_hilbert_map, train_scene
 from torchsgfp.records import options_record, plan_record
 from torchsgfp.result import PlanResult
 from torchsgfp.robots import Robot, load_robot
@@ -89,7 +89,7 @@ class Task:
 def panda_tabletop() -> Task:
     """The Panda reaching over the box on the table (see the module notes)."""
     scene_file = load_scene(TABLETOP_FILE)
-    occupancy_map = torchsgfp.load_map(str(TABLETOP_FILE))
+    occupancy_map = scene_hilbert_map(str(TABLETOP_FILE))
     dtype = occupancy_map.bounds().dtype
     robot = load_robot(ROOT / "robots" / "panda.yaml").to(dtype)
     seed_q = torch.tensor(PANDA_IK_SEED, dtype=torch.float64)
@@ -100,7 +100,7 @@ def panda_tabletop() -> Task:
         raise RuntimeError(f"inverse kinematics did not converge: {ik.position_error.tolist()}")
     q = ik.q.to(dtype)
     return Task("panda_tabletop", occupancy_map, robot, q[0], q[1], dict(ARM_OPTIONS), scene_file.scene,
-                {"map": f"torchsgfp.load_map({TABLETOP_FILE.relative_to(ROOT)})", "robot": "robots/panda.yaml",
+                {"map": f"torchsgfp.maps.scene_hilbert_map({TABLETOP_FILE.relative_to(ROOT)})", "robot": "robots/panda.yaml",
                  "fingertips_start_m": list(PANDA_START_TIPS), "fingertips_goal_m": list(PANDA_GOAL_TIPS)})
 
 

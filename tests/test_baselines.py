@@ -18,7 +18,7 @@ from torchsgfp.baselines import (
     time_gp_update,
 )
 from torchsgfp.baselines._kernels import BridgedRBF
-from torchsgfp.baselines.costmap import _min_plus, grid_signed_distance
+from torchsgfp.maps.costmap import _min_plus, grid_signed_distance
 from torchsgfp.baselines.gp import IncrementalGP
 from torchsgfp.errors import InvalidInputError, InvalidQueryError, ScheduleError
 from torchsgfp.maps.base import OccupancyMap

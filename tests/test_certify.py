@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import torchsgfp
-from torchsgfp.baselines.costmap import CostMap
+from torchsgfp.maps.costmap import CostMap
 from torchsgfp.certify import certify_path
 from torchsgfp.check import dense_check
 from torchsgfp.maps import HilbertMap, OccupancyGrid, read_carmen, read_octomap, read_ros_map, training_points

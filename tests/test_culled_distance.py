@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from torchsgfp.baselines.costmap import CostMap
+from torchsgfp.maps.costmap import CostMap
 from torchsgfp.errors import InvalidInputError
 from torchsgfp.worlds import Box, CulledDistance, Cylinder, Scene
 

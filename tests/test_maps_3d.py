@@ -11,9 +11,11 @@ import torch
 
 from torchsgfp import load_map
 from torchsgfp.errors import InvalidInputError, MapFormatError
-from torchsgfp.maps import OccupancyGrid, datasets
+from torchsgfp.maps import CostMap, OccupancyGrid, VerdictMap, datasets
 from torchsgfp.maps.hilbert import HilbertMap
 from torchsgfp.maps.octomap import OctoMapData, octomap_training_points, read_octomap
+from torchsgfp.problem import query_problems
+from torchsgfp.robots import SphereRobot
 from torchsgfp.worlds import (
     Box,
     Circle,
@@ -78,7 +80,9 @@ def fail(*args, **kwargs):
 # ------------------------------------------------------------------------------ OctoMap -> Hilbert map
 def test_load_map_octomap_is_3d_and_cached(geb079_path, geb079, monkeypatch):
     options = dict(crop=CROP, max_points=30_000, batch_size=8192)
-    m = load_map(geb079_path, seed=3, **options)
+    whole = load_map(geb079_path, seed=3, **options)  # the trained map reads, the OctoMap's grid judges
+    assert isinstance(whole, VerdictMap) and isinstance(whole.verdict, OccupancyGrid) and whole.dim == 3
+    m = whole.reading
     assert isinstance(m, HilbertMap) and m.dim == 3
     room = geb079.crop(*CROP)
     points, labels = held_out_voxels(room, 3, 30_000, datasets.OCTOMAP_DEFAULTS["occupied_fraction"], 20_000)
@@ -93,7 +97,7 @@ def test_load_map_octomap_is_3d_and_cached(geb079_path, geb079, monkeypatch):
     assert abs(float(far) - 0.5) < 1e-6
 
     monkeypatch.setattr(datasets, "train_octomap", fail)
-    again = load_map(geb079_path, seed=3, **options)  # the cache, not training
+    again = load_map(geb079_path, seed=3, **options).reading  # the cache, not training
     assert torch.equal(again.weight, m.weight) and again.dim == 3
     with pytest.raises(AssertionError, match="trained again"):
         load_map(geb079_path, seed=4, **options)  # another seed is another map
@@ -115,7 +119,7 @@ def test_train_octomap_dtype_and_defaults(geb079):
 @pytest.mark.slow
 def test_load_map_geb079_with_defaults(geb079_path, geb079):
     t0 = time.perf_counter()
-    m = load_map(geb079_path)
+    m = load_map(geb079_path).reading
     train_s = time.perf_counter() - t0
     d = datasets.OCTOMAP_DEFAULTS
     points, labels = held_out_voxels(geb079, 0, d["max_points"], d["occupied_fraction"], 50_000)
@@ -230,9 +234,10 @@ def test_shipped_scene_files_are_current(tmp_path):
         assert load_scene(os.path.join(SCENES, f"{name}.json")) == sf
 
 
-def test_load_map_fig1_scene(monkeypatch):
+# load_map of a scene gives its exact geometry (tests below); scene_hilbert_map trains on its scans
+def test_scene_hilbert_map_fig1(monkeypatch):
     path = os.path.join(SCENES, "fig1.json")
-    m = load_map(path, seed=1)
+    m = datasets.scene_hilbert_map(path, seed=1)
     assert isinstance(m, HilbertMap) and m.dim == 2
     sf = load_scene(path)
     points, labels = sf.training_points(torch.Generator().manual_seed(5))  # fresh beams, same sensors
@@ -242,45 +247,49 @@ def test_load_map_fig1_scene(monkeypatch):
     with torch.no_grad():  # the far side of the disc at (6.5, 4.6) is in its shadow from every viewpoint
         assert abs(float(m(torch.tensor([7.0, 4.5]))) - 0.5) < 0.15
     monkeypatch.setattr(datasets, "train_scene", fail)
-    assert torch.equal(load_map(path, seed=1).weight, m.weight)
+    assert torch.equal(datasets.scene_hilbert_map(path, seed=1).weight, m.weight)
 
 
-def test_load_map_3d_scene_and_cache(tmp_path, monkeypatch):
+def test_scene_hilbert_map_3d_and_cache(tmp_path, monkeypatch):
     sf = small_3d()
     path = tmp_path / "small.json"
     sf.save(path)
-    m = load_map(path, seed=0)
+    m = datasets.scene_hilbert_map(str(path), seed=0)
     assert m.dim == 3 and m.weight.dtype == torch.float32
     points, labels = sf.training_points(torch.Generator().manual_seed(7))  # fresh beams, same sensors
     with torch.no_grad():
         p = m(points.float())
     assert auc(p, labels) > 0.95 and float(p[labels == 1].mean() - p[labels == 0].mean()) > 0.5
     monkeypatch.setattr(datasets, "train_scene", fail)
-    assert torch.equal(load_map(path, seed=0).weight, m.weight)
+    assert torch.equal(datasets.scene_hilbert_map(str(path), seed=0).weight, m.weight)
     save_scene(sf.scene, path, sf.viewpoints, {**sf.sensor, "num_beams": 1000}, sf.map_options)
     with pytest.raises(AssertionError, match="trained again"):  # new content, new key
-        load_map(path, seed=0)
+        datasets.scene_hilbert_map(str(path), seed=0)
 
 
-def test_load_map_scene_dtype(tmp_path):
+def test_scene_maps_dtype(tmp_path):
     path = tmp_path / "disc.json"
     save_scene(Scene([Circle((1.0, 1.0), 0.5)], bounds=[[0.0, 0.0], [3.0, 2.0]]), path, [[2.5, 1.0]])
-    m = load_map(path, cache=False, dtype=torch.float64)
+    m = datasets.scene_hilbert_map(str(path), cache=False, dtype=torch.float64)
     assert m.weight.dtype == torch.float64 and m(torch.zeros(2, dtype=torch.float64)).dtype == torch.float64
+    exact = load_map(path, dtype=torch.float64)
+    assert exact.bounds().dtype == torch.float64 and exact(torch.zeros(2, dtype=torch.float64)).dtype == torch.float64
+    with pytest.raises(InvalidInputError, match=r"\['epochs'\] do not apply to a scene's exact map"):
+        load_map(path, epochs=2)
 
 
 def test_cached_map_keeps_its_dtype(tmp_path):
     path = tmp_path / "disc.json"
     save_scene(Scene([Circle((1.0, 1.0), 0.5)], bounds=[[0.0, 0.0], [3.0, 2.0]]), path, [[2.5, 1.0]])
-    m = load_map(path, dtype=torch.float64)
-    assert load_map(path, dtype=torch.float64).weight.dtype == m.weight.dtype == torch.float64
+    m = datasets.scene_hilbert_map(str(path), dtype=torch.float64)
+    assert datasets.scene_hilbert_map(str(path), dtype=torch.float64).weight.dtype == m.weight.dtype == torch.float64
 
 
 def test_fully_observed_scene_map(tmp_path):
     scene = Scene([Circle((1.0, 1.0), 0.5)], bounds=[[0.0, 0.0], [3.0, 2.0]])
     path = tmp_path / "disc.json"
     save_scene(scene, path, map_options={"resolution": 0.1})
-    m = load_map(path)
+    m = datasets.scene_hilbert_map(str(path))
     q = torch.rand(2000, 2, generator=torch.Generator().manual_seed(0)) * torch.tensor([3.0, 2.0])
     sd = scene.signed_distance(q)
     with torch.no_grad():
@@ -289,10 +298,10 @@ def test_fully_observed_scene_map(tmp_path):
 
 
 @pytest.mark.slow
-def test_load_map_tabletop_scene():
+def test_scene_hilbert_map_tabletop():
     path = os.path.join(SCENES, "tabletop.json")
     t0 = time.perf_counter()
-    m = load_map(path)
+    m = datasets.scene_hilbert_map(path)
     print(f"tabletop scene trained in {time.perf_counter() - t0:.1f} s")
     scene = load_scene(path).scene
     lo, hi = m.bounds()
@@ -302,6 +311,37 @@ def test_load_map_tabletop_scene():
         p = m(q)
     assert m.dim == 3 and float((p[sd > 0.1] > 0.5).float().mean()) < 0.1
     assert float((p[(sd > 0) & (sd < 0.02)] > 0.5).float().mean()) > 0.9  # observed surfaces read occupied
+
+
+# ------------------------------------------------------------------------------ scene -> exact map
+def test_load_map_of_a_scene_is_its_exact_geometry_over_the_files_bounds():
+    """Issues 21/22: the map the arm benchmark plans on (primitives and floor, exact), the file's bounds."""
+    path = os.path.join(SCENES, "tabletop.json")
+    m = load_map(path)
+    assert isinstance(m, CostMap) and m.dim == 3
+    torch.testing.assert_close(m.bounds(), torch.tensor([[-0.4, -0.8, 0.0], [1.1, 1.0, 1.2]]))
+    cache = os.environ["TORCHSGFP_CACHE"]
+    assert not (os.path.isdir(cache) and os.listdir(cache))  # nothing trained, nothing cached
+    scene = load_scene(path).scene
+    q = torch.rand(20_000, 3, generator=torch.Generator().manual_seed(0)) * (m.bounds()[1] - m.bounds()[0]) + m.bounds()[0]
+    sd = torch.minimum(scene.signed_distance(q.double()), q[:, 2].double())  # the primitives and the floor z = 0
+    p = m.verdict_occupancy(q)
+    assert bool((p[sd < -1e-4] > 0.5).all()) and bool((p[sd > 0.1] == 0).all()) and bool((p[sd > 1e-4] < 0.5).all())
+
+
+@pytest.mark.parametrize("where, gap, safe", [
+    ("box top", 0.0, False), ("box top", 0.02, True),  # the box on the table: its top is z = 0.4
+    ("floor", 0.0, False), ("floor", 0.02, True),  # the plane z = 0 (the file's lower z bound)
+])
+def test_a_sphere_touching_a_scene_primitive_or_the_floor_is_not_safe(where, gap, safe):
+    m = load_map(os.path.join(SCENES, "tabletop.json"), dtype=torch.float64)
+    radius = 0.05
+    surface = {"box top": (0.5, -0.2, 0.4), "floor": (0.0, 0.5, 0.0)}[where]
+    centre = torch.tensor(surface, dtype=torch.float64) + torch.tensor([0.0, 0.0, radius + gap], dtype=torch.float64)
+    robot = SphereRobot(radius).to(dtype=torch.float64)
+    problems = query_problems(m, robot, centre[None], "start", 0.45)
+    assert (problems == [""]) is safe, problems
+    assert (float(m.occupancy_bound(centre[None], radius)) <= 0.45) is safe
 
 
 # ------------------------------------------------------------------------------ bad files

@@ -9,9 +9,10 @@ decided only by the dense check (``max_occupancy <= p_safe``).
 * :func:`plan_stomp` -- STOMP (Kalakrishnan et al., ICRA 2011).
 * :func:`plan_rkhs` -- RKHS functional-gradient planner (Marinho et al., RSS 2016).
 * :func:`plan_rrtstar` -- RRT* through OMPL's Python bindings (``pip install torchsgfp[ompl]``).
-* :class:`CostMap` -- CHOMP cost map (Zucker et al., 2013) from known geometry, usable as a map.
+* :class:`CostMap` -- CHOMP cost map (Zucker et al., 2013) from known geometry, usable as a map
+  (:mod:`torchsgfp.maps.costmap`).
 """
-from .costmap import CostMap, chomp_cost
+from ..maps.costmap import CostMap, chomp_cost
 from .gp import GPPath, plan_gp, time_gp_update
 from .rkhs import RKHSPath, plan_rkhs
 from .rrtstar import plan_rrtstar

@@ -24,7 +24,7 @@ sees a usable gradient: on an occupancy map, where the gradient is meaningless i
 unknown space (set ``reject_above`` to ignore body points above an occupancy, as the stochastic
 planners do, or leave the saturated occupancy to give ~zero gradient), the support points inside
 an obstacle never push the path out. This is the failure the paper's Fig. 1 shows; on a CHOMP cost
-map (:class:`~.costmap.CostMap`) the cost is repulsive everywhere and the planner succeeds.
+map (:class:`~torchsgfp.maps.CostMap`) the cost is repulsive everywhere and the planner succeeds.
 """
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ time ``t_i = i / (K - 1)``. With ``A`` the second-difference operator on the fre
    vanishes at the fixed ends);
 2. costs every waypoint of every noisy path ``theta + eps_k``:
    ``S_ki = sum_u c(x(theta_ki, u)) + control_weight * 1/2 |acc_ki|^2 dt`` with ``c`` the obstacle
-   cost at the robot's body points (the CHOMP cost of a :class:`~.costmap.CostMap`, else the map's
+   cost at the robot's body points (the CHOMP cost of a :class:`~torchsgfp.maps.CostMap`, else the map's
    occupancy) and ``acc`` the finite-difference acceleration;
 3. weights each rollout per waypoint by ``P_ki = softmax_k(-h (S_ki - min_k S) / (max_k S - min_k S))``
    (``h = 10`` as in the paper) and averages the noise: ``d_i = sum_k P_ki eps_ki``;

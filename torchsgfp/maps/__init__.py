@@ -1,8 +1,10 @@
 """Occupancy maps (differentiable ``nn.Module``s) and the readers that build them."""
 from .base import OccupancyMap, check_points
 from .compiled import CompiledMap, compiled
+from .costmap import CostMap
 from .carmen import LaserScans, read_carmen, training_points
-from .datasets import cache_dir, cached_hilbert_map, carmen_map, intel_log, load_map, octomap_map, scene_map
+from .datasets import (cache_dir, cached_hilbert_map, carmen_map, intel_log, load_map, octomap_map, scene_map,
+                       scene_hilbert_map)
 from .grid import OccupancyGrid
 from .hilbert import HilbertMap
 from .octomap import OctoMapData, octomap_training_points, read_octomap
@@ -10,8 +12,8 @@ from .rosmap import read_pgm, read_ros_map
 from .verdict import VerdictMap
 
 __all__ = [
-    "OccupancyMap", "check_points", "CompiledMap", "compiled", "HilbertMap", "OccupancyGrid", "LaserScans", "read_carmen",
+    "OccupancyMap", "check_points", "CompiledMap", "compiled", "CostMap", "HilbertMap", "OccupancyGrid", "LaserScans", "read_carmen",
     "training_points", "read_ros_map", "read_pgm", "load_map", "carmen_map", "intel_log", "cache_dir",
-    "OctoMapData", "read_octomap", "octomap_training_points", "octomap_map", "scene_map", "cached_hilbert_map",
+    "OctoMapData", "read_octomap", "octomap_training_points", "octomap_map", "scene_map", "scene_hilbert_map", "cached_hilbert_map",
     "VerdictMap",
 ]

@@ -14,6 +14,7 @@ import torch
 from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
+from .costmap import CostMap
 from .grid import OccupancyGrid
 from .hilbert import HilbertMap
 from .verdict import VerdictMap
@@ -21,6 +22,7 @@ from .verdict import VerdictMap
 CARMEN_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz", ".gfs", ".gz")
 OCTOMAP_SUFFIXES = (".bt",)
 SCENE_SUFFIXES = (".json",)
+SCENE_OPTIONS = ("dtype", "device", "epsilon")  # load_map's options for a scene (scene_map's)
 CACHE_VERSION = 5  # part of every cache key: bump when training changes for the same options
 # (3: LazyAdam; 4: LazyAdam's packed rows and looked-up bias corrections, which round differently;
 # 5: HilbertMap's schedule of 2 epochs of 32 768 points at peak 0.3)
@@ -158,7 +160,7 @@ def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = F
     leaves = functools.cache(lambda: read_octomap(path))  # read once, only if something is built
     reading = cached_hilbert_map(path, "octomap", options, seed, cache,
                                  lambda: train_octomap(leaves(), seed=seed, progress=progress, **options))
-    grid = octomap_grid(path, cache, leaves).to(device=options.get("device"))
+    grid = octomap_grid(path, cache, leaves).to(device=options.get("device"), dtype=reading.bounds().dtype)
     m = VerdictMap(reading, grid, combine="verdict")
     if getattr(reading, "cache_file", None):
         m.cache_file = reading.cache_file  # the coarse grid of torchsgfp.offset is cached beside it
@@ -188,7 +190,7 @@ def octomap_grid(path: str, cache: bool = True, leaves: Callable[[], Any] | None
         os.makedirs(cache_dir(), exist_ok=True)
         tmp = f"{cached}.{os.getpid()}.tmp"
         codes = (grid.grid * 2).round().to(torch.uint8)  # 0 free, 1 unknown, 2 occupied
-        torch.save({"codes": codes, "resolution": torch.tensor(grid.resolution), "origin": grid.origin}, tmp)
+        torch.save({"codes": codes, "resolution": torch.tensor(grid.resolution, dtype=torch.float64), "origin": grid.origin}, tmp)
         os.replace(tmp, cached)
     return grid
 
@@ -209,7 +211,26 @@ def train_scene(scene_file, seed: int = 0, progress: bool = False, **options) ->
                                                                         progress=progress)
 
 
-def scene_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
+def scene_map(path: str, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None,
+              epsilon: float | None = None) -> CostMap:
+    """The exact map of a scene ``.json`` file (schema: :class:`torchsgfp.worlds.SceneFile`): the
+    CHOMP cost map of its primitives and, in 3D, the floor it stands on
+    (:meth:`~torchsgfp.worlds.SceneFile.exact_map`, reach ``epsilon``, default
+    :data:`~torchsgfp.worlds.scene_file.EXACT_EPSILON`), over the file's bounds, in ``dtype`` on
+    ``device``. The map the arm benchmark plans on; nothing is trained. The Hilbert map of the
+    file's simulated scans is :func:`scene_hilbert_map`.
+
+    Raises:
+        MapFormatError: naming the file, when it is missing, not JSON or not a valid scene file.
+    """
+    from ..worlds import load_scene
+
+    scene_file = load_scene(path)
+    exact = scene_file.exact_map(dtype=dtype) if epsilon is None else scene_file.exact_map(epsilon, dtype)
+    return exact.to(device=device)
+
+
+def scene_hilbert_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
     """A :class:`HilbertMap` of a scene ``.json`` file (schema: :class:`torchsgfp.worlds.SceneFile`),
     trained by :func:`train_scene` on simulated scans and cached by :func:`cached_hilbert_map`.
 
@@ -231,14 +252,16 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
     - a CARMEN log (``.log``, ``.gz``, ``.clf``): a trained (cached) 2D Hilbert map (:func:`carmen_map`);
     - an OctoMap binary tree (``.bt``): a trained (cached) 3D Hilbert map for the planner, the
       OctoMap's own leaves for the safety verdict (:func:`octomap_map`);
-    - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): a Hilbert map trained on
-      simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`);
+    - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): its exact geometry (primitives
+      and, in 3D, the floor), 2D or 3D as the scene (:func:`scene_map`; ``options``: ``dtype``,
+      ``device``, ``epsilon``); :func:`scene_hilbert_map` trains a Hilbert map on its scans;
     - a ROS map_server ``.yaml``: an :class:`OccupancyGrid`;
     - a MovingAI ``.map`` grid: an :class:`OccupancyGrid` of 0.1 m a cell (:func:`read_movingai_map`);
     - a ``.pt`` written by :meth:`HilbertMap.save`.
 
     ``seed``, ``cache``, ``progress`` and ``options`` (training options of the loader named
-    above) apply to the trained kinds; the cache key covers the file's bytes, options and seed.
+    above) apply to the trained kinds (logs and OctoMaps); the cache key covers the file's bytes,
+    options and seed.
 
     Raises:
         MapFormatError: missing file, unknown suffix, or a file that does not parse (naming it).
@@ -250,13 +273,18 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
     if not os.path.isfile(path):
         raise MapFormatError(f"map file not found: {path}")
     lower = path.lower()
-    for suffixes, loader in ((CARMEN_SUFFIXES, carmen_map), (OCTOMAP_SUFFIXES, octomap_map),
-                             (SCENE_SUFFIXES, scene_map)):
+    for suffixes, loader in ((CARMEN_SUFFIXES, carmen_map), (OCTOMAP_SUFFIXES, octomap_map)):
         if lower.endswith(suffixes):
             return loader(path, seed=seed, cache=cache, progress=progress, **options)
+    if lower.endswith(SCENE_SUFFIXES):
+        unknown = sorted(set(options) - set(SCENE_OPTIONS))
+        if unknown:
+            raise InvalidInputError(f"{path}: options {unknown} do not apply to a scene's exact map (it takes "
+                                    f"{list(SCENE_OPTIONS)}; scene_hilbert_map trains a Hilbert map of its scans)")
+        return scene_map(path, **options)
     if options:
-        raise InvalidInputError(f"{path}: training options {sorted(options)} apply only to logs, "
-                                f"OctoMaps and scenes")
+        raise InvalidInputError(f"{path}: training options {sorted(options)} apply only to logs and "
+                                f"OctoMaps (and a scene takes {list(SCENE_OPTIONS)})")
     if lower.endswith((".yaml", ".yml")):
         from .rosmap import read_ros_map
 
@@ -352,5 +380,5 @@ def write_campus_log(path: str, size: float = 300.0, spacing: float = 3.0, beams
 
 
 __all__ = ["intel_log", "cache_dir", "cached_hilbert_map", "carmen_map", "train_octomap", "octomap_map",
-           "octomap_grid", "train_scene", "scene_map", "load_map", "OCTOMAP_DEFAULTS", "campus_scene",
+           "octomap_grid", "train_scene", "scene_map", "scene_hilbert_map", "load_map", "OCTOMAP_DEFAULTS", "campus_scene",
            "write_campus_log"]

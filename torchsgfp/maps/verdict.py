@@ -22,7 +22,8 @@ class VerdictMap(OccupancyMap):
             user's map, ``reading`` only a smooth stand-in for it).
 
     Both are submodules: ``.to()``, ``state_dict()`` and ``parameters()`` cover both; gradients of
-    :meth:`occupancy` reach ``reading``'s weights only. :meth:`bounds` is ``reading``'s.
+    :meth:`occupancy` reach ``reading``'s weights only. :meth:`bounds` is ``verdict``'s with
+    ``combine="verdict"`` (the user's map), else ``reading``'s.
     """
 
     def __init__(self, reading: OccupancyMap, verdict: OccupancyMap, combine: str = "max"):
@@ -45,7 +46,7 @@ class VerdictMap(OccupancyMap):
         return min(cells) if cells else None
 
     def bounds(self) -> torch.Tensor:
-        return self.reading.bounds()
+        return (self.verdict if self.combine == "verdict" else self.reading).bounds()
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
         return self.reading.occupancy(points)

@@ -111,14 +111,14 @@ class Scene:
 
     def cost_map(self, epsilon: float = 0.5, dtype: torch.dtype = torch.float64):
         """The precomputed cost map of the scene: the CHOMP cost of its exact signed distance over its
-        bounds, a :class:`~torchsgfp.baselines.CostMap` (an occupancy map that is exactly 0.5 on
+        bounds, a :class:`~torchsgfp.maps.CostMap` (an occupancy map that is exactly 0.5 on
         obstacle surfaces, so ``p_safe = 0.5`` means "no body point inside an obstacle").
 
         Args:
             epsilon: the cost's reach outside obstacles (m).
             dtype: of the map's bounds, hence of the plans made on it.
         """
-        from ..baselines.costmap import CostMap  # baselines import the planner: keep worlds light
+        from ..maps.costmap import CostMap
 
         return CostMap.from_signed_distance(self.distance, self.bounds(dtype), epsilon)
 

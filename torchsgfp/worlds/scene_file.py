@@ -11,7 +11,8 @@ from typing import Any, Sequence
 import torch
 
 from ..errors import InvalidInputError, MapFormatError
-from .primitives import _positive, _vector
+from .culled import CulledDistance
+from .primitives import Box, _positive, _vector
 from .scene import Scene
 
 
@@ -21,6 +22,7 @@ SENSOR_KEYS = ("num_beams", "max_range", "fov", "look_at", "look_directions", "r
                "hit_margin")
 MAP_KEYS = ("features", "resolution", "lengthscale", "num_features", "regularisation", "epochs", "batch_size", "lr")
 _FILE_KEYS = ("format", "version", "bounds", "primitives", "viewpoints", "sensor", "map")
+EXACT_EPSILON = 0.1  # m, reach of the exact map's cost outside obstacles (the arm benchmark's)
 
 
 def _non_negative(value: float, name: str) -> float:
@@ -172,6 +174,31 @@ class SceneFile:
     def __eq__(self, other: object) -> bool:
         """Equal when the files they make are: same scene, viewpoints and settings."""
         return isinstance(other, SceneFile) and self.to_dict() == other.to_dict()
+
+    # ------------------------------------------------------------------------------- exact map
+    def grounded(self) -> Scene:
+        """The world a map of the file stands for: the scene's primitives and, in 3D, the floor the
+        scene stands on: a box whose top is the plane ``z = lower z bound``, reaching the bounds'
+        longest side ``s`` beyond them in x and y, and ``s`` deep. A 2D scene as it is."""
+        scene = self.scene
+        if scene.dim == 2:
+            return scene
+        (x0, y0, z0), (x1, y1, _) = scene.lower, scene.upper
+        side = max(hi - lo for lo, hi in zip(scene.lower, scene.upper))
+        floor = Box(((x0 + x1) / 2, (y0 + y1) / 2, z0 - side / 2), (x1 - x0 + 2 * side, y1 - y0 + 2 * side, side))
+        return Scene([*scene.primitives, floor], [list(scene.lower), list(scene.upper)])
+
+    def exact_map(self, epsilon: float = EXACT_EPSILON, dtype: torch.dtype = torch.float32):
+        """The exact cost map of :meth:`grounded` (:class:`~torchsgfp.maps.CostMap` of its signed
+        distance, culled far from obstacles by :class:`CulledDistance`), over the file's bounds: its
+        occupancy is 0.5 on every obstacle surface, above inside and within ``epsilon`` m of it below
+        (under the default ``p_safe`` 0.45 a body point keeps 0.071 ``epsilon`` clear), 0 farther.
+        The geometry holds beyond the bounds too (they are not walls). ``dtype``: of its bounds, hence
+        of the plans made on it."""
+        from ..maps.costmap import CostMap
+
+        bounds = self.scene.bounds(dtype)
+        return CostMap.from_signed_distance(CulledDistance(self.grounded(), bounds, epsilon), bounds, epsilon)
 
     # ------------------------------------------------------------------------------- sensing
     def training_points(self, generator: torch.Generator | None = None, dtype: torch.dtype = torch.float64,
