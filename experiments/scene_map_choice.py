@@ -1,7 +1,8 @@
 """Which map ``load_map`` of a scene should give: the scene's exact cost map, or the Hilbert map
 trained on its simulated scans with the exact geometry as its verdict.
 
-    python experiments/scene_map_choice.py [--pairs 20] [--seed 0] [--out runs/scene_map_choice]
+    python experiments/scene_map_choice.py [--pairs 20] [--seed 0] [--maps exact hilbert_verdict]
+                                           [--out runs/scene_map_choice]
 
 On ``scenes/tabletop.json`` with ``robots/panda.yaml``: ``--pairs`` start/goal pairs from
 ``torchsgfp.sample_queries`` (``torch.Generator(--seed)``) on the exact map, each planned with
@@ -9,7 +10,7 @@ On ``scenes/tabletop.json`` with ``robots/panda.yaml``: ``--pairs`` start/goal p
 
 * ``exact``: ``SceneFile.exact_map()`` (the scene's primitives and floor, CHOMP occupancy),
 * ``hilbert_verdict``: ``VerdictMap(hilbert, exact, combine="verdict")``, the planner following the
-  Hilbert map of the file's scans (``torchsgfp.maps.scene_map`` as it trains it).
+  Hilbert map of the file's scans (``torchsgfp.maps.scene_hilbert_map``).
 
 A success counts when the planner reports one and every body sphere of the path densified so that
 no body point moves over 5 mm clears the floor-grounded scene by exact sphere-to-primitive distance
@@ -30,32 +31,32 @@ import torch
 import torchsgfp
 from torchsgfp.check import densify
 from torchsgfp.maps import VerdictMap
-from torchsgfp.maps.datasets import scene_map
+from torchsgfp.maps.datasets import scene_hilbert_map
 from torchsgfp.robots import load_robot
 from torchsgfp.worlds import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "scenes" / "tabletop.json"
 MEASURE_STEP = 0.005  # m
+MAPS = ("exact", "hilbert_verdict")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--maps", nargs="+", default=list(MAPS), choices=MAPS)
     ap.add_argument("--out", default=str(ROOT / "runs" / "scene_map_choice"))
     args = ap.parse_args()
     scene_file = load_scene(SCENE)
     exact = scene_file.exact_map()
     grounded = scene_file.grounded()
-    hilbert = scene_map(str(SCENE))
-    hilbert = hilbert.reading if isinstance(hilbert, VerdictMap) else hilbert
-    maps = {"exact": exact, "hilbert_verdict": VerdictMap(hilbert, exact, combine="verdict")}
+    maps = {"exact": lambda: exact, "hilbert_verdict": lambda: VerdictMap(scene_hilbert_map(str(SCENE)), exact, "verdict")}
     robot = load_robot(str(ROOT / "robots" / "panda.yaml"))
     starts, goals = torchsgfp.sample_queries(exact, args.pairs, robot, generator=torch.Generator().manual_seed(args.seed))
     out = {"pairs": args.pairs, "seed": args.seed, "maps": {}}
-    for name, m in maps.items():
-        rows = []
+    for name in args.maps:
+        m, rows = maps[name](), []
         for a, b in zip(starts, goals):
             t0 = time.perf_counter()
             try:
