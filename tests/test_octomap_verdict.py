@@ -74,13 +74,13 @@ RES = 0.1
 
 
 def one_occupied_leaf() -> OctoMapData:
-    """Free 0.1 m leaves filling the box [0, 0.8]^3 but for one occupied leaf, the cube [0.4, 0.5]^3;
-    one free 0.2 m leaf (pruned) at [0.8, 1.0] x [0, 0.2] x [0, 0.2]."""
-    keys = torch.cartesian_prod(*[torch.arange(8, dtype=F64)] * 3)
-    centres = torch.cat([(keys + 0.5) * RES, torch.tensor([[0.9, 0.1, 0.1]], dtype=F64)])
+    """Free 0.1 m leaves filling the box [0, 1]^3 but for one occupied leaf, the cube [0.5, 0.6]^3;
+    one free 0.2 m leaf (pruned) at [1.0, 1.2] x [0, 0.2] x [0, 0.2]."""
+    keys = torch.cartesian_prod(*[torch.arange(10, dtype=F64)] * 3)
+    centres = torch.cat([(keys + 0.5) * RES, torch.tensor([[1.1, 0.1, 0.1]], dtype=F64)])
     sizes = torch.cat([torch.full((len(keys),), RES, dtype=F64), torch.tensor([0.2], dtype=F64)])
     occupied = torch.zeros(len(sizes), dtype=torch.bool)
-    occupied[((keys == 4).all(-1)).nonzero()] = True
+    occupied[((keys == 5).all(-1)).nonzero()] = True
     return OctoMapData(RES, len(sizes), "OcTree", centres, sizes, occupied)
 
 
@@ -90,10 +90,10 @@ def leaf_map() -> OccupancyGrid:
 
 
 def test_octomap_grid_reads_cubes_free_space_and_unknown(leaf_map):
-    inside = torch.tensor([[0.401, 0.45, 0.499], [0.45, 0.45, 0.45]], dtype=F64)
-    free = torch.tensor([[0.1, 0.1, 0.1], [0.35, 0.45, 0.45], [0.95, 0.15, 0.05]], dtype=F64)  # last: the 0.2 m leaf
-    unknown = torch.tensor([[0.9, 0.5, 0.5], [0.95, 0.25, 0.05]], dtype=F64)  # no leaf covers these
-    assert leaf_map.verdict_occupancy(inside).tolist() == [1.0, 1.0]
+    inside = torch.tensor([[0.501, 0.55, 0.599], [0.55, 0.55, 0.55], [0.6, 0.6, 0.6]], dtype=F64)  # last: a corner
+    free = torch.tensor([[0.1, 0.1, 0.1], [0.45, 0.55, 0.55], [1.15, 0.15, 0.05]], dtype=F64)  # last: the 0.2 m leaf
+    unknown = torch.tensor([[1.1, 0.5, 0.5], [1.15, 0.25, 0.05]], dtype=F64)  # no leaf covers these
+    assert leaf_map.verdict_occupancy(inside).tolist() == [1.0, 1.0, 1.0]
     assert leaf_map.verdict_occupancy(free).tolist() == [0.0, 0.0, 0.0]
     assert leaf_map.verdict_occupancy(unknown).tolist() == [0.5, 0.5]
     assert float(leaf_map.verdict_occupancy(torch.tensor([[5.0, 5.0, 5.0]], dtype=F64))) == 0.5  # off the grid
@@ -101,9 +101,9 @@ def test_octomap_grid_reads_cubes_free_space_and_unknown(leaf_map):
 
 @pytest.mark.parametrize("radius", [0.05, 0.2])
 def test_ball_overlapping_the_cube_by_1cm_is_refused_1mm_clear_is_bounded_free(leaf_map, radius):
-    face = 0.4  # the occupied cube's lower x face
-    over = torch.tensor([[face - radius + 0.01, 0.45, 0.45]], dtype=F64)
-    clear = torch.tensor([[face - radius - 0.001, 0.45, 0.45]], dtype=F64)
+    face = 0.5  # the occupied cube's lower x face
+    over = torch.tensor([[face - radius + 0.01, 0.55, 0.55]], dtype=F64)
+    clear = torch.tensor([[face - radius - 0.001, 0.55, 0.55]], dtype=F64)
     assert float(leaf_map.occupancy_bound(over, radius)) > P_SAFE
     assert float(leaf_map.occupancy_bound(clear, radius)) <= P_SAFE
     robot = SphereRobot(radius).to(dtype=F64)
@@ -113,7 +113,7 @@ def test_ball_overlapping_the_cube_by_1cm_is_refused_1mm_clear_is_bounded_free(l
 
 def test_ball_overlapping_the_cube_corner_by_1cm_is_refused(leaf_map):
     radius = 0.2
-    corner = torch.tensor([0.4, 0.4, 0.4], dtype=F64)
+    corner = torch.tensor([0.5, 0.5, 0.5], dtype=F64)
     centre = corner - (radius - 0.01) / 3 ** 0.5  # 0.19 m from the corner along the diagonal
     assert float(leaf_map.occupancy_bound(centre[None], radius)) > P_SAFE
     robot = SphereRobot(radius).to(dtype=F64)
@@ -122,7 +122,8 @@ def test_ball_overlapping_the_cube_corner_by_1cm_is_refused(leaf_map):
 
 def test_ball_touching_unknown_space_is_refused(leaf_map):
     radius = 0.05
-    near_edge = torch.tensor([[0.8 - radius + 0.005, 0.5, 0.5]], dtype=F64)  # 5 mm past x = 0.8, into unknown
+    near_edge = torch.tensor([[1.0 - radius + 0.005, 0.5, 0.5]], dtype=F64)  # 5 mm past x = 1, into unknown
+    assert float(leaf_map.occupancy_bound(near_edge - torch.tensor([0.01, 0.0, 0.0], dtype=F64), radius)) <= P_SAFE
     assert float(leaf_map.occupancy_bound(near_edge, radius)) > P_SAFE
 
 
