@@ -143,8 +143,10 @@ def train_octomap(data, seed: int = 0, progress: bool = False, **options) -> Hil
 def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> VerdictMap:
     """An OctoMap ``.bt`` file as a map: the planner follows a 3D :class:`HilbertMap` trained on its
     leaves (:func:`read_octomap`, then :func:`train_octomap` with ``options``), the safety verdict
-    reads the OctoMap itself (:func:`octomap_grid`: occupied leaves are cubes of their own size, free
-    leaves free, space no leaf covers unknown, 0.5).
+    reads the OctoMap itself (:func:`octomap_grid`: occupied leaves are cubes of their own size, 1;
+    free leaves 0; space no leaf covers unknown, 0.5). So under the default ``p_safe`` 0.45 a path is
+    safe when the robot's whole footprint stays in free leaves; a ``p_safe`` of 0.5 or more lets it
+    through unknown space too (exploration), never into an occupied leaf.
 
     Returns:
         ``VerdictMap(hilbert, grid, combine="verdict")``; both parts cached (:func:`cached_hilbert_map`,
