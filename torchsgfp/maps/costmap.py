@@ -37,6 +37,8 @@ import torch.nn.functional as F
 from ..errors import InvalidInputError
 from .base import OccupancyMap
 
+SCENE_EPSILON = 0.1  # m, reach outside obstacles of a scene file's exact map (load_map), as the arm benchmark's
+
 
 def chomp_cost(d: torch.Tensor, epsilon: float) -> torch.Tensor:
     """CHOMP obstacle cost of signed distances ``d (...)`` (metres) -> ``(...)`` metres."""
@@ -207,4 +209,4 @@ class CostMap(OccupancyMap):
         return 1 - 2 ** (-c / (0.5 * self.epsilon))
 
 
-__all__ = ["CostMap", "chomp_cost", "grid_signed_distance", "distance_to"]
+__all__ = ["CostMap", "chomp_cost", "grid_signed_distance", "distance_to", "SCENE_EPSILON"]

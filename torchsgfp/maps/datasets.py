@@ -14,7 +14,7 @@ import torch
 from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
-from .costmap import CostMap
+from .costmap import SCENE_EPSILON, CostMap
 from .grid import OccupancyGrid
 from .hilbert import HilbertMap
 from .verdict import VerdictMap
@@ -151,7 +151,8 @@ def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = F
     Returns:
         ``VerdictMap(hilbert, grid, combine="verdict")``; both parts cached (:func:`cached_hilbert_map`,
         whose key holds the options with :data:`OCTOMAP_DEFAULTS` filled in, and :func:`octomap_grid`),
-        the map's ``cache_file`` the Hilbert map's entry. Its bounds are the Hilbert map's.
+        the map's ``cache_file`` the Hilbert map's entry. Its bounds are the grid's (the OctoMap's
+        leaves, whole cells).
 
     Raises:
         MapFormatError: naming the file, when it is missing or not an OctoMap binary tree.
@@ -192,7 +193,8 @@ def octomap_grid(path: str, cache: bool = True, leaves: Callable[[], Any] | None
         os.makedirs(cache_dir(), exist_ok=True)
         tmp = f"{cached}.{os.getpid()}.tmp"
         codes = (grid.grid * 2).round().to(torch.uint8)  # 0 free, 1 unknown, 2 occupied
-        torch.save({"codes": codes, "resolution": torch.tensor(grid.resolution, dtype=torch.float64), "origin": grid.origin}, tmp)
+        resolution = torch.tensor(grid.resolution, dtype=torch.float64)
+        torch.save({"codes": codes, "resolution": resolution, "origin": grid.origin}, tmp)
         os.replace(tmp, cached)
     return grid
 
@@ -214,12 +216,11 @@ def train_scene(scene_file, seed: int = 0, progress: bool = False, **options) ->
 
 
 def scene_map(path: str, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None,
-              epsilon: float | None = None) -> CostMap:
+              epsilon: float = SCENE_EPSILON) -> CostMap:
     """The exact map of a scene ``.json`` file (schema: :class:`torchsgfp.worlds.SceneFile`): the
     CHOMP cost map of its primitives and, in 3D, the floor it stands on
-    (:meth:`~torchsgfp.worlds.SceneFile.exact_map`, reach ``epsilon``, default
-    :data:`~torchsgfp.worlds.scene_file.EXACT_EPSILON`), over the file's bounds, in ``dtype`` on
-    ``device``. The map the arm benchmark plans on; nothing is trained. The Hilbert map of the
+    (:meth:`~torchsgfp.worlds.SceneFile.exact_map`, reach ``epsilon`` metres), over the file's
+    bounds, in ``dtype`` on ``device``. The map the arm benchmark plans on; nothing is trained. The Hilbert map of the
     file's simulated scans is :func:`scene_hilbert_map`.
 
     Raises:
@@ -227,9 +228,7 @@ def scene_map(path: str, dtype: torch.dtype = torch.float32, device: torch.devic
     """
     from ..worlds import load_scene
 
-    scene_file = load_scene(path)
-    exact = scene_file.exact_map(dtype=dtype) if epsilon is None else scene_file.exact_map(epsilon, dtype)
-    return exact.to(device=device)
+    return load_scene(path).exact_map(epsilon, dtype).to(device=device)
 
 
 def scene_hilbert_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
@@ -382,5 +381,5 @@ def write_campus_log(path: str, size: float = 300.0, spacing: float = 3.0, beams
 
 
 __all__ = ["intel_log", "cache_dir", "cached_hilbert_map", "carmen_map", "train_octomap", "octomap_map",
-           "octomap_grid", "train_scene", "scene_map", "scene_hilbert_map", "load_map", "OCTOMAP_DEFAULTS", "campus_scene",
-           "write_campus_log"]
+           "octomap_grid", "train_scene", "scene_map", "scene_hilbert_map", "load_map", "OCTOMAP_DEFAULTS",
+           "campus_scene", "write_campus_log"]

@@ -11,6 +11,7 @@ from typing import Any, Sequence
 import torch
 
 from ..errors import InvalidInputError, MapFormatError
+from ..maps.costmap import SCENE_EPSILON, CostMap
 from .culled import CulledDistance
 from .primitives import Box, _positive, _vector
 from .scene import Scene
@@ -22,7 +23,6 @@ SENSOR_KEYS = ("num_beams", "max_range", "fov", "look_at", "look_directions", "r
                "hit_margin")
 MAP_KEYS = ("features", "resolution", "lengthscale", "num_features", "regularisation", "epochs", "batch_size", "lr")
 _FILE_KEYS = ("format", "version", "bounds", "primitives", "viewpoints", "sensor", "map")
-EXACT_EPSILON = 0.1  # m, reach of the exact map's cost outside obstacles (the arm benchmark's)
 
 
 def _non_negative(value: float, name: str) -> float:
@@ -188,15 +188,13 @@ class SceneFile:
         floor = Box(((x0 + x1) / 2, (y0 + y1) / 2, z0 - side / 2), (x1 - x0 + 2 * side, y1 - y0 + 2 * side, side))
         return Scene([*scene.primitives, floor], [list(scene.lower), list(scene.upper)])
 
-    def exact_map(self, epsilon: float = EXACT_EPSILON, dtype: torch.dtype = torch.float32):
+    def exact_map(self, epsilon: float = SCENE_EPSILON, dtype: torch.dtype = torch.float32) -> CostMap:
         """The exact cost map of :meth:`grounded` (:class:`~torchsgfp.maps.CostMap` of its signed
         distance, culled far from obstacles by :class:`CulledDistance`), over the file's bounds: its
         occupancy is 0.5 on every obstacle surface, above inside and within ``epsilon`` m of it below
         (under the default ``p_safe`` 0.45 a body point keeps 0.071 ``epsilon`` clear), 0 farther.
         The geometry holds beyond the bounds too (they are not walls). ``dtype``: of its bounds, hence
         of the plans made on it."""
-        from ..maps.costmap import CostMap
-
         bounds = self.scene.bounds(dtype)
         return CostMap.from_signed_distance(CulledDistance(self.grounded(), bounds, epsilon), bounds, epsilon)
 
