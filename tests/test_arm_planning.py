@@ -3,7 +3,8 @@
 Safety is judged independently of the planner's own dense check: body spheres against the scene's
 exact primitives (``scene.signed_distance(centre) > radius``) along densely interpolated paths.
 Fast tests plan in :class:`SceneMap`, an analytic occupancy map of a scene; the slow ones in the
-Hilbert map that ``load_map`` trains on ``scenes/tabletop.json``.
+Hilbert map that ``scene_hilbert_map`` trains on ``scenes/tabletop.json`` (``load_map`` of the file
+gives its exact geometry).
 """
 from __future__ import annotations
 
@@ -114,7 +115,7 @@ def test_panda_reaches_over_the_box_in_a_small_scene(panda14):
 @pytest.mark.parametrize("offset", ["line", "via"])
 def test_panda_tabletop_in_the_trained_hilbert_map(panda, offset):
     """The experiment's task: the map trained on the tabletop scene's simulated depth cameras (float32)."""
-    occupancy_map = torchsgfp.load_map(str(SCENES / "tabletop.json"))
+    occupancy_map = torchsgfp.maps.scene_hilbert_map(str(SCENES / "tabletop.json"))
     start, goal = torch.tensor(PANDA_START), torch.tensor(PANDA_GOAL)
     way = "line" if offset == "line" else via_offset(occupancy_map, panda, start, goal, seed=0)[0]
     for seed in range(3):
