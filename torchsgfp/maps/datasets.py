@@ -1,6 +1,7 @@
 """The bundled Intel Research Lab log, and one loader for every map file torchsgfp reads."""
 from __future__ import annotations
 
+import functools
 import json
 import os
 from importlib import resources
@@ -14,11 +15,15 @@ from .. import cache as disk_cache
 from ..cache import cache_dir
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
+from .costmap import SCENE_EPSILON, CostMap
+from .grid import OccupancyGrid
 from .hilbert import HilbertMap
+from .verdict import VerdictMap
 
 CARMEN_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz", ".gfs", ".gz")
 OCTOMAP_SUFFIXES = (".bt",)
 SCENE_SUFFIXES = (".json",)
+SCENE_OPTIONS = ("dtype", "device", "epsilon")  # load_map's options for a scene (scene_map's)
 CACHE_VERSION = 6  # part of every cache key: bump when training changes for the same options
 # (3: LazyAdam; 4: LazyAdam's packed rows and looked-up bias corrections, which round differently;
 # 5: HilbertMap's schedule of 2 epochs of 32 768 points at peak 0.3)
@@ -108,11 +113,19 @@ def train_octomap(data, seed: int = 0, progress: bool = False, **options) -> Hil
     return HilbertMap(**options).fit(points, labels, generator=gen, progress=progress)
 
 
-def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
-    """A 3D :class:`HilbertMap` trained on an OctoMap ``.bt`` file (:func:`read_octomap`, then
-    :func:`train_octomap` with ``options``), cached by :func:`cached_hilbert_map`.
+def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> VerdictMap:
+    """An OctoMap ``.bt`` file as a map: the planner follows a 3D :class:`HilbertMap` trained on its
+    leaves (:func:`read_octomap`, then :func:`train_octomap` with ``options``), the safety verdict
+    reads the OctoMap itself (:func:`octomap_grid`: occupied leaves are cubes of their own size, 1;
+    free leaves 0; space no leaf covers unknown, 0.5). So under the default ``p_safe`` 0.45 a path is
+    safe when the robot's whole footprint stays in free leaves; a ``p_safe`` of 0.5 or more lets it
+    through unknown space too (exploration), never into an occupied leaf.
 
-    The cache key holds the options with :data:`OCTOMAP_DEFAULTS` filled in.
+    Returns:
+        ``VerdictMap(hilbert, grid, combine="verdict")``; both parts cached (:func:`cached_hilbert_map`,
+        whose key holds the options with :data:`OCTOMAP_DEFAULTS` filled in, and :func:`octomap_grid`),
+        and marked saved (its coarse grid is disk-cached too). Its bounds are the grid's (the OctoMap's
+        leaves, whole cells).
 
     Raises:
         MapFormatError: naming the file, when it is missing or not an OctoMap binary tree.
@@ -120,8 +133,46 @@ def octomap_map(path: str, seed: int = 0, cache: bool = True, progress: bool = F
     from .octomap import read_octomap
 
     options = {**OCTOMAP_DEFAULTS, **options}
-    return cached_hilbert_map(path, "octomap", options, seed, cache,
-                              lambda: train_octomap(read_octomap(path), seed=seed, progress=progress, **options))
+    leaves = functools.cache(lambda: read_octomap(path))  # read once, only if something is built
+    reading = cached_hilbert_map(path, "octomap", options, seed, cache,
+                                 lambda: train_octomap(leaves(), seed=seed, progress=progress, **options))
+    grid = octomap_grid(path, cache, leaves).to(device=options.get("device"), dtype=reading.bounds().dtype)
+    m = VerdictMap(reading, grid, combine="verdict")
+    if cache:
+        disk_cache.mark_saved(m)  # both parts rebuilt the same from the file: its coarse grid may be disk-cached
+    return m
+
+
+def octomap_grid(path: str, cache: bool = True, leaves: Callable[[], Any] | None = None) -> OccupancyGrid:
+    """:meth:`OccupancyGrid.from_octomap` of an OctoMap ``.bt`` file at its own resolution (pruned
+    leaves expanded into their voxels), float32, cached as the entry ``octogrid-<key>.pt`` of :mod:`torchsgfp.cache`
+    (the key over the file's bytes; one byte a cell on disk). ``leaves``: a callable
+    giving the file's :class:`~torchsgfp.maps.OctoMapData`, when the caller has read it.
+
+    Raises:
+        MapFormatError: naming the file, when it is missing or not an OctoMap binary tree.
+    """
+    from .octomap import read_octomap
+
+    entry = disk_cache.key(Path(path), "octomap-grid", CACHE_VERSION)
+    grid = disk_cache.read("octogrid", entry, ".pt", _read_octogrid) if cache else None
+    if grid is not None:
+        return grid
+    grid = OccupancyGrid.from_octomap(leaves() if leaves else read_octomap(path))
+    if cache:
+        disk_cache.write("octogrid", entry, ".pt", lambda file: _write_octogrid(grid, file))
+    return grid
+
+
+def _write_octogrid(grid: OccupancyGrid, file) -> None:
+    codes = (grid.grid * 2).round().to(torch.uint8)  # 0 free, 1 unknown, 2 occupied: one byte a cell
+    torch.save({"codes": codes, "resolution": torch.tensor(grid.resolution, dtype=torch.float64),
+                "origin": grid.origin}, file)
+
+
+def _read_octogrid(file) -> OccupancyGrid:
+    saved = torch.load(file, weights_only=True)
+    return OccupancyGrid(saved["codes"].float() / 2, float(saved["resolution"]), saved["origin"])
 
 
 def train_scene(scene_file, seed: int = 0, progress: bool = False, **options) -> HilbertMap:
@@ -142,7 +193,23 @@ def train_scene(scene_file, seed: int = 0, progress: bool = False, **options) ->
                                                                         extent=scene_file.scene.bounds(points.dtype))
 
 
-def scene_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
+def scene_map(path: str, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None,
+              epsilon: float = SCENE_EPSILON) -> CostMap:
+    """The exact map of a scene ``.json`` file (schema: :class:`torchsgfp.worlds.SceneFile`): the
+    CHOMP cost map of its primitives and, in 3D, the floor it stands on
+    (:meth:`~torchsgfp.worlds.SceneFile.exact_map`, reach ``epsilon`` metres), over the file's
+    bounds, in ``dtype`` on ``device``. The map the arm benchmark plans on; nothing is trained. The Hilbert map of the
+    file's simulated scans is :func:`scene_hilbert_map`.
+
+    Raises:
+        MapFormatError: naming the file, when it is missing, not JSON or not a valid scene file.
+    """
+    from ..worlds import load_scene
+
+    return load_scene(path).exact_map(epsilon, dtype).to(device=device)
+
+
+def scene_hilbert_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
     """A :class:`HilbertMap` of a scene ``.json`` file (schema: :class:`torchsgfp.worlds.SceneFile`),
     trained by :func:`train_scene` on simulated scans and cached by :func:`cached_hilbert_map`.
 
@@ -162,17 +229,20 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
 
     - ``None``: the bundled Intel Research Lab log, as a trained (cached) Hilbert map;
     - a CARMEN log (``.log``, ``.gz``, ``.clf``): a trained (cached) 2D Hilbert map (:func:`carmen_map`);
-    - an OctoMap binary tree (``.bt``): a trained (cached) 3D Hilbert map (:func:`octomap_map`);
-    - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): a Hilbert map trained on
-      simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`); a bundled scene
-      by name (``"tabletop"``: ``scenes/tabletop.json``, listed by ``torchsgfp list``) when no
-      file of that name exists;
+    - an OctoMap binary tree (``.bt``): a trained (cached) 3D Hilbert map for the planner, the
+      OctoMap's own leaves for the safety verdict (:func:`octomap_map`);
+    - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): its exact geometry (primitives
+      and, in 3D, the floor), 2D or 3D as the scene (:func:`scene_map`; ``options``: ``dtype``,
+      ``device``, ``epsilon``); :func:`scene_hilbert_map` trains a Hilbert map on its scans; a
+      bundled scene by name (``"tabletop"``: ``scenes/tabletop.json``, listed by ``torchsgfp list``)
+      when no file of that name exists;
     - a ROS map_server ``.yaml``: an :class:`OccupancyGrid`;
     - a MovingAI ``.map`` grid: an :class:`OccupancyGrid` of 0.1 m a cell (:func:`read_movingai_map`);
     - a ``.pt`` written by :meth:`HilbertMap.save`.
 
     ``seed``, ``cache``, ``progress`` and ``options`` (training options of the loader named
-    above) apply to the trained kinds; the cache key covers the file's bytes, options and seed.
+    above) apply to the trained kinds (logs and OctoMaps); the cache key covers the file's bytes,
+    options and seed.
 
     Raises:
         MapFormatError: missing file, unknown suffix, or a file that does not parse (naming it).
@@ -184,13 +254,18 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
     if not os.path.isfile(path):
         raise MapFormatError(f"map file not found: {path}")
     lower = path.lower()
-    for suffixes, loader in ((CARMEN_SUFFIXES, carmen_map), (OCTOMAP_SUFFIXES, octomap_map),
-                             (SCENE_SUFFIXES, scene_map)):
+    for suffixes, loader in ((CARMEN_SUFFIXES, carmen_map), (OCTOMAP_SUFFIXES, octomap_map)):
         if lower.endswith(suffixes):
             return loader(path, seed=seed, cache=cache, progress=progress, **options)
+    if lower.endswith(SCENE_SUFFIXES):
+        unknown = sorted(set(options) - set(SCENE_OPTIONS))
+        if unknown:
+            raise InvalidInputError(f"{path}: options {unknown} do not apply to a scene's exact map (it takes "
+                                    f"{list(SCENE_OPTIONS)}; scene_hilbert_map trains a Hilbert map of its scans)")
+        return scene_map(path, **options)
     if options:
-        raise InvalidInputError(f"{path}: training options {sorted(options)} apply only to logs, "
-                                f"OctoMaps and scenes")
+        raise InvalidInputError(f"{path}: training options {sorted(options)} apply only to logs and "
+                                f"OctoMaps (and a scene takes {list(SCENE_OPTIONS)})")
     if lower.endswith((".yaml", ".yml")):
         from .rosmap import read_ros_map
 
@@ -286,5 +361,5 @@ def write_campus_log(path: str, size: float = 300.0, spacing: float = 3.0, beams
 
 
 __all__ = ["intel_log", "cache_dir", "cached_hilbert_map", "carmen_map", "train_octomap", "octomap_map",
-           "train_scene", "scene_map", "load_map", "OCTOMAP_DEFAULTS", "campus_scene",
-           "write_campus_log"]
+           "octomap_grid", "train_scene", "scene_map", "scene_hilbert_map", "load_map", "OCTOMAP_DEFAULTS",
+           "campus_scene", "write_campus_log"]
