@@ -40,7 +40,7 @@ def test_robots_and_scenes_load_by_name_from_another_directory(tmp_path):
         "                  'local': [type(local).__name__, local.radius], 'scene_dim': scene.dim}))\n",
         tmp_path)
     found = json.loads(out.splitlines()[-1])
-    assert found["panda"] == ["URDFRobot", 7, 315]  # robots/panda.yaml: 45 spheres x (centre + 6 surface points)
+    assert found["panda"] == ["URDFRobot", 7, 342 * 7]  # robots/panda.yaml: 342 fitted spheres x (centre + 6 surface points)
     assert found["local"] == ["DiscRobot", 0.3]
     assert found["scene_dim"] == 3
 
