@@ -50,6 +50,11 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--goal", nargs="+", type=float, metavar="Q", help=f"goal configuration (default {DEFAULT_GOAL})")
     pl.add_argument("--radius", type=float, default=0.2, help="radius of the default robot (a disc in 2D maps, a ball in 3D), metres (default 0.2)")
     pl.add_argument("--p-safe", type=float, default=0.45, help="occupancy threshold of a safe point (default 0.45)")
+    pl.add_argument("--unknown", choices=("blocked", "free"), default="blocked",
+                    help="space a log's beams never reached: blocked (reads unknown, 0.5; default) or free "
+                         "(the verdict ignores it, judging the Hilbert map alone)")
+    pl.add_argument("--clearance", type=float, default=0.0, metavar="METRES",
+                    help="safety margin beyond the robot's footprint that a safe path keeps clear (default 0)")
     pl.add_argument("--offset", choices=("auto", "search", "line", "via"), default="auto",
                     help="offset path: coarse grid search for mobile bases, straight line for arms (default "
                          "auto), or force one; via: sampled via configurations (arms, torchsgfp.arm_offset)")
@@ -77,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--fixed-joint", action="append", default=[], metavar="NAME=VALUE", help="hold a joint still")
     sp.add_argument("--end-link", help="keep only the chain from the root to this link")
     sp.add_argument("--quiet", action="store_true")
-    mp = sub.add_parser("map", help="train a Hilbert map from a CARMEN log, save and render it")
+    mp = sub.add_parser("map", help="train a Hilbert map from a CARMEN log, save it with its observed space and render it")
     mp.add_argument("log", help="CARMEN log (plain or gzipped)")
     mp.add_argument("--out", required=True, help="where to save the map (.pt); a .png is written beside it")
     mp.add_argument("--seed", type=int, default=0)
@@ -100,6 +105,7 @@ def _numbers(args) -> None:
     validate.seed(args.seed, "--seed", error=UsageError)
     validate.real(args.radius, "--radius", ge=0, error=UsageError)
     validate.real(args.p_safe, "--p-safe", gt=0, lt=1, error=UsageError)
+    validate.real(args.clearance, "--clearance", ge=0, error=UsageError)
     validate.integer(args.max_iterations, "--max-iterations", ge=1, error=UsageError)
     for flag, value in (("--lr", args.lr), ("--lengthscale", args.lengthscale)):
         if value is not None:
@@ -187,15 +193,20 @@ def _plan(args) -> int:
         from .arm_offset import via_offset
         from .problem import prepare_query
 
-        query = prepare_query(occupancy_map, start, goal, robot, args.p_safe)  # start/goal errors first
+        from .maps.observed import unknown_view
+
+        query = prepare_query(unknown_view(occupancy_map, args.unknown), start, goal, robot, args.p_safe,
+                              args.clearance)  # start/goal errors first
         offset = via_offset(occupancy_map, query.robot, query.start, query.goal, seed=args.seed)[0]
     result = plan(occupancy_map, start, goal, robot, seed=args.seed, p_safe=args.p_safe, offset=offset,
+                  unknown=args.unknown, clearance=args.clearance,
                   max_iterations=args.max_iterations, progress=not args.quiet, record_samples=True, **options)
     record = plan_record(result, robot)  # summary, path (configurations), robot
     summary = result.summary(0)
     record.update({"radius": getattr(robot, "radius", None), "start": start, "goal": goal,
                    "map": args.map or "bundled:intel.gfs.log.gz", "robot_file": args.robot, "seed": args.seed,
-                   "options": {**options_record(options), "offset": args.offset}})
+                   "options": {**options_record(options), "offset": args.offset, "unknown": args.unknown,
+                               "clearance": args.clearance}})
     with open(os.path.join(args.out_dir, "plan.json"), "w") as fh:
         json.dump(record, fh, indent=1)
     fig = _picture(args, result, occupancy_map, robot)
@@ -210,13 +221,13 @@ def _plan(args) -> int:
 
 
 def _map(args) -> int:
-    from .maps import HilbertMap
+    from .maps import ObservedMap
     from .viz import plot_map
 
     validate.seed(args.seed, "--seed", error=UsageError)
     if os.path.isdir(args.out):
         raise UsageError(f"--out {args.out} is a folder: give the map's file name, e.g. {os.path.join(args.out, 'map.pt')}")
-    m = HilbertMap.from_carmen(args.log, seed=args.seed, progress=not args.quiet)
+    m = ObservedMap.from_carmen(args.log, seed=args.seed, progress=not args.quiet)
     folder = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(folder, exist_ok=True)
     m.save(args.out)

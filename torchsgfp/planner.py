@@ -23,6 +23,7 @@ from .errors import InvalidInputError
 from .features import FeatureMap
 from .maps.base import OccupancyMap
 from .maps.compiled import compiled
+from .maps.observed import unknown_view
 from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient, smoothing_metric_inverse
 from .path import KernelPath, time_features
@@ -248,6 +249,8 @@ def plan(
     *,
     seed=0,
     p_safe: float = 0.45,
+    unknown: str = "blocked",
+    clearance: float = 0.0,
     offset: str | torch.Tensor = "auto",
     features: str = "nystroem",
     num_features: int = 64,
@@ -300,6 +303,14 @@ def plan(
         robot: configurations -> body points; default a disc of radius 0.2 m in 2D maps, a point in 3D.
         seed: an integer for every query, or ``B`` integers (one stream per query); the same seed
             gives the same plan.
+        unknown: ``"blocked"`` (default): space the map's data did not observe reads unknown (0.5,
+            above the default ``p_safe``) to the verdict, so no path through it succeeds (a map from
+            a log, :class:`~torchsgfp.maps.ObservedMap`); ``"free"``: the verdict ignores where the
+            data reached and judges the Hilbert map's occupancy alone (the behaviour before
+            observed space; exploration plans in maps being built with ``OptimisticMap`` instead).
+        clearance: metres beyond the robot's footprint (>= 0, default 0): a success keeps the robot
+            grown by ``clearance`` (:meth:`~torchsgfp.Robot.inflated`) safe: its start and goal, its
+            dense check and its footprint certificate; the path is planned for the grown robot.
         offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
             over up to :data:`ROUTE_WINDOW_M` of its length where that stays on the grid's free
             cells (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase, then pushed
@@ -357,7 +368,8 @@ def plan(
         InvalidInputError: malformed arguments. InvalidQueryError: a single query whose start or goal
         is off the map, in an obstacle or outside joint limits.
     """
-    query = prepare_query(occupancy_map, start, goal, robot, p_safe)
+    occupancy_map = unknown_view(occupancy_map, unknown)
+    query = prepare_query(occupancy_map, start, goal, robot, p_safe, clearance)
     seeds = rng.query_seeds(seed, query.batch_size, query.start.device)
     waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell, route_clearance)
     if feature_reach is not None:

@@ -164,8 +164,13 @@ def prepare_query(
     goal,
     robot: Robot | None,
     p_safe: float,
+    clearance: float = 0.0,
 ) -> Query:
     """Validate a query exactly as :func:`torchsgfp.plan` does and return it batched.
+
+    ``clearance`` (metres, >= 0): the query's robot is ``robot`` grown by it (:meth:`Robot.inflated`),
+    so every check that reads ``Query.robot`` (start/goal validation, the dense check, the footprint
+    certificate, the route grid) keeps the real body ``clearance`` clear of what the map blocks.
 
     ``start``/``goal``: ``(D,)`` or ``(B, D)`` (a batch of one broadcasts), converted to the dtype and
     device of the map's bounds. ``robot`` defaults to :func:`default_robot`. Raises
@@ -179,6 +184,7 @@ def prepare_query(
     if not isinstance(occupancy_map, OccupancyMap):
         raise InvalidInputError(f"occupancy_map must be an OccupancyMap, got {type(occupancy_map).__name__}")
     p_safe = validate.real(p_safe, "p_safe", gt=0, lt=1)
+    clearance = validate.real(clearance, "clearance", ge=0)
     own_robot = robot is None
     robot = default_robot(occupancy_map.dim) if own_robot else robot
     if not isinstance(robot, Robot):
@@ -201,6 +207,7 @@ def prepare_query(
         robot = robot.to(dtype=start.dtype, device=start.device)
     elif robot.dtype != start.dtype or any(t.device != start.device for t in robot.buffers()):
         robot = copy.deepcopy(robot).to(dtype=start.dtype, device=start.device)  # leave the caller's robot as it is
+    robot = robot.inflated(clearance)  # a new robot where clearance > 0: the caller's is left as it is
     failures = start_goal_problems(occupancy_map, robot, start, goal, p_safe)
     if start.shape[0] == 1 and failures[0]:
         raise InvalidQueryError(failures[0])

@@ -5,11 +5,12 @@ import math
 
 import torch
 
+from . import validate
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap
 from .offset import free_region
 from .problem import Query, default_robot, route_grid, standing_footprint
-from .robots.base import Robot
+from .robots.base import Robot, probe_directions
 
 
 def configuration_box(occupancy_map: OccupancyMap, robot: Robot) -> torch.Tensor:
@@ -33,45 +34,35 @@ def configuration_box(occupancy_map: OccupancyMap, robot: Robot) -> torch.Tensor
     return limits
 
 
-def probe_directions(dim: int, like: torch.Tensor) -> torch.Tensor:
-    """Unit vectors ``(K, dim)`` around a body point: 16 in a circle (2D), the 26 grid neighbours (3D)."""
-    if dim == 2:
-        a = torch.arange(16, dtype=like.dtype, device=like.device) * (2 * math.pi / 16)
-        return torch.stack([a.cos(), a.sin()], -1)
-    cube = torch.cartesian_prod(*[torch.tensor([-1.0, 0.0, 1.0], dtype=like.dtype, device=like.device)] * dim)
-    cube = cube[cube.abs().sum(-1) > 0]
-    return cube / cube.norm(dim=-1, keepdim=True)
-
-
 def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe: float,
               clearance: float = 0.0) -> torch.Tensor:
-    """``(N,)`` true where configuration ``q (N, D)`` has every body point inside the map at or under
-    ``p_safe``, and so does every point ``clearance`` metres from a body point in :func:`probe_directions`,
-    and the robot's whole footprint there is certified at or under ``p_safe``
-    (:func:`~torchsgfp.problem.standing_footprint`, where the map and robot give a bound): the
-    configurations ``plan()`` accepts as a start or goal."""
+    """``(N,)`` true where configuration ``q (N, D)`` of ``robot`` grown by ``clearance`` metres
+    (:meth:`Robot.inflated`) has every body point inside the map at or under ``p_safe`` and its whole
+    footprint certified so (:func:`~torchsgfp.problem.standing_footprint`, where the map and robot
+    give a bound): the configurations ``plan(..., clearance=clearance)`` accepts as a start or goal."""
+    robot = robot.inflated(clearance)
     with torch.no_grad():
         body = robot(q)  # (N, U, d)
-        if clearance > 0:
-            rim = body.unsqueeze(-2) + clearance * probe_directions(body.shape[-1], body)  # (N, U, K, d)
-            body = torch.cat([body, rim.flatten(-3, -2)], -2)
         free = occupancy_map.contains(body).all(-1) & (occupancy_map.verdict_occupancy(body).amax(-1) <= p_safe)
     return free & standing_footprint(occupancy_map, robot, q, p_safe, free)[0]
 
 
 def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = None, *, generator: torch.Generator,
-                   p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0, connected: bool = False,
+                   p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0, connected: bool | None = None,
                    chunk: int = 1024, max_draws: int = 1 << 20) -> tuple[torch.Tensor, torch.Tensor]:
     """``n`` start/goal pairs, each drawn uniformly in :func:`configuration_box` and kept when both
-    ends are free (:func:`free_mask`) and at least ``min_distance`` apart (configuration units).
+    ends are free for the robot grown by ``clearance`` metres (:func:`free_mask`: what the map's
+    verdict reads, so never in space a log did not observe) and at least ``min_distance`` apart
+    (configuration units).
 
     ``robot`` defaults to the planner's (:func:`torchsgfp.problem.default_robot`). Pairs are drawn
     ``chunk`` at a time from ``generator`` and kept in draw order, so the first ``k`` pairs are the same
-    whatever ``n >= k``. Free means free in the map, not connected: a pair may lie in two rooms that no
-    route joins (the planner then says which side is cut off). ``connected=True`` (mobile bases) keeps
-    only pairs whose ends join the same free region of the coarse grid that ``plan()``'s default
-    route search uses (:func:`~torchsgfp.offset.free_region`): none is cut off for it, though it may
-    still fail (that grid's own judgement, not a proof that a path exists or not). Returns ``start,
+    whatever ``n >= k``. ``connected`` (default true for mobile bases, false for arms, which have no
+    route grid) keeps only pairs whose ends join the same free region of the coarse grid that
+    ``plan(..., clearance=clearance)``'s default route search uses (:func:`~torchsgfp.offset.free_region`):
+    none is cut off for it, though it may still fail (that grid's own judgement, not a proof that a
+    path exists or not). ``connected=False``: free in the map, not connected (a pair may lie in two
+    rooms that no route joins; the planner then says which side is cut off). Returns ``start,
     goal``, each ``(n, D)`` in the dtype and device of the map's bounds.
 
     Raises:
@@ -79,9 +70,11 @@ def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = No
         InvalidQueryError: fewer than ``n`` pairs after ``max_draws`` draws (naming the map's bounds).
     """
     robot = default_robot(occupancy_map.dim) if robot is None else robot
+    connected = robot.mobile_base if connected is None else connected
     if connected and not robot.mobile_base:
         raise InvalidInputError(f"connected=True needs a mobile base (a route grid); {type(robot).__name__} is not one")
     box = configuration_box(occupancy_map, robot)
+    grown = robot.inflated(validate.real(clearance, "clearance", ge=0))
     low, span = box[0], box[1] - box[0]
     kept: list[torch.Tensor] = []
     found = drawn = 0
@@ -91,10 +84,10 @@ def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = No
                                     f"{box.tolist()} (clearance {clearance} m, min_distance {min_distance})")
         u = torch.rand(chunk, 2, box.shape[1], generator=generator, dtype=torch.float64, device=generator.device)
         pairs = low + u.to(box) * span  # (chunk, 2, D)
-        ok = free_mask(occupancy_map, robot, pairs.flatten(0, 1), p_safe, clearance).view(chunk, 2).all(-1)
+        ok = free_mask(occupancy_map, grown, pairs.flatten(0, 1), p_safe).view(chunk, 2).all(-1)
         ok &= (pairs[:, 1] - pairs[:, 0]).norm(dim=-1) >= min_distance
         if connected and bool(ok.any()):
-            ok &= _same_region(occupancy_map, robot, pairs, ok, p_safe)
+            ok &= _same_region(occupancy_map, grown, pairs, ok, p_safe)
         kept.append(pairs[ok])
         found += int(ok.sum())  # the loop's one synchronisation per chunk
         drawn += chunk

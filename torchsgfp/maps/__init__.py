@@ -8,10 +8,11 @@ from .hilbert import HilbertMap
 from .octomap import OctoMapData, octomap_training_points, read_octomap
 from .rosmap import read_pgm, read_ros_map
 from .verdict import VerdictMap
+from .observed import ObservedMap, observed_space
 
 __all__ = [
     "OccupancyMap", "check_points", "CompiledMap", "compiled", "HilbertMap", "OccupancyGrid", "LaserScans", "read_carmen",
     "training_points", "read_ros_map", "read_pgm", "load_map", "carmen_map", "intel_log", "cache_dir",
     "OctoMapData", "read_octomap", "octomap_training_points", "octomap_map", "scene_map", "cached_hilbert_map",
-    "VerdictMap",
+    "VerdictMap", "ObservedMap", "observed_space",
 ]

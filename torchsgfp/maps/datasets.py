@@ -13,13 +13,14 @@ from .. import validate
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
 from .hilbert import HilbertMap
+from .observed import ObservedMap, load_saved
 
 CARMEN_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz", ".gfs", ".gz")
 OCTOMAP_SUFFIXES = (".bt",)
 SCENE_SUFFIXES = (".json",)
-CACHE_VERSION = 5  # part of every cache key: bump when training changes for the same options
+CACHE_VERSION = 6  # part of every cache key: bump when training changes for the same options
 # (3: LazyAdam; 4: LazyAdam's packed rows and looked-up bias corrections, which round differently;
-# 5: HilbertMap's schedule of 2 epochs of 32 768 points at peak 0.3)
+# 5: HilbertMap's schedule of 2 epochs of 32 768 points at peak 0.3; 6: logs' entries hold their observed space)
 
 #: Defaults of :func:`train_octomap`: 0.16 m sparse features (2 voxels of an 0.08 m OctoMap,
 #: lengthscale 0.32 m) on 300 000 voxel centres, half occupied, 3 epochs of 65 536-point batches.
@@ -41,13 +42,16 @@ def cache_dir() -> str:
 
 
 def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int, cache: bool,
-                       train: Callable[[], HilbertMap]) -> HilbertMap:
+                       train: Callable[[], HilbertMap | ObservedMap],
+                       load: Callable[[str], HilbertMap | ObservedMap] = HilbertMap.load) -> HilbertMap | ObservedMap:
     """``train()``'s map for the file ``path``, from the cache when the same file, kind, options
     and seed were seen.
 
     The cache entry is ``<cache_dir()>/hilbert-<key>.pt``, the key a SHA-256 over the file's
     bytes, ``kind`` (the loader: ``"carmen"``, ``"octomap"``, ``"scene"``), ``options`` (JSON, any
-    value ``str()``-ed), ``seed`` and :data:`CACHE_VERSION`. ``cache=False`` always trains and
+    value ``str()``-ed), ``seed`` and :data:`CACHE_VERSION`; the entry is written by the map's
+    ``save`` and read by ``load`` (:meth:`HilbertMap.load`, or :meth:`ObservedMap.load` for a map
+    that keeps its observed space). ``cache=False`` always trains and
     writes nothing; an unreadable entry is retrained and overwritten. Writes are atomic. A cached
     map's ``cache_file`` names its entry (the coarse grid of :mod:`torchsgfp.offset` is cached
     beside it).
@@ -68,7 +72,7 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
     cached = os.path.join(cache_dir(), f"hilbert-{digest.hexdigest()[:24]}.pt")
     if cache and os.path.isfile(cached):
         try:
-            m = HilbertMap.load(cached)
+            m = load(cached)
             m.cache_file = cached  # derived caches (the planner's coarse grid) go beside it
             return m if options.get("device") is None else m.to(device=options["device"])
         except MapFormatError:
@@ -83,11 +87,13 @@ def cached_hilbert_map(path: str, kind: str, options: dict[str, Any], seed: int,
     return m
 
 
-def carmen_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> HilbertMap:
-    """A :class:`HilbertMap` trained on a CARMEN log (:meth:`HilbertMap.from_carmen` with
-    ``options``), cached by :func:`cached_hilbert_map`."""
+def carmen_map(path: str, seed: int = 0, cache: bool = True, progress: bool = False, **options) -> ObservedMap:
+    """A :class:`HilbertMap` trained on a CARMEN log, judged only in the space its beams observed
+    (:meth:`ObservedMap.from_carmen` with ``options``, e.g. ``observed_cell``, ``no_return_range``),
+    cached by :func:`cached_hilbert_map`."""
     return cached_hilbert_map(path, "carmen", options, seed, cache,
-                              lambda: HilbertMap.from_carmen(path, seed=seed, progress=progress, **options))
+                              lambda: ObservedMap.from_carmen(path, seed=seed, progress=progress, **options),
+                              ObservedMap.load)
 
 
 def train_octomap(data, seed: int = 0, progress: bool = False, **options) -> HilbertMap:
@@ -174,14 +180,16 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
              **options) -> OccupancyMap:
     """Open any map torchsgfp reads, chosen by file name.
 
-    - ``None``: the bundled Intel Research Lab log, as a trained (cached) Hilbert map;
-    - a CARMEN log (``.log``, ``.gz``, ``.clf``): a trained (cached) 2D Hilbert map (:func:`carmen_map`);
+    - ``None``: the bundled Intel Research Lab log, as a trained (cached) Hilbert map judged in
+      the space the log observed (:class:`ObservedMap`);
+    - a CARMEN log (``.log``, ``.gz``, ``.clf``): a trained (cached) 2D Hilbert map and its observed
+      space (:func:`carmen_map`);
     - an OctoMap binary tree (``.bt``): a trained (cached) 3D Hilbert map (:func:`octomap_map`);
     - a scene (``.json``, :class:`torchsgfp.worlds.SceneFile`): a Hilbert map trained on
       simulated scans of it, 2D or 3D as the scene (cached; :func:`scene_map`);
     - a ROS map_server ``.yaml``: an :class:`OccupancyGrid`;
     - a MovingAI ``.map`` grid: an :class:`OccupancyGrid` of 0.1 m a cell (:func:`read_movingai_map`);
-    - a ``.pt`` written by :meth:`HilbertMap.save`.
+    - a ``.pt`` written by :meth:`HilbertMap.save` or :meth:`ObservedMap.save`, as saved.
 
     ``seed``, ``cache``, ``progress`` and ``options`` (training options of the loader named
     above) apply to the trained kinds; the cache key covers the file's bytes, options and seed.
@@ -212,7 +220,7 @@ def load_map(path: str | None = None, seed: int = 0, cache: bool = True, progres
 
         return read_movingai_map(path)
     if lower.endswith(".pt"):
-        return HilbertMap.load(path)
+        return load_saved(path)
     raise MapFormatError(f"{path}: unknown map format (expected a CARMEN log, an OctoMap .bt, a scene .json, "
                          f"a ROS map .yaml, a MovingAI .map or a saved .pt)")
 

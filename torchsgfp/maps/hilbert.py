@@ -146,13 +146,23 @@ class HilbertMap(OccupancyMap):
         return self
 
     @classmethod
-    def from_carmen(cls, path: str, max_range: float | None = None, free_spacing: float = 0.4,
-                    seed: int = 0, progress: bool = False, **kwargs) -> "HilbertMap":
-        """Read a CARMEN log, label its beams (:func:`training_points`) and fit a map to them."""
-        from .carmen import read_carmen, training_points
+    def from_carmen(cls, path: str, max_range: float | None = None, **kwargs) -> "HilbertMap":
+        """Read a CARMEN log (:func:`~torchsgfp.maps.carmen.read_carmen` with ``max_range``) and fit a
+        map to its beams (:meth:`from_scans` with ``kwargs``)."""
+        from .carmen import read_carmen
+
+        return cls.from_scans(read_carmen(path, max_range), **kwargs)
+
+    @classmethod
+    def from_scans(cls, scans, free_spacing: float = 0.4, seed: int = 0, progress: bool = False,
+                   no_return_range: float | None = None, **kwargs) -> "HilbertMap":
+        """Label the beams of ``scans`` (:func:`~torchsgfp.maps.carmen.training_points` at
+        ``free_spacing``, no-returns free up to ``no_return_range``, default the usable range) and fit
+        a map (``kwargs``) to them; the draw and the fit are seeded by ``seed``."""
+        from .carmen import training_points
 
         gen = torch.Generator().manual_seed(validate.seed(seed))
-        points, labels = training_points(read_carmen(path, max_range), free_spacing, generator=gen)
+        points, labels = training_points(scans, free_spacing, max_free_range=no_return_range, generator=gen)
         return cls(**kwargs).fit(points, labels, generator=gen, progress=progress)
 
     def extend(self, points: torch.Tensor) -> int:
@@ -338,33 +348,47 @@ class HilbertMap(OccupancyMap):
 
     @classmethod
     def load(cls, path: str, map_location: str | torch.device | None = None) -> "HilbertMap":
-        """Read a map written by :meth:`save`.
+        """Read a map written by :meth:`save` (or the Hilbert map of one written by
+        :meth:`~torchsgfp.maps.observed.ObservedMap.save`).
 
         Raises:
             MapFormatError: naming ``path``, when it is missing, not a torch file (random or
                 truncated bytes), not :meth:`save`'s state dict, or holds NaN or inf.
         """
-        if not os.path.isfile(path):
-            raise MapFormatError(f"map file not found: {path}")
+        return cls.from_state(read_state(path, map_location), path)
+
+    @classmethod
+    def from_state(cls, state: dict, path: str) -> "HilbertMap":
+        """The map of a state dict checked by :func:`read_state` (read from ``path``, named in errors);
+        entries other than the map's own (an observed-space grid's ``observed_*``) are left out."""
+        own = {k: v for k, v in state.items() if not k.startswith("observed_")}
         try:
-            state = torch.load(path, map_location=map_location or "cpu", weights_only=True)
-        except Exception as exc:  # the weights-only unpickler raises many types on arbitrary bytes
-            raise MapFormatError(f"{path}: not a readable torch file ({_first_sentence(exc)})") from None
-        weight = state.get("weight") if isinstance(state, dict) else None
-        if not (isinstance(weight, torch.Tensor) and weight.is_floating_point()
-                and isinstance(state.get("_extra_state"), dict)):
-            raise MapFormatError(f"{path}: not a saved HilbertMap (holds a {type(state).__name__}, "
-                                 f"not the state dict HilbertMap.save writes)")
-        if any(t.is_floating_point() and not torch.isfinite(t).all()
-               for t in state.values() if isinstance(t, torch.Tensor)):
-            raise MapFormatError(f"{path}: the saved map holds NaN or inf values")
-        try:
-            m = cls(**state["_extra_state"], dtype=weight.dtype)
-            m.load_state_dict(state)
+            m = cls(**own["_extra_state"], dtype=own["weight"].dtype)
+            m.load_state_dict(own)
         except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as exc:
             raise MapFormatError(f"{path}: not a saved HilbertMap ({_first_sentence(exc)})") from None
         m.weight.requires_grad_(False)
         return m
+
+
+def read_state(path: str, map_location: str | torch.device | None = None) -> dict:
+    """The state dict saved at ``path`` by :meth:`HilbertMap.save` (or ``ObservedMap.save``), checked:
+    a float ``weight``, the config and no NaN or inf. Raises :class:`MapFormatError` naming ``path``."""
+    if not os.path.isfile(path):
+        raise MapFormatError(f"map file not found: {path}")
+    try:
+        state = torch.load(path, map_location=map_location or "cpu", weights_only=True)
+    except Exception as exc:  # the weights-only unpickler raises many types on arbitrary bytes
+        raise MapFormatError(f"{path}: not a readable torch file ({_first_sentence(exc)})") from None
+    weight = state.get("weight") if isinstance(state, dict) else None
+    if not (isinstance(weight, torch.Tensor) and weight.is_floating_point()
+            and isinstance(state.get("_extra_state"), dict)):
+        raise MapFormatError(f"{path}: not a saved HilbertMap (holds a {type(state).__name__}, "
+                             f"not the state dict HilbertMap.save writes)")
+    if any(t.is_floating_point() and not torch.isfinite(t).all()
+           for t in state.values() if isinstance(t, torch.Tensor)):
+        raise MapFormatError(f"{path}: the saved map holds NaN or inf values")
+    return state
 
 
 def _first_sentence(exc: Exception) -> str:

@@ -1,6 +1,8 @@
 """The robot interface: configurations ``(..., D)`` to workspace body points ``(..., U, d)``."""
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -67,6 +69,12 @@ class Robot(nn.Module):
                 return t.dtype
         return torch.get_default_dtype()
 
+    def inflated(self, clearance: float) -> "Robot":
+        """This robot grown by ``clearance`` metres all round (itself for 0): footprint balls ``clearance``
+        larger, body points pushed out (:class:`InflatedRobot`); what reads it as safe keeps the real
+        body at least ``clearance`` clear. The configurations, limits and self-collision are this robot's."""
+        return self if clearance == 0 else InflatedRobot(self, clearance)
+
     def check_configuration(self, q: torch.Tensor, name: str) -> None:
         """Raise a specific error unless ``q (..., D)`` is finite and inside the joint limits."""
         check_points(q, self.dof, name)
@@ -79,6 +87,50 @@ class Robot(nn.Module):
                     f"{name} violates the joint limits of joint {j}: "
                     f"{q.reshape(-1, self.dof)[:, j].tolist()} not in [{lo[j].item():.4g}, {hi[j].item():.4g}]"
                 )
+
+
+def probe_directions(dim: int, like: torch.Tensor) -> torch.Tensor:
+    """Unit vectors ``(K, dim)`` around a body point: 16 in a circle (2D), the 26 grid neighbours (3D)."""
+    if dim == 2:
+        a = torch.arange(16, dtype=like.dtype, device=like.device) * (2 * math.pi / 16)
+        return torch.stack([a.cos(), a.sin()], -1)
+    cube = torch.cartesian_prod(*[torch.tensor([-1.0, 0.0, 1.0], dtype=like.dtype, device=like.device)] * dim)
+    cube = cube[cube.abs().sum(-1) > 0]
+    return cube / cube.norm(dim=-1, keepdim=True)
+
+
+class InflatedRobot(Robot):
+    """``robot`` grown by ``clearance`` metres (:meth:`Robot.inflated`): its footprint balls are
+    ``clearance`` larger and its body points are its own and, around each, ``clearance`` away in
+    each :func:`probe_directions` (``U (K + 1)`` points). Configurations, joint limits and
+    self-collision are ``robot``'s (the margin is to the map, not to itself)."""
+
+    def __init__(self, robot: Robot, clearance: float):
+        super().__init__()
+        if not (isinstance(clearance, (int, float)) and 0 <= clearance < math.inf):
+            raise InvalidInputError(f"clearance must be a finite number of metres >= 0, got {clearance!r}")
+        self.robot, self.clearance = robot, float(clearance)
+        self.dof, self.workspace_dim = robot.dof, robot.workspace_dim
+        self.mobile_base, self.sweeps_linearly = robot.mobile_base, robot.sweeps_linearly
+
+    @property
+    def joint_limits(self) -> torch.Tensor | None:
+        return self.robot.joint_limits
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        body = self.robot(q)  # (..., U, d)
+        rim = body.unsqueeze(-2) + self.clearance * probe_directions(body.shape[-1], body)  # (..., U, K, d)
+        return torch.cat([body, rim.flatten(-3, -2)], -2)
+
+    def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        centres, radii = self.robot.footprint_balls(q)
+        return centres, radii + self.clearance
+
+    def self_collision(self, q: torch.Tensor) -> torch.Tensor | None:
+        return self.robot.self_collision(q)
+
+    def self_collision_sweep(self, waypoints: torch.Tensor) -> torch.Tensor | None:
+        return self.robot.self_collision_sweep(waypoints)
 
 
 class _TranslatingBody(Robot):
@@ -121,6 +173,13 @@ class PointRobot(_TranslatingBody):
         """The point itself: one ball of radius 0."""
         return q.unsqueeze(-2), q.new_zeros(1)
 
+    def inflated(self, clearance: float) -> Robot:
+        """A disc (2D) or ball (3D) of radius ``clearance``."""
+        _check_radius(clearance)
+        if not clearance:
+            return self
+        return DiscRobot(clearance) if self.dof == 2 else SphereRobot(clearance)
+
 
 def _check_radius(radius: float) -> None:
     if not (isinstance(radius, (int, float)) and 0 <= radius < float("inf")):
@@ -140,6 +199,12 @@ class DiscRobot(_TranslatingBody):
         angle = torch.arange(num_rim, dtype=torch.float64) * (2 * torch.pi / max(num_rim, 1))
         rim = radius * torch.stack([angle.cos(), angle.sin()], -1) if radius > 0 else torch.zeros(0, 2)
         super().__init__(torch.cat([torch.zeros(1, 2, dtype=torch.float64), rim.double()]), radius)
+        self.num_rim = num_rim
+
+    def inflated(self, clearance: float) -> Robot:
+        """A disc ``clearance`` metres larger, with as many rim points (pushed out to its rim)."""
+        _check_radius(clearance)
+        return DiscRobot(self.radius + clearance, self.num_rim or 8).to(self.offsets) if clearance else self
 
 
 class SphereRobot(_TranslatingBody):
@@ -154,3 +219,8 @@ class SphereRobot(_TranslatingBody):
         corners = torch.tensor([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=torch.float64)
         directions = torch.cat([axes, corners / 3**0.5])
         super().__init__(torch.cat([torch.zeros(1, 3, dtype=torch.float64), radius * directions]), radius)
+
+    def inflated(self, clearance: float) -> Robot:
+        """A ball ``clearance`` metres larger."""
+        _check_radius(clearance)
+        return SphereRobot(self.radius + clearance).to(self.offsets) if clearance else self
