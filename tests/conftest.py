@@ -12,7 +12,8 @@ SHARED = os.environ.get("TORCHSGFP_SHARED_DATA",
 
 @pytest.fixture(scope="session")
 def intel_map():
-    """The bundled Intel Research Lab Hilbert map (trained once, then read from the cache)."""
+    """The bundled Intel Research Lab map: a Hilbert map and the log's observed space
+    (:class:`~torchsgfp.maps.ObservedMap`; trained once, then read from the cache)."""
     return torchsgfp.load_map()
 
 

@@ -125,7 +125,7 @@ def pt_files(tmp_path, intel_map):
     (tmp_path / "random.pt").write_bytes(np.random.default_rng(1).bytes(4096))
     (tmp_path / "truncated.pt").write_bytes(data[: len(data) // 3])
     torch.save(torch.zeros(4), tmp_path / "tensor.pt")
-    state = intel_map.state_dict()
+    state = intel_map.hilbert.state_dict()
     torch.save(dict(state, weight=torch.full_like(state["weight"], float("nan"))), tmp_path / "nan.pt")
     return {"tensor.pt": "not a saved HilbertMap", "random.pt": "not a readable torch file",
             "truncated.pt": "not a readable torch file", "nan.pt": "the saved map holds NaN or inf"}

@@ -17,5 +17,5 @@ def test_compiled_plans_match_eager_ones_and_do_not_recompile(intel_map, intel_p
     again = torchsgfp.plan(intel_map, intel_poses[4:7], intel_poses[-7:-4], compile=True)  # another batch size
     assert again.success.all(), again.reason
     assert counters["stats"]["unique_graphs"] == graphs  # nothing compiled again
-    x = torch.rand(1000, 2, dtype=intel_map.weight.dtype) * 10
+    x = torch.rand(1000, 2, dtype=intel_map.bounds().dtype) * 10
     assert torch.allclose(compiled(intel_map).occupancy(x), intel_map.occupancy(x), atol=1e-6)

@@ -84,18 +84,18 @@ def test_length_gradient_matches_central_differences(map64, query):
 def test_map_gradient_matches_central_differences(map64, query):
     """d(mean occupancy along the path) / d(map weights) along a random direction."""
     m = copy.deepcopy(map64)
-    m.weight.requires_grad_(True)
-    direction = torch.randn(m.weight.shape, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    m.hilbert.weight.requires_grad_(True)
+    direction = torch.randn(m.hilbert.weight.shape, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     out = PlanningLayer(m)(*query)
-    assert m.weight.grad is None  # the layer writes no .grad
+    assert m.hilbert.weight.grad is None  # the layer writes no .grad
     occupancy_along(m, out.waypoints).backward()
-    analytic = float((m.weight.grad * direction).sum())
-    assert torch.isfinite(m.weight.grad).all()
+    analytic = float((m.hilbert.weight.grad * direction).sum())
+    assert torch.isfinite(m.hilbert.weight.grad).all()
 
     def loss(eps):
         moved = copy.deepcopy(map64)
         with torch.no_grad():
-            moved.weight.add_(eps * direction)
+            moved.hilbert.weight.add_(eps * direction)
         return float(occupancy_along(moved, PlanningLayer(moved)(*query).waypoints))
 
     numeric = central(loss, 1e-5)
@@ -131,12 +131,12 @@ def test_query_polished_alone_or_in_a_batch(map64, query):
 def test_no_side_effects(map64, query):
     m = copy.deepcopy(map64)
     robot = torchsgfp.DiscRobot(0.2).float()  # the layer works on a float64 copy
-    weight_before = m.weight.detach().clone()
+    weight_before = m.hilbert.weight.detach().clone()
     offsets_before = robot.offsets.clone()
     start = query[0].clone().requires_grad_(True)
     out = PlanningLayer(m, robot)(start, query[1])
-    assert start.grad is None and m.weight.grad is None and not m.weight.requires_grad
-    assert torch.equal(m.weight, weight_before)
+    assert start.grad is None and m.hilbert.weight.grad is None and not m.hilbert.weight.requires_grad
+    assert torch.equal(m.hilbert.weight, weight_before)
     assert robot.offsets.dtype == torch.float32 and torch.equal(robot.offsets, offsets_before)
     assert out.waypoints.requires_grad  # through the start only
 

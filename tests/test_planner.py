@@ -164,7 +164,7 @@ def test_occupancy_along_a_path_is_differentiable_in_the_map_weights(intel_map):
     from torchsgfp import surrogate_cost
 
     m = torchsgfp.HilbertMap()
-    m.load_state_dict(intel_map.state_dict())
+    m.load_state_dict(intel_map.hilbert.state_dict())
     m.weight.requires_grad_(True)
     r = plan(m, START, GOAL, seed=0)
     r.path.zero_grad(set_to_none=True)
