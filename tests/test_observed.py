@@ -136,6 +136,23 @@ def test_saved_map_keeps_its_observed_space(tmp_path):
         ObservedMap.load(path)
 
 
+def test_the_disk_cache_and_the_map_command_keep_the_observed_space(tmp_path, monkeypatch):
+    from torchsgfp.cli import main
+    from torchsgfp.maps import observed
+
+    monkeypatch.setenv("TORCHSGFP_CACHE", str(tmp_path / "cache"))
+    log = _log(tmp_path)
+    first = load_map(log)
+    assert isinstance(first, ObservedMap)
+    monkeypatch.setattr(observed, "observed_space", lambda *a, **k: pytest.fail("cast the beams again"))
+    again = load_map(log)  # read from the cache entry
+    assert isinstance(again, ObservedMap) and torch.equal(again.observed.grid, first.observed.grid)
+    monkeypatch.undo()
+    assert main(["map", log, "--out", str(tmp_path / "m.pt"), "--quiet"]) == 0
+    saved = load_map(str(tmp_path / "m.pt"))
+    assert isinstance(saved, ObservedMap) and torch.equal(saved.observed.grid, first.observed.grid)
+
+
 def _door(width: float) -> OccupancyGrid:
     """A 6 m x 3 m room of 0.05 m cells split by a wall at x in [2.5, 3.5] with a door ``width`` wide
     about y = 1.5."""
