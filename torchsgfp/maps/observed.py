@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 
 from .. import validate
 from ..errors import InvalidInputError, MapFormatError
@@ -101,30 +102,37 @@ def observed_space(scans: LaserScans, cell: float = OBSERVED_CELL_M, no_return_r
     return OccupancyGrid(grid, cell, origin=lower).to(device=device)
 
 
+def grown_unknown(observed: OccupancyGrid) -> OccupancyGrid:
+    """``observed`` with every unobserved cell's 8 neighbours unobserved too (off the grid counts as
+    unobserved): read bilinearly, as :class:`OccupancyGrid` reads between cell centres, a lone
+    unobserved cell reads 0.25 at its edges and one beside observed cells under 0.45 on its outer
+    0.4 cell; grown by one cell, every point of an unobserved cell reads 0.5. (Where a grid's verdict
+    reads its cells as whole squares this costs a one-cell ring of observed space.)"""
+    padded = F.pad(observed.grid[None, None], (1, 1, 1, 1), value=0.5)
+    return OccupancyGrid(F.max_pool2d(padded, 3, stride=1)[0, 0], observed.resolution, origin=observed.origin)
+
+
 class ObservedMap(VerdictMap):
     """A Hilbert map judged only inside the space its scans observed.
 
     :meth:`occupancy` is ``hilbert``'s (the planner's smooth reading); the verdict (dense check,
     certificate, start/goal validation, query sampling, route grids) reads the larger of it and
-    ``observed`` (:func:`observed_space`: 0 observed, 0.5 unknown), so unobserved space reads
-    unknown and ``p_safe`` under 0.5 keeps paths out of it. ``plan(..., unknown="free")`` plans on
-    ``hilbert`` alone. :meth:`save` and :meth:`load` keep both; :attr:`hilbert` and
-    :attr:`observed` name the parts.
+    ``observed`` (:func:`observed_space`: 0 observed, 0.5 unknown; its unknown cells grown by one,
+    :func:`grown_unknown`), so unobserved space reads unknown and ``p_safe`` under 0.5 keeps paths
+    out of it. ``plan(..., unknown="free")`` plans on ``hilbert`` alone. :meth:`save` and
+    :meth:`load` keep both; :attr:`hilbert` and :attr:`observed` (the grid as given) name the parts.
     """
 
     def __init__(self, hilbert: HilbertMap, observed: OccupancyGrid):
         if not isinstance(hilbert, HilbertMap) or not isinstance(observed, OccupancyGrid):
             raise InvalidInputError(f"ObservedMap needs a HilbertMap and an OccupancyGrid, got "
                                     f"{type(hilbert).__name__} and {type(observed).__name__}")
-        super().__init__(hilbert, observed, combine="max")
+        super().__init__(hilbert, grown_unknown(observed), combine="max")
+        self.observed = observed
 
     @property
     def hilbert(self) -> HilbertMap:
         return self.reading
-
-    @property
-    def observed(self) -> OccupancyGrid:
-        return self.verdict
 
     @classmethod
     def from_scans(cls, scans: LaserScans, observed_cell: float = OBSERVED_CELL_M,
@@ -187,5 +195,5 @@ def unknown_view(occupancy_map: OccupancyMap, unknown: str) -> OccupancyMap:
     return occupancy_map.hilbert if unknown == "free" and isinstance(occupancy_map, ObservedMap) else occupancy_map
 
 
-__all__ = ["beam_ends", "observed_cells", "observed_space", "ObservedMap", "load_saved", "unknown_view",
+__all__ = ["beam_ends", "observed_cells", "observed_space", "grown_unknown", "ObservedMap", "load_saved", "unknown_view",
            "OBSERVED_CELL_M", "UNKNOWN"]
