@@ -211,3 +211,21 @@ def test_cli_unknown_and_clearance_flags(tmp_path):
     assert bad.returncode == 2 and "--clearance" in bad.stderr and bad.stderr.count("\n") == 1
     bad = subprocess.run(base + ["--unknown", "maybe"], capture_output=True, text=True)
     assert bad.returncode == 2 and "--unknown" in bad.stderr
+
+
+def test_inflated_robots_grow_their_footprint_and_keep_their_configurations():
+    disc = DiscRobot(0.2).inflated(0.1)
+    assert isinstance(disc, DiscRobot) and disc.radius == pytest.approx(0.3)
+    assert DiscRobot(0.2).inflated(0.0).radius == 0.2
+    base = torchsgfp.SE2Robot.rectangle(0.6, 0.4)
+    grown = base.inflated(0.1)
+    q = torch.tensor([[1.0, 2.0, 0.3]], dtype=torch.float64)
+    (c0, r0), (c1, r1) = base.footprint_balls(q), grown.footprint_balls(q)
+    assert torch.equal(c0, c1) and torch.allclose(r1, r0 + 0.1)
+    body, points = base(q)[0], grown(q)[0]
+    assert points.shape[0] == 17 * body.shape[0] and torch.equal(points[: len(body)], body)
+    rim = points[len(body):].view(len(body), 16, 2)  # 16 directions round each body point, 0.1 m out
+    assert torch.allclose((rim - body[:, None]).norm(dim=-1), torch.full((len(body), 16), 0.1, dtype=torch.float64))
+    assert grown.mobile_base and grown.dof == 3 and grown.joint_limits is None
+    with pytest.raises(InvalidInputError, match="radius"):
+        DiscRobot(0.2).inflated(-0.1)

@@ -31,7 +31,7 @@ def test_sample_queries_are_free_reproducible_and_far_enough(intel_map):
 
 def test_plan_leaves_the_callers_tensors_and_modules_alone(intel_map, queries):
     occupancy_map = copy.deepcopy(intel_map)
-    weight = occupancy_map.weight
+    weight = occupancy_map.hilbert.weight
     weight.requires_grad_(True)
     robot = DiscRobot(0.2)
     start = queries[0][:1].clone().requires_grad_(True)

@@ -146,12 +146,13 @@ class HilbertMap(OccupancyMap):
         return self
 
     @classmethod
-    def from_carmen(cls, path: str, max_range: float | None = None, **kwargs) -> "HilbertMap":
+    def from_carmen(cls, path: str, max_range: float | None = None, seed: int = 0, **kwargs) -> "HilbertMap":
         """Read a CARMEN log (:func:`~torchsgfp.maps.carmen.read_carmen` with ``max_range``) and fit a
-        map to its beams (:meth:`from_scans` with ``kwargs``)."""
+        map to its beams (:meth:`from_scans` with ``seed`` and ``kwargs``); a bad seed is named first."""
         from .carmen import read_carmen
 
-        return cls.from_scans(read_carmen(path, max_range), **kwargs)
+        seed = validate.seed(seed)
+        return cls.from_scans(read_carmen(path, max_range), seed=seed, **kwargs)
 
     @classmethod
     def from_scans(cls, scans, free_spacing: float = 0.4, seed: int = 0, progress: bool = False,

@@ -146,9 +146,10 @@ class ObservedMap(VerdictMap):
         return cls(hilbert, observed_space(scans, observed_cell, no_return_range, like.dtype, like.device))
 
     @classmethod
-    def from_carmen(cls, path: str, max_range: float | None = None, **kwargs) -> "ObservedMap":
-        """:meth:`from_scans` of a CARMEN log (:func:`read_carmen` with ``max_range``)."""
-        return cls.from_scans(read_carmen(path, max_range), **kwargs)
+    def from_carmen(cls, path: str, max_range: float | None = None, seed: int = 0, **kwargs) -> "ObservedMap":
+        """:meth:`from_scans` of a CARMEN log (:func:`read_carmen` with ``max_range``); a bad seed is named first."""
+        seed = validate.seed(seed)
+        return cls.from_scans(read_carmen(path, max_range), seed=seed, **kwargs)
 
     def save(self, path: str) -> None:
         """Write the Hilbert map (as :meth:`HilbertMap.save`) and the observed-space grid to ``path``;
