@@ -21,11 +21,13 @@ import argparse
 import json
 import math
 import os
+import platform
 import statistics
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 
 import numpy as np
 import torch
@@ -47,6 +49,12 @@ WALL_THRESHOLD = 0.65  # occupancy above which a raster cell is a wall point
 WALL_CELL = 0.025  # m, raster cell of the wall points
 CLEARANCE_STEP = 0.01  # m, largest body-point move between two configurations measured
 METRICS = ("max_occupancy", "length", "samples", "time_s", "min_clearance_m")
+DATA = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")  # the repository's data/
+
+
+def data_file(*parts: str) -> str:
+    """Path of a file under the repository's ``data/``, e.g. ``data_file("carmen", "aces-corrected.log.gz")``."""
+    return os.path.join(DATA, *parts)
 
 
 # --------------------------------------------------------------------------------------------
@@ -281,7 +289,9 @@ def output_dir(path: str | None, name: str) -> str:
 
 
 def write_json(path: str, data: dict) -> None:
-    """Write ``data`` as indented JSON (non-finite floats as null)."""
+    """Write ``data`` as indented JSON (non-finite floats as null), with a ``"measured"`` record of
+    where and when (:func:`measured_on`) unless ``data`` has one."""
+    data = {**data, "measured": data.get("measured") or measured_on()}
     def clean(v):
         if isinstance(v, float) and not math.isfinite(v):
             return None
@@ -296,17 +306,35 @@ def write_json(path: str, data: dict) -> None:
         fh.write("\n")
 
 
+def _git(*cmd: str) -> str:
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True, timeout=30).stdout.strip()
+
+
 def git_state() -> dict:
     """The repository's commit and whether the working tree differs from it (None outside git)."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-    def git(*cmd):
-        return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True, timeout=30).stdout.strip()
-
     try:
-        return {"commit": git("rev-parse", "HEAD") or None, "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+        return {"commit": _git("rev-parse", "HEAD") or None, "dirty": bool(_git("status", "--porcelain", "--untracked-files=no"))}
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
+
+
+def measured_on() -> dict:
+    """Where and when a result was measured: the command, the machine (platform, CPU count, torch
+    threads, load average when written), the torch and torchsgfp versions, ``git describe --always
+    --dirty`` and the UTC time."""
+    try:
+        describe = _git("describe", "--always", "--dirty") or None
+    except (OSError, subprocess.SubprocessError):
+        describe = None
+    cuda = torch.cuda.get_device_name() if torch.cuda.is_available() else None
+    return {"command": " ".join(["python"] + sys.argv),
+            "machine": f"{platform.system()} {platform.machine()} ({platform.processor() or 'cpu'}), "
+                       f"{os.cpu_count()} CPUs" + (f", {cuda}" if cuda else ""),
+            "python": platform.python_version(), "torch": torch.__version__, "torchsgfp": torchsgfp.__version__,
+            "threads": torch.get_num_threads(), "load_average": [round(v, 1) for v in os.getloadavg()],
+            "git_describe": describe,
+            "date_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
 
 
 def run_info(args: argparse.Namespace) -> dict:

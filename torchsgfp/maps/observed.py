@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from .. import validate
+from ..cache import mark_saved
 from ..errors import InvalidInputError, MapFormatError
 from .base import OccupancyMap
 from .carmen import LaserScans, read_carmen
@@ -157,6 +158,7 @@ class ObservedMap(VerdictMap):
         grid = self.observed
         torch.save({**self.hilbert.state_dict(), "observed_grid": grid.grid.cpu(), "observed_origin": grid.origin.cpu(),
                     "observed_cell": torch.tensor(grid.resolution, dtype=torch.float64)}, path)
+        mark_saved(self)
 
     @classmethod
     def load(cls, path: str, map_location: str | torch.device | None = None) -> "ObservedMap":
@@ -178,7 +180,9 @@ class ObservedMap(VerdictMap):
             grid = OccupancyGrid(state["observed_grid"], float(state["observed_cell"]), origin=state["observed_origin"])
         except (KeyError, InvalidInputError, TypeError, ValueError) as exc:
             raise MapFormatError(f"{path}: malformed observed-space grid ({exc})") from None
-        return cls(HilbertMap.from_state(state, path), grid.to(state["weight"].device))
+        m = cls(HilbertMap.from_state(state, path), grid.to(state["weight"].device))
+        mark_saved(m)
+        return m
 
 
 def load_saved(path: str, map_location: str | torch.device | None = None) -> HilbertMap | ObservedMap:
