@@ -114,9 +114,9 @@ def test_energy_function_works_under_torch_func(map64, query):
           - energy({**params, "path.goal": params["path.goal"] - step}, w).sum()) / (2 * eps)
     assert float(dg[0, 0]) == pytest.approx(float(fd), rel=1e-4, abs=1e-8)
     # forward mode: the directional derivative in a map direction equals grad . direction
-    direction = torch.randn_like(params["map.weight"], generator=torch.Generator().manual_seed(0))
-    _, tangent = jvp(lambda mw: energy({**params, "map.weight": mw}, w).sum(), (params["map.weight"],), (direction,))
-    gm = grad(lambda mw: energy({**params, "map.weight": mw}, w).sum())(params["map.weight"])
+    direction = torch.randn_like(params["map.reading.weight"], generator=torch.Generator().manual_seed(0))
+    _, tangent = jvp(lambda mw: energy({**params, "map.reading.weight": mw}, w).sum(), (params["map.reading.weight"],), (direction,))
+    gm = grad(lambda mw: energy({**params, "map.reading.weight": mw}, w).sum())(params["map.reading.weight"])
     assert float(tangent) == pytest.approx(float((gm * direction).sum()), rel=1e-8)
     # vmap over queries equals the batched call
     per = {k: v for k, v in params.items() if k.startswith("path.")}
