@@ -11,7 +11,8 @@ DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "data")
 
 @pytest.fixture(scope="session")
 def intel_map():
-    """The bundled Intel Research Lab Hilbert map (trained once, then read from the cache)."""
+    """The bundled Intel Research Lab map: a Hilbert map and the log's observed space
+    (:class:`~torchsgfp.maps.ObservedMap`; trained once, then read from the cache)."""
     return torchsgfp.load_map()
 
 

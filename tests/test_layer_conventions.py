@@ -82,7 +82,7 @@ def test_double_backward_raises(map64, query):
 def test_load_state_dict_keeps_the_modules_dtype(intel_map):
     target = copy.deepcopy(intel_map).double()
     target.load_state_dict(intel_map.state_dict())  # a float32 state into a float64 map
-    assert target.extent.dtype == torch.float64 and target.weight.dtype == torch.float64
+    assert target.hilbert.extent.dtype == torch.float64 and target.hilbert.weight.dtype == torch.float64
     assert all(t.dtype == torch.float64 for t in target.state_dict().values()
                if isinstance(t, torch.Tensor) and t.is_floating_point())
 
@@ -92,7 +92,7 @@ def test_loaded_maps_parameters_require_grad(intel_map, tmp_path):
     intel_map.save(tmp_path / "m.pt")
     again = torchsgfp.HilbertMap.load(str(tmp_path / "m.pt"))
     assert all(p.requires_grad for p in again.parameters())
-    assert torch.equal(again.weight, intel_map.weight)
+    assert torch.equal(again.weight, intel_map.hilbert.weight)
 
 
 def test_energy_function_works_under_torch_func(map64, query):
@@ -114,9 +114,9 @@ def test_energy_function_works_under_torch_func(map64, query):
           - energy({**params, "path.goal": params["path.goal"] - step}, w).sum()) / (2 * eps)
     assert float(dg[0, 0]) == pytest.approx(float(fd), rel=1e-4, abs=1e-8)
     # forward mode: the directional derivative in a map direction equals grad . direction
-    direction = torch.randn_like(params["map.weight"], generator=torch.Generator().manual_seed(0))
-    _, tangent = jvp(lambda mw: energy({**params, "map.weight": mw}, w).sum(), (params["map.weight"],), (direction,))
-    gm = grad(lambda mw: energy({**params, "map.weight": mw}, w).sum())(params["map.weight"])
+    direction = torch.randn_like(params["map.reading.weight"], generator=torch.Generator().manual_seed(0))
+    _, tangent = jvp(lambda mw: energy({**params, "map.reading.weight": mw}, w).sum(), (params["map.reading.weight"],), (direction,))
+    gm = grad(lambda mw: energy({**params, "map.reading.weight": mw}, w).sum())(params["map.reading.weight"])
     assert float(tangent) == pytest.approx(float((gm * direction).sum()), rel=1e-8)
     # vmap over queries equals the batched call
     per = {k: v for k, v in params.items() if k.startswith("path.")}
