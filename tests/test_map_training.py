@@ -100,7 +100,7 @@ def test_fit_leaves_weights_no_minibatch_touches_at_zero():
     points = torch.cat([torch.rand(2000, 2, generator=gen) * 2, torch.rand(2000, 2, generator=gen) * 2 + 10])
     labels = (points.norm(dim=-1) % 1 < 0.3).float()
     m = HilbertMap(batch_size=512).fit(points, labels, generator=gen)
-    assert not m.weight.requires_grad
+    assert m.weight.requires_grad  # a fitted parameter, as any module's (issue 23)
     assert m.occupancy(torch.tensor([[6.0, 6.0]])).item() == 0.5  # between the clusters: the prior
 
 
