@@ -364,7 +364,7 @@ def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor
         near = (now > 0.01 * margin) & ~stalled  # a host read per push, outside any iteration loop
         cap[rows] = torch.where(now > worst[rows], (cap[rows] / 2).clamp(min=1.0), cap[rows])
         worst[rows] = now
-        rows, short, grad = rows[near], short[near], grad[near]
+        rows, short, grad, value = rows[near], short[near], grad[near], value[near]
         if len(rows) == 0:
             break
         up = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-9)  # (R, n, d) unit, away from obstacles
@@ -379,7 +379,7 @@ def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor
         move[..., : up.shape[-1]] = gain.unsqueeze(-1) * averaged
         move[:, 0], move[:, -1] = 0, 0
         moved = smooth[rows] + move
-        ok = free(moved)
+        ok = free(moved) & (clearance(moved)[0] >= value)  # nor nearer to an obstacle (over a passage's ridge)
         smooth[rows] = torch.where(ok.unsqueeze(-1), moved, smooth[rows])
         rows = rows[(move.norm(dim=-1) * ok).amax(-1) > 1e-3]  # routes that still moved a millimetre
     return smooth

@@ -49,6 +49,31 @@ STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed 
               f"with no progress, {RESTARTS + 1} times (restarted from the offset)")
 
 
+def fitted_scales(query: Query, smooth: torch.Tensor, free, cell: float, scale: torch.Tensor,
+                  unplanned: torch.Tensor, kind: tuple) -> torch.Tensor:
+    """Each query's feature scale ``(B,)``, raised from ``scale`` until the offset fitted to its
+    smoothed route ``smooth (B, n, D)`` stays in the ``free`` space (read every half ``cell`` of the
+    route), up to :data:`MAX_FEATURE_SCALE`: features too broad for a route's turns (a one-cell
+    aisle's corners) fit it through the walls beside it, however short the route. Only rows whose
+    route is free and whose fit leaves it pay for a finer fit; ``unplanned (B,)`` rows keep theirs.
+    ``kind``: :func:`scaled_time_features`' arguments but the number of scales."""
+    d = query.robot.workspace_dim
+    maps = scaled_time_features(kind[0], kind[1], kind[2], MAX_FEATURE_SCALE + 1, *kind[3:])
+    scale = scale.clone()
+    reads = _quantised((2 * path_length(smooth[..., :d]) / cell).ceil().long().clamp(min=smooth.shape[1]))
+    with torch.no_grad():
+        rows = torch.nonzero(~unplanned & free(smooth).all(-1)).flatten()  # a host read, before any iteration
+        while len(rows):
+            probe = KernelPath(query.start[rows], query.goal[rows], list(maps), scale[rows])
+            probe.fit_offset(smooth[rows])
+            left = torch.zeros_like(rows, dtype=torch.bool)
+            for mine, times in _read_times(reads[rows], query.start.dtype):
+                left[mine] = ~free(probe(times, rows=mine)).all(-1)
+            rows = rows[left & (scale[rows] < MAX_FEATURE_SCALE)]
+            scale[rows] += 1
+    return scale
+
+
 def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Tensor, widen: int = 2,
               search=None) -> None:
     """Fit ``path``'s offset to searched routes ``route (B, K, D)``, smoothed and pushed off the walls
@@ -365,7 +390,16 @@ def plan(
     if feature_reach is not None:
         feature_reach = validate.real(feature_reach, "feature_reach", gt=0)
     unplanned = cut_off | ~query.valid  # (B,): these get a placeholder path (start throughout), scale 0
-    scale = feature_scales(query, waypoints, None if metric_inverse is not None else feature_reach, unplanned)
+    reach = None if metric_inverse is not None else feature_reach
+    scale = feature_scales(query, waypoints, reach, unplanned)
+    searched = waypoints is not None and isinstance(offset, str)
+    if searched:  # the search's own grid (cached) and the free space its routes keep to
+        grid = route_grid(occupancy_map, query, grid_cell, route_clearance)
+        free = route_free(grid, occupancy_map, query.robot, query.p_safe)
+        if reach is not None and query.robot.mobile_base:
+            smooth = safe_smooth_route(waypoints, free, ROUTE_WINDOW_M, clearance=grid.clearance)
+            scale = fitted_scales(query, smooth, free, grid.cell, scale, unplanned,
+                                  (features, num_features, lengthscale, query.start.dtype, query.start.device))
     kind = (features, num_features, lengthscale, int(scale.max()) + 1, query.start.dtype, query.start.device)
     path = KernelPath(query.start, query.goal, copy.deepcopy(scaled_time_features(*kind)), scale)  # one host read
     N, max_iterations, check_every, tolerance, smoothness, lr = _options(
@@ -379,9 +413,7 @@ def plan(
     fallback = None  # rows (R,) -> the offset weights (R, M, D) they restart from, when not the first attempt's
     if waypoints is not None:
         keep = unplanned[:, None, None]  # their placeholder path: the start throughout
-        if isinstance(offset, str):  # a searched route: fit it smoothed; a restart gets it smoothed less
-            grid = route_grid(occupancy_map, query, grid_cell, route_clearance)  # the search's own grid (cached)
-            free = route_free(grid, occupancy_map, query.robot, query.p_safe)
+        if searched:  # a searched route: fit it smoothed; a restart gets it smoothed less
             route = waypoints
 
             def fallback(rows: torch.Tensor) -> torch.Tensor:  # only for the paths that restart: most never do
