@@ -127,3 +127,25 @@ def test_long_maze_routes_round_thin_wall_ends_safely():
     assert (r.iterations < 100).all()
     ratio = r.length / s.optimal[rows]
     assert (ratio >= 0.98).all() and (ratio <= 1.06).all()
+
+
+@pytest.mark.parametrize("name", ["room-64-64-8", "warehouse-10-20-10-2-1"])
+def test_a_point_robot_passes_one_cell_doors_and_aisles(name):
+    """Random connected pairs through one-cell doors (room) and aisles (warehouse) with plan()'s
+    defaults: every one safe, within 5% (median) of the octile shortest route (the coarse search
+    with no clearance band). The route push used to zigzag a route across a one-cell aisle, whose
+    fit then left it for the walls."""
+    import torchsgfp
+    from torchsgfp.check import path_length
+    from torchsgfp.problem import offset_waypoints, prepare_query
+    from torchsgfp.robots import PointRobot
+
+    grid = read_movingai_map(shared_file("movingai", f"{name}.map"))
+    robot = PointRobot(2)
+    start, goal = torchsgfp.sample_queries(grid, 12, robot, generator=torch.Generator().manual_seed(5), connected=True)
+    start, goal = ((torch.floor(p / 0.1) + 0.5) * 0.1 for p in (start, goal))  # cell centres, as the benchmark's
+    r = torchsgfp.plan(grid, start, goal, robot, seed=0)
+    assert r.success.all() and (r.max_occupancy <= 0.45).all()
+    shortest = path_length(offset_waypoints(grid, prepare_query(grid, start, goal, robot, 0.45), "search",
+                                            route_clearance=0)[0])
+    assert float((r.length / shortest).median()) <= 1.05

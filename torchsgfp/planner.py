@@ -75,7 +75,7 @@ def fitted_scales(query: Query, smooth: torch.Tensor, free, cell: float, scale: 
 
 
 def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Tensor, widen: int = 2,
-              search=None) -> None:
+              search=None, smooth: torch.Tensor | None = None) -> None:
     """Fit ``path``'s offset to searched routes ``route (B, K, D)``, smoothed and pushed off the walls
     (:func:`~torchsgfp.offset.safe_smooth_route`); ``keep (B, 1, 1)`` bool rows get their start throughout.
 
@@ -85,8 +85,9 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
     route does not are widened and fitted again, up to ``widen`` times: their route is pushed out to
     ``2^k`` times the margin at the ``k``-th widening, and, given ``search`` (``(rows (R,), k) ->
     routes (R, K', D)``), searched again first with a penalty band ``2^k`` times as wide, so that it
-    turns round the wall's end in a wider arc. Only those rows pay."""
-    waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
+    turns round the wall's end in a wider arc. Only those rows pay. ``smooth``: the routes already
+    smoothed so (default: smoothed here)."""
+    waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance) if smooth is None else smooth
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     # each fitted offset is read at least every half cell of its own route, so that it cannot step over a one-cell wall
     reads = _quantised((2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).ceil().long()
@@ -396,8 +397,8 @@ def plan(
     if searched:  # the search's own grid (cached) and the free space its routes keep to
         grid = route_grid(occupancy_map, query, grid_cell, route_clearance)
         free = route_free(grid, occupancy_map, query.robot, query.p_safe)
+        smooth = safe_smooth_route(waypoints, free, ROUTE_WINDOW_M, clearance=grid.clearance)
         if reach is not None and query.robot.mobile_base:
-            smooth = safe_smooth_route(waypoints, free, ROUTE_WINDOW_M, clearance=grid.clearance)
             scale = fitted_scales(query, smooth, free, grid.cell, scale, unplanned,
                                   (features, num_features, lengthscale, query.start.dtype, query.start.device))
     kind = (features, num_features, lengthscale, int(scale.max()) + 1, query.start.dtype, query.start.device)
@@ -425,7 +426,7 @@ def plan(
                 sub = Query(query.start[rows], query.goal[rows], query.robot, query.p_safe, query.t0)
                 return offset_waypoints(occupancy_map, sub, "search", grid_cell, band)[0]
 
-            fit_route(path, route, free, grid, keep, search=search)
+            fit_route(path, route, free, grid, keep, search=search, smooth=smooth)
         else:
             path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
