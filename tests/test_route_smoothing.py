@@ -207,3 +207,21 @@ def test_the_step_metric_and_offset_fit_survive_a_thread_count_change():
             assert torch.isfinite(path(torch.linspace(0, 1, 64, dtype=torch.float64))).all()
     finally:
         torch.set_num_threads(threads)
+
+
+def test_a_push_along_a_one_cell_aisle_keeps_the_route_on_its_centre_line():
+    # 10 cm cells, an L-shaped aisle one cell wide (a point robot's coarse grid is the map's cells):
+    # its centre line is the clearance's ridge, where the interpolated gradient flips side to side,
+    # and a push that followed it zigzagged the route across the aisle
+    cell = 0.1
+    blocked = torch.ones(40, 40, dtype=torch.bool)
+    blocked[5, 5:35] = False  # along y = 0.55 from x = 0.5 to 3.5
+    blocked[5:35, 34] = False  # up x = 3.45 to y = 3.5
+    grid = CoarseGrid(torch.tensor([0.0, 0.0], dtype=torch.float64), cell, blocked, torch.zeros(40, 40))
+    route = torch.tensor([[[0.55, 0.55], [3.45, 0.55], [3.45, 3.45]]], dtype=torch.float64)
+    pushed = safe_smooth_route(route, grid.free, widest=3.0, num=1024, clearance=grid.clearance)
+    assert bool(grid.free(pushed).all())
+    off = torch.minimum((pushed[0, :, 1] - 0.55).abs(), (pushed[0, :, 0] - 3.45).abs())  # from the centre line
+    assert float(off.max()) < 0.005
+    length = (pushed[0, 1:] - pushed[0, :-1]).norm(dim=-1).sum()
+    assert float(length) <= 5.8 * 1.005

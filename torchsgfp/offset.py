@@ -340,7 +340,10 @@ def _keep_clearance(smooth: torch.Tensor, free, clearance, spacing: torch.Tensor
     (``clearance``, e.g. :meth:`CoarseGrid.clearance`) moves up the clearance's gradient by its
     shortfall, the moves averaged over ``window`` metres of route (so a route bends away in one broad
     sweep, not point by point; the ends stay), up to ``pushes`` times. In a passage narrower than
-    ``2 margin`` this centres the route. A move that would leave the ``free`` space is not made.
+    ``2 margin`` this centres the route. A point's move that would leave the ``free`` space, or bring
+    it nearer an obstacle, is not made: on a one-cell aisle's centre line (the clearance's ridge,
+    where its interpolated gradient points to one side or the other) moves would zigzag the route
+    across the aisle.
 
     Averaging dilutes the move of a short stretch (a post, a corner) by the share of the window it
     fills, so each push would make up only that share of its shortfall. Each averaged move is
