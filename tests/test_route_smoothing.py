@@ -225,3 +225,36 @@ def test_a_push_along_a_one_cell_aisle_keeps_the_route_on_its_centre_line():
     assert float(off.max()) < 0.005
     length = (pushed[0, 1:] - pushed[0, :-1]).norm(dim=-1).sum()
     assert float(length) <= 5.8 * 1.005
+
+
+def test_a_route_whose_fit_cuts_a_one_cell_corner_gets_finer_features():
+    # the L-shaped one-cell aisle again, 5.8 m of route, far under feature_reach: 16 time features of
+    # lengthscale 0.05 fit its corner through the walls; the next scale (32, half the lengthscale) does not
+    from torchsgfp.planner import fitted_scales, scaled_time_features
+    from torchsgfp.problem import prepare_query
+    from torchsgfp.robots import PointRobot
+
+    blocked = torch.ones(40, 40, dtype=torch.bool)
+    blocked[5, 5:35] = False
+    blocked[5:35, 34] = False
+    grid = CoarseGrid(torch.tensor([0.0, 0.0], dtype=torch.float64), 0.1, blocked, torch.zeros(40, 40))
+    route = torch.tensor([[[0.55, 0.55], [3.45, 0.55], [3.45, 3.45]]], dtype=torch.float64)
+    query = prepare_query(OccupancyGrid(blocked.double(), 0.1), route[:, 0], route[:, -1], PointRobot(2), 0.45)
+    smooth = safe_smooth_route(route, grid.free, widest=3.0, clearance=grid.clearance)
+    kind = ("nystroem", 16, 0.05, torch.float64, torch.device("cpu"))
+    maps = list(scaled_time_features(kind[0], kind[1], kind[2], 2, *kind[3:]))
+    times = torch.linspace(0, 1, 4097, dtype=torch.float64)
+
+    def stays(scale):
+        path = KernelPath(route[:, 0], route[:, -1], maps, torch.tensor([scale]))
+        path.fit_offset(smooth)
+        with torch.no_grad():
+            return bool(grid.free(path(times)).all())
+
+    assert bool(grid.free(smooth).all()) and not stays(0) and stays(1)
+    scale = fitted_scales(query, smooth, grid.free, 0.1, torch.zeros(1, dtype=torch.long),
+                          torch.zeros(1, dtype=torch.bool), kind)
+    assert scale.tolist() == [1]
+    unplanned = fitted_scales(query, smooth, grid.free, 0.1, torch.zeros(1, dtype=torch.long),
+                              torch.ones(1, dtype=torch.bool), kind)
+    assert unplanned.tolist() == [0]  # an invalid or cut-off query keeps its scale
