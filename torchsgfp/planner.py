@@ -342,8 +342,9 @@ def plan(
             route is longer gets ``2^s`` times as many, of lengthscale ``lengthscale / 2^s``, for the
             least ``s`` (at most :data:`MAX_FEATURE_SCALE`) that makes them reach, so that the
             features per metre do not thin out on long routes. Chosen from each query's own route,
-            so queries stay independent. ``None`` (and arms, and a given ``metric_inverse``): the
-            same features for every query.
+            so queries stay independent; a route whose offset, so fitted, would leave the free space
+            (a one-cell aisle's corner) gets the next scale until it does not (:func:`fitted_scales`).
+            ``None`` (and arms, and a given ``metric_inverse``): the same features for every query.
         smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``; a query of feature scale ``s``
             (``feature_reach``) uses ``lambda / 4^s``: its path is ``2^s`` times as long in the same path time.
         metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.num_features``);
