@@ -51,8 +51,33 @@ STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed 
 LIMIT_NOTE = "stopped at the iteration limit ({n}) before the path passed its checks"
 
 
+def fitted_scales(query: Query, smooth: torch.Tensor, free, cell: float, scale: torch.Tensor,
+                  unplanned: torch.Tensor, kind: tuple) -> torch.Tensor:
+    """Each query's feature scale ``(B,)``, raised from ``scale`` until the offset fitted to its
+    smoothed route ``smooth (B, n, D)`` stays in the ``free`` space (read every half ``cell`` of the
+    route), up to :data:`MAX_FEATURE_SCALE`: features too broad for a route's turns (a one-cell
+    aisle's corners) fit it through the walls beside it, however short the route. Only rows whose
+    route is free and whose fit leaves it pay for a finer fit; ``unplanned (B,)`` rows keep theirs.
+    ``kind``: :func:`scaled_time_features`' arguments but the number of scales."""
+    d = query.robot.workspace_dim
+    maps = scaled_time_features(kind[0], kind[1], kind[2], MAX_FEATURE_SCALE + 1, *kind[3:])
+    scale = scale.clone()
+    reads = _quantised((2 * path_length(smooth[..., :d]) / cell).ceil().long().clamp(min=smooth.shape[1]))
+    with torch.no_grad():
+        rows = torch.nonzero(~unplanned & free(smooth).all(-1)).flatten()  # a host read, before any iteration
+        while len(rows):
+            probe = KernelPath(query.start[rows], query.goal[rows], list(maps), scale[rows])
+            probe.fit_offset(smooth[rows])
+            left = torch.zeros_like(rows, dtype=torch.bool)
+            for mine, times in _read_times(reads[rows], query.start.dtype):
+                left[mine] = ~free(probe(times, rows=mine)).all(-1)
+            rows = rows[left & (scale[rows] < MAX_FEATURE_SCALE)]
+            scale[rows] += 1
+    return scale
+
+
 def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Tensor, widen: int = 2,
-              search=None) -> None:
+              search=None, smooth: torch.Tensor | None = None) -> None:
     """Fit ``path``'s offset to searched routes ``route (B, K, D)``, smoothed and pushed off the walls
     (:func:`~torchsgfp.offset.safe_smooth_route`); ``keep (B, 1, 1)`` bool rows get their start throughout.
 
@@ -62,8 +87,9 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
     route does not are widened and fitted again, up to ``widen`` times: their route is pushed out to
     ``2^k`` times the margin at the ``k``-th widening, and, given ``search`` (``(rows (R,), k) ->
     routes (R, K', D)``), searched again first with a penalty band ``2^k`` times as wide, so that it
-    turns round the wall's end in a wider arc. Only those rows pay."""
-    waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance)
+    turns round the wall's end in a wider arc. Only those rows pay. ``smooth``: the routes already
+    smoothed so (default: smoothed here)."""
+    waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance) if smooth is None else smooth
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     # each fitted offset is read at least every half cell of its own route, so that it cannot step over a one-cell wall
     reads = _quantised((2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).ceil().long()
@@ -328,8 +354,9 @@ def plan(
             route is longer gets ``2^s`` times as many, of lengthscale ``lengthscale / 2^s``, for the
             least ``s`` (at most :data:`MAX_FEATURE_SCALE`) that makes them reach, so that the
             features per metre do not thin out on long routes. Chosen from each query's own route,
-            so queries stay independent. ``None`` (and arms, and a given ``metric_inverse``): the
-            same features for every query.
+            so queries stay independent; a route whose offset, so fitted, would leave the free space
+            (a one-cell aisle's corner) gets the next scale until it does not (:func:`fitted_scales`).
+            ``None`` (and arms, and a given ``metric_inverse``): the same features for every query.
         smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``; a query of feature scale ``s``
             (``feature_reach``) uses ``lambda / 4^s``: its path is ``2^s`` times as long in the same path time.
         metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.num_features``);
@@ -383,7 +410,16 @@ def plan(
     if feature_reach is not None:
         feature_reach = validate.real(feature_reach, "feature_reach", gt=0)
     unplanned = cut_off | ~query.valid  # (B,): these get a placeholder path (start throughout), scale 0
-    scale = feature_scales(query, waypoints, None if metric_inverse is not None else feature_reach, unplanned)
+    reach = None if metric_inverse is not None else feature_reach
+    scale = feature_scales(query, waypoints, reach, unplanned)
+    searched = waypoints is not None and isinstance(offset, str)
+    if searched:  # the search's own grid (cached) and the free space its routes keep to
+        grid = route_grid(occupancy_map, query, grid_cell, route_clearance)
+        free = route_free(grid, occupancy_map, query.robot, query.p_safe)
+        smooth = safe_smooth_route(waypoints, free, ROUTE_WINDOW_M, clearance=grid.clearance)
+        if reach is not None and query.robot.mobile_base:
+            scale = fitted_scales(query, smooth, free, grid.cell, scale, unplanned,
+                                  (features, num_features, lengthscale, query.start.dtype, query.start.device))
     kind = (features, num_features, lengthscale, int(scale.max()) + 1, query.start.dtype, query.start.device)
     path = KernelPath(query.start, query.goal, copy.deepcopy(scaled_time_features(*kind)), scale)  # one host read
     N, max_iterations, check_every, tolerance, smoothness, lr = _options(
@@ -397,9 +433,7 @@ def plan(
     fallback = None  # rows (R,) -> the offset weights (R, M, D) they restart from, when not the first attempt's
     if waypoints is not None:
         keep = unplanned[:, None, None]  # their placeholder path: the start throughout
-        if isinstance(offset, str):  # a searched route: fit it smoothed; a restart gets it smoothed less
-            grid = route_grid(occupancy_map, query, grid_cell, route_clearance)  # the search's own grid (cached)
-            free = route_free(grid, occupancy_map, query.robot, query.p_safe)
+        if searched:  # a searched route: fit it smoothed; a restart gets it smoothed less
             route = waypoints
 
             def fallback(rows: torch.Tensor) -> torch.Tensor:  # only for the paths that restart: most never do
@@ -411,7 +445,7 @@ def plan(
                 sub = Query(query.start[rows], query.goal[rows], query.robot, query.p_safe, query.t0)
                 return offset_waypoints(occupancy_map, sub, "search", grid_cell, band)[0]
 
-            fit_route(path, route, free, grid, keep, search=search)
+            fit_route(path, route, free, grid, keep, search=search, smooth=smooth)
         else:
             path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     still = (query.start == query.goal).all(-1)
