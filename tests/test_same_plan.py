@@ -15,10 +15,11 @@ import torchsgfp
 from torchsgfp import DiscRobot, offset, plan
 from torchsgfp.records import plan_record
 
-# Intel queries (float32, as sample_queries draws them) whose coordinates gave the robot's radius as
-# 0.1999999434, 0.2000007629 and 0.2000000477 when it was computed from the query
+# Intel queries (float32, as sample_queries draws them); X and Z gave the robot's radius as 0.1999999434
+# and 0.2000000477 when it was computed from the query (Y, which gave 0.2000007629, lies outside the
+# space the log observed, so another query stands in for it)
 X = ([9.91208267211914, -4.3236236572265625], [5.493259429931641, -7.312427520751953])
-Y = ([26.940196990966797, 0.16093063354492188], [26.268680572509766, -0.3475303649902344])
+Y = ([-2.0, -0.5], [12.0, -8.0])
 Z = ([-6.504491806030273, 2.2929954528808594], [14.128894805908203, 1.24298095703125])
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -99,16 +100,16 @@ def test_a_cold_and_a_warm_disk_cache_give_the_same_plan_and_grid(cold_cache):
 def test_a_map_whose_weights_changed_writes_nothing_to_disk(cold_cache, tmp_path):
     m = torchsgfp.load_map()
     with torch.no_grad():
-        m.weight.add_(1e-6)
+        m.hilbert.weight.add_(1e-6)
     waypoints(m, X)
     assert coarse_files(cold_cache) == []
     with torch.no_grad():
-        m.weight.add_(1e-3)  # each change: a new grid in memory for the new weights, still none on disk
+        m.hilbert.weight.add_(1e-3)  # each change: a new grid in memory for the new weights, still none on disk
     waypoints(m, X)
     assert coarse_files(cold_cache) == []
     assert torch.equal(waypoints(fresh(m), X), waypoints(m, X))  # memory cache follows the weights
     m.save(str(tmp_path / "saved.pt"))
-    loaded = torchsgfp.HilbertMap.load(str(tmp_path / "saved.pt"))  # a map read from a file may be cached on disk
+    loaded = torchsgfp.load_map(str(tmp_path / "saved.pt"))  # a map read from a file may be cached on disk
     assert torch.equal(waypoints(loaded, X), waypoints(m, X))
     assert len(coarse_files(cold_cache)) == 1
 
