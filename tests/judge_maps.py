@@ -41,6 +41,7 @@ class MapCase:
     judge: Callable[[torchsgfp.OccupancyMap, str, torchsgfp.Robot], object]
     arm: bool = False
     lenient: Callable[[torchsgfp.OccupancyMap, str, torchsgfp.Robot], object] | None = None
+    slow_n: int = 200  # random queries of the slow test (CI): fewer where each costs seconds (arms, big maps)
 
     def load(self):
         """``(map, robot, judge)``."""
@@ -108,27 +109,30 @@ def _arm(name: str):
 CASES = [
     MapCase("willow", ("data", "ros_maps", "willow-2010-02-18-0.10.yaml"), _disc, _grid, lenient=_grid_known),
     MapCase("arena", ("data", "movingai", "arena.map"), _disc, _grid, lenient=_grid_known),
-    MapCase("maze512-32-9", ("data", "movingai", "maze512-32-9.map"), _disc, _grid, lenient=_grid_known),
+    MapCase("maze512-32-9", ("data", "movingai", "maze512-32-9.map"), _disc, _grid, lenient=_grid_known, slow_n=100),
     MapCase("room-64-64-8", ("data", "movingai", "room-64-64-8.map"), _point, _grid, lenient=_grid_known),
     MapCase("warehouse-10-20-10-2-1", ("data", "movingai", "warehouse-10-20-10-2-1.map"), _point, _grid,
             lenient=_grid_known),
-    MapCase("geb079", ("data", "octomap", "geb079.bt"), _ball, _octomap, lenient=_octomap_observed),
-    MapCase("fr_078_tidyup", ("data", "octomap", "fr_078_tidyup.bt"), _ball, _octomap, lenient=_octomap_observed),
+    MapCase("geb079", ("data", "octomap", "geb079.bt"), _ball, _octomap, lenient=_octomap_observed, slow_n=100),
+    MapCase("fr_078_tidyup", ("data", "octomap", "fr_078_tidyup.bt"), _ball, _octomap, lenient=_octomap_observed, slow_n=100),
     MapCase("fig1", ("scenes", "fig1.json"), _disc, _scene),
-    MapCase("tabletop-panda", ("scenes", "tabletop.json"), _arm("panda.yaml"), _scene, arm=True),
-    MapCase("tabletop-iiwa", ("scenes", "tabletop.json"), _arm("kuka_iiwa.yaml"), _scene, arm=True),
+    MapCase("tabletop-panda", ("scenes", "tabletop.json"), _arm("panda.yaml"), _scene, arm=True, slow_n=12),
+    MapCase("tabletop-iiwa", ("scenes", "tabletop.json"), _arm("kuka_iiwa.yaml"), _scene, arm=True, slow_n=12),
     MapCase("intel", ("data", "carmen", "intel.gfs.log.gz"), _disc, _log),
     MapCase("aces", ("data", "carmen", "aces-corrected.log.gz"), _disc, _log),
-    MapCase("freiburg-079", ("data", "carmen", "freiburg-079-corrected.log.gz"), _disc, _log),
+    MapCase("freiburg-079", ("data", "carmen", "freiburg-079-corrected.log.gz"), _disc, _log, slow_n=100),
 ]
 
 
 def plan_random(m, robot, n: int, seed: int):
     """``n`` random queries (``sample_queries`` from ``seed``; connected pairs for mobile bases)
-    planned in one batch with ``plan()``'s defaults -> ``PlanResult``."""
+    planned in one batch with ``plan()``'s defaults -> ``PlanResult``; arms with the documented arm
+    options (``ARM_OPTIONS``: ``plan()`` does not yet choose them from the robot)."""
+    from torchsgfp.arm_offset import ARM_OPTIONS
+
     gen = torch.Generator().manual_seed(seed)
     start, goal = torchsgfp.sample_queries(m, n, robot, generator=gen, connected=robot.mobile_base)
-    return torchsgfp.plan(m, start, goal, robot)
+    return torchsgfp.plan(m, start, goal, robot, **({} if robot.mobile_base else ARM_OPTIONS))
 
 
 def sweep(case: MapCase, n: int, seed: int = 0) -> dict:

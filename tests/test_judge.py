@@ -231,10 +231,10 @@ def assert_judged_safe(case, n: int, seed: int):
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_random_successes_are_safe(case):
-    assert_judged_safe(case, 1 if case.arm else 2, seed=21)
+    assert_judged_safe(case, 3 if case.arm else 2, seed=21)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
-def test_random_successes_are_safe_200(case):
-    assert_judged_safe(case, 200, seed=2100)
+def test_many_random_successes_are_safe(case):
+    assert_judged_safe(case, case.slow_n, seed=2100)

@@ -110,9 +110,9 @@ def query_verdicts(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
     """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it
     can, and ``(B,)`` whether that is because it is outside the joint limits.
 
-    Outside the joint limits, a body point off the map, a body point above ``p_safe``, or the whole
-    footprint not certified at or under ``p_safe`` (:func:`standing_footprint`: no path from or to
-    it could be). ``name`` labels the configurations (``name`` for one, ``name[b]`` in a batch), or
+    Outside the joint limits, a body point off the map, a body point above ``p_safe``, the robot in
+    contact with itself, or the whole footprint not certified at or under ``p_safe``
+    (:func:`standing_footprint`: no path from or to it could be). ``name`` labels the configurations (``name`` for one, ``name[b]`` in a batch), or
     is a list of ``B`` labels. Checked for the whole batch at once; one host transfer of the verdicts.
     """
     B = q.shape[0]
@@ -122,14 +122,17 @@ def query_verdicts(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
         inside = occupancy_map.contains(body).all(-1)
         occ = occupancy_map.verdict_occupancy(body).amax(-1)
         excess = limit_excess(q, robot.joint_limits)  # (B, D)
+        depth = robot.self_collision(q)  # (B,) metres of self-penetration, or None (a rigid base)
+        depth = torch.zeros_like(occ) if depth is None else depth.to(occ)
     off_limits = excess.amax(-1) > 1e-9
-    sampled_ok = ~off_limits & inside & (occ <= p_safe)
+    sampled_ok = ~off_limits & inside & (occ <= p_safe) & (depth <= 0)
     certified, bound, spot = standing_footprint(occupancy_map, robot, q, p_safe, sampled_ok)
     if bool(certified.all()) and bool(sampled_ok.all()):
         return [""] * B, [False] * B
     lo_hi = robot.joint_limits.tolist() if robot.joint_limits is not None else None
     joint = (excess > 1e-9).to(torch.int8).argmax(-1).tolist()
     off_limits, inside, occ, values = off_limits.tolist(), inside.tolist(), occ.tolist(), q.tolist()
+    depth = depth.tolist()
     certified, bound, spot = certified.tolist(), bound.tolist(), spot.tolist()
     problems = []
     for b, label in enumerate(labels):
@@ -142,6 +145,8 @@ def query_verdicts(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
             problems.append(f"{label} {where} lies outside the map (bounds {occupancy_map.bounds().tolist()})")
         elif occ[b] > p_safe:
             problems.append(f"{label} {where} is not safe: occupancy {occ[b]:.3f} > p_safe {p_safe}")
+        elif depth[b] > 0:
+            problems.append(f"{label} {where} is not safe: the robot collides with itself ({depth[b]:.3g} m deep)")
         elif not certified[b]:
             problems.append(f"{label} {where} is not safe for the robot's whole footprint: occupancy bound "
                             f"{bound[b]:.3f} > p_safe {p_safe} at {[round(v, 3) for v in spot[b]]} (its sampled "

@@ -192,14 +192,25 @@ class CostMap(OccupancyMap):
     def _cost_to_occupancy(self, cost: torch.Tensor) -> torch.Tensor:
         return 1 - torch.exp(-math.log(2.0) * cost / (0.5 * self.epsilon))
 
+    def verdict_occupancy(self, points: torch.Tensor) -> torch.Tensor:
+        """:meth:`occupancy` inside :meth:`bounds`; outside them the map describes nothing: unknown,
+        at least the prior 0.5 (blocked under a ``p_safe`` below it)."""
+        occupancy = self.occupancy(points)
+        return torch.where(self.contains(points), occupancy, occupancy.clamp(min=0.5))
+
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
-        """Upper bound over balls: the occupancy falls with the signed distance, which changes by at
-        most ``L r`` over a ball of radius ``r`` (``L = 1`` for a true distance function, ``sqrt(d)``
-        for the interpolated grid, whose centre values differ by at most one cell per cell)."""
+        """Upper bound of :meth:`verdict_occupancy` over balls: the occupancy falls with the signed
+        distance, which changes by at most ``L r`` over a ball of radius ``r`` (``L = 1`` for a true
+        distance function, ``sqrt(d)`` for the interpolated grid, whose centre values differ by at
+        most one cell per cell); a ball not wholly inside :meth:`bounds` is bounded by at least 0.5."""
         lipschitz = 1.0 if self._sdf is not None else math.sqrt(self.dim)
         r = torch.as_tensor(radius, dtype=centres.dtype, device=centres.device)
         least = self.signed_distance(centres) - lipschitz * r
-        return self._cost_to_occupancy(chomp_cost(least, self.epsilon))
+        bound = self._cost_to_occupancy(chomp_cost(least, self.epsilon))
+        box = self.bounds().to(centres)
+        reach = r.unsqueeze(-1) if r.ndim else r
+        inside = ((centres - reach >= box[0]) & (centres + reach <= box[1])).all(-1)
+        return torch.where(inside, bound, bound.clamp(min=0.5))
 
     def p_safe_for_clearance(self, clearance: float) -> float:
         """The ``p_safe`` that demands ``clearance`` metres (``0 <= clearance <= eps``) from obstacles."""
