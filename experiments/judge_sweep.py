@@ -21,6 +21,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.join(HERE, ".."), os.path.join(HERE, "..", "tests")]
 
+from common import write_json  # noqa: E402
 from judge_maps import CASES, sweep  # noqa: E402
 
 
@@ -45,8 +46,8 @@ def main() -> None:
         results[case.name] = {**sweep(case, n, args.seed), "time_s": round(time.perf_counter() - t, 1)}
         print(case.name, json.dumps(results[case.name]), flush=True)
     os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "result.json"), "w") as fh:
-        json.dump({"n": args.n, "arm_n": args.arm_n, "seed": args.seed, "maps": results}, fh, indent=1)
+    write_json(os.path.join(args.out, "result.json"), {"n": args.n, "arm_n": args.arm_n, "seed": args.seed,
+                                                       "maps": results})
 
 
 if __name__ == "__main__":

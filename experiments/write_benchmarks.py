@@ -1,10 +1,11 @@
 """Write ``docs/benchmarks.md`` from the JSON results the benchmark scripts wrote.
 
-    python experiments/write_benchmarks.py [--runs runs] [--out docs/benchmarks.md]
+    python experiments/write_benchmarks.py [--runs docs/results] [--out docs/benchmarks.md]
 
 Every benchmark script writes its result under ``runs/`` (``common.output_dir``; ``bench_core.py``
-and ``bench_robots.py`` where ``--out`` says, as the commands below give it). This script reads
-those files and nothing else: each section gives the command that produces it, and each table is headed by the
+and ``bench_robots.py`` where ``--out`` says, as the commands below give it); a result is published
+by copying its folder into ``docs/results/``, which is committed. This script reads those files and
+nothing else: each section gives the command that produces it, and each table is headed by the
 command, machine, torch version, ``git describe`` and date the result records
 (``common.measured_on``). A benchmark with no result is listed with the command that makes one.
 
@@ -77,6 +78,14 @@ BENCHMARKS = (
               "cd experiments && OMP_NUM_THREADS=1 python explore.py --worlds intel aces --pairs 20"),
     Benchmark("Sweeps on Ray: 2 workers against 1", "bench_sweep/bench_sweep.json",
               "OMP_NUM_THREADS=1 python experiments/bench_sweep.py --repeats 2"),
+    Benchmark("Safety judged independently, every shipped map", "judge_sweep/result.json",
+              "cd experiments && OMP_NUM_THREADS=1 python judge_sweep.py"),
+    Benchmark("Self-contact against pybullet's meshes", "bench_self_collision/result.json",
+              "cd experiments && OMP_NUM_THREADS=1 python bench_self_collision.py"),
+    Benchmark("Start-up: import and CLI", "bench_startup/result.json",
+              "cd experiments && python bench_startup.py --reps 5"),
+    Benchmark("Route grids from the disk cache", "bench_route_cache/result.json",
+              "cd experiments && OMP_NUM_THREADS=1 python bench_route_cache.py"),
 )
 
 
@@ -223,7 +232,8 @@ def anchor(title: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", default=os.path.join(ROOT, "runs"), help="results folder (default runs/)")
+    parser.add_argument("--runs", default=os.path.join(ROOT, "docs", "results"),
+                        help="results folder (default docs/results/: the committed results, copied from runs/)")
     parser.add_argument("--out", default=os.path.join(ROOT, "docs", "benchmarks.md"))
     args = parser.parse_args()
     text = page(os.path.abspath(args.runs))
