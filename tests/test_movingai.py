@@ -140,7 +140,7 @@ def test_a_point_robot_passes_one_cell_doors_and_aisles(name):
     from torchsgfp.problem import offset_waypoints, prepare_query
     from torchsgfp.robots import PointRobot
 
-    grid = read_movingai_map(shared_file("movingai", f"{name}.map"))
+    grid = read_movingai_map(data_file("movingai", f"{name}.map"))
     robot = PointRobot(2)
     start, goal = torchsgfp.sample_queries(grid, 12, robot, generator=torch.Generator().manual_seed(5), connected=True)
     start, goal = ((torch.floor(p / 0.1) + 0.5) * 0.1 for p in (start, goal))  # cell centres, as the benchmark's
