@@ -364,7 +364,7 @@ def test_cli_plans_the_panda_in_the_tabletop_scene(tmp_path, capsys, monkeypatch
     assert code == 0, err
     record = json.loads((tmp_path / "plan.json").read_text())
     assert record["success"] is True and all(len(q) == 7 for q in record["path"])
-    assert record["robot"]["body_points"] == 315
+    assert record["robot"]["body_points"] == 342 * 7  # fitted spheres x (centre + 6 surface points)
     assert (tmp_path / "plan.png").read_bytes()[:4] == b"\x89PNG"
 
 

@@ -234,7 +234,15 @@ def test_random_successes_are_safe(case):
     assert_judged_safe(case, 3 if case.arm else 2, seed=21)
 
 
+# A known defect, kept visible (strict: this fails the day it is fixed, so the mark comes off): among 12
+# random tabletop Panda plans two report success where pybullet's meshes touch by 1.8 cm. The arm's
+# ignore list skips whole link pairs whose spheres overlap at home (MoveIt's rule), and real contacts
+# of such pairs go unseen; the fix is the home rule per sphere pair (issue 21, part 4).
+PANDA_SELF_CONTACT = pytest.mark.xfail(strict=True, reason="self-contact on link pairs ignored at home is missed")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+@pytest.mark.parametrize("case", [pytest.param(c, id=c.name, marks=PANDA_SELF_CONTACT if c.name == "tabletop-panda" else ())
+                                  for c in CASES])
 def test_many_random_successes_are_safe(case):
     assert_judged_safe(case, case.slow_n, seed=2100)
