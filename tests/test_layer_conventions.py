@@ -8,17 +8,7 @@ import torch
 import torchsgfp
 from torchsgfp.layer import PlanningLayer
 
-START, GOAL = (-2.0, -0.5), (12.0, -8.0)
-
-
-@pytest.fixture(scope="module")
-def map64(intel_map):
-    return copy.deepcopy(intel_map).double()
-
-
-@pytest.fixture(scope="module")
-def query():
-    return (torch.tensor([START], dtype=torch.float64), torch.tensor([GOAL], dtype=torch.float64))
+from test_layer import GOAL, START, map64, query  # noqa: F401  (the layer tests' float64 map and query)
 
 
 @pytest.mark.parametrize("mode", [torch.no_grad, torch.inference_mode])
