@@ -19,7 +19,7 @@ import torch
 import torchsgfp
 from torchsgfp import InvalidInputError, InvalidQueryError, URDFRobot, load_robot, worlds
 from torchsgfp.arm_offset import ARM_OPTIONS, resample, segment_occupancy, via_offset
-from torchsgfp.check import densify
+from torchsgfp.safety.dense import densify
 from torchsgfp.cli import main
 from torchsgfp.maps.base import OccupancyMap
 from torchsgfp.problem import finish, prepare_query

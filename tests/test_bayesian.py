@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import torchsgfp
-from torchsgfp.check import dense_check
+from torchsgfp.safety.dense import dense_check
 from torchsgfp.errors import InvalidInputError
 from torchsgfp.maps import intel_log, read_carmen, training_points
 from torchsgfp.maps.bayesian import BayesianHilbertMap

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 import torchsgfp
 from torchsgfp.maps.costmap import CostMap
-from torchsgfp.certify import certify_path
-from torchsgfp.check import dense_check
+from torchsgfp.safety.certificate import certify_path
+from torchsgfp.safety.dense import dense_check
 from torchsgfp.maps import HilbertMap, OccupancyGrid, read_carmen, read_octomap, read_ros_map, training_points
 from torchsgfp.maps.datasets import intel_log
 from torchsgfp.robots import DiscRobot, PointRobot, Robot, SE2Robot, SphereRobot, load_robot

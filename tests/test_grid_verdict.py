@@ -7,8 +7,8 @@ import torch
 
 import torchsgfp
 from torchsgfp import OccupancyGrid
-from torchsgfp.certify import certify_path, footprint_verdict
-from torchsgfp.check import dense_check
+from torchsgfp.safety.certificate import certify_path, footprint_verdict
+from torchsgfp.safety.dense import dense_check
 from torchsgfp.maps.movingai import cell_centres, read_movingai_map
 from torchsgfp.robots import DiscRobot, PointRobot
 

@@ -84,7 +84,7 @@ def test_bad_files_are_named(tmp_path, name, reader, text, message):
 def test_route_clearance_zero_gives_the_octile_shortest_route():
     """The coarse search with no clearance band finds the scenario file's optimal octile routes; a
     band keeps routes off the walls at a price in length; a negative band is refused."""
-    from torchsgfp.check import path_length
+    from torchsgfp.safety.dense import path_length
     from torchsgfp.problem import offset_waypoints, prepare_query
     from torchsgfp.robots import PointRobot
 
@@ -136,7 +136,7 @@ def test_a_point_robot_passes_one_cell_doors_and_aisles(name):
     with no clearance band). The route push used to zigzag a route across a one-cell aisle, whose
     fit then left it for the walls."""
     import torchsgfp
-    from torchsgfp.check import path_length
+    from torchsgfp.safety.dense import path_length
     from torchsgfp.problem import offset_waypoints, prepare_query
     from torchsgfp.robots import PointRobot
 

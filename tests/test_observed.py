@@ -197,7 +197,7 @@ def test_clearance_plans_keep_their_margin():
     wide = _door(0.8)  # 20 cm each side of the 0.2 m disc (the route grid's 0.1 m cells close narrower doors)
     ok = plan(wide, start, goal, clearance=0.1, max_iterations=300)
     assert bool(ok.success[0]), ok.reason
-    dense = torchsgfp.check.densify(ok.waypoints[:1].double(), DiscRobot(0.2), 0.005)[0]
+    dense = torchsgfp.safety.dense.densify(ok.waypoints[:1].double(), DiscRobot(0.2), 0.005)[0]
     assert float(_wall_distance(wide, dense).min()) >= 0.3 - 1e-6  # the disc's 0.2 m and the 0.1 m margin
     with pytest.raises(InvalidQueryError, match="start"):
         plan(wide, [2.25, 0.8], goal, clearance=0.1)  # the disc is 0.25 m from the wall's face: the margin is not

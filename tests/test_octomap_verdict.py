@@ -9,7 +9,7 @@ import torch
 
 import torchsgfp
 from torchsgfp import load_map
-from torchsgfp.certify import certify_path
+from torchsgfp.safety.certificate import certify_path
 from torchsgfp.maps import OccupancyGrid, VerdictMap, datasets
 from torchsgfp.maps.hilbert import HilbertMap
 from torchsgfp.maps.octomap import OctoMapData, read_octomap

@@ -39,7 +39,7 @@ def test_default_intel_query_is_safe_and_reasonable(intel_map, default_plan):
 
 def test_waypoints_are_dense_and_max_occupancy_is_read_at_them(intel_map, default_plan):
     body = DiscRobot(0.2)(default_plan.waypoints[0])
-    assert (body[1:] - body[:-1]).norm(dim=-1).max() <= torchsgfp.check.WAYPOINT_STEP_M + 1e-6
+    assert (body[1:] - body[:-1]).norm(dim=-1).max() <= torchsgfp.safety.dense.WAYPOINT_STEP_M + 1e-6
     # max_occupancy is read at the waypoints' body points (the certificate covers the sweep between)
     at = intel_map.occupancy(body).max()
     assert float(at) == float(default_plan.max_occupancy[0])
@@ -175,7 +175,7 @@ def test_occupancy_along_a_path_is_differentiable_in_the_map_weights(intel_map):
 
 
 def test_a_path_that_wanders_off_is_not_checked_forever_and_fails(intel_map):
-    from torchsgfp.check import MAX_CONFIGURATIONS, dense_check
+    from torchsgfp.safety.dense import MAX_CONFIGURATIONS, dense_check
 
     wild = torch.tensor([[[-2.0, -0.5], [1e6, 1e6], [12.0, -8.0]]])
     check = dense_check(intel_map, DiscRobot(0.2), wild)

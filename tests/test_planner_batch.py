@@ -140,7 +140,7 @@ def test_sample_path_reads_each_path_as_the_path_itself_does(intel_map, queries)
     path = result.path
     robot = DiscRobot(0.2).to(start.dtype)
     waypoints = sample_path(path, robot, 0.05)
-    lengths = torchsgfp.check.distinct_length(waypoints)
+    lengths = torchsgfp.safety.dense.distinct_length(waypoints)
     assert lengths.min() < lengths.max()  # the batch mixes lengths: some rows padded
     for b in range(len(start)):
         own = sample_path(path, robot, 0.05, rows=torch.tensor([b]))[0]

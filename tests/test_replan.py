@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.spatial import cKDTree
 
 import torchsgfp
-from torchsgfp.check import dense_check
+from torchsgfp.safety.dense import dense_check
 from torchsgfp.errors import InvalidInputError, InvalidQueryError
 from torchsgfp.exploration import SimulatedLaser, explore, partly_observed, retreat
 from torchsgfp.maps import OccupancyGrid, intel_log, read_carmen
@@ -16,7 +16,8 @@ from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.raycast import LogOddsGrid, traverse
 from torchsgfp.optim import RobbinsMonro
 from torchsgfp.result import PlanStatus
-from torchsgfp.replan import OptimisticMap, Replanner, reanchor, resample, safe_prefix
+from torchsgfp.maps.optimistic import OptimisticMap
+from torchsgfp.replan import Replanner, reanchor, resample, safe_prefix
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ import pybullet_data
 import pytest
 import torch
 
-from torchsgfp.check import densify
-from torchsgfp.problem import self_collision_depth
+from torchsgfp.safety.dense import densify
+from torchsgfp.safety import self_collision_depth
 from torchsgfp.robots import DiscRobot, load_robot
 from torchsgfp.robots.self_collision import (adjacent_links, candidate_pairs, default_ignore, enabled_pairs,
                                              pair_depths, random_configurations)

@@ -5,7 +5,7 @@ import torch
 import torchsgfp
 from torchsgfp.maps import read_ros_map
 from torchsgfp.robots import DiscRobot, SE2Robot
-from torchsgfp.witness import CLEARANCE_M, GAIN, Witnesses
+from torchsgfp.safety.witness import CLEARANCE_M, GAIN, Witnesses
 from conftest import data_file
 
 F64 = torch.float64

@@ -3,7 +3,7 @@
 Data flows one way: laser data -> map; ``t`` -> path -> robot -> map -> optimiser -> path.
 """
 from . import errors
-from .check import dense_check, path_length
+from .safety import dense_check, path_length
 from .errors import (
     InvalidInputError,
     InvalidQueryError,

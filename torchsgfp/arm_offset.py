@@ -40,7 +40,8 @@ import numpy as np
 import torch
 
 from .errors import InvalidInputError
-from .maps.base import OccupancyMap, check_points
+from .maps.base import OccupancyMap
+from .validate import check_points
 from .optim import RobbinsMonro
 from .robots.base import Robot
 

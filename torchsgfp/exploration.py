@@ -33,7 +33,8 @@ import torch
 from .errors import InvalidQueryError
 from .maps.bayesian import BayesianHilbertMap
 from .maps.raycast import LogOddsGrid, WallDistance
-from .replan import OptimisticMap, Replanner, reanchor, safe_prefix
+from .maps.optimistic import OptimisticMap
+from .replan import Replanner, reanchor, safe_prefix
 from .result import PlanStatus
 from .robots.base import DiscRobot
 

@@ -50,6 +50,11 @@ class FeatureMap(nn.Module):
         than forming ``phi`` override it."""
         return self(x, order) @ weight
 
+    @property
+    def has_bound(self) -> bool:
+        """Whether :meth:`weighted_sum_bound` is implemented (a map built on these features can be certified)."""
+        return type(self).weighted_sum_bound is not FeatureMap.weighted_sum_bound
+
     def weighted_sum_bound(self, x: torch.Tensor, radius: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         """An upper bound of ``w^T phi`` over the closed balls ``|x' - x| <= radius``.
 

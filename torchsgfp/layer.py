@@ -44,7 +44,7 @@ import torch
 from torch import nn
 
 from . import validate
-from .check import check_step, path_length
+from .safety import check_step, path_length
 from .errors import InvalidInputError
 from .grad_mode import own_autograd, usable
 from .linalg import spd_solve

@@ -17,6 +17,7 @@ from torch import nn
 
 from .maps.base import OccupancyMap
 from .robots.base import Robot
+from .safety.limits import limit_excess
 
 
 @dataclass
@@ -26,14 +27,6 @@ class Samples:
     cost: torch.Tensor
     occupancy: torch.Tensor
     points: torch.Tensor
-
-
-def limit_excess(q: torch.Tensor, joint_limits: torch.Tensor | None) -> torch.Tensor:
-    """How far configurations ``q (..., D)`` lie outside ``joint_limits (2, D)``, per joint ``(..., D)``."""
-    if joint_limits is None:
-        return torch.zeros_like(q)
-    lo, hi = joint_limits.to(q)
-    return (q - hi).clamp(min=0) + (lo - q).clamp(min=0)
 
 
 def surrogate_cost(path: nn.Module, occupancy_map: OccupancyMap, robot: Robot, t: torch.Tensor,

@@ -9,7 +9,7 @@ from torch import nn
 from .errors import InvalidInputError
 from .features import FeatureMap, FourierFeatures, NystroemFeatures
 from .linalg import spd_solve
-from .maps.base import check_points
+from .validate import check_points
 
 TIME_FEATURES = ("fourier", "nystroem")
 

@@ -17,8 +17,6 @@ import torch.fx.experimental._config
 from tqdm.auto import tqdm
 
 from . import rng, validate
-from .certify import certify_path
-from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, interpolate, path_length, subdivision
 from .errors import InvalidInputError
 from .features import FeatureMap
 from .maps.base import OccupancyMap
@@ -28,10 +26,11 @@ from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient, smoothing_metric_inverse
 from .path import KernelPath, time_features
 from .offset import ROUTE_CLEARANCE_M, ROUTE_MARGIN_M, route_free, safe_smooth_route
-from .problem import Query, finish, offset_waypoints, prepare_query, route_grid, self_collision_depth
+from .problem import Query, finish, offset_waypoints, prepare_query, route_grid
 from .result import PlanResult, PlanStatus
 from .robots.base import Robot
-from .witness import Witnesses
+from .safety import WAYPOINT_STEP_M, DenseCheck, ValidityChecker, Witnesses, path_length
+from .safety.dense import interpolate, subdivision
 from .grad_mode import with_own_autograd
 
 CHECK_TIMES = 128  # times at which the convergence test reads each path
@@ -394,7 +393,7 @@ def plan(
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
         under ``p_safe`` and its whole swept footprint is certified so (:mod:`torchsgfp.certify`).
         Waypoints that leave the joint limits by at most
-        :data:`~torchsgfp.problem.LIMIT_TOLERANCE` (1e-3 rad or m) are clamped onto them before
+        :data:`~torchsgfp.safety.LIMIT_TOLERANCE` (1e-3 rad or m) are clamped onto them before
         every check, so a returned path lies inside the limits exactly; one that leaves them by
         more fails.
 
@@ -510,7 +509,8 @@ class _Loop:
         self.certified = torch.zeros_like(self.n, dtype=torch.bool)  # (B,) last check's footprint certified
         self.refused_best = torch.full_like(path.start[:, 0], float("inf"))  # (B,) lowest refused bound
         self.refused_stale = torch.zeros_like(self.n)  # (B,) refusals since that bound last fell
-        self.certify = True  # until the map or robot turns out to have no bound
+        self.checker = ValidityChecker(occupancy_map, query.robot, query.p_safe)
+        self.certify = self.checker.certifiable  # the map and robot offer a bound: certify passing paths
         self.witnesses = Witnesses(query.batch_size, occupancy_map.dim, path.start)  # where certificates refused
         self.min_waypoints = 256  # sample_path's base: plan()'s min_waypoints
 
@@ -527,22 +527,17 @@ class _Loop:
 
     def _dense(self, rows: torch.Tensor) -> torch.Tensor:
         waypoints = sample_path(self.path, self.robot, WAYPOINT_STEP_M, rows, base=self.min_waypoints)
-        check = dense_check(self.map, self.robot, waypoints, step=WAYPOINT_STEP_M)
+        sweep = self.checker.sweep(waypoints)
+        check = sweep.check
         self.queries += check.map_queries
         self.dense_occ[rows], self.dense_where[rows] = check.max_occupancy, check.worst_point
         self.dense_complete[rows] = check.complete
         self.checked.append((rows, waypoints))
-        self.collision[rows] = self_collision_depth(self.robot, waypoints)
+        self.collision[rows] = sweep.collision
         colliding = self.collision[rows] > 0  # finish() would refuse it: keep going
-        passed = (check.max_occupancy <= self.query.p_safe) & ~colliding
         self.certified[rows] = False
-        which = torch.nonzero(passed).flatten()
-        if self.certify and len(which):  # the sampled body points passed: does the whole footprint?
-            try:
-                cert = certify_path(self.map, self.robot, waypoints[which], self.query.p_safe)
-            except NotImplementedError:  # no bound for this map or robot: finish() says so, once
-                self.certify = False
-                return check.max_occupancy
+        if sweep.certificate is not None:  # the sampled body points passed: did the whole footprint?
+            which, cert = sweep.tried, sweep.certificate
             self.certified[rows[which]] = cert.certified
             self.count_refusals(rows[which], cert.certified, cert.bound)
             refused = ~cert.certified

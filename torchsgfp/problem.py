@@ -2,8 +2,8 @@
 
 As in OMPL, the problem (start, goal, robot, validity threshold) is kept apart from the planners:
 :func:`prepare_query` validates a batch of queries once for every planner, :func:`offset_waypoints`
-gives the shared starting path, and :func:`finish` is the one place where success is decided
-(the dense check at or under ``p_safe``, inside the joint limits, joining start and goal).
+gives the shared starting path, and :func:`finish` wraps every planner's answer into a
+:class:`PlanResult`, success decided by :class:`~torchsgfp.safety.ValidityChecker`.
 """
 from __future__ import annotations
 
@@ -13,17 +13,14 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .certify import certify_path, footprint_verdict
-from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, path_length
 from . import validate
 from .errors import InvalidInputError, InvalidQueryError
-from .maps.base import OccupancyMap, check_points
-from .objective import limit_excess
+from .maps.base import OccupancyMap
 from .result import PlanResult, PlanStatus
 from .robots.base import DiscRobot, PointRobot, Robot
+from .safety import DenseCheck, ValidityChecker, path_length
 from .timing import StageClock
-
-LIMIT_TOLERANCE = 1e-3  # rad or m: waypoints leaving a joint limit by at most this are clamped onto it (finish)
+from .validate import check_points
 
 
 @dataclass
@@ -74,30 +71,6 @@ def as_queries(value, dof: int, name: str, like: torch.Tensor) -> torch.Tensor:
     return value
 
 
-def standing_footprint(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe: float,
-                       rows: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Certify the robot's whole footprint at configurations ``q (B, D)`` (:func:`certify_path` of a
-    path that stays put), for ``rows (B,)`` bool (default all): ``certified (B,)`` (true for the
-    other rows, and for every row when the map or robot offers no bound), ``bound (B,)`` and
-    ``where (B, d)`` of a failure. The sampled body points can all read under ``p_safe`` while the
-    whole body does not: a one-cell obstacle between two rim points of a disc."""
-    certified = torch.ones(q.shape[0], dtype=torch.bool, device=q.device)
-    bound = q.new_zeros(q.shape[0])
-    where = q.new_zeros(q.shape[0], occupancy_map.dim)
-    rows = certified if rows is None else rows
-    try:
-        with torch.no_grad():  # first each body ball's bound as a whole: most configurations pass here
-            centres, radii = robot.footprint_balls(q)  # (B, S, d), (S,)
-            whole = occupancy_map.occupancy_bound(centres, radii.to(centres).expand(centres.shape[:-1])).amax(-1)
-    except NotImplementedError:  # no bound: the planner's own certificate says so at the end
-        return certified, bound, where
-    pick = torch.nonzero(rows & (whole > p_safe)).flatten()  # a host read: validation, not a loop
-    if len(pick):  # branch and bound for the rest
-        cert = certify_path(occupancy_map, robot, q[pick].unsqueeze(1).expand(-1, 2, -1), p_safe)
-        certified[pick], bound[pick], where[pick] = cert.certified, cert.bound.to(bound), cert.where.to(where)
-    return certified, bound, where
-
-
 def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str | list[str],
                    p_safe: float) -> list[str]:
     """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it can
@@ -108,52 +81,11 @@ def query_problems(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, n
 def query_verdicts(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, name: str | list[str],
                    p_safe: float) -> tuple[list[str], list[bool]]:
     """Why each configuration of ``q (B, D)`` cannot be a start or goal: ``(B,)`` strings, "" when it
-    can, and ``(B,)`` whether that is because it is outside the joint limits.
-
-    Outside the joint limits, a body point off the map, a body point above ``p_safe``, the robot in
-    contact with itself, or the whole footprint not certified at or under ``p_safe``
-    (:func:`standing_footprint`: no path from or to it could be). ``name`` labels the configurations (``name`` for one, ``name[b]`` in a batch), or
-    is a list of ``B`` labels. Checked for the whole batch at once; one host transfer of the verdicts.
-    """
-    B = q.shape[0]
-    labels = list(name) if not isinstance(name, str) else [name] if B == 1 else [f"{name}[{b}]" for b in range(B)]
-    with torch.no_grad():
-        body = robot(q)  # (B, U, d)
-        inside = occupancy_map.contains(body).all(-1)
-        occ = occupancy_map.verdict_occupancy(body).amax(-1)
-        excess = limit_excess(q, robot.joint_limits)  # (B, D)
-        depth = robot.self_collision(q)  # (B,) metres of self-penetration, or None (a rigid base)
-        depth = torch.zeros_like(occ) if depth is None else depth.to(occ)
-    off_limits = excess.amax(-1) > 1e-9
-    sampled_ok = ~off_limits & inside & (occ <= p_safe) & (depth <= 0)
-    certified, bound, spot = standing_footprint(occupancy_map, robot, q, p_safe, sampled_ok)
-    if bool(certified.all()) and bool(sampled_ok.all()):
-        return [""] * B, [False] * B
-    lo_hi = robot.joint_limits.tolist() if robot.joint_limits is not None else None
-    joint = (excess > 1e-9).to(torch.int8).argmax(-1).tolist()
-    off_limits, inside, occ, values = off_limits.tolist(), inside.tolist(), occ.tolist(), q.tolist()
-    depth = depth.tolist()
-    certified, bound, spot = certified.tolist(), bound.tolist(), spot.tolist()
-    problems = []
-    for b, label in enumerate(labels):
-        where = [round(v, 4) for v in values[b]]
-        if off_limits[b]:
-            j = joint[b]
-            problems.append(f"{label} violates the joint limits of joint {j}: {values[b][j]:.4g} not in "
-                            f"[{lo_hi[0][j]:.4g}, {lo_hi[1][j]:.4g}]")
-        elif not inside[b]:
-            problems.append(f"{label} {where} lies outside the map (bounds {occupancy_map.bounds().tolist()})")
-        elif occ[b] > p_safe:
-            problems.append(f"{label} {where} is not safe: occupancy {occ[b]:.3f} > p_safe {p_safe}")
-        elif depth[b] > 0:
-            problems.append(f"{label} {where} is not safe: the robot collides with itself ({depth[b]:.3g} m deep)")
-        elif not certified[b]:
-            problems.append(f"{label} {where} is not safe for the robot's whole footprint: occupancy bound "
-                            f"{bound[b]:.3f} > p_safe {p_safe} at {[round(v, 3) for v in spot[b]]} (its sampled "
-                            f"body points read {occ[b]:.3f} at most)")
-        else:
-            problems.append("")
-    return problems, off_limits
+    can, and ``(B,)`` whether that is because it is outside the joint limits
+    (:meth:`ValidityChecker.configuration_problems`; ``name`` labels the configurations:
+    :meth:`~torchsgfp.safety.ConfigurationVerdict.reasons`)."""
+    verdict = ValidityChecker(occupancy_map, robot, p_safe).configuration_problems(q)
+    return verdict.reasons(name), verdict.outside_limits.tolist()
 
 
 def start_goal_problems(occupancy_map: OccupancyMap, robot: Robot, start: torch.Tensor, goal: torch.Tensor,
@@ -331,89 +263,39 @@ def finish(
     collision: torch.Tensor | None = None,
     status: torch.Tensor | None = None,
 ) -> PlanResult:
-    """Dense-check ``waypoints (B, K, D)`` (body points at most :data:`~torchsgfp.check.WAYPOINT_STEP_M`
-    apart) and wrap everything into a :class:`PlanResult`.
+    """Judge ``waypoints (B, K, D)`` (body points at most :data:`~torchsgfp.safety.WAYPOINT_STEP_M`
+    apart) by :meth:`ValidityChecker.path_verdict` and wrap everything into a :class:`PlanResult`.
 
     ``success[b]`` is true only when the query was valid (``query.failures[b] == ""``), the planner
-    reported no failure (``failures[b] == ""``), the waypoints are finite, they start and end at the
-    query's start and goal, the dense check stays at or under ``p_safe``, the whole swept footprint
-    is certified at or under it (:func:`torchsgfp.certify.footprint_verdict`), no waypoint leaves the joint
-    limits (paths leaving them by at most :data:`LIMIT_TOLERANCE` are first clamped onto them, and every
-    verdict is on the clamped path: :func:`clamp_to_limits`) and the robot never collides with itself
-    (the rules of :func:`torchsgfp.plan`); otherwise
-    ``reason[b]`` says every reason why not, after the planner's ``notes[b]`` (e.g. "no grid route
-    found"). ``check``: a dense check of these waypoints already made; ``certified (B,)``: paths whose
-    footprint along these waypoints is already certified (:func:`torchsgfp.certify.certify_path`);
-    ``collision (B,)``: their self-collision sweep depth (:func:`self_collision_depth`), if already
-    computed along with ``check``. ``status (B,)``: the planner's own
-    :class:`~torchsgfp.result.PlanStatus` per query (``SUCCESS`` where it has none), reported where
-    the query fails, before the checks' (``CUT_OFF``, ``STUCK``, ``ITERATION_LIMIT``); needed for
-    every query with a ``failures`` entry. ``PlanResult.status`` follows the precedence of
-    :class:`~torchsgfp.result.PlanStatus`. The verdicts are computed for
-    the whole batch at once; only the reason strings are assembled per query, on the host.
+    reported no failure (``failures[b] == ""``) and the path passes the checker: finite, joining the
+    query's start and goal, the dense check at or under ``p_safe``, the whole swept footprint
+    certified at or under it, inside the joint limits (paths leaving them by at most
+    :data:`~torchsgfp.safety.LIMIT_TOLERANCE` are first clamped onto them, and every verdict is on
+    the clamped path) and never in contact with itself (the rules of :func:`torchsgfp.plan`);
+    otherwise ``reason[b]`` says every reason why not, after the planner's ``notes[b]`` (e.g. "no
+    grid route found"). ``check``: a dense check of these waypoints already made; ``certified
+    (B,)``: paths whose footprint along these waypoints is already certified; ``collision (B,)``:
+    their self-collision sweep depth, if already computed along with ``check``. ``status (B,)``: the
+    planner's own :class:`~torchsgfp.result.PlanStatus` per query (``SUCCESS`` where it has none),
+    reported where the query fails, before the checks' (``CUT_OFF``, ``STUCK``,
+    ``ITERATION_LIMIT``); needed for every query with a ``failures`` entry. ``PlanResult.status``
+    follows the precedence of :class:`~torchsgfp.result.PlanStatus`.
     """
-    waypoints = waypoints.detach()
     B = query.batch_size
-    waypoints, clamped = clamp_to_limits(waypoints, query.robot.joint_limits)
-    if bool(clamped.any()):  # the verdicts made before the clamp were for another path
-        check = collision = None
-        certified = None if certified is None else certified & ~clamped.to(certified.device)
     failures = [", ".join(f for f in pair if f) for pair in zip(query.failures or [""] * B, failures or [""] * B)]
     query.clock.start("checks")
-    finite = torch.isfinite(waypoints).all(-1).all(-1)
-    safe_wp = torch.where(finite.view(-1, 1, 1), waypoints, query.start.unsqueeze(1).expand_as(waypoints))
-    if check is None or not bool(finite.all()):
-        check, collision = dense_check(occupancy_map, query.robot, safe_wp, step=WAYPOINT_STEP_M), None
-    complete = torch.as_tensor(check.complete, device=waypoints.device).expand(B)
-    occ = torch.where(finite, check.max_occupancy, torch.full_like(check.max_occupancy, float("nan")))
-    # the ends are solved for in the path's dtype: allow its rounding (32 ulp), at least 1e-6 relative
-    tol = max(1e-6, 32 * torch.finfo(waypoints.dtype).eps)
-    scale = tol * (1 + torch.maximum(query.start.abs(), query.goal.abs()).amax(-1))
-    ends_ok = ((waypoints[:, 0] - query.start).abs().amax(-1) <= scale) & (
-        (waypoints[:, -1] - query.goal).abs().amax(-1) <= scale
-    )
-    excess = limit_excess(safe_wp, query.robot.joint_limits).amax(dim=(1, 2))
-    if collision is None:
-        collision = self_collision_depth(query.robot, safe_wp)  # (B,) metres, 0 when free
     planned = torch.tensor([not f for f in failures], device=waypoints.device)
-    success = planned & finite & complete & ends_ok & (occ <= query.p_safe) & (excess <= 0) & (collision <= 0)
-    known = torch.zeros_like(success) if certified is None else certified.to(success.device) & finite
-    verdict, uncertified = footprint_verdict(occupancy_map, query.robot, safe_wp, query.p_safe, success & ~known)
-    success = success & (verdict | known)
+    verdict = ValidityChecker(occupancy_map, query.robot, query.p_safe).path_verdict(
+        waypoints, query.start, query.goal, planned=planned, check=check, certified=certified, collision=collision)
     query.clock.stop()
-    status = _status(query, failures, status, success, [
-        (~(finite & complete & ends_ok), PlanStatus.DIVERGED), (~(occ <= query.p_safe), PlanStatus.UNSAFE),
-        (excess > 0, PlanStatus.OUTSIDE_LIMITS), (collision > 0, PlanStatus.SELF_COLLISION),
-        (~(verdict | known), PlanStatus.UNCERTIFIED)])
-    flags = torch.stack([finite, complete, ends_ok, occ <= query.p_safe, excess <= 0, collision <= 0], -1)
-    flags, occ_l, excess_l, depth_l = flags.tolist(), occ.tolist(), excess.tolist(), collision.tolist()
-    where_l = check.worst_point.tolist()
+    status = _status(query, failures, status, verdict.success, verdict.status)
     reason = []
     for b in range(B):
-        is_finite, is_complete, joins, safe, inside, free = flags[b]
-        problems = [failures[b]] if failures[b] else []
-        if problems:  # not planned: the checks of its placeholder path say nothing more
-            pass
-        elif not is_finite:
-            problems.append("path contains NaN or inf")
-        elif not is_complete:
-            problems.append("the path moves too far to check densely (it has diverged)")
-        elif not joins:
-            problems.append("path does not join the start and goal")
-        else:
-            if not safe:
-                where = [round(v, 3) for v in where_l[b]]
-                problems.append(f"dense check: max occupancy {occ_l[b]:.3f} > p_safe {query.p_safe} at {where}")
-            if not inside:
-                problems.append(f"the path leaves the joint limits by up to {excess_l[b]:.4g}")
-            if not free:
-                problems.append(f"the robot collides with itself, or its sweep cannot be certified free of it "
-                                f"(penetration up to {depth_l[b]:.3g} m)")
-        if uncertified[b]:
-            problems.append(uncertified[b])
+        problems = [failures[b]] if failures[b] else list(verdict.problems[b])
         if problems and notes and notes[b] and notes[b] not in problems[0]:
             problems.insert(0, notes[b])
         reason.append("; ".join(problems))
+    success, waypoints, occ, check = verdict.success, verdict.waypoints, verdict.max_occupancy, verdict.check
     return PlanResult(
         success=success.cpu(),
         path=path,
@@ -435,46 +317,19 @@ def finish(
 
 
 def _status(query: Query, failures: list[str], planner: torch.Tensor | None, success: torch.Tensor,
-            checks: list[tuple[torch.Tensor, PlanStatus]]) -> torch.Tensor:
+            checks: torch.Tensor) -> torch.Tensor:
     """``(B,)`` long :class:`PlanStatus` on the host: the first of the query's validation, the
-    ``planner``'s own verdict and the failed ``checks`` (``(failed (B,) bool, status)`` in order),
+    ``planner``'s own verdict and the ``checks``' (:attr:`~torchsgfp.safety.PathVerdict.status`),
     ``SUCCESS`` where ``success``. Raises ``ValueError`` for a ``failures`` entry without a status."""
     B = query.batch_size
     zero = torch.zeros(B, dtype=torch.long)
     given = [zero if query.status is None else query.status.cpu().long(),
              zero if planner is None else planner.cpu().long()]
     out = zero.clone()
-    for code in reversed(given + [torch.where(failed.cpu(), int(s), 0) for failed, s in checks]):
+    for code in reversed(given + [checks.cpu().long()]):
         out = torch.where(code != 0, code, out)  # the earliest non-SUCCESS wins
     out = torch.where(success.cpu(), 0, out)
     unexplained = [b for b, f in enumerate(failures) if f and int(out[b]) == PlanStatus.SUCCESS]
     if unexplained:
         raise ValueError(f"finish(): queries {unexplained} failed ({failures[unexplained[0]]!r}) without a status")
     return out
-
-
-def clamp_to_limits(waypoints: torch.Tensor, joint_limits: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
-    """``waypoints (B, K, D)`` with the paths that leave ``joint_limits (2, D)`` by at most
-    :data:`LIMIT_TOLERANCE` clamped onto them, and which paths were clamped ``(B,)`` bool; paths
-    that leave them by more (or hold NaN) are returned unchanged."""
-    if joint_limits is None:
-        return waypoints, torch.zeros(waypoints.shape[0], dtype=torch.bool, device=waypoints.device)
-    excess = limit_excess(waypoints, joint_limits).amax(dim=(1, 2))
-    near = (excess > 0) & (excess <= LIMIT_TOLERANCE)
-    if not bool(near.any()):
-        return waypoints, near
-    lo, hi = joint_limits.to(waypoints)
-    return torch.where(near.view(-1, 1, 1), torch.minimum(torch.maximum(waypoints, lo), hi), waypoints), near
-
-
-def self_collision_depth(robot: Robot, waypoints: torch.Tensor) -> torch.Tensor:
-    """Largest self-penetration (metres) of ``robot`` over the whole linear sweep of ``waypoints
-    (B, K, D)``: ``(B,)``, 0 only where certified free of self-collision between every pair of
-    consecutive waypoints (``robot.self_collision_sweep``; where no overlap is found at a checked
-    configuration, the value is the bound that could not be ruled out).
-
-    Zero for robots that cannot collide with themselves (``robot.self_collision_sweep`` returns None).
-    """
-    with torch.no_grad():
-        depth = robot.self_collision_sweep(waypoints.detach())
-    return waypoints.new_zeros(waypoints.shape[0]) if depth is None else depth

@@ -9,8 +9,9 @@ from . import validate
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap
 from .offset import free_region
-from .problem import Query, default_robot, route_grid, standing_footprint
+from .problem import Query, default_robot, route_grid
 from .robots.base import Robot, probe_directions
+from .safety import ValidityChecker
 
 
 def configuration_box(occupancy_map: OccupancyMap, robot: Robot) -> torch.Tensor:
@@ -37,18 +38,11 @@ def configuration_box(occupancy_map: OccupancyMap, robot: Robot) -> torch.Tensor
 def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe: float,
               clearance: float = 0.0) -> torch.Tensor:
     """``(N,)`` true where configuration ``q (N, D)`` of ``robot`` grown by ``clearance`` metres
-    (:meth:`Robot.inflated`) has every body point inside the map at or under ``p_safe``, no contact of the
-    robot with itself, and its whole
-    footprint certified so (:func:`~torchsgfp.problem.standing_footprint`, where the map and robot
-    give a bound): the configurations ``plan(..., clearance=clearance)`` accepts as a start or goal."""
-    robot = robot.inflated(clearance)
-    with torch.no_grad():
-        body = robot(q)  # (N, U, d)
-        free = occupancy_map.contains(body).all(-1) & (occupancy_map.verdict_occupancy(body).amax(-1) <= p_safe)
-        depth = robot.self_collision(q)  # (N,) or None: an arm in contact with itself is no start or goal
-        if depth is not None:
-            free = free & (depth <= 0)
-    return free & standing_footprint(occupancy_map, robot, q, p_safe, free)[0]
+    (:meth:`Robot.inflated`) is valid by :meth:`ValidityChecker.configuration_problems` (inside the
+    joint limits, every body point inside the map at or under ``p_safe``, no contact of the robot
+    with itself, its whole footprint certified so where the map and robot give a bound): the
+    configurations ``plan(..., clearance=clearance)`` accepts as a start or goal."""
+    return ValidityChecker(occupancy_map, robot.inflated(clearance), p_safe).configuration_problems(q).valid
 
 
 def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = None, *, generator: torch.Generator,

@@ -1,8 +1,8 @@
 """Warm replanning on a map that grows while the robot drives.
 
-- :class:`OptimisticMap`: the planning view of a partly observed :class:`BayesianHilbertMap`,
-  where space no data came near reads ``p_unknown`` (below ``p_safe``: a route may be planned
-  through it), and observed space reads the map (its mean or an upper quantile).
+The map planned on is usually an :class:`~torchsgfp.maps.OptimisticMap` (space no data came
+near reads ``p_unknown``, below ``p_safe``: a route may be planned through it).
+
 - :class:`Replanner`: keeps its path between calls. :meth:`Replanner.replan` re-anchors the path
   at the robot's configuration, continues optimising it for a few iterations (the time budget),
   and falls back to a fresh coarse-grid search when the warm path does not come out safe. A fresh
@@ -11,93 +11,27 @@
   ones wait (a doubling number of calls); when the search keeps proving the goal cut off on the
   known map, it gives up with that reason.
 - :func:`safe_prefix`: how far along a path the robot may drive, judged on the map itself
-  (unknown space reads 0.5, above ``p_safe``): what the robot executes is never the optimism.
+  (unknown space reads 0.5, above ``p_safe``) by :meth:`ValidityChecker.safe_prefix`: what the
+  robot executes is never the optimism.
 """
 from __future__ import annotations
 
 import inspect
-import itertools
 import math
 import time
 from dataclasses import dataclass
 
 import torch
 
-from .certify import certify_path
-from .check import WAYPOINT_STEP_M, check_step, dense_check, densify, path_length
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
-from .maps.bayesian import OBSERVED_SCALE, BayesianHilbertMap
 from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
 from .optim import RobbinsMonro
 from .planner import plan
 from .problem import default_robot
 from .result import PlanResult, PlanStatus
 from .robots.base import Robot
-
-
-class OptimisticMap(OccupancyMap):
-    """``s(x) p(x) + (1 - s(x)) p_unknown``: ``p`` the ``bayesian`` map's occupancy (mean, or its
-    ``k``-sigma upper quantile), ``s`` its coverage (:meth:`~BayesianHilbertMap.posterior`).
-
-    Args:
-        bayesian: the map, updated as scans arrive (the view follows it).
-        region: ``(2, d)`` metres, the box plans may use (e.g. the building's extent); it must
-            hold the goal, which may not have been seen yet.
-        k: ``None`` for the mean occupancy, else the quantile ``sigmoid(mean + k sigma)``.
-        p_unknown: the occupancy assumed where nothing was observed. Near that of observed free
-            space (about 0.02 on the bundled logs' maps) so that the edge of the observed region
-            pushes a path little: at 0.3 the step from unknown to free space pushed paths that
-            skirt the edge into the walls beside it, and fresh plans through Intel's doorways
-            needed 130-230 iterations instead of 6.
-    """
-
-    def __init__(self, bayesian: BayesianHilbertMap, region: torch.Tensor, k: float | None = None,
-                 p_unknown: float = 0.05):
-        super().__init__()
-        if not (isinstance(p_unknown, (int, float)) and 0 < p_unknown < 1):
-            raise InvalidInputError(f"p_unknown must be a probability in (0, 1), got {p_unknown!r}")
-        if k is not None and not (isinstance(k, (int, float)) and math.isfinite(k) and k >= 0):
-            raise InvalidInputError(f"k must be None or a finite number >= 0, got {k!r}")
-        region = torch.as_tensor(region)
-        if region.ndim != 2 or region.shape[0] != 2 or not bool((region[1] > region[0]).all()):
-            raise InvalidInputError(f"region must be (2, d) with its upper row above its lower, got {region.tolist()}")
-        self.bayesian, self.k, self.p_unknown = bayesian, k, float(p_unknown)
-        self.resolution = bayesian.resolution
-        self.register_buffer("region", region.to(bayesian.hilbert.weight.dtype))
-
-    @property
-    def dim(self) -> int:
-        return int(self.region.shape[1])
-
-    def bounds(self) -> torch.Tensor:
-        return self.region
-
-    def occupancy(self, points: torch.Tensor) -> torch.Tensor:
-        mean, variance, s = self.bayesian.posterior(points)
-        logit = mean if self.k is None else self.bayesian.quantile(mean, variance, self.k)
-        return s * torch.sigmoid(logit) + (1 - s) * self.p_unknown
-
-    def raster(self, lower: torch.Tensor, step: float, counts: list[int], chunk: int = 1 << 18) -> torch.Tensor:
-        """:meth:`OccupancyMap.raster`; the mean view's (``k`` None) by the features' separable
-        lattice sums (:meth:`~torchsgfp.features.SparseRBFFeatures.lattice_strips`) of the weights
-        and of the data's feature mass, not point queries (the coarse grid of every fresh plan is
-        a raster of the map as it is then). The quantile view queries points."""
-        if self.k is not None:
-            return super().raster(lower, step, counts, chunk)
-        feats, like = self.bayesian.hilbert.features, next(itertools.chain(self.parameters(), self.buffers()))
-        mean, mass = (torch.cat([part for _, part in feats.lattice_strips(w, lower, step, counts)])
-                      for w in (self.bayesian.hilbert.weight.detach(), self.bayesian.evidence))
-        s = 1 - torch.exp(-mass / OBSERVED_SCALE)
-        return (s * torch.sigmoid(mean) + (1 - s) * self.p_unknown).to(like)
-
-    def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
-        """``p_unknown + s (p - p_unknown)`` is at most ``p_unknown + s_max (p_max - p_unknown)^+``,
-        with the map's bounds over the ball (:meth:`BayesianHilbertMap.quantile_bound`,
-        :meth:`~BayesianHilbertMap.observed_bound`)."""
-        p_max = torch.sigmoid(self.bayesian.quantile_bound(centres, radius, self.k or 0.0))
-        s_max = self.bayesian.observed_bound(centres, radius)
-        return self.p_unknown + s_max * (p_max - self.p_unknown).clamp(min=0)
+from .safety import WAYPOINT_STEP_M, ValidityChecker, path_length, standing_footprint
 
 
 def resample(waypoints: torch.Tensor, num: int) -> torch.Tensor:
@@ -123,29 +57,15 @@ def reanchor(waypoints: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
 
 def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tensor, distance: float,
                 p_safe: float, tries: int = 6) -> torch.Tensor:
-    """How far the robot may drive along ``waypoints (K, D)``: at most ``distance`` metres
-    (configuration units), stopping before the first dense configuration with a body point above
-    ``p_safe`` on ``occupancy_map``, and certified (:func:`torchsgfp.certify.certify_path`: the
-    whole footprint, swept, stays at or under ``p_safe``), shortening the stretch by a fifth up to
-    ``tries`` times until it is.
+    """How far the robot may drive along ``waypoints (K, D)`` on ``occupancy_map``: at most
+    ``distance`` metres (configuration units), judged by :meth:`ValidityChecker.safe_prefix`
+    (stopping before the first dense configuration with a body point above ``p_safe``, the stretch
+    certified, shortened by a fifth up to ``tries`` times until it is).
 
     Returns ``(K', D)`` configurations from ``waypoints[0]``, no body point moving more than the
     map's check step between two; just ``waypoints[:1]`` when no stretch is safe.
     """
-    dense = densify(waypoints.unsqueeze(0), robot, check_step(occupancy_map))[0]
-    s = torch.cat([dense.new_zeros(1), (dense[1:] - dense[:-1]).norm(dim=-1).cumsum(0)])
-    dense = dense[s <= distance]
-    with torch.no_grad():
-        occ = occupancy_map.verdict_occupancy(robot(dense)).amax(-1)
-    bad = torch.nonzero(occ > p_safe).flatten()
-    end = int(bad[0]) if len(bad) else len(dense)
-    for _ in range(tries):
-        if end < 2:
-            break
-        if bool(certify_path(occupancy_map, robot, dense[:end].unsqueeze(0), p_safe).certified[0]):
-            return dense[:end]
-        end = int(0.8 * end)
-    return dense[:1]
+    return ValidityChecker(occupancy_map, robot, p_safe).safe_prefix(waypoints, distance, tries)
 
 
 _PLAN_LR = inspect.signature(plan).parameters["lr"].default
@@ -156,7 +76,7 @@ class Replan:
     """One :meth:`Replanner.replan`. ``kind``:
 
     - ``"kept"``: the kept path, re-anchored, still passes the dense check at the planners'
-      waypoint step (:data:`~torchsgfp.check.WAYPOINT_STEP_M`) on the map now: nothing to optimise;
+      waypoint step (:data:`~torchsgfp.safety.WAYPOINT_STEP_M`) on the map now: nothing to optimise;
     - ``"warm"``: optimised on from the kept path; ``"fresh"``: a new coarse-grid search and plan
       that ended in this call (safe, or failed in all its stages);
     - ``"partial"``: a fresh plan ran out of its budget in this call; the next call goes on with it
@@ -252,6 +172,11 @@ class Replanner:
     def p_safe(self) -> float:
         return float(self.options.get("p_safe", 0.45))
 
+    @property
+    def checker(self) -> ValidityChecker:
+        """The rule the kept path and the robot's start are judged by, on the map as it is now."""
+        return ValidityChecker(self.map, self.robot, self.p_safe)
+
     def _plan(self, q: torch.Tensor, offset, iterations: int, **override) -> PlanResult:
         options = {**self.options, **override}
         return plan(self.map, q, self.goal, self.robot, seed=self.seed + self.calls, offset=offset,
@@ -286,7 +211,7 @@ class Replanner:
             warm = reanchor(self.waypoints, q)
             warm[-1] = self.goal
             if not self._distrusted:
-                check = dense_check(self.map, self.robot, warm.unsqueeze(0), step=WAYPOINT_STEP_M)
+                check = self.checker.dense(warm.unsqueeze(0), step=WAYPOINT_STEP_M)
                 if bool(torch.as_tensor(check.complete).all()) and float(check.max_occupancy[0]) <= self.p_safe:
                     self.waypoints, self._stage, self._partial = warm, None, None
                     return Replan("kept", True, warm, "", time.perf_counter() - t0, status=PlanStatus.SUCCESS)
@@ -325,13 +250,13 @@ class Replanner:
         """Why no plan from ``q (D,)`` could be safe: its sampled body points pass but its
         footprint is not certified at or under ``p_safe``; ``""`` otherwise (a start whose sampled
         points fail is :func:`torchsgfp.plan`'s to refuse)."""
-        with torch.no_grad():
-            if float(self.map.verdict_occupancy(self.robot(q.unsqueeze(0))).max()) > self.p_safe:
-                return ""
-        cert = certify_path(self.map, self.robot, q.expand(2, -1).unsqueeze(0), self.p_safe)
-        return "" if bool(cert.certified[0]) else (
+        q = q.unsqueeze(0)
+        if float(self.checker.body_occupancy(q).max()) > self.p_safe:
+            return ""
+        certified, bound, _ = standing_footprint(self.map, self.robot, q, self.p_safe)
+        return "" if bool(certified[0]) else (
             f"the footprint at the start is not certified at or under p_safe {self.p_safe} (occupancy bound "
-            f"{float(cert.bound[0]):.3f}): nothing planned")
+            f"{float(bound[0]):.3f}): nothing planned")
 
     def _stages(self) -> list[tuple[float | None, str, int]]:
         """A fresh plan's stages, ``(grid cell, offset, iterations)``: on the ``grid_cell`` coarse

@@ -1,4 +1,4 @@
-"""Checks of scalar arguments: one place that decides what "a real number" and "an integer" are.
+"""Checks of arguments: one place that decides what "a real number", "an integer" and "points" are.
 
 Every numeric type a caller may hold is accepted: Python ``int``/``float``, NumPy scalars and 0-d
 arrays, and 0-d torch tensors (any device but ``meta``, any real dtype). Booleans, strings, complex
@@ -101,4 +101,18 @@ def seed(value, name: str = "seed", error: type[TorchSGFPError] = InvalidInputEr
     return integer(value, name, ge=SEED_RANGE[0], le=SEED_RANGE[1], error=error)
 
 
-__all__ = ["real", "integer", "seed", "SEED_RANGE"]
+
+def check_points(points: torch.Tensor, dim: int, name: str, values: bool = True) -> None:
+    """Raise :class:`InvalidInputError` unless ``points`` is a float tensor ``(..., dim)``, and finite
+    when ``values`` (a check that reads the values: one host synchronisation)."""
+    if not isinstance(points, torch.Tensor):
+        raise InvalidInputError(f"{name} must be a torch.Tensor, got {type(points).__name__}")
+    if not points.is_floating_point():
+        raise InvalidInputError(f"{name} must be a floating-point tensor, got {points.dtype}")
+    if points.ndim == 0 or points.shape[-1] != dim:
+        raise InvalidInputError(f"{name} must have shape (..., {dim}), got {tuple(points.shape)}")
+    if values and not torch.isfinite(points).all():
+        raise InvalidInputError(f"{name} contains NaN or inf")
+
+
+__all__ = ["real", "integer", "seed", "check_points", "SEED_RANGE"]

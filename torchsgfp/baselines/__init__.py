@@ -1,8 +1,9 @@
 """The planners the paper compares against, on the same maps, robots and :class:`PlanResult`.
 
-Every planner is ``plan_<name>(occupancy_map, start, goal, robot=None, seed=0, p_safe=0.5,
+Every planner is ``plan_<name>(occupancy_map, start, goal, robot=None, seed=0, p_safe=0.45,
 **options) -> PlanResult`` with ``start``/``goal`` of shape ``(D,)`` or ``(B, D)``; success is
-decided only by the dense check (``max_occupancy <= p_safe``).
+decided as for :func:`torchsgfp.plan`, by :class:`~torchsgfp.safety.ValidityChecker` (the dense
+check at or under ``p_safe``, the footprint certificate, the joint limits and self-collision).
 
 * :func:`plan_gp` -- stochastic GP path planner (Francis et al., ICRA 2017); :func:`time_gp_update`
   times one of its updates at ``N`` observations.

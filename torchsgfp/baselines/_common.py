@@ -13,11 +13,11 @@ from collections.abc import Callable
 
 import torch
 
-from ..check import dense_check
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
 from ..path import resample_by_arc_length
 from ..problem import Query, default_robot, finish, offset_waypoints, prepare_query
+from ..safety import ValidityChecker
 from ..result import PlanStatus
 from ..robots.base import Robot
 
@@ -131,6 +131,7 @@ class Convergence:
 
     def __init__(self, occupancy_map: OccupancyMap, query: Query, tolerance: float, stop_when_safe: bool = False):
         self.map, self.query, self.tolerance, self.stop_when_safe = occupancy_map, query, tolerance, stop_when_safe
+        self.checker = ValidityChecker(occupancy_map, query.robot, query.p_safe)
         B = query.batch_size
         self.done = torch.zeros(B, dtype=torch.bool, device=query.start.device)
         self.iterations = torch.zeros(B, dtype=torch.long)
@@ -143,7 +144,7 @@ class Convergence:
         """After iteration ``n`` (0-based) with waypoints ``(B, K, D)``: the bool ``(B,)`` mask of
         queries still running."""
         with self.query.clock.stage("checks"):
-            result = dense_check(self.map, self.query.robot, waypoints)
+            result = self.checker.dense(waypoints)
         self.map_queries += result.map_queries
         occ = torch.where(self.done, self._previous, result.max_occupancy)  # finished queries keep their figure
         self.history.append(occ.detach().cpu())

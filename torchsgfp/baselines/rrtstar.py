@@ -7,7 +7,7 @@ when every body point of the robot has occupancy at or under ``p_safe``; and a m
 that checks an edge by linear interpolation fine enough that no body point moves more than
 ``edge_resolution`` between checked configurations, all of them checked in one batched map query.
 By default ``edge_resolution`` is ``check_step(map)`` (1 cm, or a map cell), exactly how
-:func:`~torchsgfp.check.dense_check` checks a path; a coarser one (OMPL's own default is 1% of the
+:func:`~torchsgfp.safety.dense_check` checks a path; a coarser one (OMPL's own default is 1% of the
 space's extent) checks far fewer configurations but may accept an edge that grazes an obstacle
 between two checks -- the returned path is still dense-checked, so such a plan is not a success. The objective
 is path length. The budget is ``max_iterations`` RRT* iterations (deterministic) and optionally a
@@ -24,7 +24,7 @@ import math
 
 import torch
 
-from ..check import check_step, densify
+from ..safety import ValidityChecker, check_step, densify
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
 from ..result import PlanResult, PlanStatus
@@ -50,18 +50,17 @@ class _Validity:
 
     def __init__(self, occupancy_map: OccupancyMap, robot: Robot, p_safe: float, like: torch.Tensor,
                  step: float | None = None):
-        self.map, self.robot, self.p_safe, self.like = occupancy_map, robot, p_safe, like
+        self.checker, self.robot, self.like = ValidityChecker(occupancy_map, robot, p_safe), robot, like
+        self.body_points = robot.num_body_points
         self.step = check_step(occupancy_map) if step is None else float(step)
         self.checks = 0  # configurations checked
         self.queries = 0  # body-point occupancy queries
 
     def _valid(self, q: torch.Tensor) -> bool:
         """All configurations ``q (n, D)`` valid?"""
-        with torch.no_grad():
-            body = self.robot(q)  # (n, U, d)
-            self.checks += q.shape[0]
-            self.queries += body.shape[0] * body.shape[1]
-            return bool((self.map.verdict_occupancy(body) <= self.p_safe).all())
+        self.checks += q.shape[0]
+        self.queries += q.shape[0] * self.body_points
+        return bool((self.checker.body_occupancy(q) <= self.checker.p_safe).all())
 
     def state(self, s, dof: int) -> bool:
         return self._valid(torch.tensor([[s[i] for i in range(dof)]], dtype=self.like.dtype, device=self.like.device))

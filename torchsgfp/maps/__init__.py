@@ -1,5 +1,6 @@
 """Occupancy maps (differentiable ``nn.Module`` classes) and the readers that build them."""
-from .base import OccupancyMap, check_points
+from ..validate import check_points
+from .base import OccupancyMap
 from .compiled import CompiledMap, compiled
 from .costmap import CostMap
 from .carmen import LaserScans, read_carmen, training_points

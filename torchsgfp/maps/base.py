@@ -8,7 +8,7 @@ from collections.abc import Iterator
 import torch
 from torch import nn
 
-from ..errors import InvalidInputError
+from ..validate import check_points
 
 
 class OccupancyMap(nn.Module):
@@ -26,6 +26,13 @@ class OccupancyMap(nn.Module):
     # occupancy_bound costs O(1) a ball (a grid's max-pooled tables): the coarse grid of the offset
     # search then also bounds the robot's disc at every free cell's centre (offset._certify_centres)
     cheap_bound: bool = False
+
+    @property
+    def has_bound(self) -> bool:
+        """Whether :meth:`occupancy_bound` is implemented, so that this map's paths can be certified
+        for the robot's whole footprint (:mod:`torchsgfp.safety.certificate`). True where a subclass
+        overrides it; maps that wrap others answer for what they wrap."""
+        return type(self).occupancy_bound is not OccupancyMap.occupancy_bound
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         check_points(points, self.dim, "points", values=False)
@@ -49,7 +56,8 @@ class OccupancyMap(nn.Module):
 
         ``centres (..., d)`` metres, ``radius (...)`` or a float, metres (>= 0) -> ``(...)`` in
         ``[0, 1]``: no point of ball ``i`` has a verdict occupancy above entry ``i``. Footprint
-        certification (:mod:`torchsgfp.certify`) relies on it; a map without one cannot be certified.
+        certification (:mod:`torchsgfp.safety.certificate`) relies on it; a map without one
+        (:attr:`has_bound` false) cannot be certified.
         """
         raise NotImplementedError(
             f"{type(self).__name__} has no occupancy_bound(centres, radius): its plans cannot be certified "
@@ -100,15 +108,3 @@ def ball_radius(centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Te
     """``radius`` (a float or a tensor broadcasting to ``centres.shape[:-1]``) as a tensor of that shape."""
     return torch.as_tensor(radius, dtype=centres.dtype, device=centres.device).expand(centres.shape[:-1])
 
-
-def check_points(points: torch.Tensor, dim: int, name: str, values: bool = True) -> None:
-    """Raise :class:`InvalidInputError` unless ``points`` is a float tensor ``(..., dim)``, and finite
-    when ``values`` (a check that reads the values: one host synchronisation)."""
-    if not isinstance(points, torch.Tensor):
-        raise InvalidInputError(f"{name} must be a torch.Tensor, got {type(points).__name__}")
-    if not points.is_floating_point():
-        raise InvalidInputError(f"{name} must be a floating-point tensor, got {points.dtype}")
-    if points.ndim == 0 or points.shape[-1] != dim:
-        raise InvalidInputError(f"{name} must have shape (..., {dim}), got {tuple(points.shape)}")
-    if values and not torch.isfinite(points).all():
-        raise InvalidInputError(f"{name} contains NaN or inf")

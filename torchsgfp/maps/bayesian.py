@@ -210,6 +210,10 @@ class BayesianHilbertMap(OccupancyMap):
         total = self.hilbert.features.weighted_sum_bound(x, r, self.evidence) if len(x) else r
         return (1 - torch.exp(-total.clamp(min=0) / OBSERVED_SCALE)).reshape(centres.shape[:-1]).to(centres.dtype)
 
+    @property
+    def has_bound(self) -> bool:
+        return self.hilbert.features.has_bound
+
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         """Upper bound of the (mean) occupancy over balls (:meth:`OccupancyMap.occupancy_bound`)."""
         return torch.sigmoid(self.quantile_bound(centres, radius))
@@ -256,6 +260,10 @@ class QuantileMap(OccupancyMap):
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
         mean, variance, _ = self.bayesian.posterior(points)
         return torch.sigmoid(self.bayesian.quantile(mean, variance, self.k))
+
+    @property
+    def has_bound(self) -> bool:
+        return self.bayesian.has_bound
 
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         return torch.sigmoid(self.bayesian.quantile_bound(centres, radius, self.k))

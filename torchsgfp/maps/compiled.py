@@ -44,6 +44,10 @@ class CompiledMap(OccupancyMap):
     def verdict_occupancy(self, points: torch.Tensor) -> torch.Tensor:
         return self.inner.verdict_occupancy(points)
 
+    @property
+    def has_bound(self) -> bool:
+        return self.inner.has_bound
+
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         return self.inner.occupancy_bound(centres, radius)
 

@@ -14,7 +14,8 @@ from ..cache import mark_saved
 from ..errors import InvalidInputError, MapFormatError
 from ..features import FeatureMap, FourierFeatures, NystroemFeatures, SparseRBFFeatures
 from ..invariant import aligned
-from .base import OccupancyMap, _strip_rows, ball_radius, check_points
+from ..validate import check_points
+from .base import OccupancyMap, _strip_rows, ball_radius
 from .online import balanced_weights, newton_steps
 from .training import LazyAdam, TouchedGradient, one_cycle, space_order
 
@@ -269,6 +270,11 @@ class HilbertMap(OccupancyMap):
 
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
         return aligned(torch.sigmoid, self.logit(points))  # batch-invariant: see torchsgfp.invariant
+
+    @property
+    def has_bound(self) -> bool:
+        """Whether the features bound their weighted sum over a ball (:attr:`FeatureMap.has_bound`)."""
+        return self.features.has_bound
 
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         """Upper bound of the occupancy over balls (:meth:`OccupancyMap.occupancy_bound`).

@@ -19,7 +19,7 @@ import torch
 
 from ..errors import InvalidInputError
 from ..features import SparseRBFFeatures
-from .base import check_points
+from ..validate import check_points
 from .carmen import LaserScans, training_points
 
 

@@ -55,6 +55,10 @@ class VerdictMap(OccupancyMap):
         mine = self.verdict.verdict_occupancy(points)
         return mine if self.combine == "verdict" else torch.maximum(self.reading.verdict_occupancy(points), mine)
 
+    @property
+    def has_bound(self) -> bool:
+        return self.verdict.has_bound and (self.combine == "verdict" or self.reading.has_bound)
+
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         mine = self.verdict.occupancy_bound(centres, radius)
         return mine if self.combine == "verdict" else torch.maximum(self.reading.occupancy_bound(centres, radius), mine)

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from ..errors import InvalidInputError, InvalidQueryError
-from ..maps.base import check_points
+from ..validate import check_points
 
 
 class Robot(nn.Module):
@@ -29,9 +29,16 @@ class Robot(nn.Module):
     def forward(self, q: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    @property
+    def has_footprint(self) -> bool:
+        """Whether :meth:`footprint_balls` is implemented, so that this robot's paths can be certified
+        (:mod:`torchsgfp.safety.certificate`). True where a subclass overrides it."""
+        return type(self).footprint_balls is not Robot.footprint_balls
+
     def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The robot's whole body at ``q (..., D)`` as a union of balls: centres ``(..., S, d)`` and
-        radii ``(S,)``, metres. Footprint certification (:mod:`torchsgfp.certify`) checks these."""
+        radii ``(S,)``, metres. Footprint certification (:mod:`torchsgfp.safety.certificate`) checks
+        these; a robot without them (:attr:`has_footprint` false) cannot be certified."""
         raise NotImplementedError(f"{type(self).__name__} has no footprint_balls(q): its plans cannot be certified")
 
     def self_collision(self, q: torch.Tensor) -> torch.Tensor | None:
@@ -46,7 +53,7 @@ class Robot(nn.Module):
 
     # Body points are an affine function of the configuration (a translating body): a linear
     # interpolation in q moves every body point linearly, so the moves between the ends bound
-    # the moves along it, and one subdivision (torchsgfp.check.densify) suffices.
+    # the moves along it, and one subdivision (torchsgfp.safety.densify) suffices.
     sweeps_linearly: bool = False
 
     def body_moves(self, q: torch.Tensor) -> torch.Tensor:
@@ -121,6 +128,10 @@ class InflatedRobot(Robot):
         body = self.robot(q)  # (..., U, d)
         rim = body.unsqueeze(-2) + self.clearance * probe_directions(body.shape[-1], body)  # (..., U, K, d)
         return torch.cat([body, rim.flatten(-3, -2)], -2)
+
+    @property
+    def has_footprint(self) -> bool:
+        return self.robot.has_footprint
 
     def footprint_balls(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         centres, radii = self.robot.footprint_balls(q)

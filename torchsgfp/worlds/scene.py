@@ -9,7 +9,7 @@ from typing import Any, Sequence
 import torch
 
 from ..errors import InvalidInputError
-from ..maps.base import check_points
+from ..validate import check_points
 from .primitives import PRIMITIVES, Primitive, _positive, _slab_interval, _vector
 from .sensors import Scans, _beam_pattern, _frames
 
@@ -125,7 +125,7 @@ class Scene:
     def path_clearance(self, robot, waypoints: torch.Tensor, step: float | None = None) -> PathClearance:
         """Ground truth for planned paths: the least signed distance of any body point along them.
 
-        The polylines are densified (:func:`torchsgfp.check.densify`) so that no body point moves
+        The polylines are densified (:func:`torchsgfp.safety.densify`) so that no body point moves
         more than ``step`` between checked configurations, as the planners' dense check does; a
         path collides when some body point lies strictly inside an obstacle.
 
@@ -134,12 +134,12 @@ class Scene:
                 points are what is checked; for a disc, :class:`~torchsgfp.robots.PointRobot`
                 clearance minus the radius is the exact footprint's clearance).
             waypoints: ``(B, K, D)`` or ``(K, D)`` configurations.
-            step: metres; default :data:`torchsgfp.check.MAX_STEP_M` (1 cm).
+            step: metres; default :data:`torchsgfp.safety.dense.MAX_STEP_M` (1 cm).
 
         Returns:
             :class:`PathClearance` with ``(B,)`` fields.
         """
-        from ..check import MAX_STEP_M, densify
+        from ..safety.dense import MAX_STEP_M, densify
 
         step = MAX_STEP_M if step is None else _positive(step, "step")
         if robot.workspace_dim != self.dim:
