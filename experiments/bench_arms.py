@@ -71,10 +71,11 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
-from torchsgfp.arm_offset import ARM_OPTIONS, resample, via_offset  # noqa: E402
+from torchsgfp.arm_offset import ARM_OPTIONS, via_offset  # noqa: E402
 from torchsgfp.maps.costmap import CostMap  # noqa: E402
 from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  # noqa: E402
 from torchsgfp.check import densify, path_length  # noqa: E402
+from torchsgfp.path import resample_by_arc_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402
 from torchsgfp.robots import Robot, load_robot  # noqa: E402
 from torchsgfp.robots.self_collision import penetration  # noqa: E402
@@ -219,7 +220,7 @@ def smoothness(waypoints: torch.Tensor, points: int = SMOOTHNESS_POINTS) -> floa
     ``int_0^1 |d^2 q / ds^2|^2 ds`` is taken by second differences (rad^2; 0 for a straight line,
     ``L^4 / rho^2`` for an arc of radius ``rho``). Kinks of a polyline count at this resolution.
     """
-    q = resample(waypoints.double(), points)
+    q = resample_by_arc_length(waypoints.double()[None], points)[0]
     h = 1.0 / (points - 1)
     acc = (q[2:] - 2 * q[1:-1] + q[:-2]) / h ** 2
     return float((acc ** 2).sum() * h)

@@ -18,7 +18,8 @@ import torch
 
 import torchsgfp
 from torchsgfp import InvalidInputError, InvalidQueryError, URDFRobot, load_robot, worlds
-from torchsgfp.arm_offset import ARM_OPTIONS, resample, segment_occupancy, via_offset
+from torchsgfp.arm_offset import ARM_OPTIONS, segment_occupancy, via_offset
+from torchsgfp.path import resample_by_arc_length
 from torchsgfp.safety.dense import densify
 from torchsgfp.cli import main
 from torchsgfp.maps.base import OccupancyMap
@@ -215,7 +216,7 @@ def test_segment_occupancy_and_resample(planar):
     assert per.shape == (9,) and float(per.max()) > 0.9  # the straight swing hits something
     torch.testing.assert_close(segment_occupancy(occupancy_map, planar, start, goal, checks=9), per.max())
     chain = torch.tensor([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]], dtype=F64)
-    out = resample(chain, 4)
+    out = resample_by_arc_length(chain[None], 4)[0]
     torch.testing.assert_close(out, torch.tensor([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [1.0, 2.0]], dtype=F64))
 
 

@@ -17,7 +17,8 @@ from torchsgfp.maps.raycast import LogOddsGrid, traverse
 from torchsgfp.optim import RobbinsMonro
 from torchsgfp.result import PlanStatus
 from torchsgfp.maps.optimistic import OptimisticMap
-from torchsgfp.replan import Replanner, reanchor, resample, safe_prefix
+from torchsgfp.path import resample_by_arc_length
+from torchsgfp.replan import Replanner, reanchor, safe_prefix
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_truth_grid_of_real_scans(intel_start):
 
 def test_resample_and_reanchor():
     wp = torch.tensor([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])
-    out = resample(wp, 8)
+    out = resample_by_arc_length(wp[None], 8)[0]
     assert torch.equal(out[0], wp[0]) and torch.equal(out[-1], wp[-1])
     steps = (out[1:] - out[:-1]).norm(dim=-1)
     assert torch.allclose(steps, torch.full_like(steps, 1.0), atol=1e-5)

@@ -43,6 +43,7 @@ from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .validate import check_points
 from .optim import RobbinsMonro
+from .path import resample_by_arc_length
 from .robots.base import Robot
 
 SMALL_ROADMAP = 16  # via_offset first tries a roadmap of a quarter of `samples` nodes (at least this many)
@@ -190,18 +191,6 @@ def _shortcut(occupancy_map, robot, chain: list[torch.Tensor], p_block: float, e
     return out
 
 
-def resample(chain: torch.Tensor, points: int) -> torch.Tensor:
-    """Polyline ``chain (K, D)`` -> ``(points, D)`` configurations evenly spaced along it (ends kept)."""
-    seg = (chain[1:] - chain[:-1]).norm(dim=-1)
-    s = torch.cat([seg.new_zeros(1), seg.cumsum(0)])
-    if float(s[-1]) == 0:
-        return chain[:1].expand(points, -1).clone()
-    u = torch.linspace(0, float(s[-1]), points, dtype=chain.dtype, device=chain.device)
-    k = torch.searchsorted(s, u, right=True).clamp(1, len(chain) - 1) - 1
-    frac = ((u - s[k]) / seg[k].clamp(min=1e-12)).clamp(0, 1).unsqueeze(-1)
-    return chain[k] + frac * (chain[k + 1] - chain[k])
-
-
 def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_block: float = 0.3,
                samples: int = 256, neighbours: int = 10, uniform: float = 0.5, spread: float = 0.3,
                edge_step: float = 0.1, rounds: int = 200, points: int = 64, margin: float = 0.1,
@@ -271,8 +260,8 @@ def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_bloc
                     break
         clear.append(via is not None)
         chain = _shortcut(occupancy_map, robot, [a, *via, b], limit, edge_step) if via else [a, b]
-        out.append(resample(torch.stack(chain), points))
+        out.append(resample_by_arc_length(torch.stack(chain)[None], points)[0])
     return torch.stack(out), torch.tensor(clear)
 
 
-__all__ = ["ARM_OPTIONS", "via_offset", "segment_occupancy", "resample"]
+__all__ = ["ARM_OPTIONS", "via_offset", "segment_occupancy"]

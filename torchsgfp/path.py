@@ -43,7 +43,9 @@ OFFSET_POINTS = 256  # an offset polyline is fitted at this many points, equally
 
 
 def resample_by_arc_length(waypoints: torch.Tensor, num: int) -> torch.Tensor:
-    """Polylines ``(B, K, D)`` -> ``(B, num, D)`` equally spaced along their length, same ends.
+    """Polylines ``(B, K, D)`` -> ``(B, num, D)`` equally spaced along their length, same ends: the
+    one arc-length resampler (offsets, warm starts, arm routes, datasets; a single polyline is
+    ``waypoints[None]``).
 
     Differentiable in ``waypoints`` (piecewise linear); a polyline of zero length stays where it is.
     """

@@ -27,25 +27,12 @@ from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
 from .optim import RobbinsMonro
+from .path import resample_by_arc_length
 from .planner import plan
 from .problem import default_robot
 from .result import PlanResult, PlanStatus
 from .robots.base import Robot
 from .safety import WAYPOINT_STEP_M, ValidityChecker, path_length, standing_footprint
-
-
-def resample(waypoints: torch.Tensor, num: int) -> torch.Tensor:
-    """``num`` points evenly spaced by arc length along the polyline ``waypoints (K, D)`` -> ``(num, D)``."""
-    seg = (waypoints[1:] - waypoints[:-1]).norm(dim=-1)
-    s = torch.cat([seg.new_zeros(1), seg.cumsum(0)])
-    if float(s[-1]) <= 0:
-        return waypoints[:1].expand(num, -1).clone()
-    u = torch.linspace(0, float(s[-1]), num, dtype=s.dtype, device=s.device)
-    i = torch.searchsorted(s, u, right=True).clamp(1, len(s) - 1)
-    frac = ((u - s[i - 1]) / (s[i] - s[i - 1]).clamp(min=1e-12)).unsqueeze(-1)
-    out = waypoints[i - 1] + frac * (waypoints[i] - waypoints[i - 1])
-    out[0], out[-1] = waypoints[0], waypoints[-1]
-    return out
 
 
 def reanchor(waypoints: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
@@ -219,7 +206,7 @@ class Replanner:
         if why:
             return Replan("held", False, None, why, time.perf_counter() - t0, status=PlanStatus.INVALID_START)
         if self.waypoints is not None and self._stage is None:
-            result = self._timed(q, resample(warm, self.num_waypoints).unsqueeze(0),
+            result = self._timed(q, resample_by_arc_length(warm[None], self.num_waypoints),
                                  max(self.min_iterations, int(self.budget_s / self._iteration_s)))
             if bool(result.success[0]):
                 self.waypoints, self._distrusted = result.waypoints[0], False

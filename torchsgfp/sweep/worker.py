@@ -14,10 +14,10 @@ import traceback
 
 import torch
 
-from ..arm_offset import resample
 from ..maps import load_map
 from ..maps.base import OccupancyMap
 from ..optim import RobbinsMonro
+from ..path import resample_by_arc_length
 from ..problem import default_robot, start_goal_verdicts
 from ..result import PlanResult, PlanStatus
 from ..robots import DiscRobot, Robot, SphereRobot, load_robot
@@ -140,7 +140,7 @@ class SweepWorker:
         if i is None:
             return {**row, "success": False, "status": refused[0].name, "reason": refused[1], "max_occupancy": math.nan,
                     "length": math.nan, "samples": 0, "iterations": 0, "time_s": 0.0, "batch_size": 0, "waypoints": None}
-        wp = resample(result.waypoints[i].detach().double(), task.waypoints)
+        wp = resample_by_arc_length(result.waypoints[i:i + 1].detach().double(), task.waypoints)[0]
         return {**row, "success": bool(result.success[i]), "status": result.status_name(i),
                 "reason": result.reason[i] if result.reason else "",
                 "max_occupancy": float(result.max_occupancy[i]), "length": float(result.length[i]),
