@@ -134,7 +134,7 @@ def test_translating_bodies_move_as_their_body_points_do(robot):
 def test_sample_path_reads_each_path_as_the_path_itself_does(intel_map, queries):
     """Rows of different lengths are evaluated in groups up to their own end: every returned
     configuration is the path at its own time (times recovered from the path's own samples)."""
-    from torchsgfp.planner import sample_path
+    from torchsgfp.loop import sample_path
     start, goal = queries
     result = plan(intel_map, start, goal, seed=0, max_iterations=3)
     path = result.path

@@ -51,7 +51,8 @@ from .linalg import spd_solve
 from .maps.base import OccupancyMap
 from .objective import midpoint_times, path_energy
 from .path import KernelPath
-from .planner import plan, sample_path
+from .loop import sample_path
+from .planner import plan
 from .problem import as_queries, finish, offset_waypoints, prepare_query
 from .result import PlanResult
 from .robots.base import Robot
