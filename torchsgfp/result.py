@@ -38,9 +38,11 @@ class PlanStatus(IntEnum):
 class PlanResult:
     """The outcome of planning ``B`` queries at once (every planner in torchsgfp returns one).
 
-    Tensors lead with the batch dimension ``B``. ``success[b]`` is true only when the dense check
-    of path ``b`` (every body point, no body point moving more than 1 cm between checks) stays at
-    or under ``p_safe``; otherwise ``reason[b]`` says why not.
+    Tensors lead with the batch dimension ``B``. ``success[b]`` is true only when path ``b`` passes
+    :meth:`~torchsgfp.safety.ValidityChecker.path_verdict`: its dense check stays at or under
+    ``p_safe``, its whole swept footprint is certified so, it stays inside the joint limits and
+    clear of itself, and it joins start and goal; otherwise ``reason[b]`` says why not and
+    ``status[b]`` names the first cause.
     """
 
     success: torch.Tensor  # (B,) bool
