@@ -69,7 +69,7 @@ def certify_path(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Ten
 
     Raises:
         NotImplementedError: the map has no occupancy bound or the robot no footprint balls
-        (:func:`uncertifiable` says so without raising).
+            (:func:`uncertifiable` says so without raising).
     """
     with torch.no_grad():
         dense = densify(waypoints, robot, check_step(occupancy_map))
