@@ -1,3 +1,3 @@
-"""Kept importable for the API reference's old name: the module is :mod:`torchsgfp.safety.dense`."""
+"""The old name of :mod:`torchsgfp.safety.dense`, kept importable (the API reference documented it)."""
 from .safety.dense import *  # noqa: F401,F403
 from .safety.dense import __all__  # noqa: F401
