@@ -71,7 +71,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
-from torchsgfp.arm_offset import ARM_OPTIONS, resample, via_offset  # noqa: E402
+from torchsgfp.arm_offset import resample  # noqa: E402
 from torchsgfp.maps.costmap import CostMap  # noqa: E402
 from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  # noqa: E402
 from torchsgfp.check import densify, path_length  # noqa: E402
@@ -301,10 +301,8 @@ def plan_ours(occupancy_map, robot: Robot, start: torch.Tensor, goal: torch.Tens
     """Ours on the scene's cost map -> ``(claimed, waypoints (K, D) or None, reason)``."""
     like = occupancy_map.bounds()
     start, goal = start.to(like), goal.to(like)
-    try:
-        waypoints = "line" if offset == "line" else via_offset(occupancy_map, robot, start, goal, seed=seed)[0]
-        result = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=waypoints, p_safe=P_SAFE,
-                                **ARM_OPTIONS)
+    try:  # the robot's preset (PlanOptions.for_robot): the via route, then the arm's settings
+        result = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, **({"offset": "line"} if offset == "line" else {}))
     except TorchSGFPError as err:  # a start or goal the map deems unsafe: a failure, with its reason
         return False, None, str(err)
     return bool(result.success[0]), result.waypoints[0], result.reason[0]

@@ -27,6 +27,7 @@ from .maps import (
 from .layer import LayerResult, PlanningLayer
 from .objective import path_energy, surrogate_cost
 from .optim import RobbinsMonro, StochasticFunctionalGradient
+from .options import P_SAFE, PlanOptions
 from .path import KernelPath, time_features
 from .planner import plan
 from .queries import sample_queries
@@ -41,7 +42,7 @@ __all__ = [
     "OccupancyMap", "HilbertMap", "OccupancyGrid", "load_map", "read_carmen", "read_ros_map",
     "training_points", "read_octomap", "worlds", "KernelPath", "time_features", "Robot", "PointRobot",
     "DiscRobot", "SphereRobot", "SE2Robot", "URDFRobot", "load_robot",
-    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "sample_queries", "PlanResult",
+    "StochasticFunctionalGradient", "RobbinsMonro", "surrogate_cost", "plan", "PlanOptions", "P_SAFE", "sample_queries", "PlanResult",
     "PlanStatus",
     "dense_check", "path_length", "PlanningLayer", "LayerResult", "path_energy",
 ]

@@ -41,28 +41,11 @@ import torch
 
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap, check_points
-from .optim import RobbinsMonro
 from .robots.base import Robot
 
 SMALL_ROADMAP = 16  # via_offset first tries a roadmap of a quarter of `samples` nodes (at least this many)
+VIA_POINTS = 64  # waypoints via_offset returns per query by default
 DRAW_ROUNDS = 8  # batches of `samples` configurations the roadmap draws at most, to find `samples` clear ones
-
-ARM_OPTIONS = {"lr": RobbinsMonro(2e-4, tau=50.0, kappa=0.6), "lengthscale": 0.2, "check_offset": True,
-               "min_waypoints": 32}
-"""``plan()`` options for arms (URDF robots), found on the Panda tabletop and planar 3-link tasks
-(``experiments/panda_tabletop.py``, ``experiments/planar_arm.py``). The obstacle gradient sums over
-every body point (315 for the Panda, 9 for the default disc) and moves joints through lever arms of
-up to a metre, so the 2D default ``eta0 = 0.02`` throws an arm's path far outside its joint limits
-in one step; ``2e-4`` converges in a few iterations. Wider time features (0.2 of path time) move
-the whole arm smoothly instead of denting the path where a sample was drawn. An arm's offset (the
-straight line, or :func:`via_offset`'s route) is often safe as drawn: ``check_offset`` returns it
-after 0 iterations when the dense check, the self-collision sweep and the footprint certificate pass
-(the straight line is also the smoothest path; a route's kinks are smoothed by the fit of ``xi0``).
-The dense checks start from 32 waypoints rather than 256 (``min_waypoints``; more where a body point
-would move over 5 cm): every waypoint costs the dense check, the self-collision sweep and the
-footprint certificate all the arm's body points, and 256 are several times what 5 cm needs on the
-tabletop (``experiments/profile_arms.py``)."""
-
 
 @torch.no_grad()
 def segment_occupancy(occupancy_map: OccupancyMap, robot: Robot, a: torch.Tensor, b: torch.Tensor,
@@ -203,7 +186,7 @@ def resample(chain: torch.Tensor, points: int) -> torch.Tensor:
 
 def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_block: float = 0.3,
                samples: int = 256, neighbours: int = 10, uniform: float = 0.5, spread: float = 0.3,
-               edge_step: float = 0.1, rounds: int = 200, points: int = 64, margin: float = 0.1,
+               edge_step: float = 0.1, rounds: int = 200, points: int = VIA_POINTS, margin: float = 0.1,
                seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """Waypoints from ``start`` to ``goal`` through via configurations of a lazy roadmap (module notes).
 
@@ -274,4 +257,15 @@ def via_offset(occupancy_map: OccupancyMap, robot: Robot, start, goal, *, p_bloc
     return torch.stack(out), torch.tensor(clear)
 
 
-__all__ = ["ARM_OPTIONS", "via_offset", "segment_occupancy", "resample"]
+def via_routes(occupancy_map: OccupancyMap, query, seeds: torch.Tensor) -> torch.Tensor:
+    """``plan(offset="via")``: :func:`via_offset`'s waypoints for each query of a validated
+    :class:`~torchsgfp.problem.Query`, each seeded by its own seed (``seeds (B,)``), so a query's route
+    is the same alone or in any batch; a query that failed validation gets the straight line.
+    Returns ``(B, points, D)``."""
+    u = torch.linspace(0, 1, VIA_POINTS, dtype=query.start.dtype, device=query.start.device)[:, None]
+    routes = [via_offset(occupancy_map, query.robot, a, b, seed=int(s))[0][0] if ok else a + u * (b - a)
+              for a, b, s, ok in zip(query.start, query.goal, seeds.tolist(), query.valid.tolist())]
+    return torch.stack(routes)
+
+
+__all__ = ["via_offset", "via_routes", "segment_occupancy", "resample"]

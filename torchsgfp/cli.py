@@ -50,20 +50,21 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--start", nargs="+", type=float, metavar="Q", help=f"start configuration (default {DEFAULT_START})")
     pl.add_argument("--goal", nargs="+", type=float, metavar="Q", help=f"goal configuration (default {DEFAULT_GOAL})")
     pl.add_argument("--radius", type=float, default=0.2, help="radius of the default robot (a disc in 2D maps, a ball in 3D), metres (default 0.2)")
-    pl.add_argument("--p-safe", type=float, default=0.45, help="occupancy threshold of a safe point (default 0.45)")
+    pl.add_argument("--p-safe", type=float, help="occupancy threshold of a safe point (default: the robot's preset, "
+                                                 "0.45)")
     pl.add_argument("--unknown", choices=("blocked", "free"), default="blocked",
                     help="space a log's beams never reached: blocked (reads unknown, 0.5; default) or free "
                          "(the verdict ignores it, judging the Hilbert map alone)")
     pl.add_argument("--clearance", type=float, default=0.0, metavar="METRES",
                     help="safety margin beyond the robot's footprint that a safe path keeps clear (default 0)")
     pl.add_argument("--offset", choices=("auto", "search", "line", "via"), default="auto",
-                    help="offset path: coarse grid search for mobile bases, straight line for arms (default "
+                    help="offset path: coarse grid search for mobile bases, via configurations for arms (default "
                          "auto), or force one; via: sampled via configurations (arms, torchsgfp.arm_offset)")
     pl.add_argument("--lr", type=float, metavar="ETA0",
                     help="first step size eta0 (default: plan()'s for mobile bases, 2e-4 for arms)")
     pl.add_argument("--lengthscale", type=float,
                     help="path features' lengthscale in path time (default: plan()'s for mobile bases, 0.2 for arms)")
-    pl.add_argument("--max-iterations", type=int, default=500)
+    pl.add_argument("--max-iterations", type=int, help="iteration limit (default: the robot's preset, 500)")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--out-dir", default="out", help="where plan.json and plan.png go (default ./out)")
     pl.add_argument("--no-picture", action="store_true",
@@ -108,9 +109,11 @@ def _numbers(args) -> None:
     """Check the numeric flags of ``plan`` (those given), naming each: :mod:`torchsgfp.validate`."""
     validate.seed(args.seed, "--seed", error=UsageError)
     validate.real(args.radius, "--radius", ge=0, error=UsageError)
-    validate.real(args.p_safe, "--p-safe", gt=0, lt=1, error=UsageError)
+    if args.p_safe is not None:
+        validate.real(args.p_safe, "--p-safe", gt=0, lt=1, error=UsageError)
     validate.real(args.clearance, "--clearance", ge=0, error=UsageError)
-    validate.integer(args.max_iterations, "--max-iterations", ge=1, error=UsageError)
+    if args.max_iterations is not None:
+        validate.integer(args.max_iterations, "--max-iterations", ge=1, error=UsageError)
     for flag, value in (("--lr", args.lr), ("--lengthscale", args.lengthscale)):
         if value is not None:
             validate.real(value, flag, gt=0, error=UsageError)
@@ -142,17 +145,15 @@ def _robot(args, dim: int):
     return DiscRobot(args.radius) if dim == 2 else SphereRobot(args.radius)
 
 
-def _options(args, robot) -> dict:
-    """``plan()`` keyword arguments: the arm options (``ARM_OPTIONS``) for arms, then the flags."""
-    from .arm_offset import ARM_OPTIONS
-    from .optim import RobbinsMonro
+def _options(args, robot):
+    """The :class:`~torchsgfp.PlanOptions` of ``plan``: the robot's preset, then the flags given."""
+    from .options import PlanOptions
 
-    options = {} if robot.mobile_base else dict(ARM_OPTIONS)
-    if args.lr is not None:
-        options["lr"] = RobbinsMonro(args.lr, tau=50.0, kappa=0.6)
-    if args.lengthscale is not None:
-        options["lengthscale"] = args.lengthscale
-    return options
+    flags = {"p_safe": args.p_safe, "lr": args.lr, "lengthscale": args.lengthscale,
+             "max_iterations": args.max_iterations}
+    return PlanOptions.for_robot(robot).replace(
+        offset=args.offset, unknown=args.unknown, clearance=args.clearance, progress=not args.quiet,
+        record_samples=True, **{k: v for k, v in flags.items() if v is not None})
 
 
 def _picture(args, result, occupancy_map, robot):
@@ -192,27 +193,12 @@ def _plan(args) -> int:
         if len(q) != robot.dof:
             raise UsageError(f"{name} needs {robot.dof} numbers for this robot, got {len(q)}")
     options = _options(args, robot)
-    offset = args.offset
-    if offset == "via":
-        if robot.mobile_base:
-            raise UsageError("--offset via is for arms; use search or line for a mobile base")
-        from .arm_offset import via_offset
-        from .problem import prepare_query
-
-        from .maps.observed import unknown_view
-
-        query = prepare_query(unknown_view(occupancy_map, args.unknown), start, goal, robot, args.p_safe,
-                              args.clearance)  # start/goal errors first
-        offset = via_offset(occupancy_map, query.robot, query.start, query.goal, seed=args.seed)[0]
-    result = plan(occupancy_map, start, goal, robot, seed=args.seed, p_safe=args.p_safe, offset=offset,
-                  unknown=args.unknown, clearance=args.clearance,
-                  max_iterations=args.max_iterations, progress=not args.quiet, record_samples=True, **options)
+    result = plan(occupancy_map, start, goal, robot, options, seed=args.seed)
     record = plan_record(result, robot)  # summary, path (configurations), robot
     summary = result.summary(0)
     record.update({"radius": getattr(robot, "radius", None), "start": start, "goal": goal,
                    "map": args.map or "bundled:intel.gfs.log.gz", "robot_file": args.robot, "seed": args.seed,
-                   "options": {**options_record(options), "offset": args.offset, "unknown": args.unknown,
-                               "clearance": args.clearance}})
+                   "options": options_record(options.as_dict())})
     with open(os.path.join(args.out_dir, "plan.json"), "w") as fh:
         json.dump(record, fh, indent=1)
     written = ["plan.json"]

@@ -33,6 +33,12 @@ class RobbinsMonro:
     def __repr__(self) -> str:
         return f"RobbinsMonro(eta0={self.eta0}, tau={self.tau}, kappa={self.kappa})"
 
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, RobbinsMonro) and (self.eta0, self.tau, self.kappa) == (other.eta0, other.tau, other.kappa)
+
+    def __hash__(self) -> int:
+        return hash((self.eta0, self.tau, self.kappa))
+
 
 Closure = Callable[[], tuple[torch.Tensor, torch.Tensor]]
 

@@ -16,7 +16,8 @@ import torch
 import torch.fx.experimental._config
 from tqdm.auto import tqdm
 
-from . import rng, validate
+from . import rng
+from .arm_offset import via_routes
 from .certify import certify_path
 from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, interpolate, path_length, subdivision
 from .errors import InvalidInputError
@@ -28,6 +29,7 @@ from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient, smoothing_metric_inverse
 from .path import KernelPath, time_features
 from .offset import ROUTE_CLEARANCE_M, ROUTE_MARGIN_M, route_free, safe_smooth_route
+from .options import FEATURE_REACH_M, PlanOptions, plan_options
 from .problem import Query, finish, offset_waypoints, prepare_query, route_grid, self_collision_depth
 from .result import PlanResult, PlanStatus
 from .robots.base import Robot
@@ -42,7 +44,6 @@ RESTARTS = 2  # a stuck path starts again from its offset (fresh samples, fresh 
 ROUTE_WINDOW_M = 3.0  # metres: a searched route is averaged over up to this much of its length where that stays
 #                      free (safe_smooth_route) before it is fitted
 RESTART_WINDOW_M = 1.0  # ... and over up to this much for a restart (a wide window may round a corner into a wall)
-FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
 MAX_FEATURE_SCALE = 4  # a longer route gets 2, 4, ... up to 2^4 times as many, their lengthscale shrunk alike
 STEP_SMOOTHING = 8.0  # the default strength of a mobile base's step smoothing metric (smoothing_metric_inverse)
 STUCK_NOTE = (f"stopped after {{n}} iterations: the path's max occupancy stayed above p_safe with no progress "
@@ -251,22 +252,11 @@ def step_metrics(kind: str, num_features: int, lengthscale: float, scales: int, 
     return smoothing_metric_inverse(KernelPath(zero, zero, list(maps)).roughness(), strength)
 
 
-def _options(samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
-             num_features):
-    """Validate plan()'s numeric options (``p_safe`` is the query's: :func:`prepare_query`); returns
-    them as plain numbers and a schedule."""
-    samples_per_iteration = validate.integer(samples_per_iteration, "samples_per_iteration", ge=1)
-    max_iterations = validate.integer(max_iterations, "max_iterations", ge=1)
-    check_every = validate.integer(check_every, "check_every", ge=1)
-    tolerance = validate.real(tolerance, "tolerance", gt=0)
-    smoothness = validate.real(smoothness, "smoothness", ge=0)
-    lr = lr if isinstance(lr, RobbinsMonro) else RobbinsMonro(validate.real(lr, "lr", gt=0))
-    if metric_inverse is not None:
-        if not isinstance(metric_inverse, torch.Tensor) or metric_inverse.shape != (num_features, num_features):
-            shape = tuple(metric_inverse.shape) if isinstance(metric_inverse, torch.Tensor) else type(metric_inverse).__name__
-            raise InvalidInputError(f"metric_inverse must be ({num_features}, {num_features}) (the path's "
-                                    f"features kept), got {shape}")
-    return samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr
+def _check_metric(metric_inverse: torch.Tensor | None, num_features: int) -> None:
+    """``metric_inverse`` must be ``None`` or ``(M, M)``, ``M`` the path's features kept."""
+    if metric_inverse is not None and metric_inverse.shape != (num_features, num_features):
+        raise InvalidInputError(f"metric_inverse must be ({num_features}, {num_features}) (the path's "
+                                f"features kept), got {tuple(metric_inverse.shape)}")
 
 
 @with_own_autograd
@@ -275,31 +265,10 @@ def plan(
     start,
     goal,
     robot: Robot | None = None,
+    options: PlanOptions | None = None,
     *,
     seed=0,
-    p_safe: float = 0.45,
-    unknown: str = "blocked",
-    clearance: float = 0.0,
-    offset: str | torch.Tensor = "auto",
-    features: str = "nystroem",
-    num_features: int = 64,
-    lengthscale: float = 0.05,
-    samples_per_iteration: int = 20,
-    lr: RobbinsMonro | float = RobbinsMonro(0.01, tau=50.0, kappa=0.6),
-    smoothness: float = 1e-3,
-    metric_inverse: torch.Tensor | None = None,
-    step_smoothing: float | None = None,
-    max_iterations: int = 500,
-    check_every: int = 3,
-    tolerance: float = 0.05,
-    grid_cell: float | None = None,
-    route_clearance: float = ROUTE_CLEARANCE_M,
-    feature_reach: float | None = FEATURE_REACH_M,
-    progress: bool = False,
-    record_samples: bool = False,
-    compile: bool = False,
-    check_offset: bool = False,
-    min_waypoints: int = 256,
+    **overrides,
 ) -> PlanResult:
     """Plan ``B`` paths from ``start`` to ``goal`` by stochastic functional-gradient descent.
 
@@ -332,63 +301,11 @@ def plan(
         robot: configurations -> body points; default a disc of radius 0.2 m in 2D maps, a point in 3D.
         seed: an integer for every query, or ``B`` integers (one stream per query); the same seed
             gives the same plan.
-        unknown: ``"blocked"`` (default): space the map's data did not observe reads unknown (0.5,
-            above the default ``p_safe``) to the verdict, so no path through it succeeds (a map from
-            a log, :class:`~torchsgfp.maps.ObservedMap`); ``"free"``: the verdict ignores where the
-            data reached and judges the Hilbert map's occupancy alone (the behaviour before
-            observed space; exploration plans in maps being built with ``OptimisticMap`` instead).
-        clearance: metres beyond the robot's footprint (>= 0, default 0): a success keeps the robot
-            grown by ``clearance`` (:meth:`~torchsgfp.Robot.inflated`) safe: its start and goal, its
-            dense check and its footprint certificate; the path is planned for the grown robot.
-        offset: ``"search"`` (fit ``xi0`` to a shortest route on a coarse grid of the map, averaged
-            over up to :data:`ROUTE_WINDOW_M` of its length where that stays on the grid's free
-            cells (:func:`~torchsgfp.offset.safe_smooth_route`) to drop the grid's staircase, then pushed
-            out to :data:`~torchsgfp.offset.ROUTE_MARGIN_M` from obstacles where there is room; a restart fits
-            it averaged over up to :data:`RESTART_WINDOW_M`; mobile bases only, whose first
-            ``d`` coordinates are their position), ``"line"`` (straight line
-            in configuration space), ``"auto"`` (default: search for mobile bases, line for arms), or
-            waypoints ``(B, K, D)`` of your own (a warm start, e.g. a network's proposal).
-        features, num_features, lengthscale: the path's time features (lengthscale in path time), for
-            a mobile base's route of up to ``feature_reach`` metres.
-        feature_reach: metres of offset route that ``num_features`` features cover: a query whose
-            route is longer gets ``2^s`` times as many, of lengthscale ``lengthscale / 2^s``, for the
-            least ``s`` (at most :data:`MAX_FEATURE_SCALE`) that makes them reach, so that the
-            features per metre do not thin out on long routes. Chosen from each query's own route,
-            so queries stay independent; a route whose offset, so fitted, would leave the free space
-            (a one-cell aisle's corner) gets the next scale until it does not (:func:`fitted_scales`).
-            ``None`` (and arms, and a given ``metric_inverse``): the same features for every query.
-        smoothness: ``lambda``, weight of the dynamics gradient ``-xi''``; a query of feature scale ``s``
-            (``feature_reach``) uses ``lambda / 4^s``: its path is ``2^s`` times as long in the same path time.
-        metric_inverse: ``M^{-1}`` over the features kept (``(M, M)``, ``M = path.num_features``);
-            default ``(I + step_smoothing R)^{-1}`` per feature scale, ``R`` the features' roughness
-            Gram (:func:`~torchsgfp.optim.smoothing_metric_inverse`).
-        step_smoothing: how strongly each step is smoothed when no ``metric_inverse`` is given: a
-            sample's gradient is a bump around its time, and the sum of such bumps makes the path
-            wiggle; the metric damps the bending part of each step and keeps the broad moves. 0: the
-            identity, the paper's plain step; default :data:`STEP_SMOOTHING` for mobile bases, 0 for
-            arms (whose few broad features, ``lengthscale`` 0.2 in :data:`~torchsgfp.arm_offset.ARM_OPTIONS`,
-            need their bending moves to get around obstacles). A path restarted as stuck takes plain
-            steps: a tight doorway may need the sharp moves the metric damps.
-        max_iterations, check_every, tolerance: the convergence test.
-        grid_cell: cell of the coarse grid for ``offset="search"`` (metres; default 0.1 in 2D, 0.25 in 3D).
-        route_clearance: metres past the robot's radius within which the searched route pays for
-            nearing obstacles (keeping it to corridor middles); 0 for the shortest route.
-        record_samples: keep every sample's position for pictures (``accepted``/``rejected``);
-            off by default, since it costs memory in proportion to batch x samples.
-        compile: run the per-iteration step (the samples' surrogate costs through path, robot and
-            map, and their backward: :func:`compiled_sample_costs`) and the map's occupancy query
-            (:func:`torchsgfp.maps.compiled`) under ``torch.compile``, with dynamic shapes: compiled
-            once per process, no recompiles across iterations, batch sizes or calls. Pays off for
-            long runs and large batches; the first call compiles (tens of seconds on a CPU).
-        check_offset: dense-check every path once before the first iteration: one whose offset
-            (pulled inside the joint limits) already passes the dense check, the self-collision
-            sweep and the footprint certificate returns as it is, after 0 iterations (arms: a clear
-            straight line, or ``via_offset``'s route, is often safe as drawn); the others iterate
-            as usual.
-        min_waypoints: the dense checks read each path at this many evenly spaced times, and more
-            where a body point would move over 5 cm between them (:func:`sample_path`): the waypoints
-            that the dense check, the self-collision sweep, the certificate and the result use.
-            Arms take fewer (``ARM_OPTIONS``): each waypoint costs all their body points three times.
+        options: a :class:`~torchsgfp.PlanOptions` (every setting, with units); default
+            :meth:`PlanOptions.for_robot(robot) <torchsgfp.PlanOptions.for_robot>`, the preset the
+            benchmarks report (a mobile base's, or an arm's).
+        overrides: fields of :class:`~torchsgfp.PlanOptions` to change for this call
+            (``plan(m, a, b, p_safe=0.4)`` is ``plan(m, a, b, options=PlanOptions.for_robot(None).replace(p_safe=0.4))``).
 
     Returns:
         :class:`~torchsgfp.PlanResult`; ``success[b]`` only when the dense check of path ``b`` is at or
@@ -399,16 +316,23 @@ def plan(
         more fails.
 
     Raises:
-        InvalidInputError: malformed arguments. InvalidQueryError: a single query whose start or goal
+        InvalidInputError: malformed arguments, a bad option value or an unknown option (naming it).
+        InvalidQueryError: a single query whose start or goal
         is off the map, in an obstacle or outside joint limits.
     """
-    occupancy_map = unknown_view(occupancy_map, unknown)
-    query = prepare_query(occupancy_map, start, goal, robot, p_safe, clearance)
+    options = plan_options(robot, options, overrides)
+    occupancy_map = unknown_view(occupancy_map, options.unknown)
+    query = prepare_query(occupancy_map, start, goal, robot, options.p_safe, options.clearance)
     seeds = rng.query_seeds(seed, query.batch_size, query.start.device)
     query.clock.start("route")  # the offset: search, smoothing and fit (a restart's offset: in the loop's time)
+    offset, grid_cell, route_clearance = options.offset, options.grid_cell, options.route_clearance
+    if isinstance(offset, str) and (offset == "via" or offset == "auto" and not query.robot.mobile_base):
+        if query.robot.mobile_base:
+            raise InvalidInputError("offset='via' is for arms; use 'search' or 'line' for a mobile base")
+        offset = via_routes(occupancy_map, query, seeds)
     waypoints, notes, cut_off = offset_waypoints(occupancy_map, query, offset, grid_cell, route_clearance)
-    if feature_reach is not None:
-        feature_reach = validate.real(feature_reach, "feature_reach", gt=0)
+    features, num_features, lengthscale = options.features, options.num_features, options.lengthscale
+    metric_inverse, feature_reach = options.metric_inverse, options.feature_reach
     unplanned = cut_off | ~query.valid  # (B,): these get a placeholder path (start throughout), scale 0
     reach = None if metric_inverse is not None else feature_reach
     scale = feature_scales(query, waypoints, reach, unplanned)
@@ -422,11 +346,11 @@ def plan(
                                   (features, num_features, lengthscale, query.start.dtype, query.start.device))
     kind = (features, num_features, lengthscale, int(scale.max()) + 1, query.start.dtype, query.start.device)
     path = KernelPath(query.start, query.goal, copy.deepcopy(scaled_time_features(*kind)), scale)  # one host read
-    N, max_iterations, check_every, tolerance, smoothness, lr = _options(
-        samples_per_iteration, max_iterations, check_every, tolerance, smoothness, lr, metric_inverse,
-        path.num_features)
-    step_smoothing = (STEP_SMOOTHING if query.robot.mobile_base else 0.0) if step_smoothing is None else validate.real(
-        step_smoothing, "step_smoothing", ge=0)
+    _check_metric(metric_inverse, path.num_features)
+    N, max_iterations, lr = options.samples_per_iteration, options.max_iterations, options.lr
+    step_smoothing = options.step_smoothing
+    if step_smoothing is None:
+        step_smoothing = STEP_SMOOTHING if query.robot.mobile_base else 0.0
     metrics = (metric_inverse.to(query.start)[None] if metric_inverse is not None  # (S, M, M) per scale, or None
                else step_metrics(*kind, step_smoothing) if step_smoothing > 0 else None)
     plain_restarts = metric_inverse is None  # the smoothing metric is for first attempts only
@@ -453,14 +377,13 @@ def plan(
         path.offset_weight[still] = 0.0
         path.fix_boundary()
     query.clock.stop()
-    loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, smoothness,
+    compile, record_samples = options.compile, options.record_samples
+    loop = _Loop(compiled(occupancy_map) if compile else occupancy_map, query, path, seeds, N, lr, options.smoothness,
                  metrics, plain_restarts, fallback, compiled_sample_costs(occupancy_map) if compile else None)
-    if not isinstance(check_offset, bool):
-        raise InvalidInputError(f"check_offset must be True or False, got {check_offset!r}")
-    loop.min_waypoints = validate.integer(min_waypoints, "min_waypoints", ge=2)
+    loop.min_waypoints = options.min_waypoints
     with query.clock.stage("optimisation"):  # its dense checks and certificates count as "checks"
-        history = loop.run(~unplanned & ~still, max_iterations, check_every, tolerance, progress, record_samples,
-                           check_offset)
+        history = loop.run(~unplanned & ~still, max_iterations, options.check_every, options.tolerance,
+                           options.progress, record_samples, options.check_offset)
     with query.clock.stage("checks"):
         waypoints, final = loop.final_check(unplanned)
     accepted, rejected = loop.trail(query.batch_size) if record_samples else ([], [])
