@@ -33,6 +33,7 @@ import torch
 from .errors import InvalidQueryError
 from .maps.bayesian import BayesianHilbertMap
 from .maps.raycast import LogOddsGrid, WallDistance
+from .options import PlanOptions
 from .replan import OptimisticMap, Replanner, reanchor, safe_prefix
 from .result import PlanStatus
 from .robots.base import DiscRobot
@@ -127,7 +128,7 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
             region: torch.Tensor, *, quantile: float | None = None, radius: float = 0.2, speed: float = 1.0,
             period: float = 0.1, time_limit: float = 120.0, seed: int = 0, near_miss: float = 0.05,
             budget_s: float = 0.03, fine_grid_cell: float | None = 0.1, frame_every: int = 0,
-            map_options: dict | None = None, replan_options: dict | None = None) -> Episode:
+            map_options: dict | None = None, plan_options: PlanOptions | None = None) -> Episode:
     """Drive a disc of ``radius`` from ``start (2,)`` to ``goal (2,)`` knowing only what it scans.
 
     Args:
@@ -140,6 +141,8 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
         seed: seeds the laser noise, the scan labelling and every plan.
         budget_s, fine_grid_cell: of the :class:`Replanner` (warm time budget, fallback coarse grid).
         frame_every: keep a snapshot every that many steps (0: none).
+        plan_options: the plans' :class:`~torchsgfp.PlanOptions` (default ``grid_cell`` 0.2 m on a
+            disc's preset).
     """
     gen = torch.Generator().manual_seed(seed)
     robot = DiscRobot(radius).to(dtype=torch.float32)
@@ -148,12 +151,11 @@ def explore(world: LogOddsGrid, walls: WallDistance, laser: SimulatedLaser, star
     # for a chance constraint, on the upper quantile (partly observed space then waits for more scans)
     driving = bhm if quantile is None else bhm.upper(quantile)
     view = OptimisticMap(bhm, region.float())
-    options = dict(replan_options or {})
-    p_safe = options.setdefault("p_safe", 0.45)
-    options.setdefault("grid_cell", 0.2)
+    options = PlanOptions(grid_cell=0.2) if plan_options is None else plan_options
+    p_safe = options.p_safe
     pose, goal = start.float().clone(), goal.float()
     heading = float(torch.atan2(goal[1] - pose[1], goal[0] - pose[0]))
-    replanner = Replanner(view, goal, robot, budget_s=budget_s, fine_grid_cell=fine_grid_cell, seed=seed, **options)
+    replanner = Replanner(view, goal, robot, budget_s=budget_s, fine_grid_cell=fine_grid_cell, seed=seed, options=options)
     driven, latency, cpu, stuck, frames = [pose.unsqueeze(0)], [], [], 0, []
     partly = [torch.zeros(1, dtype=torch.bool)]  # the start: judged before the first scan, not counted
     trail, retreats, still = pose.unsqueeze(0), 0, 0  # the way back; periods in a row without moving

@@ -50,6 +50,7 @@ from .grad_mode import own_autograd, usable
 from .linalg import spd_solve
 from .maps.base import OccupancyMap
 from .objective import midpoint_times, path_energy
+from .options import PlanOptions, plan_options
 from .path import KernelPath
 from .planner import plan, sample_path
 from .problem import as_queries, finish, offset_waypoints, prepare_query
@@ -201,30 +202,35 @@ class PlanningLayer(nn.Module):
             as a submodule, so ``layer.parameters()`` are the map's parameters.
         robot: default as in :func:`torchsgfp.plan`.
         backward: ``"implicit"`` (the only mode): implicit differentiation at the stationary point.
-        smoothness: ``lambda`` of ``E`` (and of the stochastic planner).
+        options: the stochastic planner's :class:`~torchsgfp.PlanOptions` (default
+            :meth:`~torchsgfp.PlanOptions.for_robot`); its ``p_safe``, ``smoothness`` (``lambda`` of
+            ``E`` too), ``offset``, ``grid_cell`` and ``route_clearance`` also set the polish's.
         ridge: ``rho`` of ``E``, on the planner's weights ``W`` (not on the offset).
         barrier: ``kappa`` of ``E``'s cost (0 for the paper's ``c = p``), from ``p_safe - 0.2``.
         num_times: ``T``, the fixed midpoint grid of ``E``.
         num_waypoints: ``K``, times of the returned ``waypoints`` (``linspace(0, 1, K)``).
         polish_steps: most Newton steps per query.
-        tolerance: stationarity test on ``max |grad_W E|``; default ``eps ** (2/3)`` of the dtype.
+        tolerance: the polish's stationarity test on ``max |grad_W E|``; default ``eps ** (2/3)`` of
+            the dtype (the planner's convergence tolerance is ``options.tolerance``).
         invalid_rows: ``"zero"`` (default): outputs of rows that are not ``valid`` carry no gradient,
             with a warning naming how many; ``"keep"``: they carry the implicit gradient anyway.
-        seed, p_safe, offset, plan_options: passed to :func:`torchsgfp.plan` (``plan_options`` as keywords).
+        seed: passed to :func:`torchsgfp.plan`.
+        overrides: fields of :class:`~torchsgfp.PlanOptions` to change (``p_safe=0.4``, ...).
     """
 
-    def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, *, backward: str = "implicit",
-                 seed: int = 0, p_safe: float = 0.45, smoothness: float = 1e-3, ridge: float = 1.0, barrier: float = 10.0,
+    def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, options: PlanOptions | None = None, *,
+                 backward: str = "implicit", seed: int = 0, ridge: float = 1.0, barrier: float = 10.0,
                  num_times: int = 512, num_waypoints: int = 256, polish_steps: int = 100,
-                 tolerance: float | None = None, offset: str = "auto", invalid_rows: str = "zero", **plan_options):
+                 tolerance: float | None = None, invalid_rows: str = "zero", **overrides):
         super().__init__()
         if backward not in BACKWARDS:
             raise InvalidInputError(f"backward must be one of {BACKWARDS}, got {backward!r}")
         if not isinstance(occupancy_map, OccupancyMap):
             raise InvalidInputError(f"occupancy_map must be an OccupancyMap, got {type(occupancy_map).__name__}")
         self.occupancy_map, self.robot, self.backward = occupancy_map, robot, backward
-        self.seed, self.p_safe, self.offset = seed, validate.real(p_safe, "p_safe", gt=0, lt=1), offset
-        self.smoothness = validate.real(smoothness, "smoothness", ge=0)
+        self.options = plan_options(robot, options, overrides)
+        self.seed, self.p_safe, self.offset = seed, self.options.p_safe, self.options.offset
+        self.smoothness = self.options.smoothness
         self.ridge = validate.real(ridge, "ridge", gt=0)
         self.barrier = validate.real(barrier, "barrier", ge=0)
         self.num_times = validate.integer(num_times, "num_times", ge=2)
@@ -234,7 +240,6 @@ class PlanningLayer(nn.Module):
         if invalid_rows not in INVALID_ROWS:
             raise InvalidInputError(f"invalid_rows must be one of {INVALID_ROWS}, got {invalid_rows!r}")
         self.invalid_rows = invalid_rows
-        self.plan_options = plan_options
 
     def forward(self, start: torch.Tensor, goal: torch.Tensor, warm_start: torch.Tensor | None = None) -> LayerResult:
         """Plan from ``start`` to ``goal`` (``(B, D)`` or ``(D,)``; autograd flows into both).
@@ -256,14 +261,12 @@ class PlanningLayer(nn.Module):
         goal = as_queries(goal, query.dof, "goal", query.goal).expand_as(query.goal)
         waypoints = warm_start
         if waypoints is None:
-            route = offset_waypoints(m, query, self.offset, self.plan_options.get("grid_cell"),
-                                     self.plan_options.get("route_clearance"))[0]
+            route = offset_waypoints(m, query, self.offset, self.options.grid_cell, self.options.route_clearance)[0]
             if route is not None:
                 waypoints = torch.cat([start[:, None], route[:, 1:-1], goal[:, None]], 1)
         with torch.no_grad():
-            planned = plan(m, query.start, query.goal, query.robot, seed=self.seed, p_safe=self.p_safe,
-                           smoothness=self.smoothness, offset="line" if waypoints is None else waypoints.detach(),
-                           **self.plan_options)
+            planned = plan(m, query.start, query.goal, query.robot, self.options, seed=self.seed,
+                           offset="line" if waypoints is None else waypoints.detach())
         path = planned.path.like(start, goal)  # start, goal (and so W0) keep their graph
         offset = path.offset_weight if waypoints is None else path.offset_weight_for(waypoints)
         objective = _Objective(path, m, query.robot, self.smoothness, self.ridge, self.num_times, self.barrier,

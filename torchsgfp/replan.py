@@ -15,7 +15,6 @@
 """
 from __future__ import annotations
 
-import inspect
 import itertools
 import math
 import time
@@ -28,8 +27,9 @@ from .check import WAYPOINT_STEP_M, check_step, dense_check, densify, path_lengt
 from .errors import InvalidInputError
 from .maps.base import OccupancyMap
 from .maps.bayesian import OBSERVED_SCALE, BayesianHilbertMap
-from .offset import ROUTE_CLEARANCE_M, coarse_grid, grid_route, robot_radius
+from .offset import coarse_grid, grid_route, robot_radius
 from .optim import RobbinsMonro
+from .options import PlanOptions, plan_options
 from .planner import plan
 from .problem import default_robot
 from .result import PlanResult, PlanStatus
@@ -148,9 +148,6 @@ def safe_prefix(occupancy_map: OccupancyMap, robot: Robot, waypoints: torch.Tens
     return dense[:1]
 
 
-_PLAN_LR = inspect.signature(plan).parameters["lr"].default
-
-
 @dataclass
 class Replan:
     """One :meth:`Replanner.replan`. ``kind``:
@@ -212,13 +209,16 @@ class Replanner:
             (on the finest grid tried), every call answers ``"unreachable"`` with that reason.
         num_waypoints: points the kept path is resampled to as the next warm start's offset.
         seed: seeds every plan: call ``n`` uses ``seed + n``.
-        plan_options: passed to :func:`torchsgfp.plan` (``p_safe``, ``grid_cell``, ...).
+        options: the plans' :class:`~torchsgfp.PlanOptions` (default
+            :meth:`~torchsgfp.PlanOptions.for_robot`); each plan sets its own ``offset``,
+            ``max_iterations`` and (for a stage) ``grid_cell`` and ``lr``.
+        overrides: fields of :class:`~torchsgfp.PlanOptions` to change (``p_safe``, ``grid_cell``, ...).
     """
 
     def __init__(self, occupancy_map: OccupancyMap, goal, robot: Robot | None = None, *, budget_s: float = 0.03,
                  fresh_budget_s: float = 0.25, min_iterations: int = 3, quick_iterations: tuple[int, ...] = (6, 30), fresh_iterations: int = 300,
                  fine_grid_cell: float | None = None, max_wait: int = 16, give_up: int = 5,
-                 num_waypoints: int = 48, seed: int = 0, **plan_options):
+                 num_waypoints: int = 48, seed: int = 0, options: PlanOptions | None = None, **overrides):
         for name, value in (("budget_s", budget_s), ("fresh_budget_s", fresh_budget_s)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"{name} must be a finite number of seconds > 0, got {value!r}")
@@ -236,7 +236,8 @@ class Replanner:
         self.budget_s, self.fresh_budget_s, self.min_iterations = float(budget_s), float(fresh_budget_s), min_iterations
         self.quick_iterations, self.fresh_iterations = quick_iterations, fresh_iterations
         self.max_wait, self.give_up = max_wait, give_up
-        self.num_waypoints, self.seed, self.options = num_waypoints, seed, plan_options
+        self.num_waypoints, self.seed = num_waypoints, seed
+        self.options = plan_options(self.robot, options, overrides)  # the plans' options
         self.waypoints: torch.Tensor | None = None  # (K, D) the kept path, from the last start to the goal
         self.calls, self.fresh_plans = 0, 0
         self.warm_failures: list[str] = []  # why each warm attempt that fell back failed
@@ -250,12 +251,11 @@ class Replanner:
 
     @property
     def p_safe(self) -> float:
-        return float(self.options.get("p_safe", 0.45))
+        return self.options.p_safe
 
     def _plan(self, q: torch.Tensor, offset, iterations: int, **override) -> PlanResult:
-        options = {**self.options, **override}
-        return plan(self.map, q, self.goal, self.robot, seed=self.seed + self.calls, offset=offset,
-                    max_iterations=iterations, record_samples=False, **options)
+        options = self.options.replace(offset=offset, max_iterations=iterations, record_samples=False, **override)
+        return plan(self.map, q, self.goal, self.robot, options, seed=self.seed + self.calls)
 
     def reject(self) -> None:
         """Say that the kept path failed where it was used (e.g. the robot could not drive along
@@ -340,7 +340,7 @@ class Replanner:
         ``quick_iterations`` limits; only then the full plan (``"full"``) on each. Where the coarser
         grid's cells make a doorway a squeeze, the finer grid's quick stages usually pass and its
         full plan does not."""
-        cells = [self.options.get("grid_cell")] + ([self.fine_grid_cell] if self.fine_grid_cell else [])
+        cells = [self.options.grid_cell] + ([self.fine_grid_cell] if self.fine_grid_cell else [])
         quick = [(c, "auto", self.quick_iterations[0]) for c in cells]
         stages = [s for c, first in zip(cells, quick) for s in [first] + [(c, "route", n) for n in self.quick_iterations]]
         return stages + [(c, "full", self.fresh_iterations) for c in cells]
@@ -392,10 +392,9 @@ class Replanner:
         return result
 
     def _schedule(self, done: int) -> RobbinsMonro:
-        """The plans' step-size schedule (the ``lr`` option or :func:`torchsgfp.plan`'s default)
-        from iteration ``done`` on: ``eta0 / (1 + (done + n) / tau)^kappa`` at its ``n``-th."""
-        lr = self.options.get("lr", _PLAN_LR)
-        lr = lr if isinstance(lr, RobbinsMonro) else RobbinsMonro(float(lr))
+        """The plans' step-size schedule (the options' ``lr``) from iteration ``done`` on:
+        ``eta0 / (1 + (done + n) / tau)^kappa`` at its ``n``-th."""
+        lr = self.options.lr
         return RobbinsMonro(lr(done), lr.tau + done, lr.kappa)
 
     def _route(self, q: torch.Tensor, cell: float | None) -> torch.Tensor:
@@ -403,8 +402,7 @@ class Replanner:
         :func:`torchsgfp.plan` searched, read from its cache), not smoothed: ``(1, K, D)``."""
         d = self.map.dim
         radius = robot_radius(self.robot)
-        clearance = self.options.get("route_clearance", ROUTE_CLEARANCE_M)
-        grid = coarse_grid(self.map, radius, self.p_safe, cell or (0.1 if d == 2 else 0.25), clearance)
+        grid = coarse_grid(self.map, radius, self.p_safe, cell or (0.1 if d == 2 else 0.25), self.options.route_clearance)
         route = grid_route(grid, q[None, :d], self.goal[None, :d])[0][0]
         keep = torch.cat([torch.ones(1, dtype=torch.bool), (route[1:] != route[:-1]).any(-1)])  # no repeated points
         route = route[keep]
