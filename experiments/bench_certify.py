@@ -22,7 +22,7 @@ from torchsgfp.check import dense_check
 from torchsgfp.maps import read_carmen
 from torchsgfp.maps.datasets import intel_log
 
-P_SAFE = 0.45
+P_SAFE = torchsgfp.P_SAFE
 
 
 def log_queries(occupancy_map, batch: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:

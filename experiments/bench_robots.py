@@ -5,7 +5,7 @@
    the same spheres (robots/panda.yaml); medians of ``--repeats`` runs.
 2. Planning: the task of ``experiments/panda_tabletop.py`` (``robot_tasks.panda_tabletop``: the
    Panda reaching over the box in the Hilbert map of ``scenes/tabletop.json``, options
-   ``ARM_OPTIONS``) for ``--plan-seeds`` seeds, from the straight line and from ``via_offset``
+   the arm preset, ``PlanOptions.for_robot``) for ``--plan-seeds`` seeds, from the straight line and from ``via_offset``
    (whose search is timed with the plan), after one warm-up plan. Wall time of the whole call, the
    map already trained; success must hold for every seed.
 

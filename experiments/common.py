@@ -44,7 +44,7 @@ from torchsgfp.robots import DiscRobot, Robot
 START = (-6.0, 0.3)  # m, in the northern corridor
 GOAL = (10.5, -2.5)  # m, in the lobby past the corner of the central block
 ROBOT_RADIUS = 0.2  # m
-P_SAFE = 0.45
+P_SAFE = torchsgfp.P_SAFE
 WALL_THRESHOLD = 0.65  # occupancy above which a raster cell is a wall point
 WALL_CELL = 0.025  # m, raster cell of the wall points
 CLEARANCE_STEP = 0.01  # m, largest body-point move between two configurations measured

@@ -31,7 +31,6 @@ long run's per-iteration history and the paper's figures (59 iterations, about 1
 from __future__ import annotations
 
 import argparse
-import inspect
 import os
 import sys
 import time
@@ -57,10 +56,9 @@ from torchsgfp.check import dense_check
 from torchsgfp.objective import dynamics_energy
 
 MAP = "hilbert"
-PLAN_DEFAULTS = {k: p.default for k, p in inspect.signature(torchsgfp.plan).parameters.items()
-                 if p.default is not inspect.Parameter.empty}
-SMOOTHNESS = PLAN_DEFAULTS["smoothness"]  # lambda, passed explicitly so the plot uses the planner's value
-SAMPLES_PER_ITERATION = PLAN_DEFAULTS["samples_per_iteration"]
+PLAN_DEFAULTS = torchsgfp.PlanOptions()  # the disc's preset
+SMOOTHNESS = PLAN_DEFAULTS.smoothness  # lambda, passed explicitly so the plot uses the planner's value
+SAMPLES_PER_ITERATION = PLAN_DEFAULTS.samples_per_iteration
 PAPER = {"iterations": 59, "samples": 1200, "samples_per_iteration": 20, "snapshots": [0, 30, 50, 59]}
 
 
@@ -133,7 +131,7 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     world = fig1_world(args.seed)
 
-    full = plan_until(world, args.seed, PLAN_DEFAULTS["max_iterations"])
+    full = plan_until(world, args.seed, PLAN_DEFAULTS.max_iterations)
     final = int(full.iterations[0])
     print(f"converged: {bool(full.success[0])} after {final} iterations, {int(full.samples[0])} samples, "
           f"max occupancy {float(full.max_occupancy[0]):.3f} ({full.time_s:.2f} s)")
@@ -150,7 +148,7 @@ def main(argv=None) -> dict:
         else:
             result = full if n == final else plan_until(world, args.seed, n)
             path = result.path
-            whole = n // PLAN_DEFAULTS["check_every"]  # convergence tests of whole cycles, in both runs
+            whole = n // PLAN_DEFAULTS.check_every  # convergence tests of whole cycles, in both runs
             same = result.history is not None and torch.equal(result.history[:whole], full.history[:whole])
             if n != final:
                 prefix[str(n)] = same

@@ -91,7 +91,8 @@ def main(argv=None) -> dict:
         if method.planner == "rrtstar":
             rrt_mean = summaries[method.key]["max_occupancy"]["mean"]
         else:
-            default = inspect.signature(common.PLANNERS[method.planner]).parameters["check_every"].default
+            default = (torchsgfp.PlanOptions().check_every if method.planner == "ours" else
+                       inspect.signature(common.PLANNERS[method.planner]).parameters["check_every"].default)
             every = int(method.options.get("check_every", default))
             runs[method.key] = (results, every)
     longest = max(len(r.history) * every for results, every in runs.values() for r in results)

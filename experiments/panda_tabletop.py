@@ -6,7 +6,7 @@ The task (``robot_tasks.panda_tabletop``): ``scenes/tabletop.json`` scanned by t
 (:func:`torchsgfp.maps.scene_hilbert_map` simulates them and trains a 0.05 m Hilbert map, cached), the Panda of
 ``robots/panda.yaml`` (342 body spheres fitted to its collision meshes, 2394 body points) from
 fingertips 20 cm on one side of the box to 20 cm on the other, 10 cm below the box's top. The planner runs in joint space with
-``ARM_OPTIONS`` (``torchsgfp.arm_offset``) from the straight line in joint space (``--offset
+the arm preset (``PlanOptions.for_robot``) from the straight line in joint space (``--offset
 line``, the default) or from via configurations found by ``via_offset`` (``--offset via``).
 
 Writes ``result.json`` (success, the dense joint trajectory ``q``, max occupancy, samples, times,

@@ -9,7 +9,7 @@ scanned by a 360-degree laser from four viewpoints, Hilbert map at 0.05 m) from
 arm through a block and the disc: the arm must fold to pass. From the straight line in joint
 space (``--offset line``) the optimiser stalls against the block (samples inside it are rejected
 and give no gradient); the default ``--offset via`` starts from via configurations found by
-``torchsgfp.arm_offset.via_offset``. Options: ``ARM_OPTIONS``.
+``torchsgfp.arm_offset.via_offset``. Options: the arm preset, ``PlanOptions.for_robot``.
 
 Writes ``result.json`` (as ``panda_tabletop.py``) and ``planar_arm.png`` (the map, the arm at six
 points of the path, the trace of its last disc).

@@ -3,12 +3,12 @@
     python experiments/profile_arms.py [--pairs 10] [--robots panda iiwa ur5 mobile] [--seed 0]
 
 Plans the first ``--pairs`` start/goal pairs of each robot as ``bench_arms.py`` plans them
-(``plan_ours``: ``via_offset``, then ``plan()`` with ``ARM_OPTIONS`` at ``bench_arms.P_SAFE`` on the
-scene's exact cost map) and reads the wall seconds of each stage (a shared machine inflates them):
+(``plan_ours``: ``plan()`` with the arm's preset, ``PlanOptions.for_robot``, on the scene's exact
+cost map) and reads the wall seconds of each stage (a shared machine inflates them):
 
-* ``via_offset``: the roadmap search of the offset (:mod:`torchsgfp.arm_offset`), timed here;
 * ``validation``, ``route``, ``optimisation``, ``checks``: ``plan()``'s own ``PlanResult.timings``
-  (the start and goal checks; fitting the offset; the iterations and convergence tests; the dense
+  (the start and goal checks; the offset, ``via_offset``'s roadmap search (:mod:`torchsgfp.arm_offset`)
+  and its fit; the iterations and convergence tests; the dense
   checks, self-collision sweeps and footprint certificates of the loop and of ``finish()``);
 * ``other``: the rest of ``plan()``'s wall time.
 
@@ -21,18 +21,16 @@ import argparse
 import os
 import statistics
 import sys
-import time
 
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_arms  # noqa: E402
 import torchsgfp  # noqa: E402
-from torchsgfp.arm_offset import ARM_OPTIONS, via_offset  # noqa: E402
 from torchsgfp.result import STAGES as PLAN_STAGES  # noqa: E402
 from torchsgfp.robots import load_robot  # noqa: E402
 
-STAGES = ("via_offset",) + PLAN_STAGES + ("other",)
+STAGES = PLAN_STAGES + ("other",)
 
 
 def profile_pair(occupancy_map, robot, start, goal, seed: int) -> tuple[dict, dict]:
@@ -40,13 +38,9 @@ def profile_pair(occupancy_map, robot, start, goal, seed: int) -> tuple[dict, di
     "iterations"})``."""
     like = occupancy_map.bounds()
     start, goal = start.to(like), goal.to(like)
-    t0 = time.perf_counter()
-    offset = via_offset(occupancy_map, robot, start, goal, seed=seed)[0]
-    via = time.perf_counter() - t0
-    result = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=offset, p_safe=bench_arms.P_SAFE,
-                            **ARM_OPTIONS)
-    seconds = {"via_offset": via, **result.timings, "other": result.time_s - sum(result.timings.values())}
-    return seconds, {"time_s": via + result.time_s, "success": bool(result.success[0]), "reason": result.reason[0],
+    result = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed)
+    seconds = {**result.timings, "other": result.time_s - sum(result.timings.values())}
+    return seconds, {"time_s": result.time_s, "success": bool(result.success[0]), "reason": result.reason[0],
                      "iterations": int(result.iterations[0])}
 
 

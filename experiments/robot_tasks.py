@@ -33,7 +33,6 @@ from typing import Any
 import torch
 
 import torchsgfp
-from torchsgfp.arm_offset import ARM_OPTIONS
 from torchsgfp.check import densify
 from torchsgfp.maps.base import OccupancyMap
 from torchsgfp.maps.datasets import scene_hilbert_map, train_scene
@@ -81,7 +80,7 @@ class Task:
     robot: Robot
     start: torch.Tensor  # (D,)
     goal: torch.Tensor  # (D,)
-    options: dict  # plan() keyword arguments (offset excluded)
+    options: torchsgfp.PlanOptions  # plan()'s options (the offset is set per run)
     scene: Scene | None = None  # ground truth, when the map was made from one
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -99,7 +98,7 @@ def panda_tabletop() -> Task:
     if float(ik.position_error.max()) > 1e-4 or float(ik.axis_error.max()) > 1e-3:
         raise RuntimeError(f"inverse kinematics did not converge: {ik.position_error.tolist()}")
     q = ik.q.to(dtype)
-    return Task("panda_tabletop", occupancy_map, robot, q[0], q[1], dict(ARM_OPTIONS), scene_file.scene,
+    return Task("panda_tabletop", occupancy_map, robot, q[0], q[1], torchsgfp.PlanOptions.for_robot(robot), scene_file.scene,
                 {"map": f"torchsgfp.maps.scene_hilbert_map({TABLETOP_FILE.relative_to(ROOT)})", "robot": "robots/panda.yaml",
                  "fingertips_start_m": list(PANDA_START_TIPS), "fingertips_goal_m": list(PANDA_GOAL_TIPS)})
 
@@ -110,7 +109,7 @@ def planar_arm(seed: int = 0) -> Task:
     dtype = occupancy_map.bounds().dtype
     robot = load_robot(ROOT / "robots" / "planar_3link.yaml").to(dtype)
     return Task("planar_arm", occupancy_map, robot, torch.tensor(PLANAR_START, dtype=dtype),
-                torch.tensor(PLANAR_GOAL, dtype=dtype), dict(ARM_OPTIONS), PLANAR_SCENE.scene,
+                torch.tensor(PLANAR_GOAL, dtype=dtype), torchsgfp.PlanOptions.for_robot(robot), PLANAR_SCENE.scene,
                 {"map": f"HilbertMap trained (seed {seed}) on simulated scans of PLANAR_SCENE",
                  "robot": "robots/planar_3link.yaml", "sensing": PLANAR_SCENE.to_dict()})
 
@@ -121,7 +120,7 @@ def se2_intel() -> Task:
     dtype = occupancy_map.bounds().dtype
     robot = load_robot(ROOT / "robots" / "diff_drive_base.yaml").to(dtype)
     return Task("se2_intel", occupancy_map, robot, torch.tensor(SE2_START, dtype=dtype),
-                torch.tensor(SE2_GOAL, dtype=dtype), {}, None,
+                torch.tensor(SE2_GOAL, dtype=dtype), torchsgfp.PlanOptions.for_robot(robot), None,
                 {"map": "torchsgfp.load_map(): bundled Intel Research Lab Hilbert map",
                  "robot": "robots/diff_drive_base.yaml"})
 
@@ -140,8 +139,8 @@ def run(task: Task, seed: int, offset) -> tuple[PlanResult, float]:
     search then counts in the wall time, seconds, returned with the result)."""
     t0 = time.perf_counter()
     waypoints = offset() if callable(offset) else offset
-    result = torchsgfp.plan(task.occupancy_map, task.start, task.goal, task.robot, seed=seed, offset=waypoints,
-                            **task.options)
+    result = torchsgfp.plan(task.occupancy_map, task.start, task.goal, task.robot, task.options, seed=seed,
+                            offset=waypoints)
     return result, time.perf_counter() - t0
 
 
@@ -153,7 +152,7 @@ def write_result(out: str, task: Task, result: PlanResult, seed: int, offset_nam
     record.update({
         "task": task.name, "wall_s": wall_s, "start": task.start.tolist(), "goal": task.goal.tolist(),
         "scene": task.scene.to_dict() if task.scene is not None else None, "seed": seed,
-        "options": {**options_record(task.options), "offset": offset_name},
+        "options": {**options_record(task.options.as_dict()), "offset": offset_name},
         "clearance_m": sphere_clearance(task.scene, task.robot, result.waypoints[0]) if task.scene else None,
         **task.info, **(extra or {}), "run": common.run_info(args),
     })

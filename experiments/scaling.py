@@ -26,7 +26,6 @@ Writes ``scaling.json`` (raw timings, slopes, the ratio at the largest ``N``) an
 from __future__ import annotations
 
 import argparse
-import inspect
 import os
 import time
 
@@ -46,10 +45,9 @@ from torchsgfp.baselines.gp import IncrementalGP  # noqa: E402
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
-def plan_defaults() -> dict:
-    """The defaults of :func:`torchsgfp.plan` (features, schedule, samples per iteration ...)."""
-    return {k: p.default for k, p in inspect.signature(torchsgfp.plan).parameters.items()
-            if p.default is not inspect.Parameter.empty}
+def plan_defaults() -> torchsgfp.PlanOptions:
+    """The options of :func:`torchsgfp.plan` for the disc (features, schedule, samples per iteration ...)."""
+    return torchsgfp.PlanOptions()
 
 
 def ours_step_times(occupancy_map, robot, num_steps: int, seed: int, dtype: torch.dtype) -> np.ndarray:
@@ -59,17 +57,17 @@ def ours_step_times(occupancy_map, robot, num_steps: int, seed: int, dtype: torc
     gen = torch.Generator().manual_seed(seed)
     start = torch.tensor([common.START], dtype=dtype)
     goal = torch.tensor([common.GOAL], dtype=dtype)
-    features = torchsgfp.time_features(d["features"], d["num_features"], d["lengthscale"], gen, dtype)
+    features = torchsgfp.time_features(d.features, d.num_features, d.lengthscale, gen, dtype)
     path = torchsgfp.KernelPath(start, goal, features)
-    opt = torchsgfp.StochasticFunctionalGradient(path.parameters(), lr=d["lr"], p_safe=common.P_SAFE,
+    opt = torchsgfp.StochasticFunctionalGradient(path.parameters(), lr=d.lr, p_safe=common.P_SAFE,
                                                  projections=[path.fix_boundary])
     robot = robot.to(dtype=dtype)
     times = np.empty(num_steps)
     for k in range(num_steps):
-        t = torch.rand(1, d["samples_per_iteration"], generator=gen, dtype=dtype)
+        t = torch.rand(1, d.samples_per_iteration, generator=gen, dtype=dtype)
 
         def closure():
-            s = torchsgfp.surrogate_cost(path, occupancy_map, robot, t, d["smoothness"])
+            s = torchsgfp.surrogate_cost(path, occupancy_map, robot, t, d.smoothness)
             return s.cost, s.occupancy
 
         t0 = time.perf_counter()
@@ -184,7 +182,7 @@ def main(argv=None) -> dict:
     dtype = DTYPES[args.dtype]
     out = common.output_dir(args.out, "scaling")
     occupancy_map, robot = common.intel_setup()
-    batch = int(plan_defaults()["samples_per_iteration"])
+    batch = plan_defaults().samples_per_iteration
     counts = sample_counts(args.max_samples)
     gp_opts = {"lengthscale": common.GP_OPTIONS["lengthscale"], "noise": common.GP_OPTIONS["noise"]}
 
@@ -227,8 +225,8 @@ def main(argv=None) -> dict:
     res = {
         "experiment": "scaling: time per update and total time against samples seen",
         "query": common.query_info(robot),
-        "ours": {"features": plan_defaults()["features"], "num_features": plan_defaults()["num_features"],
-                 "lengthscale": plan_defaults()["lengthscale"], "samples_per_step": batch,
+        "ours": {"features": plan_defaults().features, "num_features": plan_defaults().num_features,
+                 "lengthscale": plan_defaults().lengthscale, "samples_per_step": batch,
                  "step_includes": "path + acceleration at 20 times, map occupancy and gradient at every body "
                                   "point, weight update, boundary fix",
                  "every_step_s": ours.tolist(), "window": args.window},

@@ -126,13 +126,10 @@ CASES = [
 
 def plan_random(m, robot, n: int, seed: int):
     """``n`` random queries (``sample_queries`` from ``seed``; connected pairs for mobile bases)
-    planned in one batch with ``plan()``'s defaults -> ``PlanResult``; arms with the documented arm
-    options (``ARM_OPTIONS``: ``plan()`` does not yet choose them from the robot)."""
-    from torchsgfp.arm_offset import ARM_OPTIONS
-
+    planned in one batch with ``plan()``'s defaults (the robot's preset) -> ``PlanResult``."""
     gen = torch.Generator().manual_seed(seed)
     start, goal = torchsgfp.sample_queries(m, n, robot, generator=gen, connected=robot.mobile_base)
-    return torchsgfp.plan(m, start, goal, robot, **({} if robot.mobile_base else ARM_OPTIONS))
+    return torchsgfp.plan(m, start, goal, robot)
 
 
 def sweep(case: MapCase, n: int, seed: int = 0) -> dict:

@@ -18,7 +18,8 @@ import torch
 
 import torchsgfp
 from torchsgfp import InvalidInputError, InvalidQueryError, URDFRobot, load_robot, worlds
-from torchsgfp.arm_offset import ARM_OPTIONS, resample, segment_occupancy, via_offset
+from torchsgfp.arm_offset import resample, segment_occupancy, via_offset
+from torchsgfp.options import ARM_PRESET
 from torchsgfp.check import densify
 from torchsgfp.cli import main
 from torchsgfp.maps.base import OccupancyMap
@@ -100,7 +101,7 @@ def test_panda_reaches_over_the_box_in_a_small_scene(panda14):
     start, goal = torch.tensor(PANDA_START, dtype=F64), torch.tensor(PANDA_GOAL, dtype=F64)
     line = start + torch.linspace(0, 1, 64, dtype=F64)[:, None] * (goal - start)
     assert sphere_clearance(scene, panda14, line)[0] < -0.02  # the straight line runs through the box
-    result = torchsgfp.plan(occupancy_map, start, goal, panda14, seed=0, **ARM_OPTIONS)
+    result = torchsgfp.plan(occupancy_map, start, goal, panda14, seed=0, offset="line")
     assert bool(result.success[0]), result.reason[0]
     wp = result.waypoints[0]
     assert wp.shape[-1] == 7
@@ -120,7 +121,7 @@ def test_panda_tabletop_in_the_trained_hilbert_map(panda, offset):
     start, goal = torch.tensor(PANDA_START), torch.tensor(PANDA_GOAL)
     way = "line" if offset == "line" else via_offset(occupancy_map, panda, start, goal, seed=0)[0]
     for seed in range(3):
-        result = torchsgfp.plan(occupancy_map, start, goal, panda, seed=seed, offset=way, **ARM_OPTIONS)
+        result = torchsgfp.plan(occupancy_map, start, goal, panda, seed=seed, offset=way)
         assert result.waypoints.dtype == torch.float32
         assert bool(result.success[0]), result.reason[0]
         clearance, _ = sphere_clearance(worlds.tabletop_scene(), panda, result.waypoints[0])
@@ -164,7 +165,7 @@ def test_a_batch_outside_the_joint_limits_reads_outside_limits(planar):
 
 
 def test_a_stalled_planar_arm_is_stuck_and_says_so_first(planar):
-    result = torchsgfp.plan(SceneMap(planar_scene()), PLANAR_START, PLANAR_GOAL, planar, seed=0, **ARM_OPTIONS)
+    result = torchsgfp.plan(SceneMap(planar_scene()), PLANAR_START, PLANAR_GOAL, planar, seed=0, offset="line")
     assert result.status_name(0) == "STUCK" and result.reason[0].startswith("stopped after")
 
 
@@ -173,7 +174,7 @@ def test_via_offset_gets_the_planar_arm_past_what_stalls_the_straight_line(plana
     scene = planar_scene()
     occupancy_map = SceneMap(scene, margin=0.05)
     start, goal = torch.tensor(PLANAR_START, dtype=F64), torch.tensor(PLANAR_GOAL, dtype=F64)
-    options = {**ARM_OPTIONS, "max_iterations": 150}
+    options = {"max_iterations": 150}
     stalled = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, offset="line", **options)
     assert not bool(stalled.success[0])
     assert stalled.status_name(0) in ("STUCK", "ITERATION_LIMIT"), stalled.reason[0]
@@ -229,9 +230,9 @@ def folded_query():
 
 def test_a_path_that_leaves_the_joint_limits_is_not_a_success(planar):
     occupancy_map, start, goal = folded_query()
-    free = torchsgfp.plan(occupancy_map, start, goal, unlimited(planar), seed=0, **ARM_OPTIONS)
+    free = torchsgfp.plan(occupancy_map, start, goal, unlimited(planar), seed=0, offset="line")
     assert bool(free.success[0]) and float(free.waypoints[0, :, 1].max()) > 2.65  # wants to leave
-    result = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, **ARM_OPTIONS)
+    result = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, offset="line")
     lo, hi = planar.joint_limits
     inside = bool(((result.waypoints >= lo) & (result.waypoints <= hi)).all())
     assert bool(result.success[0]) == inside
@@ -242,7 +243,7 @@ def test_a_path_that_leaves_the_joint_limits_is_not_a_success(planar):
 def test_joint_limits_hold_along_a_planned_path(planar):
     occupancy_map, start, goal = folded_query()
     for seed in range(2):
-        result = torchsgfp.plan(occupancy_map, start, goal, planar, seed=seed, **ARM_OPTIONS)
+        result = torchsgfp.plan(occupancy_map, start, goal, planar, seed=seed, offset="line")
         lo, hi = planar.joint_limits
         assert bool(((result.waypoints >= lo) & (result.waypoints <= hi)).all())
         assert bool(result.success[0]), result.reason[0]
@@ -273,7 +274,7 @@ def test_a_path_just_past_a_limit_is_clamped_onto_it_and_checked_there(planar):
 # ---------------------------------------------------------------------------- check_offset
 def test_check_offset_returns_a_safe_straight_line_as_drawn_and_changes_nothing_else(planar):
     occupancy_map = SceneMap(planar_scene())
-    options = {k: v for k, v in ARM_OPTIONS.items() if k != "check_offset"}
+    options = {"offset": "line"}  # the arm preset otherwise
     start, goal = torch.tensor((-1.6, 0.7, 0.7), dtype=F64), torch.tensor((-1.2, 0.5, 0.3), dtype=F64)
     iterated = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, check_offset=False, **options)
     drawn = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, check_offset=True, **options)
@@ -299,7 +300,7 @@ def test_check_offset_returns_a_safe_straight_line_as_drawn_and_changes_nothing_
 def test_min_waypoints_samples_a_path_no_denser_than_5_cm_needs(planar):
     occupancy_map = SceneMap(planar_scene())
     start, goal = torch.tensor((-1.6, 0.7, 0.7), dtype=F64), torch.tensor((-1.2, 0.5, 0.3), dtype=F64)
-    options = {**ARM_OPTIONS, "min_waypoints": 8}
+    options = {"offset": "line", "min_waypoints": 8}
     few = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, **options)
     many = torchsgfp.plan(occupancy_map, start, goal, planar, seed=0, **{**options, "min_waypoints": 256})
     assert bool(few.success[0]) and bool(many.success[0])
@@ -337,11 +338,11 @@ def test_cli_plans_the_planar_arm_in_a_scene_file(tmp_path, capsys, planar_scene
     assert record["success"] is True and record["max_occupancy"] <= 0.45
     assert record["path"][0] == pytest.approx(list(PLANAR_START), abs=1e-4)
     assert record["path"][-1] == pytest.approx(list(PLANAR_GOAL), abs=1e-4)
-    assert all(len(q) == 3 for q in record["path"]) and len(record["path"]) >= ARM_OPTIONS["min_waypoints"]
+    assert all(len(q) == 3 for q in record["path"]) and len(record["path"]) >= ARM_PRESET["min_waypoints"]
     body = planar(torch.tensor(record["path"], dtype=F64))  # waypoints no body point moves 5 cm between
     assert float((body[1:] - body[:-1]).norm(dim=-1).max()) <= 0.05
     assert record["robot"]["joint_names"] == ["joint1", "joint2", "joint3"]
-    assert record["options"]["lengthscale"] == ARM_OPTIONS["lengthscale"] and record["options"]["offset"] == "via"
+    assert record["options"]["lengthscale"] == ARM_PRESET["lengthscale"] and record["options"]["offset"] == "via"
     assert (tmp_path / "out" / "plan.png").read_bytes()[:4] == b"\x89PNG"
 
 

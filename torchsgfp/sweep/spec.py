@@ -21,7 +21,9 @@ from typing import Any
 import torch
 import yaml
 
-from ..errors import InvalidInputError
+from ..errors import InvalidInputError, ScheduleError
+from ..optim import RobbinsMonro
+from ..options import FIELDS, P_SAFE, PlanOptions
 
 PLANNER_FUNCTIONS = {
     "ours": "torchsgfp.plan",
@@ -122,7 +124,7 @@ class SweepSpec:
     planners: tuple[PlannerEntry, ...]
     seeds: tuple[int, ...]
     batch: int = 16  # queries per task
-    p_safe: float = 0.45
+    p_safe: float = P_SAFE
     waypoints: int = 64  # configurations each path is resampled to in the dataset
     device: str = "cpu"  # torch device of the workers' maps and robots
     num_cpus: float = 1.0  # Ray resources per worker
@@ -246,14 +248,29 @@ def _queries(raw) -> QuerySource:
                        min_distance=float(_number("queries.sample.min_distance", sample.get("min_distance", 0.0), 0.0)))
 
 
+def planner_options(options: dict) -> dict:
+    """A spec's planner options as keyword arguments (``lr: {eta0, tau, kappa}`` -> :class:`RobbinsMonro`)."""
+    out = dict(options)
+    if isinstance(out.get("lr"), dict):
+        out["lr"] = RobbinsMonro(**out["lr"])
+    return out
+
+
 def _check_options(where: str, planner: str, options: dict) -> None:
-    params = inspect.signature(planner_function(planner)).parameters
+    """Every key an option of ``planner`` (for ``ours`` a :class:`~torchsgfp.PlanOptions` field,
+    each value validated there), none of them set by the sweep; ``lr`` a number or ``{eta0, tau, kappa}``."""
+    params = FIELDS if planner == "ours" else inspect.signature(planner_function(planner)).parameters
     for key, value in options.items():
         if key in CALL_KEYS or key not in params:
             allowed = sorted(set(params) - CALL_KEYS)
             _fail(f"{where}.{key}", f"is not an option of {PLANNER_FUNCTIONS[planner]} (options: {allowed})")
         if key == "lr" and isinstance(value, dict) and set(value) != {"eta0", "tau", "kappa"}:
             _fail(f"{where}.lr", f"must be a number or {{eta0, tau, kappa}}, got {value!r}")
+        if planner == "ours":
+            try:
+                PlanOptions().replace(**planner_options({key: value}))
+            except (InvalidInputError, ScheduleError) as exc:
+                _fail(f"{where}.{key}", str(exc))
 
 
 def _planners(raw) -> tuple[PlannerEntry, ...]:
@@ -319,7 +336,7 @@ def parse_spec(raw: Any, base: str = ".", where: str = "spec") -> SweepSpec:
             torch.device(device)
         except RuntimeError:
             _fail("device", f"must be a torch device such as cpu or cuda:0, got {device!r}")
-        p_safe = raw.get("p_safe", 0.45)
+        p_safe = raw.get("p_safe", P_SAFE)
         if not (isinstance(p_safe, (int, float)) and 0 < p_safe < 1):
             _fail("p_safe", f"must be a probability in (0, 1), got {p_safe!r}")
         return SweepSpec(
@@ -386,4 +403,4 @@ def expand_tasks(spec: SweepSpec) -> list[Task]:
 
 
 __all__ = ["SweepSpec", "MapEntry", "RobotEntry", "PlannerEntry", "QuerySource", "Task", "PLANNER_FUNCTIONS",
-           "parse_spec", "load_spec", "expand_tasks", "task_id", "planner_function"]
+           "parse_spec", "load_spec", "expand_tasks", "task_id", "planner_function", "planner_options"]

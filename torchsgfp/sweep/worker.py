@@ -17,12 +17,12 @@ import torch
 from ..arm_offset import resample
 from ..maps import load_map
 from ..maps.base import OccupancyMap
-from ..optim import RobbinsMonro
+from ..options import PlanOptions
 from ..problem import default_robot, start_goal_verdicts
 from ..result import PlanResult, PlanStatus
 from ..robots import DiscRobot, Robot, SphereRobot, load_robot
 from ..queries import sample_queries
-from .spec import PLANNER_FUNCTIONS, MapEntry, RobotEntry, Task, planner_function
+from .spec import PLANNER_FUNCTIONS, MapEntry, RobotEntry, Task, planner_function, planner_options
 
 
 def code_version() -> str:
@@ -41,14 +41,6 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         pass
     return version
-
-
-def planner_options(options: dict) -> dict:
-    """A spec's planner options as keyword arguments (``lr: {eta0, tau, kappa}`` -> :class:`RobbinsMonro`)."""
-    out = dict(options)
-    if isinstance(out.get("lr"), dict):
-        out["lr"] = RobbinsMonro(**out["lr"])
-    return out
 
 
 class SweepWorker:
@@ -122,9 +114,13 @@ class SweepWorker:
         keep = [b for b in range(start.shape[0]) if b not in refused]
         result = None
         if keep:
-            fn = planner_function(task.planner.planner)
-            result = fn(occupancy_map, start[keep], goal[keep], robot=robot, seed=task.seed, p_safe=task.p_safe,
-                        **planner_options(task.planner.options))
+            fn, options = planner_function(task.planner.planner), planner_options(task.planner.options)
+            if task.planner.planner == "ours":  # the robot's preset, the spec's p_safe, then the spec's options
+                options = PlanOptions.for_robot(robot).replace(p_safe=task.p_safe, **options)
+                result = fn(occupancy_map, start[keep], goal[keep], robot, options, seed=task.seed)
+            else:
+                result = fn(occupancy_map, start[keep], goal[keep], robot=robot, seed=task.seed, p_safe=task.p_safe,
+                            **options)
         planned = {b: i for i, b in enumerate(keep)}
         return [self.row(task, b, start[b], goal[b], result, planned.get(b), refused.get(b))
                 for b in range(start.shape[0])]
@@ -148,4 +144,4 @@ class SweepWorker:
                 "time_s": float(result.time_s), "batch_size": result.batch_size, "waypoints": wp.cpu().tolist()}
 
 
-__all__ = ["SweepWorker", "code_version", "planner_options"]
+__all__ = ["SweepWorker", "code_version"]
