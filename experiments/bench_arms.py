@@ -24,13 +24,14 @@ are the first ``n`` of any larger run.
 
 Planners:
 
-* ``ours``: :func:`torchsgfp.plan` with ``ARM_OPTIONS`` and ``p_safe = 0.5`` on the scene's exact
-  cost map (:func:`exact_map`, ``epsilon`` :data:`EPSILON`, float32, its distance culled far from
-  obstacles by a voxel lower bound: :class:`~torchsgfp.worlds.CulledDistance`): its
-  occupancy is exactly 0.5 on obstacle surfaces, so ``p_safe = 0.5`` means "outside every obstacle",
-  the validity OMPL checks, and the footprint certificate proves it for the whole swept spheres.
-  From ``via_offset``'s via configurations (``--offset via``, the default; the search counts in
-  the time) or the straight line in joint space (``--offset line``).
+* ``ours``: :func:`torchsgfp.plan` with no options, what a user gets: the arm's preset
+  (``PlanOptions.for_robot``: ``via_offset``'s via configurations, the search counting in the time,
+  ``p_safe`` :data:`torchsgfp.P_SAFE`), on the map ``torchsgfp.load_map`` gives for the scene's file
+  (:func:`ours_map`: the exact cost map of the scene and the floor it stands on, float32, reach
+  ``SCENE_EPSILON``, its distance culled far from obstacles by a voxel lower bound,
+  :class:`~torchsgfp.worlds.CulledDistance`): its occupancy is 0.5 on obstacle surfaces and
+  ``P_SAFE`` 0.45 about 7 mm outside them, which the footprint certificate proves for the whole swept
+  spheres. ``--offset line``: from the straight line in joint space instead.
 * ``rrtconnect``: OMPL RRT-Connect, then OMPL's path simplification, within ``--time-limit``
   seconds each (OMPL tests the limit between simplification passes, so a slow pass can overrun it;
   the time reported is the whole wall time).
@@ -72,20 +73,19 @@ import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.arm_offset import resample  # noqa: E402
-from torchsgfp.maps.costmap import CostMap  # noqa: E402
+from torchsgfp.maps import OccupancyMap, load_map  # noqa: E402
+from torchsgfp.maps.costmap import SCENE_EPSILON  # noqa: E402
+from torchsgfp.records import options_record  # noqa: E402
 from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  # noqa: E402
 from torchsgfp.check import densify, path_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402
 from torchsgfp.robots import Robot, load_robot  # noqa: E402
 from torchsgfp.robots.self_collision import penetration  # noqa: E402
-from torchsgfp.worlds import Box, CulledDistance, Cylinder, Scene, load_scene  # noqa: E402
+from torchsgfp.worlds import Box, Cylinder, Scene, SceneFile, load_scene  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE_FILE = ROOT / "scenes" / "tabletop.json"
 PLANNERS = ("ours", "rrtconnect", "rrtstar")
-EPSILON = 0.1  # m, reach of the cost map's cost outside obstacles (ours)
-P_SAFE = 0.5  # ours: the cost map's occupancy on obstacle surfaces
-MAP_MARGIN = ((-1.0, -1.0, -0.2), (1.0, 1.0, 1.0))  # m, ours' map bounds beyond the scene's (lower, upper)
 EDGE_STEP = 0.01  # m, largest body-point move between configurations OMPL's motion validator checks
 MEASURE_STEP = 0.005  # m, the same for the measurements of every path
 SMOOTHNESS_POINTS = 101  # configurations of the arc-length resampling of smoothness()
@@ -124,25 +124,22 @@ class Task:
     robot: Path
     scene: Callable[[], Scene]
     base_box: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    scene_file: Path | None = None  # the scene's file, when it has one (ours plans on load_map of it)
 
 
 TASKS = {
-    "panda": Task(ROOT / "robots" / "panda.yaml", tabletop_scene),
-    "iiwa": Task(ROOT / "robots" / "kuka_iiwa.yaml", tabletop_scene),
-    "ur5": Task(ROOT / "robots" / "ur5.yaml", tabletop_scene),
+    "panda": Task(ROOT / "robots" / "panda.yaml", tabletop_scene, scene_file=SCENE_FILE),
+    "iiwa": Task(ROOT / "robots" / "kuka_iiwa.yaml", tabletop_scene, scene_file=SCENE_FILE),
+    "ur5": Task(ROOT / "robots" / "ur5.yaml", tabletop_scene, scene_file=SCENE_FILE),
     "mobile": Task(ROOT / "robots" / "mobile_ur5.yaml", floor_scene,
                    ((-2.2, -2.2, -math.pi), (2.2, 2.2, math.pi))),
 }
 
 
-def exact_map(scene: Scene) -> CostMap:
-    """Ours' map: the scene's exact cost map (float32), over the scene's bounds grown by
-    :data:`MAP_MARGIN` (the geometry is known everywhere, and an arm may swing past the bounds its
-    starts and goals were drawn in). Its distance is a :class:`CulledDistance` with reach
-    :data:`EPSILON`: exact wherever the cost is not 0, so the cost and occupancy are exactly those of
-    :meth:`Scene.cost_map`, with most far points looked up in a voxel grid instead."""
-    bounds = scene.bounds(torch.float32) + torch.tensor(MAP_MARGIN, dtype=torch.float32)
-    return CostMap.from_signed_distance(CulledDistance(scene, bounds, EPSILON), bounds, EPSILON)
+def ours_map(task: Task) -> OccupancyMap:
+    """Ours' map: ``torchsgfp.load_map`` of the task's scene file (the tabletop), or what it would
+    give for the task's scene saved as one (the mobile room: :meth:`SceneFile.exact_map`)."""
+    return load_map(str(task.scene_file)) if task.scene_file else SceneFile(task.scene()).exact_map()
 
 
 def sampling_box(robot: Robot, task: Task) -> torch.Tensor:
@@ -406,7 +403,7 @@ def main() -> None:
     for name in args.robots:
         task = TASKS[name]
         scene = task.scene()
-        occupancy_map = exact_map(scene)
+        occupancy_map = ours_map(task)
         exact = ExactScene(scene, load_robot(task.robot).to(torch.float64))
         if not exact.base_clearance() > 0:
             raise SystemExit(f"{name}: the spheres fixed to the base touch the scene")
@@ -424,7 +421,8 @@ def main() -> None:
                 "robots": {n: str(TASKS[n].robot.relative_to(ROOT)) for n in args.robots}, "pairs": args.pairs,
                 "scenes": {n: TASKS[n].scene.__name__ for n in args.robots},
                 "pairs_done": {n: len(next(iter(r.values()))) for n, r in queries.items()},
-                "time_limit_s": args.time_limit, "offset": args.offset, "epsilon_m": EPSILON, "p_safe": P_SAFE,
+                "time_limit_s": args.time_limit, "offset": args.offset, "epsilon_m": SCENE_EPSILON,
+                "ours_options": options_record(torchsgfp.PlanOptions.for_robot(map_robot).as_dict()),
                 "edge_step_m": EDGE_STEP, "measure_step_m": MEASURE_STEP, "smoothness_points": SMOOTHNESS_POINTS,
                 "summary": summary, "queries": queries, "run": common.run_info(args)})
     print(table(summary))

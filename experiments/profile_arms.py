@@ -56,7 +56,7 @@ def main() -> None:
     for name in args.robots:
         task = bench_arms.TASKS[name]
         scene = task.scene()
-        occupancy_map = bench_arms.exact_map(scene)
+        occupancy_map = bench_arms.ours_map(task)
         exact = bench_arms.ExactScene(scene, load_robot(task.robot).to(torch.float64))
         robot = load_robot(task.robot).to(torch.float32)
         starts, goals = bench_arms.draw_pairs(exact, args.pairs, args.seed, scene.bounds(),

@@ -353,7 +353,8 @@ def test_cli_plans_the_se2_base_in_the_intel_map(tmp_path, capsys, intel_map):
     record = json.loads((tmp_path / "plan.json").read_text())
     assert record["success"] is True and all(len(q) == 3 for q in record["path"])
     assert record["path"][-1] == pytest.approx([10.5, -2.5, -1.5708], abs=1e-4)
-    assert record["robot"]["type"] == "SE2Robot" and record["options"] == {"offset": "auto", "unknown": "blocked", "clearance": 0.0}
+    assert record["robot"]["type"] == "SE2Robot" and record["options"]["offset"] == "auto" and record["options"]["p_safe"] == 0.45
+    assert record["options"]["lengthscale"] == 0.05 and record["options"]["step_smoothing"] is None  # a base's preset
     assert (tmp_path / "plan.png").read_bytes()[:4] == b"\x89PNG"
 
 

@@ -50,8 +50,7 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--start", nargs="+", type=float, metavar="Q", help=f"start configuration (default {DEFAULT_START})")
     pl.add_argument("--goal", nargs="+", type=float, metavar="Q", help=f"goal configuration (default {DEFAULT_GOAL})")
     pl.add_argument("--radius", type=float, default=0.2, help="radius of the default robot (a disc in 2D maps, a ball in 3D), metres (default 0.2)")
-    pl.add_argument("--p-safe", type=float, help="occupancy threshold of a safe point (default: the robot's preset, "
-                                                 "0.45)")
+    pl.add_argument("--p-safe", type=float, help="occupancy threshold of a safe point (default: the robot's preset)")
     pl.add_argument("--unknown", choices=("blocked", "free"), default="blocked",
                     help="space a log's beams never reached: blocked (reads unknown, 0.5; default) or free "
                          "(the verdict ignores it, judging the Hilbert map alone)")
@@ -64,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="first step size eta0 (default: plan()'s for mobile bases, 2e-4 for arms)")
     pl.add_argument("--lengthscale", type=float,
                     help="path features' lengthscale in path time (default: plan()'s for mobile bases, 0.2 for arms)")
-    pl.add_argument("--max-iterations", type=int, help="iteration limit (default: the robot's preset, 500)")
+    pl.add_argument("--max-iterations", type=int, help="iteration limit (default: the robot's preset)")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--out-dir", default="out", help="where plan.json and plan.png go (default ./out)")
     pl.add_argument("--no-picture", action="store_true",

@@ -9,6 +9,8 @@ import torch
 from . import validate
 from .errors import InvalidInputError, ScheduleError
 
+P_SAFE = 0.45  # the default occupancy threshold of a safe body point, for every planner and check
+
 
 class RobbinsMonro:
     """Step sizes ``eta_n = eta0 / (1 + n / tau)^kappa``, ``n = 0, 1, ...``.
@@ -116,7 +118,7 @@ class StochasticFunctionalGradient(torch.optim.Optimizer):
     counts (0-d tensors on the samples' device: reading them synchronises, updating them does not).
     """
 
-    def __init__(self, params: Iterable, lr: RobbinsMonro | float = 0.01, p_safe: float = 0.45,
+    def __init__(self, params: Iterable, lr: RobbinsMonro | float = 0.01, p_safe: float = P_SAFE,
                  metric_inverse: torch.Tensor | None = None, projections: Iterable[Callable[[], None]] = ()):
         schedule = lr if isinstance(lr, RobbinsMonro) else RobbinsMonro(lr)
         p_safe = validate.real(p_safe, "p_safe", gt=0, lt=1)

@@ -16,10 +16,9 @@ from . import validate
 from .errors import InvalidInputError
 from .maps.observed import UNKNOWN
 from .offset import ROUTE_CLEARANCE_M
-from .optim import RobbinsMonro
+from .optim import P_SAFE, RobbinsMonro  # P_SAFE: the default occupancy threshold of a safe body point
 from .path import TIME_FEATURES
 
-P_SAFE = 0.45  # the default occupancy threshold of a safe body point, for every planner and check
 FEATURE_REACH_M = 24.0  # metres of a mobile base's route that ``num_features`` time features cover
 OFFSETS = ("auto", "search", "line", "via")  # the named offsets (or a waypoint tensor)
 DEFAULT_LR = RobbinsMonro(0.01, tau=50.0, kappa=0.6)

@@ -5,6 +5,7 @@ import math
 
 import torch
 
+from .optim import P_SAFE
 from . import validate
 from .errors import InvalidInputError, InvalidQueryError
 from .maps.base import OccupancyMap
@@ -52,7 +53,7 @@ def free_mask(occupancy_map: OccupancyMap, robot: Robot, q: torch.Tensor, p_safe
 
 
 def sample_queries(occupancy_map: OccupancyMap, n: int, robot: Robot | None = None, *, generator: torch.Generator,
-                   p_safe: float = 0.45, clearance: float = 0.0, min_distance: float = 0.0, connected: bool | None = None,
+                   p_safe: float = P_SAFE, clearance: float = 0.0, min_distance: float = 0.0, connected: bool | None = None,
                    chunk: int = 1024, max_draws: int = 1 << 20) -> tuple[torch.Tensor, torch.Tensor]:
     """``n`` start/goal pairs, each drawn uniformly in :func:`configuration_box` and kept when both
     ends are free for the robot grown by ``clearance`` metres (:func:`free_mask`: what the map's

@@ -1,8 +1,9 @@
 """The planners the paper compares against, on the same maps, robots and :class:`PlanResult`.
 
-Every planner is ``plan_<name>(occupancy_map, start, goal, robot=None, seed=0, p_safe=0.5,
-**options) -> PlanResult`` with ``start``/``goal`` of shape ``(D,)`` or ``(B, D)``; success is
-decided only by the dense check (``max_occupancy <= p_safe``).
+Every planner is ``plan_<name>(occupancy_map, start, goal, robot=None, seed=0, p_safe=P_SAFE,
+**options) -> PlanResult`` (:data:`torchsgfp.P_SAFE`, 0.45) with ``start``/``goal`` of shape
+``(D,)`` or ``(B, D)``; success is decided as for :func:`torchsgfp.plan`, by the dense check
+(``max_occupancy <= p_safe``) and the footprint certificate (:func:`torchsgfp.problem.finish`).
 
 * :func:`plan_gp` -- stochastic GP path planner (Francis et al., ICRA 2017); :func:`time_gp_update`
   times one of its updates at ``N`` observations.

@@ -51,7 +51,7 @@ from torch import nn
 
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
-from ..optim import RobbinsMonro
+from ..optim import P_SAFE, RobbinsMonro
 from ..result import PlanResult
 from ..robots.base import Robot
 from ._common import (
@@ -202,7 +202,7 @@ def plan_gp(
     goal: torch.Tensor,
     robot: Robot | None = None,
     seed: int = 0,
-    p_safe: float = 0.45,
+    p_safe: float = P_SAFE,
     *,
     offset: str | torch.Tensor = "line",
     grid_cell: float | None = None,

@@ -31,6 +31,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from ..optim import P_SAFE
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
 from ..result import PlanResult
@@ -94,7 +95,7 @@ def plan_rkhs(
     goal: torch.Tensor,
     robot: Robot | None = None,
     seed: int = 0,
-    p_safe: float = 0.45,
+    p_safe: float = P_SAFE,
     *,
     num_support: int = 40,
     lengthscale: float = 0.1,

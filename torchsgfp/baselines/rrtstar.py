@@ -24,6 +24,7 @@ import math
 
 import torch
 
+from ..optim import P_SAFE
 from ..check import check_step, densify
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
@@ -99,7 +100,7 @@ def plan_rrtstar(
     goal: torch.Tensor,
     robot: Robot | None = None,
     seed: int = 0,
-    p_safe: float = 0.45,
+    p_safe: float = P_SAFE,
     *,
     max_iterations: int = 5000,
     time_limit_s: float | None = None,

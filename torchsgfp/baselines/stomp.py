@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import torch
 
+from ..optim import P_SAFE
 from ..errors import InvalidInputError
 from ..maps.base import OccupancyMap
 from ..result import PlanResult
@@ -64,7 +65,7 @@ def plan_stomp(
     goal: torch.Tensor,
     robot: Robot | None = None,
     seed: int = 0,
-    p_safe: float = 0.45,
+    p_safe: float = P_SAFE,
     *,
     num_waypoints: int = 50,
     num_rollouts: int = 20,
