@@ -29,7 +29,8 @@ Planners:
   ``p_safe`` :data:`torchsgfp.P_SAFE`), on the map ``torchsgfp.load_map`` gives for the scene's file
   (:func:`ours_map`: the exact cost map of the scene and the floor it stands on, float32, reach
   ``SCENE_EPSILON``, its distance culled far from obstacles by a voxel lower bound,
-  :class:`~torchsgfp.worlds.CulledDistance`): its occupancy is 0.5 on obstacle surfaces and
+  :class:`~torchsgfp.worlds.CulledDistance`, over the file's bounds, outside which the verdict reads
+  unknown): its occupancy is 0.5 on obstacle surfaces and
   ``P_SAFE`` 0.45 about 7 mm outside them, which the footprint certificate proves for the whole swept
   spheres. ``--offset line``: from the straight line in joint space instead.
 * ``rrtconnect``: OMPL RRT-Connect, then OMPL's path simplification, within ``--time-limit``

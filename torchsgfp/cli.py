@@ -191,6 +191,8 @@ def _plan(args) -> int:
     for name, q in (("--start", start), ("--goal", goal)):
         if len(q) != robot.dof:
             raise UsageError(f"{name} needs {robot.dof} numbers for this robot, got {len(q)}")
+    if args.offset == "via" and robot.mobile_base:  # plan() says so too, naming its option rather than the flag
+        raise UsageError("--offset via is for arms; use search or line for a mobile base")
     options = _options(args, robot)
     result = plan(occupancy_map, start, goal, robot, options, seed=args.seed)
     record = plan_record(result, robot)  # summary, path (configurations), robot

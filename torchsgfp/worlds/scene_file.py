@@ -13,8 +13,6 @@ import torch
 from ..errors import InvalidInputError, MapFormatError
 from ..maps.costmap import SCENE_EPSILON, CostMap
 from .culled import CulledDistance
-
-CULL_MARGIN_M = 1.0  # m: an exact map's culled distance covers its bounds grown by this on every side
 from .primitives import Box, _positive, _vector
 from .scene import Scene
 
@@ -195,14 +193,10 @@ class SceneFile:
         distance, culled far from obstacles by :class:`CulledDistance`), over the file's bounds: its
         occupancy is 0.5 on every obstacle surface, above inside and within ``epsilon`` m of it below
         (under the default ``p_safe`` 0.45 a body point keeps 0.071 ``epsilon`` clear), 0 farther.
-        The geometry holds beyond the bounds too (they are not walls), and the culling's voxel grid
-        reaches :data:`CULL_MARGIN_M` past them (an arm swings past the box its queries lie in, and a
-        point outside the grid costs the exact distance). ``dtype``: of its bounds, hence of the plans
-        made on it."""
+        The geometry holds beyond the bounds too (they are not walls). ``dtype``: of its bounds, hence
+        of the plans made on it."""
         bounds = self.scene.bounds(dtype)
-        culled = CulledDistance(self.grounded(), bounds + torch.tensor([-CULL_MARGIN_M, CULL_MARGIN_M])[:, None].to(bounds),
-                                epsilon)
-        return CostMap.from_signed_distance(culled, bounds, epsilon)
+        return CostMap.from_signed_distance(CulledDistance(self.grounded(), bounds, epsilon), bounds, epsilon)
 
     # ------------------------------------------------------------------------------- sensing
     def training_points(self, generator: torch.Generator | None = None, dtype: torch.dtype = torch.float64,
