@@ -29,7 +29,7 @@ from .objective import surrogate_cost
 from .optim import RobbinsMonro, functional_step, safe_gradient, smoothing_metric_inverse
 from .path import KernelPath, time_features
 from .offset import ROUTE_CLEARANCE_M, ROUTE_MARGIN_M, route_free, safe_smooth_route
-from .options import FEATURE_REACH_M, PlanOptions, plan_options
+from .options import PlanOptions, plan_options
 from .problem import Query, finish, offset_waypoints, prepare_query, route_grid, self_collision_depth
 from .result import PlanResult, PlanStatus
 from .robots.base import Robot
