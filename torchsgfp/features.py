@@ -531,3 +531,33 @@ class SparseRBFFeatures(FeatureMap):
     def weighted_sum(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         values, index = self.sparse(x)
         return ordered_sum(weight.index_select(0, index.reshape(-1)).view(index.shape) * values)
+
+    def weighted_sum_jet(self, x: torch.Tensor, weight: torch.Tensor
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`weighted_sum` ``f = w^T phi(x)`` and its derivatives in closed form: ``x (n, d)``
+        metres, ``weight (M,)`` -> ``f (n,)``, ``grad (n, d)`` per metre, ``hess (n, d, d)`` per metre
+        squared; no autograd. Each kernel is a product of per-axis Wendland factors, so the window's
+        ``T^d`` weights are contracted one axis at a time with that axis's factor and its first two
+        derivatives (``3^d`` sums for ``O(3 T^d)`` products, batched products of small matrices)."""
+        n, d = x.shape
+        rel = (x - self.origin.to(x)) / self.spacing
+        cell, dist, inside = self._axis_taps(rel, self.taps)
+        r = dist * (self.spacing / self.support)
+        s = (1 - r).clamp(min=0)
+        slope = torch.where(rel.unsqueeze(-1) >= cell.to(rel), 1.0, -1.0).to(rel) / self.support  # dr/dx per metre
+        base = _wendland(r) * inside
+        factors = torch.stack([base, -20 * r * s.pow(3) * slope * inside,
+                               20 * s.square() * (4 * r - 1) * inside / self.support**2], -1)  # (n, d, T, 3)
+        _, index, valid = self._outer(base, cell)
+        T = len(self.taps)
+        window = torch.where(valid, weight.index_select(0, index.reshape(-1)).view(index.shape), 0.0)
+        window = window.view(n, *[T] * d, 1)  # (n, T_0, ..., T_{d-1}, orders so far)
+        for axis in range(d - 1, -1, -1):  # contract the last tap axis with its factors: orders (3, ...) in front
+            lead = window.shape[1:axis + 1]
+            part = window.movedim(axis + 1, -1).reshape(n, -1, T) @ factors[:, axis]  # (n, ... R, 3)
+            window = part.view(n, *lead, -1, 3).transpose(-1, -2).flatten(-2)
+        # window (n, 3^d): entry sum_a order_a 3^(d-1-a), the derivative orders per axis
+        at = [3 ** (d - 1 - a) for a in range(d)]
+        grad = window[:, at]
+        hess = window[:, [[at[i] + at[j] for j in range(d)] for i in range(d)]]
+        return window[:, 0], grad, hess

@@ -55,9 +55,11 @@ from .loop import sample_path
 from .planner import plan
 from .problem import as_queries, finish, offset_waypoints, prepare_query
 from .result import PlanResult
-from .robots.base import Robot
+from .robots.base import Robot, _TranslatingBody
 
 BACKWARDS = ("implicit",)
+INITIAL_DAMPING = 1e-3  # Levenberg-Marquardt damping of the first step, times the ridge
+SHRINK = 0.1  # the most an accepted step shrinks the damping by (Nielsen: 1/3)
 INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
 
 
@@ -124,45 +126,64 @@ class _Objective(nn.Module):
                           self.p_barrier, self.width)
         return mine, {k: v[index] if k.startswith("path.") else v for k, v in overrides.items()}
 
-    def configuration_cost_gradient(self, q: torch.Tensor, create_graph: bool = False) -> torch.Tensor:
-        """``grad_q`` of the summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)``: ``(..., D)``."""
+    def cost_jet(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)`` and its gradient
+        ``(..., D)`` and Hessian ``(..., D, D)`` in ``q``, detached. A translating body (``x = q +
+        offset``) reads the map's :meth:`~torchsgfp.maps.base.OccupancyMap.occupancy_jet` (closed
+        form for a sparse Hilbert map) through ``c``; other robots differentiate by autograd."""
+        if isinstance(self.robot, _TranslatingBody):
+            p, grad, hess = self.map.occupancy_jet(self.robot(q))  # (..., U), (..., U, d), (..., U, d, d)
+            s = torch.sigmoid((p - self.p_barrier) / self.width)
+            slope = (1 + self.barrier * s)[..., None]  # c'(p), c''(p)
+            bend = (self.barrier / self.width * s * (1 - s))[..., None, None]
+            hess = bend * grad[..., :, None] * grad[..., None, :] + slope[..., None] * hess
+            return self.point_cost(p).sum(-1), (slope * grad).sum(-2), hess.sum(-3)
         with torch.enable_grad():
-            q = q if create_graph else q.detach().requires_grad_(True)
-            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum()
-            return torch.autograd.grad(cost, q, create_graph=create_graph)[0]
+            q = q.detach().requires_grad_(True)
+            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum(-1)
+            (grad,) = torch.autograd.grad(cost.sum(), q, create_graph=True)
+            D = q.shape[-1]
+            rows = [torch.autograd.grad(grad[..., k].sum(), q, retain_graph=k + 1 < D)[0] for k in range(D)]
+        return cost.detach(), grad.detach(), torch.stack(rows, -2).detach()
 
-    def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
-        """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``).
+    def newton_terms(self, overrides: dict, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``E (B,)``, ``grad_W E (B, M, D)`` and the exact ``d^2 E / dW^2 (B, M D, M D)`` (index
+        ``m * D + d``) at ``weight``, from one :meth:`cost_jet` along the path, detached.
 
-        ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so the obstacle term's Hessian is
-        ``1/T sum_t psi(t) psi(t)^T (x) H_c(q_t)`` with ``H_c`` the configuration-space Hessian of the
-        summed body-point cost ``c(p)`` at ``q_t = xi(t)`` (``D`` second backward passes), and the
-        dynamics term gives ``lambda / T psi'^T psi' (x) I``.
+        ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so ``grad_W E = 1/T sum_t psi(t) g_c(q_t)
+        + lambda / T psi'^T xi' + rho W`` and the obstacle term's Hessian is ``1/T sum_t psi(t)
+        psi(t)^T (x) H_c(q_t)`` with ``g_c``, ``H_c`` the configuration-space gradient and Hessian of
+        the summed body-point cost at ``q_t = xi(t)``; the dynamics term gives ``lambda / T psi'^T
+        psi' (x) I``.
         """
         path = self.path
         t = midpoint_times(self.num_times, weight)
-        path_values = {k[len("path."):]: v for k, v in overrides.items() if k.startswith("path.")}
+        path_values = {k[len("path."):]: v.detach() for k, v in overrides.items() if k.startswith("path.")}
+        w = weight.detach()
         with torch.no_grad():
-            q = torch.func.functional_call(path, path_values, (t,), {"weight": weight.detach()})
-        D = q.shape[-1]
-        with torch.enable_grad():
-            q = q.requires_grad_(True)
-            gq = self.configuration_cost_gradient(q, create_graph=True)
-            rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < D)[0] for k in range(D)]
-        hc = torch.stack(rows, -2).detach()  # (B, T, D, D)
-        B, D = weight.shape[0], weight.shape[-1]
-        # psi = d^order xi / dt^order differentiated by the weights, (B, T, M): the boundary correction folded in
-        psi, dpsi = (path.basis(t, order, boundary=True).expand(B, -1, -1) for order in (0, 1))
-        T, M = psi.shape[1:]
-        # obs[b, m, d, n, e] = 1/T sum_t psi[b,t,m] psi[b,t,n] hc[b,t,d,e], as one batched matrix product
-        # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
-        weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(B, T, M * D * D)
-        obs = (weighted.transpose(1, 2) @ psi).reshape(B, M, D, D, M).permute(0, 1, 2, 4, 3) / T
-        eye = torch.eye(D, dtype=weight.dtype, device=weight.device)
-        gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
-        dyn = self.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
-        h = (obs + dyn).reshape(B, M * D, M * D)
-        return h + self.ridge * torch.eye(M * D, dtype=weight.dtype, device=weight.device)
+            q, velocity = (torch.func.functional_call(path, path_values, (t, order), {"weight": w}) for order in (0, 1))
+            cost, gc, hc = self.cost_jet(q)  # (B, T), (B, T, D), (B, T, D, D)
+            energy = cost.mean(-1) + self.smoothness * (0.5 * velocity.square().sum(-1).mean(-1))  # as path_energy
+            energy = energy + 0.5 * self.ridge * w.square().sum(dim=(1, 2))
+            B, T, D = q.shape
+            # psi = d^order xi / dt^order differentiated by the weights, (B, T, M): the boundary correction folded in
+            psi, dpsi = (path.basis(t, order, boundary=True).expand(B, -1, -1) for order in (0, 1))
+            M = psi.shape[-1]
+            grad = (psi.transpose(1, 2) @ gc + self.smoothness * dpsi.transpose(1, 2) @ velocity) / T + self.ridge * w
+            # obs[b, m, d, n, e] = 1/T sum_t psi[b,t,m] psi[b,t,n] hc[b,t,d,e], as one batched matrix product
+            # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
+            weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(B, T, M * D * D)
+            obs = (weighted.transpose(1, 2) @ psi).reshape(B, M, D, D, M).permute(0, 1, 2, 4, 3) / T
+            eye = torch.eye(D, dtype=w.dtype, device=w.device)
+            gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
+            dyn = self.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
+            h = (obs + dyn).reshape(B, M * D, M * D)
+            h = h + self.ridge * torch.eye(M * D, dtype=w.dtype, device=w.device)
+        return energy, grad, h
+
+    def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
+        """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (:meth:`newton_terms`)."""
+        return self.newton_terms(overrides, weight)[2]
 
 
 class _ImplicitStationary(torch.autograd.Function):
@@ -292,18 +313,20 @@ class PlanningLayer(nn.Module):
     def _polish(self, objective: _Objective, fixed: dict, w: torch.Tensor):
         """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd.
 
-        A query leaves as soon as it is stationary (the others' steps cost it nothing); a query whose
-        last step was rejected keeps its Hessian (only its damping changes); the damped system is
-        solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue. The end
-        point's Hessian decides positive definiteness (``converged``)."""
+        Each step costs one :meth:`_Objective.newton_terms` of the queries still polishing: the trial
+        point's energy decides acceptance, and an accepted trial's gradient and Hessian are the next
+        step's. A query leaves as soon as it is stationary (the others' steps cost it nothing); a
+        query whose trial was rejected keeps its Hessian (only its damping grows). The damped system
+        is solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue. The
+        end point's Hessian decides positive definiteness (``converged``)."""
         B = w.shape[0]
         tol = self.tolerance or torch.finfo(w.dtype).eps ** (2 / 3)
         slack = 100 * torch.finfo(w.dtype).eps
-        damping = torch.full((B,), self.ridge, dtype=w.dtype, device=w.device)
+        damping = torch.full((B,), self.ridge * INITIAL_DAMPING, dtype=w.dtype, device=w.device)
+        growth = torch.full_like(damping, 2.0)
         steps = torch.zeros(B, dtype=torch.long, device=w.device)
-        energy, grad = objective.value_and_grad(fixed, w)
+        energy, grad, hessian = objective.newton_terms(fixed, w)
         w, active, sub = w.clone(), torch.arange(B, device=w.device), None
-        hessian, stale = None, torch.ones(B, dtype=torch.bool, device=w.device)
         for _ in range(self.polish_steps):
             still = grad[active].abs().amax(dim=(1, 2)) > tol
             if not bool(still.all()):  # a host read per step, as the loop's own stopping test
@@ -312,29 +335,26 @@ class PlanningLayer(nn.Module):
                 break
             if sub is None:  # the objective of the queries still polishing, rebuilt when one leaves
                 sub = objective.rows(active, fixed)
-            renew = stale[active]
-            if bool(renew.all()):  # a host read per step: which Hessians moved
-                h = sub[0].hessian(sub[1], w[active])
-            else:
-                h = hessian[active]
-                if bool(renew.any()):
-                    moved = active[renew]
-                    part, values = objective.rows(moved, fixed)
-                    h[renew] = part.hessian(values, w[moved])
-            hessian = h.new_zeros(B, *h.shape[1:]) if hessian is None else hessian
-            hessian[active] = h
-            delta = _damped_newton(h, grad[active], damping[active])
-            trial = w[active] + delta
-            e_new, g_new = sub[0].value_and_grad(sub[1], trial)
-            accept = e_new <= energy[active] + slack * (1 + energy[active].abs())
-            a3 = accept.view(-1, 1, 1)
-            w[active] = torch.where(a3, trial, w[active])
-            grad[active] = torch.where(a3, g_new, grad[active])
-            energy[active] = torch.where(accept, e_new, energy[active])
-            damping[active] = torch.where(accept, damping[active] * 0.3, damping[active] * 10).clamp(min=self.ridge * 1e-6)
+            h, g, mu, e = hessian[active], grad[active], damping[active], energy[active]
+            delta = _damped_newton(h, g, mu)
+            with torch.no_grad():  # the trial's energy alone: a rejected trial costs no derivatives
+                e_new = torch.func.functional_call(sub[0], sub[1], (w[active] + delta,), strict=False)
+            flat = delta.reshape(len(active), -1, 1)
+            predicted = -(g.reshape_as(flat) + 0.5 * h @ flat).mT @ flat  # the quadratic model's decrease
+            gain = (e - e_new) / predicted.view(-1).clamp(min=torch.finfo(w.dtype).tiny)
+            accept = e_new <= e + slack * (1 + e.abs())
+            moved = active[accept]
+            if len(moved):  # a host read per step: the accepted trials get their derivatives
+                w[moved] += delta[accept]
+                part, values = objective.rows(moved, fixed)
+                energy[moved], grad[moved], hessian[moved] = part.newton_terms(values, w[moved])
+            # Nielsen's update: shrink the damping by how well the model predicted the step, grow it
+            # geometrically (by 2, 4, 8, ...) over consecutive rejections
+            shrink = (1 - (2 * gain.clamp(max=1) - 1).pow(3)).clamp(min=SHRINK)
+            damping[active] = torch.where(accept, mu * shrink, mu * growth[active]).clamp(min=self.ridge * 1e-6)
+            growth[active] = torch.where(accept, 2.0, growth[active] * 2)
             steps[active] += accept.long()
-            stale[active] = accept
-        positive = torch.linalg.cholesky_ex(objective.hessian(fixed, w)).info == 0
+        positive = torch.linalg.cholesky_ex(hessian).info == 0
         gnorm = grad.abs().amax(dim=(1, 2))
         return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
                                 converged=(gnorm <= tol) & positive)

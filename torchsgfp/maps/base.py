@@ -43,6 +43,22 @@ class OccupancyMap(nn.Module):
         reading the planner follows (its gradients); the safety verdict reads :meth:`verdict_occupancy`."""
         raise NotImplementedError
 
+    def occupancy_jet(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`occupancy` and its first two spatial derivatives at ``points (..., d)`` metres:
+        ``p (...)``, ``grad (..., d)`` per metre and ``hess (..., d, d)`` per metre squared, detached
+        (for Newton steps; no autograd flows through them). This default differentiates
+        :meth:`occupancy` twice by autograd (``d`` second backward passes); maps with closed-form
+        derivatives override it."""
+        with torch.enable_grad():
+            x = points.detach().requires_grad_(True)
+            p = self.occupancy(x)
+            (grad,) = torch.autograd.grad(p.sum(), x, create_graph=True)
+            d = x.shape[-1]
+            rows = [torch.autograd.grad(grad[..., k].sum(), x, retain_graph=k + 1 < d, allow_unused=True)[0]
+                    for k in range(d)]
+        rows = [torch.zeros_like(x) if r is None else r for r in rows]  # a map linear in x has no second derivative
+        return p.detach(), grad.detach(), torch.stack(rows, -2).detach()
+
     def verdict_occupancy(self, points: torch.Tensor) -> torch.Tensor:
         """``points (..., d)`` metres -> ``(...)``: the occupancy the safety verdict reads (dense check,
         footprint certificate, start/goal validation, query sampling): the map as the user gave it

@@ -276,6 +276,39 @@ class HilbertMap(OccupancyMap):
         """Whether the features bound their weighted sum over a ball (:attr:`FeatureMap.has_bound`)."""
         return self.features.has_bound
 
+    def occupancy_jet(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`OccupancyMap.occupancy_jet` in closed form for sparse features
+        (:meth:`SparseRBFFeatures.weighted_sum_jet`, the envelope and the sigmoid differentiated by
+        hand: a few times the cost of :meth:`occupancy`, not ``d`` second backward passes); other
+        features differentiate by autograd."""
+        if not isinstance(self.features, SparseRBFFeatures):
+            return super().occupancy_jet(points)
+        if not self.fitted:
+            raise InvalidInputError("HilbertMap is not fitted: call fit() or load a saved map")
+        d = points.shape[-1]
+        x = points.detach().to(self.weight.dtype).reshape(-1, d)
+        weight, lo, hi, scale = self.weight.detach(), self.extent[0], self.extent[1], self.config["lengthscale"] ** 2
+        excess = (lo - x).clamp(min=0) + (x - hi).clamp(min=0)  # as logit() computes it: the same envelope
+        envelope = aligned(torch.exp, -0.5 * excess.square().sum(-1) / scale)
+        signed = (x - hi).clamp(min=0) - (lo - x).clamp(min=0)
+        env_grad = -envelope[:, None] * signed / scale
+        env_hess = envelope[:, None, None] * (signed[:, :, None] * signed[:, None, :] / scale
+                                              - torch.diag_embed((signed != 0).to(x))) / scale
+        parts = [self.features.weighted_sum_jet(c, weight) for c in x.split(1 << 15)] if len(x) else []
+        f, fg, fh = (torch.cat(z) for z in zip(*parts)) if parts else (x[:, 0], x, x[:, :, None] * x[:, None])
+        z = f * envelope
+        zg = envelope[:, None] * fg + f[:, None] * env_grad
+        cross = env_grad[:, :, None] * fg[:, None, :]
+        zh = envelope[:, None, None] * fh + (cross + cross.transpose(1, 2)) + f[:, None, None] * env_hess
+        p = aligned(torch.sigmoid, z)
+        slope = (p * (1 - p))[:, None]
+        grad = slope * zg
+        hess = slope[..., None] * (zh + (1 - 2 * p)[:, None, None] * zg[:, :, None] * zg[:, None, :])
+        hess = 0.5 * (hess + hess.transpose(1, 2))  # symmetric to the bit (the sums above round either way)
+        shape = points.shape[:-1]
+        return (p.reshape(shape).to(points.dtype), grad.reshape(*shape, d).to(points.dtype),
+                hess.reshape(*shape, d, d).to(points.dtype))
+
     def occupancy_bound(self, centres: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
         """Upper bound of the occupancy over balls (:meth:`OccupancyMap.occupancy_bound`).
 

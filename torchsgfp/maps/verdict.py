@@ -51,6 +51,9 @@ class VerdictMap(OccupancyMap):
     def occupancy(self, points: torch.Tensor) -> torch.Tensor:
         return self.reading.occupancy(points)
 
+    def occupancy_jet(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.reading.occupancy_jet(points)
+
     def verdict_occupancy(self, points: torch.Tensor) -> torch.Tensor:
         mine = self.verdict.verdict_occupancy(points)
         return mine if self.combine == "verdict" else torch.maximum(self.reading.verdict_occupancy(points), mine)
