@@ -59,6 +59,7 @@ from .robots.base import Robot, _TranslatingBody
 
 BACKWARDS = ("implicit",)
 INITIAL_DAMPING = 1e-3  # Levenberg-Marquardt damping of the first step, times the ridge
+COARSE, MIN_COARSE_TIMES = 4, 64  # the coarse stage's time grid: every 4th time, when that leaves 64
 SHRINK = 0.1  # the most an accepted step shrinks the damping by (Nielsen: 1/3)
 INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
 
@@ -118,14 +119,6 @@ class _Objective(nn.Module):
             (grad,) = torch.autograd.grad(energy.sum(), w, create_graph=create_graph)
         return energy, grad
 
-    def rows(self, index: torch.Tensor, overrides: dict) -> tuple["_Objective", dict]:
-        """The objective of queries ``index (R,)`` alone, and their ``overrides`` (the path's are per query)."""
-        p = self.path
-        sub = KernelPath(p.start[index], p.goal[index], list(p.feature_maps), p.scale[index])
-        mine = _Objective(sub, self.map, self.robot, self.smoothness, self.ridge, self.num_times, self.barrier,
-                          self.p_barrier, self.width)
-        return mine, {k: v[index] if k.startswith("path.") else v for k, v in overrides.items()}
-
     def cost_jet(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)`` and its gradient
         ``(..., D)`` and Hessian ``(..., D, D)`` in ``q``, detached. A translating body (``x = q +
@@ -147,8 +140,76 @@ class _Objective(nn.Module):
         return cost.detach(), grad.detach(), torch.stack(rows, -2).detach()
 
     def newton_terms(self, overrides: dict, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``E (B,)``, ``grad_W E (B, M, D)`` and the exact ``d^2 E / dW^2 (B, M D, M D)`` (index
-        ``m * D + d``) at ``weight``, from one :meth:`cost_jet` along the path, detached.
+        """``E (B,)``, ``grad_W E (B, M, D)`` and the exact ``d^2 E / dW^2 (B, M D, M D)`` at
+        ``weight``, detached (:meth:`_Along.terms`)."""
+        return _Along(self, overrides).terms(weight)
+
+    def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
+        """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``; :meth:`_Along.terms`)."""
+        return self.newton_terms(overrides, weight)[2]
+
+
+class _Along:
+    """What ``E`` of an :class:`_Objective`'s queries keeps fixed while ``W`` moves, for the polish.
+
+    ``xi = line + psi (W0 + W)`` with ``psi (T, M)`` (or ``(B, T, M)`` for paths of several
+    scales) the path's features at the fixed times, the boundary correction folded in, and
+    ``psi'`` its time derivative: both are evaluated once, as is the part of the Hessian that does
+    not depend on ``W`` (dynamics and ridge). Everything is detached (``overrides`` as in
+    :meth:`_Objective.value_and_grad`); :meth:`rows` selects queries without evaluating anything.
+    """
+
+    def __init__(self, objective: _Objective, overrides: dict | None = None, num_times: int | None = None, *,
+                 parts: tuple | None = None):
+        self.objective = objective
+        if parts is not None:
+            self.line, self.slope, self.offset, self.psi, self.dpsi, self.fixed = parts
+            return
+        values = {k[len("path."):]: v.detach() for k, v in overrides.items() if k.startswith("path.")}
+        path = objective.path
+        start, goal = values.get("start", path.start), values.get("goal", path.goal)
+        self.offset = values.get("offset_weight", path.offset_weight)
+        t = midpoint_times(num_times or objective.num_times, start)
+        with torch.no_grad():
+            self.psi, self.dpsi = (path.basis(t, order, boundary=True) for order in (0, 1))
+            self.slope = (goal - start).unsqueeze(1)  # (B, 1, D): the line's velocity
+            self.line = start.unsqueeze(1) + t.view(-1, 1) * self.slope  # (B, T, D)
+            B, T, D = self.line.shape
+            dpsi = self.dpsi.expand(B, -1, -1)
+            gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
+            M = gram.shape[-1]
+            eye = torch.eye(D, dtype=start.dtype, device=start.device)
+            dyn = objective.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
+            self.fixed = dyn.reshape(B, M * D, M * D) + objective.ridge * torch.eye(
+                M * D, dtype=start.dtype, device=start.device)
+
+    def rows(self, index: torch.Tensor) -> "_Along":
+        """The same for queries ``index (R,)`` alone."""
+        per = [x[index] for x in (self.line, self.slope, self.offset)]
+        basis = [x if x.ndim == 2 else x[index] for x in (self.psi, self.dpsi)]
+        return _Along(self.objective, parts=(*per, *basis, self.fixed[index]))
+
+    def configurations(self, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``xi(t) (R, T, D)`` and ``xi'(t) (R, T, D)`` at the fixed times for weights ``W (R, M, D)``."""
+        total = self.offset + weight
+        return self.line + self.psi @ total, self.slope + self.dpsi @ total
+
+    def energy(self, weight: torch.Tensor) -> torch.Tensor:
+        """``E (R,)`` at ``weight (R, M, D)`` (as :func:`torchsgfp.objective.path_energy` adds it up)."""
+        o = self.objective
+        with torch.no_grad():
+            q, velocity = self.configurations(weight)
+            cost = o.point_cost(o.map.occupancy(o.robot(q))).sum(-1)
+            return self._energy(cost, velocity, weight)
+
+    def _energy(self, cost, velocity, weight):
+        o = self.objective
+        energy = cost.mean(-1) + o.smoothness * (0.5 * velocity.square().sum(-1).mean(-1))
+        return energy + 0.5 * o.ridge * weight.square().sum(dim=(1, 2))
+
+    def terms(self, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``E (R,)``, ``grad_W E (R, M, D)`` and the exact ``d^2 E / dW^2 (R, M D, M D)`` (index
+        ``m * D + d``) at ``weight (R, M, D)``, from one :meth:`_Objective.cost_jet` along the path.
 
         ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so ``grad_W E = 1/T sum_t psi(t) g_c(q_t)
         + lambda / T psi'^T xi' + rho W`` and the obstacle term's Hessian is ``1/T sum_t psi(t)
@@ -156,34 +217,19 @@ class _Objective(nn.Module):
         the summed body-point cost at ``q_t = xi(t)``; the dynamics term gives ``lambda / T psi'^T
         psi' (x) I``.
         """
-        path = self.path
-        t = midpoint_times(self.num_times, weight)
-        path_values = {k[len("path."):]: v.detach() for k, v in overrides.items() if k.startswith("path.")}
-        w = weight.detach()
+        o, w = self.objective, weight.detach()
         with torch.no_grad():
-            q, velocity = (torch.func.functional_call(path, path_values, (t, order), {"weight": w}) for order in (0, 1))
-            cost, gc, hc = self.cost_jet(q)  # (B, T), (B, T, D), (B, T, D, D)
-            energy = cost.mean(-1) + self.smoothness * (0.5 * velocity.square().sum(-1).mean(-1))  # as path_energy
-            energy = energy + 0.5 * self.ridge * w.square().sum(dim=(1, 2))
-            B, T, D = q.shape
-            # psi = d^order xi / dt^order differentiated by the weights, (B, T, M): the boundary correction folded in
-            psi, dpsi = (path.basis(t, order, boundary=True).expand(B, -1, -1) for order in (0, 1))
+            q, velocity = self.configurations(w)
+            cost, gc, hc = o.cost_jet(q)  # (R, T), (R, T, D), (R, T, D, D)
+            R, T, D = q.shape
+            psi, dpsi = (x.expand(R, -1, -1) for x in (self.psi, self.dpsi))
             M = psi.shape[-1]
-            grad = (psi.transpose(1, 2) @ gc + self.smoothness * dpsi.transpose(1, 2) @ velocity) / T + self.ridge * w
+            grad = (psi.transpose(1, 2) @ gc + o.smoothness * dpsi.transpose(1, 2) @ velocity) / T + o.ridge * w
             # obs[b, m, d, n, e] = 1/T sum_t psi[b,t,m] psi[b,t,n] hc[b,t,d,e], as one batched matrix product
             # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
-            weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(B, T, M * D * D)
-            obs = (weighted.transpose(1, 2) @ psi).reshape(B, M, D, D, M).permute(0, 1, 2, 4, 3) / T
-            eye = torch.eye(D, dtype=w.dtype, device=w.device)
-            gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
-            dyn = self.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
-            h = (obs + dyn).reshape(B, M * D, M * D)
-            h = h + self.ridge * torch.eye(M * D, dtype=w.dtype, device=w.device)
-        return energy, grad, h
-
-    def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
-        """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (:meth:`newton_terms`)."""
-        return self.newton_terms(overrides, weight)[2]
+            weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(R, T, M * D * D)
+            obs = (weighted.transpose(1, 2) @ psi).reshape(R, M, D, D, M).permute(0, 1, 2, 4, 3) / T
+            return self._energy(cost, velocity, w), grad, obs.reshape(R, M * D, M * D) + self.fixed
 
 
 class _ImplicitStationary(torch.autograd.Function):
@@ -311,34 +357,50 @@ class PlanningLayer(nn.Module):
         return tuple(names), theta
 
     def _polish(self, objective: _Objective, fixed: dict, w: torch.Tensor):
-        """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd.
-
-        Each step costs one :meth:`_Objective.newton_terms` of the queries still polishing: the trial
-        point's energy decides acceptance, and an accepted trial's gradient and Hessian are the next
-        step's. A query leaves as soon as it is stationary (the others' steps cost it nothing); a
-        query whose trial was rejected keeps its Hessian (only its damping grows). The damped system
-        is solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue. The
-        end point's Hessian decides positive definiteness (``converged``)."""
-        B = w.shape[0]
+        """Newton's method per query from ``w (B, M, D)`` to a stationary point of ``E``: ``(W*, stats)``,
+        no autograd. A coarse stage first (``E`` on every :data:`COARSE`-th time, to a looser
+        tolerance: a start for the next stage at a fraction of the cost), then ``E`` itself to the
+        tolerance (:meth:`_newton`). The end point's Hessian decides positive definiteness
+        (``converged``)."""
         tol = self.tolerance or torch.finfo(w.dtype).eps ** (2 / 3)
+        steps = torch.zeros(w.shape[0], dtype=torch.long, device=w.device)
+        coarse = self.num_times // COARSE
+        if coarse >= MIN_COARSE_TIMES:
+            w, *_ = self._newton(_Along(objective, fixed, coarse), w, tol ** (1 / 3), steps)
+        w, energy, grad, hessian = self._newton(_Along(objective, fixed), w, tol, steps)
+        positive = torch.linalg.cholesky_ex(hessian).info == 0
+        gnorm = grad.abs().amax(dim=(1, 2))
+        return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
+                                converged=(gnorm <= tol) & positive)
+
+    def _newton(self, along: "_Along", w: torch.Tensor, tol: float, steps: torch.Tensor):
+        """Levenberg-Marquardt per query from ``w (B, M, D)`` until ``max |grad_W E| <= tol``: ``W``,
+        ``E (B,)``, ``grad_W E`` and the Hessian there; accepted steps are added to ``steps (B,)``.
+
+        A step costs the trial points' energies (:meth:`_Along.energy`) of the queries still
+        polishing, which decide acceptance, and the gradient and exact Hessian (:meth:`_Along.terms`)
+        at the accepted ones only; the damping follows Nielsen's rule from how well the quadratic
+        model predicted the decrease. A query leaves as soon as it is stationary (the others' steps
+        cost it nothing); a query whose trial was rejected keeps its Hessian. The damped system is
+        solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue."""
+        B = w.shape[0]
         slack = 100 * torch.finfo(w.dtype).eps
         damping = torch.full((B,), self.ridge * INITIAL_DAMPING, dtype=w.dtype, device=w.device)
         growth = torch.full_like(damping, 2.0)
-        steps = torch.zeros(B, dtype=torch.long, device=w.device)
-        energy, grad, hessian = objective.newton_terms(fixed, w)
-        w, active, sub = w.clone(), torch.arange(B, device=w.device), None
+        _, grad, hessian = along.terms(w)
+        energy = along.energy(w)  # every energy the steps compare comes from the one function
+        w, active, sub = w.clone(), torch.arange(B, device=w.device), along
         for _ in range(self.polish_steps):
             still = grad[active].abs().amax(dim=(1, 2)) > tol
             if not bool(still.all()):  # a host read per step, as the loop's own stopping test
                 active, sub = active[still], None
             if len(active) == 0:
                 break
-            if sub is None:  # the objective of the queries still polishing, rebuilt when one leaves
-                sub = objective.rows(active, fixed)
+            if sub is None:  # the queries still polishing
+                sub = along.rows(active)
             h, g, mu, e = hessian[active], grad[active], damping[active], energy[active]
             delta = _damped_newton(h, g, mu)
-            with torch.no_grad():  # the trial's energy alone: a rejected trial costs no derivatives
-                e_new = torch.func.functional_call(sub[0], sub[1], (w[active] + delta,), strict=False)
+            e_new = sub.energy(w[active] + delta)  # a rejected trial costs no derivatives
             flat = delta.reshape(len(active), -1, 1)
             predicted = -(g.reshape_as(flat) + 0.5 * h @ flat).mT @ flat  # the quadratic model's decrease
             gain = (e - e_new) / predicted.view(-1).clamp(min=torch.finfo(w.dtype).tiny)
@@ -346,18 +408,15 @@ class PlanningLayer(nn.Module):
             moved = active[accept]
             if len(moved):  # a host read per step: the accepted trials get their derivatives
                 w[moved] += delta[accept]
-                part, values = objective.rows(moved, fixed)
-                energy[moved], grad[moved], hessian[moved] = part.newton_terms(values, w[moved])
+                energy[moved] = e_new[accept]
+                _, grad[moved], hessian[moved] = along.rows(moved).terms(w[moved])
             # Nielsen's update: shrink the damping by how well the model predicted the step, grow it
             # geometrically (by 2, 4, 8, ...) over consecutive rejections
             shrink = (1 - (2 * gain.clamp(max=1) - 1).pow(3)).clamp(min=SHRINK)
             damping[active] = torch.where(accept, mu * shrink, mu * growth[active]).clamp(min=self.ridge * 1e-6)
             growth[active] = torch.where(accept, 2.0, growth[active] * 2)
             steps[active] += accept.long()
-        positive = torch.linalg.cholesky_ex(hessian).info == 0
-        gnorm = grad.abs().amax(dim=(1, 2))
-        return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
-                                converged=(gnorm <= tol) & positive)
+        return w, energy, grad, hessian
 
     def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats) -> LayerResult:
         polished = objective.path.like(query.start, query.goal)
