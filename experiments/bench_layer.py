@@ -96,7 +96,8 @@ def main() -> None:
     poses = log_poses(m, torchsgfp.DiscRobot(0.2).to(getattr(torch, args.dtype)))
     pairs, _ = draw_pairs(poses, max(args.batches), 0, 3.0, torch.Generator().manual_seed(args.seed))
     start, goal = poses[pairs[:, 0]], poses[pairs[:, 1]]
-    layer(start[:1], goal[:1])  # warm caches (the coarse grid)
+    warm = start[:1].clone().requires_grad_(True)
+    layer(warm, goal[:1]).length.sum().backward()  # warm caches (the coarse grid) and autograd's first backward
     rows = []
     for B in args.batches:
         rows.append(measure(layer, m, start[:B], goal[:B]))

@@ -194,14 +194,6 @@ class _Along:
         total = self.offset + weight
         return self.line + self.psi @ total, self.slope + self.dpsi @ total
 
-    def energy(self, weight: torch.Tensor) -> torch.Tensor:
-        """``E (R,)`` at ``weight (R, M, D)`` (as :func:`torchsgfp.objective.path_energy` adds it up)."""
-        o = self.objective
-        with torch.no_grad():
-            q, velocity = self.configurations(weight)
-            cost = o.point_cost(o.map.occupancy(o.robot(q))).sum(-1)
-            return self._energy(cost, velocity, weight)
-
     def _energy(self, cost, velocity, weight):
         o = self.objective
         energy = cost.mean(-1) + o.smoothness * (0.5 * velocity.square().sum(-1).mean(-1))
@@ -377,9 +369,10 @@ class PlanningLayer(nn.Module):
         """Levenberg-Marquardt per query from ``w (B, M, D)`` until ``max |grad_W E| <= tol``: ``W``,
         ``E (B,)``, ``grad_W E`` and the Hessian there; accepted steps are added to ``steps (B,)``.
 
-        A step costs the trial points' energies (:meth:`_Along.energy`) of the queries still
-        polishing, which decide acceptance, and the gradient and exact Hessian (:meth:`_Along.terms`)
-        at the accepted ones only; the damping follows Nielsen's rule from how well the quadratic
+        A step costs one :meth:`_Along.terms` (energy, gradient and exact Hessian) at the trial points
+        of the queries still polishing: the energy decides acceptance, and an accepted trial's
+        gradient and Hessian are the next step's (far from the solution, rejections are rare enough
+        that an energy-only trial saves less than it costs); the damping follows Nielsen's rule from how well the quadratic
         model predicted the decrease. A query leaves as soon as it is stationary (the others' steps
         cost it nothing); a query whose trial was rejected keeps its Hessian. The damped system is
         solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue."""
@@ -387,8 +380,7 @@ class PlanningLayer(nn.Module):
         slack = 100 * torch.finfo(w.dtype).eps
         damping = torch.full((B,), self.ridge * INITIAL_DAMPING, dtype=w.dtype, device=w.device)
         growth = torch.full_like(damping, 2.0)
-        _, grad, hessian = along.terms(w)
-        energy = along.energy(w)  # every energy the steps compare comes from the one function
+        energy, grad, hessian = along.terms(w)
         w, active, sub = w.clone(), torch.arange(B, device=w.device), along
         for _ in range(self.polish_steps):
             still = grad[active].abs().amax(dim=(1, 2)) > tol
@@ -400,16 +392,16 @@ class PlanningLayer(nn.Module):
                 sub = along.rows(active)
             h, g, mu, e = hessian[active], grad[active], damping[active], energy[active]
             delta = _damped_newton(h, g, mu)
-            e_new = sub.energy(w[active] + delta)  # a rejected trial costs no derivatives
+            e_new, g_new, h_new = sub.terms(w[active] + delta)
             flat = delta.reshape(len(active), -1, 1)
             predicted = -(g.reshape_as(flat) + 0.5 * h @ flat).mT @ flat  # the quadratic model's decrease
             gain = (e - e_new) / predicted.view(-1).clamp(min=torch.finfo(w.dtype).tiny)
             accept = e_new <= e + slack * (1 + e.abs())
-            moved = active[accept]
-            if len(moved):  # a host read per step: the accepted trials get their derivatives
-                w[moved] += delta[accept]
-                energy[moved] = e_new[accept]
-                _, grad[moved], hessian[moved] = along.rows(moved).terms(w[moved])
+            a3 = accept.view(-1, 1, 1)
+            w[active] = torch.where(a3, w[active] + delta, w[active])
+            grad[active] = torch.where(a3, g_new, g)
+            hessian[active] = torch.where(a3, h_new, h)
+            energy[active] = torch.where(accept, e_new, e)
             # Nielsen's update: shrink the damping by how well the model predicted the step, grow it
             # geometrically (by 2, 4, 8, ...) over consecutive rejections
             shrink = (1 - (2 * gain.clamp(max=1) - 1).pow(3)).clamp(min=SHRINK)
