@@ -1,9 +1,11 @@
-"""OccupancyMap.occupancy_jet: the closed form of a sparse Hilbert map against autograd's."""
+"""OccupancyMap.occupancy_jet and the layer's cost jet: the closed forms against autograd's."""
 import copy
 
 import pytest
 import torch
 
+import torchsgfp
+from torchsgfp.layer import _Objective
 from torchsgfp.maps.base import OccupancyMap
 
 
@@ -38,3 +40,27 @@ def test_jet_of_an_observed_map_is_its_readings(intel_map):
 def test_jet_carries_no_graph(hilbert64):
     x = random_points(hilbert64, 10, 2).requires_grad_(True)
     assert not any(t.requires_grad for t in hilbert64.occupancy_jet(x))
+
+
+class _Disc(torchsgfp.robots.base.Robot):
+    """The 0.2 m disc's body points, but not a translating body: the layer's autograd fallback."""
+
+    def __init__(self):
+        super().__init__()
+        self.disc = torchsgfp.DiscRobot(0.2).double()
+        self.dof = self.workspace_dim = 2
+
+    def forward(self, q):
+        return self.disc(q)
+
+
+def test_layer_cost_jet_closed_form_equals_its_autograd_fallback(intel_map):
+    m = copy.deepcopy(intel_map).double()
+    q = random_points(m.hilbert, 300, 3).view(3, 100, 2)
+    path = torchsgfp.KernelPath(q[:, 0], q[:, -1])
+    args = (1e-3, 1.0, 64, 10.0, 0.25)
+    closed = _Objective(path, m, torchsgfp.DiscRobot(0.2).double(), *args).cost_jet(q)
+    fallback = _Objective(path, m, _Disc(), *args).cost_jet(q)
+    for a, b in zip(closed, fallback):
+        assert a.shape == b.shape and (a - b).abs().max() <= 1e-10 * (1 + b.abs().max())
+    assert closed[2].abs().max() > 1.0

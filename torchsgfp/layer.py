@@ -59,6 +59,7 @@ from .robots.base import Robot, _TranslatingBody
 
 BACKWARDS = ("implicit",)
 INITIAL_DAMPING = 1e-3  # Levenberg-Marquardt damping of the first step, times the ridge
+SOFTPLUS_THRESHOLD = 20.0  # torch.nn.functional.softplus's default: linear beyond it
 COARSE, MIN_COARSE_TIMES = 4, 64  # the coarse stage's time grid: every 4th time, when that leaves 64
 SHRINK = 0.1  # the most an accepted step shrinks the damping by (Nielsen: 1/3)
 INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
@@ -126,9 +127,11 @@ class _Objective(nn.Module):
         form for a sparse Hilbert map) through ``c``; other robots differentiate by autograd."""
         if isinstance(self.robot, _TranslatingBody):
             p, grad, hess = self.map.occupancy_jet(self.robot(q))  # (..., U), (..., U, d), (..., U, d, d)
-            s = torch.sigmoid((p - self.p_barrier) / self.width)
+            z = (p - self.p_barrier) / self.width
+            linear = z > SOFTPLUS_THRESHOLD  # where softplus returns z itself: slope 1, no curvature
+            s = torch.where(linear, 1.0, torch.sigmoid(z))
             slope = (1 + self.barrier * s)[..., None]  # c'(p), c''(p)
-            bend = (self.barrier / self.width * s * (1 - s))[..., None, None]
+            bend = torch.where(linear, 0.0, self.barrier / self.width * s * (1 - s))[..., None, None]
             hess = bend * grad[..., :, None] * grad[..., None, :] + slope[..., None] * hess
             return self.point_cost(p).sum(-1), (slope * grad).sum(-2), hess.sum(-3)
         with torch.enable_grad():
