@@ -17,7 +17,11 @@ goal, every parameter of the occupancy map and a warm start. What it differentia
    fitted to the offset waypoints; the ridge ``rho`` on ``W`` makes the offset matter and the Hessian
    well conditioned, and the smooth barrier ``kappa`` from ``p_barrier = p_safe - 0.2`` keeps the
    ridge from pulling the path towards occupancy near ``p_safe``). The polish is damped Newton
-   (Levenberg-Marquardt per query) with exact Hessians.
+   (Levenberg-Marquardt per query) with exact Hessians, assembled from the map's closed-form
+   occupancy derivatives (:meth:`~torchsgfp.maps.base.OccupancyMap.occupancy_jet`) at the
+   ``num_times x U`` body points, one evaluation a step; a first stage on every
+   :data:`COARSE`-th time gives the exact stage its start. Only the exact stage's end point, at
+   the tolerance, is returned.
 3. The gradient is that of ``W*`` as an implicit function of ``theta = (start, goal, W0, map
    parameters)``: ``grad_W E(W*, theta) = 0`` gives ``dW*/dtheta = -H^-1 d(grad_W E)/dtheta``. The
    backward pass solves ``H v = dL/dW*`` and takes one vector-Jacobian product of ``grad_W E`` with
