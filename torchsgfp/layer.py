@@ -164,10 +164,12 @@ class _Along:
     ``psi'`` its time derivative: both are evaluated once, as is the part of the Hessian that does
     not depend on ``W`` (dynamics and ridge). Everything is detached (``overrides`` as in
     :meth:`_Objective.value_and_grad`); :meth:`rows` selects queries without evaluating anything.
+    ``rows (R,)`` and ``scale``: those queries alone, all of that feature scale, on its own ``M_s``
+    weights (the others are padding with zero features: their only term is the ridge, zero at 0).
     """
 
-    def __init__(self, objective: _Objective, overrides: dict | None = None, num_times: int | None = None, *,
-                 parts: tuple | None = None):
+    def __init__(self, objective: _Objective, overrides: dict | None = None, num_times: int | None = None,
+                 rows: torch.Tensor | None = None, scale: int | None = None, *, parts: tuple | None = None):
         self.objective = objective
         if parts is not None:
             self.line, self.slope, self.offset, self.psi, self.dpsi, self.fixed = parts
@@ -176,9 +178,12 @@ class _Along:
         path = objective.path
         start, goal = values.get("start", path.start), values.get("goal", path.goal)
         self.offset = values.get("offset_weight", path.offset_weight)
+        if rows is not None:  # queries ``rows`` alone, all of feature scale ``scale``: its own M_s weights
+            start, goal, self.offset = start[rows], goal[rows], self.offset[rows, :path.feature_maps[scale].num_features]
         t = midpoint_times(num_times or objective.num_times, start)
         with torch.no_grad():
-            self.psi, self.dpsi = (path.basis(t, order, boundary=True) for order in (0, 1))
+            self.psi, self.dpsi = (path.basis(t, order, rows=rows, boundary=True, scale=scale)[..., :self.offset.shape[1]]
+                                   for order in (0, 1))
             self.slope = (goal - start).unsqueeze(1)  # (B, 1, D): the line's velocity
             self.line = start.unsqueeze(1) + t.view(-1, 1) * self.slope  # (B, T, D)
             B, T, D = self.line.shape
@@ -359,18 +364,33 @@ class PlanningLayer(nn.Module):
         """Newton's method per query from ``w (B, M, D)`` to a stationary point of ``E``: ``(W*, stats)``,
         no autograd. A coarse stage first (``E`` on every :data:`COARSE`-th time, to a looser
         tolerance: a start for the next stage at a fraction of the cost), then ``E`` itself to the
-        tolerance (:meth:`_newton`). The end point's Hessian decides positive definiteness
-        (``converged``)."""
+        tolerance (:meth:`_newton`). Queries of each feature scale are polished together on that
+        scale's own weights (a batch's longest route does not size every query's Hessian); the
+        padding weights are set to zero, their stationary point. The end point's Hessian decides
+        positive definiteness (``converged``)."""
+        B = w.shape[0]
         tol = self.tolerance or torch.finfo(w.dtype).eps ** (2 / 3)
-        steps = torch.zeros(w.shape[0], dtype=torch.long, device=w.device)
-        coarse = self.num_times // COARSE
-        if coarse >= MIN_COARSE_TIMES:
-            w, *_ = self._newton(_Along(objective, fixed, coarse), w, tol ** (1 / 3), steps)
-        w, energy, grad, hessian = self._newton(_Along(objective, fixed), w, tol, steps)
-        positive = torch.linalg.cholesky_ex(hessian).info == 0
-        gnorm = grad.abs().amax(dim=(1, 2))
-        return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
-                                converged=(gnorm <= tol) & positive)
+        path = objective.path
+        start_w, w = w, torch.zeros_like(w)
+        energy, gnorm = w.new_zeros(B), w.new_zeros(B)
+        steps = torch.zeros(B, dtype=torch.long, device=w.device)
+        positive = torch.zeros(B, dtype=torch.bool, device=w.device)
+        groups = [(None, None)] if len(path.feature_maps) == 1 else [
+            (torch.nonzero(path.scale == s).flatten(), s) for s in range(len(path.feature_maps))]
+        for rows, scale in groups:  # a host read per scale, once per forward
+            index = slice(None) if rows is None else rows
+            if rows is not None and not len(rows):
+                continue
+            along = _Along(objective, fixed, None, rows, scale)
+            mine, count = start_w[index, :along.offset.shape[1]], torch.zeros_like(steps[index])
+            if objective.num_times // COARSE >= MIN_COARSE_TIMES:
+                mine, *_ = self._newton(_Along(objective, fixed, objective.num_times // COARSE, rows, scale), mine,
+                                        tol ** (1 / 3), count)
+            mine, energy[index], grad, hessian = self._newton(along, mine, tol, count)
+            w[index, :mine.shape[1]], steps[index] = mine, count
+            positive[index] = torch.linalg.cholesky_ex(hessian).info == 0
+            gnorm[index] = grad.abs().amax(dim=(1, 2))
+        return w.detach(), dict(energy=energy, gradient_norm=gnorm, steps=steps, converged=(gnorm <= tol) & positive)
 
     def _newton(self, along: "_Along", w: torch.Tensor, tol: float, steps: torch.Tensor):
         """Levenberg-Marquardt per query from ``w (B, M, D)`` until ``max |grad_W E| <= tol``: ``W``,
