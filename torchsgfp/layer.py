@@ -146,14 +146,9 @@ class _Objective(nn.Module):
             rows = [torch.autograd.grad(grad[..., k].sum(), q, retain_graph=k + 1 < D)[0] for k in range(D)]
         return cost.detach(), grad.detach(), torch.stack(rows, -2).detach()
 
-    def newton_terms(self, overrides: dict, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``E (B,)``, ``grad_W E (B, M, D)`` and the exact ``d^2 E / dW^2 (B, M D, M D)`` at
-        ``weight``, detached (:meth:`_Along.terms`)."""
-        return _Along(self, overrides).terms(weight)
-
     def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
         """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``; :meth:`_Along.terms`)."""
-        return self.newton_terms(overrides, weight)[2]
+        return _Along(self, overrides).terms(weight)[2]
 
 
 class _Along:
