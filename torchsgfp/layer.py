@@ -17,7 +17,11 @@ goal, every parameter of the occupancy map and a warm start. What it differentia
    fitted to the offset waypoints; the ridge ``rho`` on ``W`` makes the offset matter and the Hessian
    well conditioned, and the smooth barrier ``kappa`` from ``p_barrier = p_safe - 0.2`` keeps the
    ridge from pulling the path towards occupancy near ``p_safe``). The polish is damped Newton
-   (Levenberg-Marquardt per query) with exact Hessians.
+   (Levenberg-Marquardt per query) with exact Hessians, assembled from the map's closed-form
+   occupancy derivatives (:meth:`~torchsgfp.maps.base.OccupancyMap.occupancy_jet`) at the
+   ``num_times x U`` body points, one evaluation a step; a first stage on every
+   :data:`COARSE`-th time gives the exact stage its start. Only the exact stage's end point, at
+   the tolerance, is returned.
 3. The gradient is that of ``W*`` as an implicit function of ``theta = (start, goal, W0, map
    parameters)``: ``grad_W E(W*, theta) = 0`` gives ``dW*/dtheta = -H^-1 d(grad_W E)/dtheta``. The
    backward pass solves ``H v = dL/dW*`` and takes one vector-Jacobian product of ``grad_W E`` with
@@ -56,9 +60,13 @@ from .loop import sample_path
 from .planner import plan
 from .problem import as_queries, finish, offset_waypoints, prepare_query
 from .result import PlanResult
-from .robots.base import Robot
+from .robots.base import Robot, _TranslatingBody
 
 BACKWARDS = ("implicit",)
+INITIAL_DAMPING = 1e-3  # Levenberg-Marquardt damping of the first step, times the ridge
+SOFTPLUS_THRESHOLD = 20.0  # torch.nn.functional.softplus's default: linear beyond it
+COARSE, MIN_COARSE_TIMES = 4, 64  # the coarse stage's time grid: every 4th time, when that leaves 64
+SHRINK = 0.1  # the most an accepted step shrinks the damping by (Nielsen: 1/3)
 INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
 
 
@@ -117,53 +125,111 @@ class _Objective(nn.Module):
             (grad,) = torch.autograd.grad(energy.sum(), w, create_graph=create_graph)
         return energy, grad
 
-    def rows(self, index: torch.Tensor, overrides: dict) -> tuple["_Objective", dict]:
-        """The objective of queries ``index (R,)`` alone, and their ``overrides`` (the path's are per query)."""
-        p = self.path
-        sub = KernelPath(p.start[index], p.goal[index], list(p.feature_maps), p.scale[index])
-        mine = _Objective(sub, self.map, self.robot, self.smoothness, self.ridge, self.num_times, self.barrier,
-                          self.p_barrier, self.width)
-        return mine, {k: v[index] if k.startswith("path.") else v for k, v in overrides.items()}
-
-    def configuration_cost_gradient(self, q: torch.Tensor, create_graph: bool = False) -> torch.Tensor:
-        """``grad_q`` of the summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)``: ``(..., D)``."""
+    def cost_jet(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)`` and its gradient
+        ``(..., D)`` and Hessian ``(..., D, D)`` in ``q``, detached. A translating body (``x = q +
+        offset``) reads the map's :meth:`~torchsgfp.maps.base.OccupancyMap.occupancy_jet` (closed
+        form for a sparse Hilbert map) through ``c``; other robots differentiate by autograd."""
+        if isinstance(self.robot, _TranslatingBody):
+            p, grad, hess = self.map.occupancy_jet(self.robot(q))  # (..., U), (..., U, d), (..., U, d, d)
+            z = (p - self.p_barrier) / self.width
+            linear = z > SOFTPLUS_THRESHOLD  # where softplus returns z itself: slope 1, no curvature
+            s = torch.where(linear, 1.0, torch.sigmoid(z))
+            slope = (1 + self.barrier * s)[..., None]  # c'(p), c''(p)
+            bend = torch.where(linear, 0.0, self.barrier / self.width * s * (1 - s))[..., None, None]
+            hess = bend * grad[..., :, None] * grad[..., None, :] + slope[..., None] * hess
+            return self.point_cost(p).sum(-1), (slope * grad).sum(-2), hess.sum(-3)
         with torch.enable_grad():
-            q = q if create_graph else q.detach().requires_grad_(True)
-            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum()
-            return torch.autograd.grad(cost, q, create_graph=create_graph)[0]
+            q = q.detach().requires_grad_(True)
+            cost = self.point_cost(self.map.occupancy(self.robot(q))).sum(-1)
+            (grad,) = torch.autograd.grad(cost.sum(), q, create_graph=True)
+            D = q.shape[-1]
+            rows = [torch.autograd.grad(grad[..., k].sum(), q, retain_graph=k + 1 < D)[0] for k in range(D)]
+        return cost.detach(), grad.detach(), torch.stack(rows, -2).detach()
 
     def hessian(self, overrides: dict, weight: torch.Tensor) -> torch.Tensor:
-        """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``).
+        """Exact ``d^2 E / dW^2`` per query, ``(B, M D, M D)`` (index ``m * D + d``; :meth:`_Along.terms`)."""
+        return _Along(self, overrides).terms(weight)[2]
 
-        ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so the obstacle term's Hessian is
-        ``1/T sum_t psi(t) psi(t)^T (x) H_c(q_t)`` with ``H_c`` the configuration-space Hessian of the
-        summed body-point cost ``c(p)`` at ``q_t = xi(t)`` (``D`` second backward passes), and the
-        dynamics term gives ``lambda / T psi'^T psi' (x) I``.
-        """
-        path = self.path
-        t = midpoint_times(self.num_times, weight)
-        path_values = {k[len("path."):]: v for k, v in overrides.items() if k.startswith("path.")}
+
+class _Along:
+    """What ``E`` of an :class:`_Objective`'s queries keeps fixed while ``W`` moves, for the polish.
+
+    ``xi = line + psi (W0 + W)`` with ``psi (T, M)`` (or ``(B, T, M)`` for paths of several
+    scales) the path's features at the fixed times, the boundary correction folded in, and
+    ``psi'`` its time derivative: both are evaluated once, as is the part of the Hessian that does
+    not depend on ``W`` (dynamics and ridge). Everything is detached (``overrides`` as in
+    :meth:`_Objective.value_and_grad`); :meth:`rows` selects queries without evaluating anything.
+    ``rows (R,)`` and ``scale``: those queries alone, all of that feature scale, on its own ``M_s``
+    weights (the others are padding with zero features: their only term is the ridge, zero at 0).
+    """
+
+    def __init__(self, objective: _Objective, overrides: dict | None = None, num_times: int | None = None,
+                 rows: torch.Tensor | None = None, scale: int | None = None, *, parts: tuple | None = None):
+        self.objective = objective
+        if parts is not None:
+            self.line, self.slope, self.offset, self.psi, self.dpsi, self.fixed = parts
+            return
+        values = {k[len("path."):]: v.detach() for k, v in overrides.items() if k.startswith("path.")}
+        path = objective.path
+        start, goal = values.get("start", path.start), values.get("goal", path.goal)
+        self.offset = values.get("offset_weight", path.offset_weight)
+        if rows is not None:  # queries ``rows`` alone, all of feature scale ``scale``: its own M_s weights
+            start, goal, self.offset = start[rows], goal[rows], self.offset[rows, :path.feature_maps[scale].num_features]
+        t = midpoint_times(num_times or objective.num_times, start)
         with torch.no_grad():
-            q = torch.func.functional_call(path, path_values, (t,), {"weight": weight.detach()})
-        D = q.shape[-1]
-        with torch.enable_grad():
-            q = q.requires_grad_(True)
-            gq = self.configuration_cost_gradient(q, create_graph=True)
-            rows = [torch.autograd.grad(gq[..., k].sum(), q, retain_graph=k + 1 < D)[0] for k in range(D)]
-        hc = torch.stack(rows, -2).detach()  # (B, T, D, D)
-        B, D = weight.shape[0], weight.shape[-1]
-        # psi = d^order xi / dt^order differentiated by the weights, (B, T, M): the boundary correction folded in
-        psi, dpsi = (path.basis(t, order, boundary=True).expand(B, -1, -1) for order in (0, 1))
-        T, M = psi.shape[1:]
-        # obs[b, m, d, n, e] = 1/T sum_t psi[b,t,m] psi[b,t,n] hc[b,t,d,e], as one batched matrix product
-        # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
-        weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(B, T, M * D * D)
-        obs = (weighted.transpose(1, 2) @ psi).reshape(B, M, D, D, M).permute(0, 1, 2, 4, 3) / T
-        eye = torch.eye(D, dtype=weight.dtype, device=weight.device)
-        gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
-        dyn = self.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
-        h = (obs + dyn).reshape(B, M * D, M * D)
-        return h + self.ridge * torch.eye(M * D, dtype=weight.dtype, device=weight.device)
+            self.psi, self.dpsi = (path.basis(t, order, rows=rows, boundary=True, scale=scale)[..., :self.offset.shape[1]]
+                                   for order in (0, 1))
+            self.slope = (goal - start).unsqueeze(1)  # (B, 1, D): the line's velocity
+            self.line = start.unsqueeze(1) + t.view(-1, 1) * self.slope  # (B, T, D)
+            B, T, D = self.line.shape
+            dpsi = self.dpsi.expand(B, -1, -1)
+            gram = dpsi.transpose(1, 2) @ dpsi  # (B, M, M)
+            M = gram.shape[-1]
+            eye = torch.eye(D, dtype=start.dtype, device=start.device)
+            dyn = objective.smoothness / T * gram[:, :, None, :, None] * eye[:, None, :]
+            self.fixed = dyn.reshape(B, M * D, M * D) + objective.ridge * torch.eye(
+                M * D, dtype=start.dtype, device=start.device)
+
+    def rows(self, index: torch.Tensor) -> "_Along":
+        """The same for queries ``index (R,)`` alone."""
+        per = [x[index] for x in (self.line, self.slope, self.offset)]
+        basis = [x if x.ndim == 2 else x[index] for x in (self.psi, self.dpsi)]
+        return _Along(self.objective, parts=(*per, *basis, self.fixed[index]))
+
+    def configurations(self, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``xi(t) (R, T, D)`` and ``xi'(t) (R, T, D)`` at the fixed times for weights ``W (R, M, D)``."""
+        total = self.offset + weight
+        return self.line + self.psi @ total, self.slope + self.dpsi @ total
+
+    def _energy(self, cost, velocity, weight):
+        o = self.objective
+        energy = cost.mean(-1) + o.smoothness * (0.5 * velocity.square().sum(-1).mean(-1))
+        return energy + 0.5 * o.ridge * weight.square().sum(dim=(1, 2))
+
+    def terms(self, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``E (R,)``, ``grad_W E (R, M, D)`` and the exact ``d^2 E / dW^2 (R, M D, M D)`` (index
+        ``m * D + d``) at ``weight (R, M, D)``, from one :meth:`_Objective.cost_jet` along the path.
+
+        ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so ``grad_W E = 1/T sum_t psi(t) g_c(q_t)
+        + lambda / T psi'^T xi' + rho W`` and the obstacle term's Hessian is ``1/T sum_t psi(t)
+        psi(t)^T (x) H_c(q_t)`` with ``g_c``, ``H_c`` the configuration-space gradient and Hessian of
+        the summed body-point cost at ``q_t = xi(t)``; the dynamics term gives ``lambda / T psi'^T
+        psi' (x) I``.
+        """
+        o, w = self.objective, weight.detach()
+        with torch.no_grad():
+            q, velocity = self.configurations(w)
+            cost, gc, hc = o.cost_jet(q)  # (R, T), (R, T, D), (R, T, D, D)
+            R, T, D = q.shape
+            psi, dpsi = (x.expand(R, -1, -1) for x in (self.psi, self.dpsi))
+            M = psi.shape[-1]
+            grad = (psi.transpose(1, 2) @ gc + o.smoothness * dpsi.transpose(1, 2) @ velocity) / T + o.ridge * w
+            # obs[b, m, d, n, e] = 1/T sum_t psi[b,t,m] psi[b,t,n] hc[b,t,d,e], as one batched matrix product
+            # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
+            weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(R, T, M * D * D)
+            obs = (weighted.transpose(1, 2) @ psi).reshape(R, M, D, D, M).permute(0, 1, 2, 4, 3) / T
+            return self._energy(cost, velocity, w), grad, obs.reshape(R, M * D, M * D) + self.fixed
 
 
 class _ImplicitStationary(torch.autograd.Function):
@@ -293,54 +359,81 @@ class PlanningLayer(nn.Module):
         return tuple(names), theta
 
     def _polish(self, objective: _Objective, fixed: dict, w: torch.Tensor):
-        """Levenberg-Marquardt per query from ``w (B, M, D)``: ``(W*, stats)``, no autograd.
-
-        A query leaves as soon as it is stationary (the others' steps cost it nothing); a query whose
-        last step was rejected keeps its Hessian (only its damping changes); the damped system is
-        solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue. The end
-        point's Hessian decides positive definiteness (``converged``)."""
+        """Newton's method per query from ``w (B, M, D)`` to a stationary point of ``E``: ``(W*, stats)``,
+        no autograd. A coarse stage first (``E`` on every :data:`COARSE`-th time, to a looser
+        tolerance: a start for the next stage at a fraction of the cost), then ``E`` itself to the
+        tolerance (:meth:`_newton`). Queries of each feature scale are polished together on that
+        scale's own weights (a batch's longest route does not size every query's Hessian); the
+        padding weights are set to zero, their stationary point. The end point's Hessian decides
+        positive definiteness (``converged``)."""
         B = w.shape[0]
         tol = self.tolerance or torch.finfo(w.dtype).eps ** (2 / 3)
-        slack = 100 * torch.finfo(w.dtype).eps
-        damping = torch.full((B,), self.ridge, dtype=w.dtype, device=w.device)
+        path = objective.path
+        start_w, w = w, torch.zeros_like(w)
+        energy, gnorm = w.new_zeros(B), w.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=w.device)
-        energy, grad = objective.value_and_grad(fixed, w)
-        w, active, sub = w.clone(), torch.arange(B, device=w.device), None
-        hessian, stale = None, torch.ones(B, dtype=torch.bool, device=w.device)
+        positive = torch.zeros(B, dtype=torch.bool, device=w.device)
+        groups = [(None, None)] if len(path.feature_maps) == 1 else [
+            (torch.nonzero(path.scale == s).flatten(), s) for s in range(len(path.feature_maps))]
+        for rows, scale in groups:  # a host read per scale, once per forward
+            index = slice(None) if rows is None else rows
+            if rows is not None and not len(rows):
+                continue
+            along = _Along(objective, fixed, None, rows, scale)
+            mine, count = start_w[index, :along.offset.shape[1]], torch.zeros_like(steps[index])
+            if objective.num_times // COARSE >= MIN_COARSE_TIMES:
+                mine, *_ = self._newton(_Along(objective, fixed, objective.num_times // COARSE, rows, scale), mine,
+                                        tol ** (1 / 3), count)
+            mine, energy[index], grad, hessian = self._newton(along, mine, tol, count)
+            w[index, :mine.shape[1]], steps[index] = mine, count
+            positive[index] = torch.linalg.cholesky_ex(hessian).info == 0
+            gnorm[index] = grad.abs().amax(dim=(1, 2))
+        return w.detach(), dict(energy=energy, gradient_norm=gnorm, steps=steps, converged=(gnorm <= tol) & positive)
+
+    def _newton(self, along: "_Along", w: torch.Tensor, tol: float, steps: torch.Tensor):
+        """Levenberg-Marquardt per query from ``w (B, M, D)`` until ``max |grad_W E| <= tol``: ``W``,
+        ``E (B,)``, ``grad_W E`` and the Hessian there; accepted steps are added to ``steps (B,)``.
+
+        A step costs one :meth:`_Along.terms` (energy, gradient and exact Hessian) at the trial points
+        of the queries still polishing: the energy decides acceptance, and an accepted trial's
+        gradient and Hessian are the next step's (far from the solution, rejections are rare enough
+        that an energy-only trial saves less than it costs); the damping follows Nielsen's rule from how well the quadratic
+        model predicted the decrease. A query leaves as soon as it is stationary (the others' steps
+        cost it nothing); a query whose trial was rejected keeps its Hessian. The damped system is
+        solved by Cholesky, an indefinite query's curvature shifted by its least eigenvalue."""
+        B = w.shape[0]
+        slack = 100 * torch.finfo(w.dtype).eps
+        damping = torch.full((B,), self.ridge * INITIAL_DAMPING, dtype=w.dtype, device=w.device)
+        growth = torch.full_like(damping, 2.0)
+        energy, grad, hessian = along.terms(w)
+        w, active, sub = w.clone(), torch.arange(B, device=w.device), along
         for _ in range(self.polish_steps):
             still = grad[active].abs().amax(dim=(1, 2)) > tol
             if not bool(still.all()):  # a host read per step, as the loop's own stopping test
                 active, sub = active[still], None
             if len(active) == 0:
                 break
-            if sub is None:  # the objective of the queries still polishing, rebuilt when one leaves
-                sub = objective.rows(active, fixed)
-            renew = stale[active]
-            if bool(renew.all()):  # a host read per step: which Hessians moved
-                h = sub[0].hessian(sub[1], w[active])
-            else:
-                h = hessian[active]
-                if bool(renew.any()):
-                    moved = active[renew]
-                    part, values = objective.rows(moved, fixed)
-                    h[renew] = part.hessian(values, w[moved])
-            hessian = h.new_zeros(B, *h.shape[1:]) if hessian is None else hessian
-            hessian[active] = h
-            delta = _damped_newton(h, grad[active], damping[active])
-            trial = w[active] + delta
-            e_new, g_new = sub[0].value_and_grad(sub[1], trial)
-            accept = e_new <= energy[active] + slack * (1 + energy[active].abs())
+            if sub is None:  # the queries still polishing
+                sub = along.rows(active)
+            h, g, mu, e = hessian[active], grad[active], damping[active], energy[active]
+            delta = _damped_newton(h, g, mu)
+            e_new, g_new, h_new = sub.terms(w[active] + delta)
+            flat = delta.reshape(len(active), -1, 1)
+            predicted = -(g.reshape_as(flat) + 0.5 * h @ flat).mT @ flat  # the quadratic model's decrease
+            gain = (e - e_new) / predicted.view(-1).clamp(min=torch.finfo(w.dtype).tiny)
+            accept = e_new <= e + slack * (1 + e.abs())
             a3 = accept.view(-1, 1, 1)
-            w[active] = torch.where(a3, trial, w[active])
-            grad[active] = torch.where(a3, g_new, grad[active])
-            energy[active] = torch.where(accept, e_new, energy[active])
-            damping[active] = torch.where(accept, damping[active] * 0.3, damping[active] * 10).clamp(min=self.ridge * 1e-6)
+            w[active] = torch.where(a3, w[active] + delta, w[active])
+            grad[active] = torch.where(a3, g_new, g)
+            hessian[active] = torch.where(a3, h_new, h)
+            energy[active] = torch.where(accept, e_new, e)
+            # Nielsen's update: shrink the damping by how well the model predicted the step, grow it
+            # geometrically (by 2, 4, 8, ...) over consecutive rejections
+            shrink = (1 - (2 * gain.clamp(max=1) - 1).pow(3)).clamp(min=SHRINK)
+            damping[active] = torch.where(accept, mu * shrink, mu * growth[active]).clamp(min=self.ridge * 1e-6)
+            growth[active] = torch.where(accept, 2.0, growth[active] * 2)
             steps[active] += accept.long()
-            stale[active] = accept
-        positive = torch.linalg.cholesky_ex(objective.hessian(fixed, w)).info == 0
-        gnorm = grad.abs().amax(dim=(1, 2))
-        return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
-                                converged=(gnorm <= tol) & positive)
+        return w, energy, grad, hessian
 
     def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats) -> LayerResult:
         polished = objective.path.like(query.start, query.goal)
