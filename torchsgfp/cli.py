@@ -67,7 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--out-dir", default="out", help="where plan.json and plan.png go (default ./out)")
     pl.add_argument("--no-picture", action="store_true",
-                    help="write plan.json only, no plan.png (saves importing matplotlib and drawing: about 1.3 s)")
+                    help="write plan.json only, no plan.png")
     pl.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
     pl.add_argument("--quiet", action="store_true", help="no progress bars or summary")
     sw = sub.add_parser("sweep", help="plan the maps x robots x queries x planners x seeds of a YAML spec on Ray")
@@ -155,13 +155,19 @@ def _options(args, robot) -> dict:
     return options
 
 
-def _picture(args, result, occupancy_map, robot):
-    """plan.png: the map and the robot along the path (2D), or the scene / occupied cells and the
-    robot (3D)."""
+def _picture(args, result, occupancy_map, robot, path: str) -> None:
+    """Write plan.png at ``path``: a mobile base's 2D plan drawn with Pillow (:func:`~torchsgfp.sketch.sketch_plan`,
+    no matplotlib to import); a planar arm's, or the scene / occupied cells and the robot in 3D, with matplotlib."""
+    if occupancy_map.dim == 2 and robot.mobile_base:
+        from .sketch import sketch_plan
+
+        sketch_plan(result, occupancy_map, robot).save(path)
+        return
     if occupancy_map.dim == 2:
         from .viz import plot_robot_plan
 
-        return plot_robot_plan(result, occupancy_map, robot)
+        plot_robot_plan(result, occupancy_map, robot).savefig(path, dpi=130, bbox_inches="tight")
+        return
     from .viz3d import plot_arm_plan_3d
 
     scene = None
@@ -169,7 +175,7 @@ def _picture(args, result, occupancy_map, robot):
         from .worlds import load_scene
 
         scene = load_scene(args.map).scene
-    return plot_arm_plan_3d(result, robot, scene=scene, occupancy_map=occupancy_map)
+    plot_arm_plan_3d(result, robot, scene=scene, occupancy_map=occupancy_map).savefig(path, dpi=100, bbox_inches="tight")
 
 
 def _plan(args) -> int:
@@ -217,9 +223,7 @@ def _plan(args) -> int:
         json.dump(record, fh, indent=1)
     written = ["plan.json"]
     if not args.no_picture:
-        fig = _picture(args, result, occupancy_map, robot)
-        fig.savefig(os.path.join(args.out_dir, "plan.png"), dpi=130 if occupancy_map.dim == 2 else 100,
-                    bbox_inches="tight")
+        _picture(args, result, occupancy_map, robot, os.path.join(args.out_dir, "plan.png"))
         written.append("plan.png")
     if not args.quiet:
         state = "safe path found" if summary["success"] else f"NO SAFE PATH ({summary['status']}): {summary['reason']}"
