@@ -10,8 +10,8 @@ method uses seed ``base_seed + r``.
   a corner, planned by "ours" from the straight line), and the coarse-grid offset path follows the
   corridor (the planner's default).
 * The robot: the planners' default 0.2 m disc (centre + 8 rim points), ``p_safe = 0.45``.
-* Clearance (:class:`Walls`): the least distance from a body point of the path, interpolated so
-  that no body point moves more than 1 cm, to the nearest *wall point*. Wall points are either the
+* Clearance (:class:`torchsgfp.clearance.WallPoints`): the least distance from a body point of the
+  path, interpolated so that no body point moves more than 1 cm, to the nearest *wall point*. Wall points are either the
   centres of the cells of a dense raster of the map (default 2.5 cm) whose occupancy exceeds a
   threshold (default 0.65, confidently occupied), or the laser end points of the log.
 """
@@ -26,16 +26,15 @@ import statistics
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime, timezone
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
 import torchsgfp
 from torchsgfp.baselines import plan_gp, plan_rrtstar
-from torchsgfp.check import densify
+from torchsgfp.clearance import WallPoints, laser_walls, map_walls
 from torchsgfp.maps.base import OccupancyMap
 from torchsgfp.optim import RobbinsMonro
 from torchsgfp.result import PlanResult
@@ -47,7 +46,6 @@ ROBOT_RADIUS = 0.2  # m
 P_SAFE = 0.45
 WALL_THRESHOLD = 0.65  # occupancy above which a raster cell is a wall point
 WALL_CELL = 0.025  # m, raster cell of the wall points
-CLEARANCE_STEP = 0.01  # m, largest body-point move between two configurations measured
 METRICS = ("max_occupancy", "length", "samples", "time_s", "min_clearance_m")
 DATA = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")  # the repository's data/
 
@@ -61,66 +59,10 @@ def data_file(*parts: str) -> str:
 # clearance
 
 
-@dataclass
-class Walls:
-    """Wall points ``(P, d)`` of a map and a k-d tree over them; ``info`` says where they came from."""
-
-    points: np.ndarray
-    info: dict
-    tree: cKDTree = field(init=False, repr=False)
-
-    def __post_init__(self):
-        if len(self.points) == 0:
-            raise ValueError("no wall points: lower the threshold or use another source")
-        self.tree = cKDTree(self.points)
-
-    def clearance(self, robot: Robot, waypoints: torch.Tensor, step: float = CLEARANCE_STEP) -> torch.Tensor:
-        """Least distance (metres) from any body point along ``waypoints (B, K, D)`` or ``(K, D)``
-        to the nearest wall point -> ``(B,)``. The path is linearly interpolated so that no body
-        point moves more than ``step`` between two measured configurations."""
-        wp = waypoints.detach().to(robot.offsets.dtype if hasattr(robot, "offsets") else waypoints.dtype)
-        wp = wp.unsqueeze(0) if wp.ndim == 2 else wp
-        with torch.no_grad():
-            body = robot(densify(wp, robot, step))  # (B, K', U, d)
-        flat = body.reshape(-1, body.shape[-1]).cpu().double().numpy()
-        dist, _ = self.tree.query(flat)
-        return torch.from_numpy(dist).reshape(body.shape[0], -1).amin(-1)
-
-
-def raster(region: torch.Tensor, cell: float) -> torch.Tensor:
-    """Cell centres ``(H, W, 2)`` of a raster of ``cell`` metres over ``region (2, 2)``, float64."""
-    axes = [torch.arange(float(region[0, i]) + cell / 2, float(region[1, i]), cell, dtype=torch.float64)
-            for i in range(2)]
-    return torch.stack(torch.meshgrid(*axes, indexing="xy"), -1)
-
-
-def map_walls(occupancy_map: OccupancyMap, threshold: float = WALL_THRESHOLD, cell: float = WALL_CELL,
-              region: torch.Tensor | None = None, chunk: int = 1 << 18) -> Walls:
-    """Wall points from a dense raster of a 2D map: centres of the cells of ``cell`` metres over
-    ``region`` (default: the map's bounds) whose occupancy exceeds ``threshold``. A distance to
-    them is exact to within half a cell diagonal (``cell / sqrt 2``)."""
-    region = (occupancy_map.bounds() if region is None else region).detach().double().cpu()
-    centres = raster(region, cell).reshape(-1, 2)
-    like = occupancy_map.bounds()
-    dtype = like.dtype if like.is_floating_point() else torch.float64
-    with torch.no_grad():
-        occ = torch.cat([occupancy_map.occupancy(c.to(device=like.device, dtype=dtype)).cpu()
-                         for c in centres.split(chunk)])
-    points = centres[occ > threshold].numpy()
-    info = {"source": "map raster", "threshold": threshold, "cell_m": cell,
-            "max_error_m": cell / math.sqrt(2), "region": region.tolist(), "wall_points": len(points)}
-    return Walls(points, info)
-
-
-def laser_walls(scans) -> Walls:
-    """Wall points from the end points of a log's laser beams that hit something."""
-    points = scans.endpoints().double().cpu().numpy()
-    return Walls(points, {"source": "laser end points of the log", "wall_points": len(points)})
-
-
 def walls_for(occupancy_map: OccupancyMap, source: str = "map", threshold: float = WALL_THRESHOLD,
-              cell: float = WALL_CELL) -> Walls:
-    """``source="map"``: :func:`map_walls`; ``"laser"``: :func:`laser_walls` of the bundled Intel log."""
+              cell: float = WALL_CELL) -> WallPoints:
+    """``source="map"``: :func:`torchsgfp.clearance.map_walls`; ``"laser"``:
+    :func:`torchsgfp.clearance.laser_walls` of the bundled Intel log."""
     if source == "map":
         return map_walls(occupancy_map, threshold, cell)
     if source == "laser":
@@ -219,7 +161,7 @@ def downsample(waypoints: torch.Tensor, num: int = 100) -> list[list[float]]:
 
 
 def run_method(method: Method, occupancy_map: OccupancyMap, robot: Robot, seeds: Sequence[int],
-               walls: Walls | None = None, log: Callable[[str], None] | None = print) -> tuple[list[dict], list[PlanResult]]:
+               walls: WallPoints | None = None, log: Callable[[str], None] | None = print) -> tuple[list[dict], list[PlanResult]]:
     """Run ``method`` once per seed. Returns per-repetition rows (the :meth:`PlanResult.summary`
     figures, ``min_clearance_m`` when ``walls`` is given, the seed) and the results themselves."""
     rows, results = [], []
@@ -328,7 +270,7 @@ def measured_on() -> dict:
     except (OSError, subprocess.SubprocessError):
         describe = None
     cuda = torch.cuda.get_device_name() if torch.cuda.is_available() else None
-    return {"command": " ".join(["python"] + sys.argv),
+    return {"command": command_line(),
             "machine": f"{platform.system()} {platform.machine()} ({platform.processor() or 'cpu'}), "
                        f"{os.cpu_count()} CPUs" + (f", {cuda}" if cuda else ""),
             "python": platform.python_version(), "torch": torch.__version__, "torchsgfp": torchsgfp.__version__,
@@ -337,9 +279,15 @@ def measured_on() -> dict:
             "date_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
 
 
+def command_line() -> str:
+    """How this run was started: ``python -m experiments.<script> ARGS`` (or ``python SCRIPT ARGS``)."""
+    spec = getattr(sys.modules["__main__"], "__spec__", None)
+    return " ".join(["python"] + (["-m", spec.name] if spec else sys.argv[:1]) + sys.argv[1:])
+
+
 def run_info(args: argparse.Namespace) -> dict:
     """The command, the arguments, versions, git state and threads: the provenance part of every JSON."""
-    return {"command": " ".join(["python"] + sys.argv), "arguments": vars(args), "git": git_state(),
+    return {"command": command_line(), "arguments": vars(args), "git": git_state(),
             "torch": torch.__version__, "torchsgfp": torchsgfp.__version__, "threads": torch.get_num_threads(),
             "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")}
 

@@ -1,6 +1,6 @@
 """Scaling: time per update and total time against the number of samples seen, ours vs the GP planner.
 
-    OMP_NUM_THREADS=1 python experiments/scaling.py [--max-samples 20000] [--out runs/scaling]
+    OMP_NUM_THREADS=1 python -m experiments.scaling [--max-samples 20000] [--out runs/scaling]
 
 * Ours: the loop of :func:`torchsgfp.plan` run by hand on the Intel query (:mod:`common`) from the
   straight line -- a :class:`~torchsgfp.KernelPath` with the default time features and
@@ -37,10 +37,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 import torchsgfp  # noqa: E402
 from torchsgfp.baselines import time_gp_update  # noqa: E402
-from torchsgfp.baselines._kernels import BridgedRBF  # noqa: E402
+from torchsgfp.baselines.kernels import BridgedRBF  # noqa: E402
 from torchsgfp.baselines.gp import IncrementalGP  # noqa: E402
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}

@@ -1,6 +1,6 @@
 """Table I and Fig. 3 of the paper: ours, the GP planner and RRT* on the Intel Research Lab map.
 
-    OMP_NUM_THREADS=1 python experiments/table1_intel.py [--reps 5] [--out runs/table1_intel]
+    OMP_NUM_THREADS=1 python -m experiments.table1_intel [--reps 5] [--out runs/table1_intel]
 
 One query of about 20 m with a corner (:mod:`common`: :data:`~common.START` ->
 :data:`~common.GOAL`), ``--reps`` repetitions per method with seeds ``seed, seed + 1, ...``:
@@ -14,7 +14,7 @@ One query of about 20 m with a corner (:mod:`common`: :data:`~common.START` ->
 Every path is judged by the same dense check (1 cm); metrics (mean +- sample std over the
 repetitions, failed ones included): max occupancy, length, samples (time samples drawn for the
 functional-gradient planners, configurations checked for RRT*), wall time (warm caches), and the
-least clearance of a body point to the nearest wall point (:class:`common.Walls`).
+least clearance of a body point to the nearest wall point (:class:`torchsgfp.clearance.WallPoints`).
 
 Writes ``table1.json`` (``methods -> key -> metric -> {mean, std, values}``, per-repetition rows
 with downsampled paths, the query, seeds, options), ``table1.md`` and ``fig3_intel_paths.png``
@@ -32,7 +32,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 from torchsgfp.viz import draw_map  # noqa: E402
 
 ROWS = (("max_occupancy", "Max. occupancy", "{:.2f} ± {:.2f}"), ("length", "Path length [m]", "{:.2f} ± {:.2f}"),

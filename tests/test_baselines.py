@@ -17,7 +17,8 @@ from torchsgfp.baselines import (
     plan_stomp,
     time_gp_update,
 )
-from torchsgfp.baselines._kernels import BridgedRBF
+from torchsgfp.baselines.kernels import BridgedRBF
+from torchsgfp.clearance import map_walls
 from torchsgfp.maps.costmap import _min_plus, grid_signed_distance
 from torchsgfp.baselines.gp import IncrementalGP
 from torchsgfp.errors import InvalidInputError, InvalidQueryError, ScheduleError
@@ -350,30 +351,12 @@ def test_rrtstar_coarse_edge_resolution_checks_fewer_configurations_and_is_still
         plan_rrtstar(occ_map, START, GOAL, edge_resolution=0.0)
 
 
-# ----------------------------------------------------------------------------------- experiments/common.py
+# ----------------------------------------------------------------------------------- torchsgfp.clearance
 
 
-@pytest.fixture(scope="module")
-def experiments_common():
-    """``experiments/common.py`` (a script helper, not part of the package), imported by path."""
-    import importlib.util
-    import os
-    import sys
-
-    path = os.path.join(os.path.dirname(__file__), "..", "experiments", "common.py")
-    spec = importlib.util.spec_from_file_location("experiments_common", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    try:
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.modules.pop(spec.name, None)
-
-
-def test_clearance_to_raster_wall_points_matches_the_geometry(experiments_common, occ_map):
+def test_clearance_to_raster_wall_points_matches_the_geometry(occ_map):
     cell, threshold = 0.025, 0.65
-    walls = experiments_common.map_walls(occ_map, threshold=threshold, cell=cell)
+    walls = map_walls(occ_map, threshold=threshold, cell=cell)
     wall_radius = RADIUS + 0.1 * math.log((1 - threshold) / threshold)  # sigmoid(-sdf / 0.1) = threshold
     err = cell / math.sqrt(2) + 1e-9
     assert walls.info["wall_points"] == len(walls.points) > 0
@@ -393,18 +376,6 @@ def test_clearance_to_raster_wall_points_matches_the_geometry(experiments_common
     assert float(walls.clearance(PointRobot(2), ends)[0]) <= err
 
 
-def test_experiment_statistics_and_padded_history(experiments_common):
-    stats = experiments_common.mean_std([1.0, 2.0, 3.0])
-    assert stats["mean"] == 2.0 and stats["std"] == 1.0  # sample std (n - 1)
-    assert experiments_common.mean_std([4.0])["std"] == 0.0
-    from torchsgfp.result import PlanResult
-
-    def result(history):
-        h = torch.tensor(history, dtype=F64).view(-1, 1)
-        return PlanResult(success=torch.tensor([True]), path=None, waypoints=torch.zeros(1, 2, 2),
-                          max_occupancy=h[-1], length=torch.zeros(1), samples=torch.zeros(1),
-                          map_queries=0, iterations=torch.zeros(1), time_s=0.0, p_safe=0.45, history=h)
-
-    its, values = experiments_common.padded_history([result([0.9, 0.5]), result([0.8, 0.6, 0.3, 0.2])], every=5)
-    assert its.tolist() == [5, 10, 15, 20]
-    assert values.tolist() == [[0.9, 0.5, 0.5, 0.5], [0.8, 0.6, 0.3, 0.2]]  # converged: last value kept
+def test_no_wall_points_is_named(occ_map):
+    with pytest.raises(InvalidInputError, match="no wall points"):
+        map_walls(occ_map, threshold=1.0, cell=0.1)  # a sigmoid never exceeds 1

@@ -7,7 +7,7 @@ The path is the posterior mean of a Gaussian process over ``t in [0, 1]``::
 
 ``m`` is the mean function (the straight line from start to goal, or an offset path given as
 waypoints), ``k_b`` the squared-exponential kernel conditioned on zero residual at ``t = 0, 1``
-(:mod:`._kernels`: the start and goal are noise-free observations, so the boundary conditions are
+(:mod:`.kernels`: the start and goal are noise-free observations, so the boundary conditions are
 exact), and ``(T, Y)`` are *all* the observations accepted so far. Each iteration draws a
 mini-batch of times ``t_i ~ U[0, 1]`` and evaluates every body point ``u`` at ``xi(t_i)``:
 
@@ -63,7 +63,7 @@ from ._common import (
     prepare_query,
     resolve_offset,
 )
-from ._kernels import BridgedRBF
+from .kernels import BridgedRBF
 
 SOLVERS = ("append", "refactor")
 DEFAULT_LR = RobbinsMonro(0.2, tau=100.0, kappa=0.75)

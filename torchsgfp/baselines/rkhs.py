@@ -7,7 +7,7 @@ The path is non-parametric, a sum of kernels at a **fixed, deterministic** set o
     xi(t) = m(t) + sum_j k_b(t, tau_j) a_j        (a_j in R^D)
 
 with ``m`` the straight line (or an offset path) and ``k_b`` the squared-exponential kernel that
-vanishes at ``t = 0, 1`` (:mod:`._kernels`), so the start and goal are met exactly. The obstacle
+vanishes at ``t = 0, 1`` (:mod:`.kernels`), so the start and goal are met exactly. The obstacle
 functional is the *maximum* cost along the path (Marinho's max-cost reduce), evaluated at the
 support times and every body point; its functional gradient at the maximiser ``(tau*, u*)`` is
 ``k_b(tau*, .) J^T grad_x c(x(xi(tau*), u*))``. Each iteration updates at the points where the cost
@@ -44,7 +44,7 @@ from ._common import (
     prepare_query,
     resolve_offset,
 )
-from ._kernels import BridgedRBF
+from .kernels import BridgedRBF
 from .gp import OffsetMean
 
 

@@ -83,8 +83,9 @@ def _motion_validator(ob, si, validity: _Validity, dof: int):
     return DenseMotionValidator(si)
 
 
-def _quiet_seed(ou, seed: int) -> None:
-    """``RNG.setSeed`` without OMPL's "already started" error line (the reseed still takes effect)."""
+def seed_ompl(ou, seed: int) -> None:
+    """Seed OMPL's random numbers (``ou``: ``ompl.util`` from :func:`import_ompl`; ``seed`` > 0), as
+    ``RNG.setSeed`` does, without its "already started" error line (the reseed still takes effect)."""
     level = ou.getLogLevel()
     ou.setLogLevel(ou.LOG_NONE)
     try:
@@ -174,7 +175,7 @@ def _solve_all(ob, og, ou, occupancy_map, query, gen, lo, hi, max_iterations, ti
     ompl_seeds = torch.randint(1, 2**31 - 1, (query.batch_size,), generator=gen).tolist()
     paths, failures, samples, iterations, queries = [], [], [], [], 0
     for b in range(query.batch_size):
-        _quiet_seed(ou, ompl_seeds[b])
+        seed_ompl(ou, ompl_seeds[b])
         validity = _Validity(occupancy_map, query.robot, query.p_safe, query.start, edge_resolution)
         path, failure, iters = _solve_one(
             ob, og, validity, query.start[b], query.goal[b], lo, hi, max_iterations, time_limit_s,
@@ -254,4 +255,4 @@ def _resample(points: torch.Tensor, K: int) -> torch.Tensor:
     return torch.stack(pts)
 
 
-__all__ = ["plan_rrtstar", "import_ompl", "simple_setup", "INSTALL_HINT"]
+__all__ = ["plan_rrtstar", "import_ompl", "seed_ompl", "simple_setup", "INSTALL_HINT"]
