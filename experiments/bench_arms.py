@@ -1,6 +1,6 @@
 """Arms side by side: ours against OMPL's RRT-Connect and RRT* on exact primitive scenes.
 
-    python experiments/bench_arms.py [--pairs 100] [--robots panda iiwa ur5 mobile] [--time-limit 2.0]
+    python -m experiments.bench_arms [--pairs 100] [--robots panda iiwa ur5 mobile] [--time-limit 2.0]
                                      [--offset via|line] [--seed 0] [--out runs/bench_arms]
 
 Tasks (:data:`TASKS`): the Panda (``robots/panda.yaml``), the KUKA iiwa (``robots/kuka_iiwa.yaml``)
@@ -59,7 +59,6 @@ import argparse
 import math
 import os
 import statistics
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,13 +66,12 @@ from typing import Callable
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.arm_offset import ARM_OPTIONS, resample, via_offset  # noqa: E402
 from torchsgfp.maps.costmap import CostMap  # noqa: E402
-from torchsgfp.baselines.rrtstar import _quiet_seed, import_ompl, simple_setup  # noqa: E402
+from torchsgfp.baselines.rrtstar import import_ompl, seed_ompl, simple_setup  # noqa: E402
 from torchsgfp.check import densify, path_length  # noqa: E402
 from torchsgfp.errors import TorchSGFPError  # noqa: E402
 from torchsgfp.robots import Robot, load_robot  # noqa: E402
@@ -320,7 +318,7 @@ def plan_ompl(exact: ExactScene, planner: str, start: torch.Tensor, goal: torch.
     lo, hi = (exact.robot.joint_limits if box is None else box).double().tolist()
     setup, si, validator = simple_setup(ob, og, exact, start, goal, lo, hi)  # validator: kept alive here
     setup.setPlanner(og.RRTConnect(si) if planner == "rrtconnect" else og.RRTstar(si))
-    _quiet_seed(ou, seed + 1)  # OMPL seeds must be > 0
+    seed_ompl(ou, seed + 1)  # OMPL seeds must be > 0
     status = setup.solve(ob.timedPlannerTerminationCondition(time_limit))
     if not setup.haveExactSolutionPath():
         return False, None, f"OMPL {planner}: no exact solution in {time_limit} s ({status.asString()})"

@@ -14,7 +14,7 @@ import statistics
 import time
 
 import torch
-from common import output_dir, write_json
+from experiments.common import output_dir, write_json
 
 import torchsgfp
 from torchsgfp.certify import certify_path

@@ -1,6 +1,6 @@
 """Benchmark of the core: the Hilbert map on Intel, and planning the default query.
 
-    python experiments/bench_core.py [--out runs/bench_core.json]
+    python -m experiments.bench_core [--out runs/bench_core.json]
 
 1. Hilbert map under the protocol of the original Hilbert-map work: 10% of the scans held out in
    blocks of 40 consecutive scans; ROC AUC on their hit (occupied) and free points; training
@@ -31,8 +31,8 @@ import time
 import torch
 
 import torchsgfp
-from bench_maps import LOGS, bench_logs
-from common import data_file, write_json
+from experiments.bench_maps import LOGS, bench_logs
+from experiments.common import data_file, write_json
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
 

@@ -1,7 +1,7 @@
 """Batched planning on any device: per-query time, success and peak memory for batches of Intel queries.
 
-    python experiments/bench_gpu.py --device cpu --batches 1 64 1024 4096 --singles 16
-    python experiments/bench_gpu.py --device cuda --batches 1 64 1024 4096 --singles 16
+    python -m experiments.bench_gpu --device cpu --batches 1 64 1024 4096 --singles 16
+    python -m experiments.bench_gpu --device cuda --batches 1 64 1024 4096 --singles 16
 
 Queries are random pairs of the Intel log's robot poses (positions where a 0.2 m disc reads at most
 0.3; the robot drove between any two of them), drawn with a fixed seed. ``--singles N`` plans the first
@@ -25,8 +25,7 @@ import torch
 import torchsgfp
 from torchsgfp.maps.datasets import intel_log
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import output_dir, write_json  # noqa: E402
+from experiments.common import output_dir, write_json  # noqa: E402
 
 
 def intel_queries(occupancy_map, n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -99,7 +98,7 @@ def main(argv=None) -> dict:
     torchsgfp.load_map()  # build the cached map once, before the children read it
     rows = []
     for batch in args.batches:
-        cmd = [sys.executable, os.path.abspath(__file__), "--one", str(batch), "--device", args.device,
+        cmd = [sys.executable, "-m", __spec__.name, "--one", str(batch), "--device", args.device,
                "--singles", str(args.singles), "--seed", str(args.seed)] + (["--compile"] if args.compile else [])
         done = subprocess.run(cmd, capture_output=True, text=True, check=True)
         rows.append(json.loads(done.stdout.strip().splitlines()[-1]))

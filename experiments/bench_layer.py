@@ -1,6 +1,6 @@
 """Cost of the differentiable planning layer per query: time, polish steps and backward memory.
 
-    python experiments/bench_layer.py [--out runs/bench_layer] [--batches 1 32 256] [--dtype float64]
+    python -m experiments.bench_layer [--out runs/bench_layer] [--batches 1 32 256] [--dtype float64]
 
 Random Intel queries (pairs of the log's robot poses, as in ``learn_warm_start.py``) in batches of each size: the forward
 (``torchsgfp.plan`` plus the Newton polish) and the backward of ``length.sum()`` to start, goal and
@@ -16,15 +16,13 @@ import argparse
 import copy
 import gc
 import os
-import sys
 import time
 import weakref
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
-from learn_warm_start import draw_pairs, log_poses  # noqa: E402
+from experiments import common  # noqa: E402
+from experiments.learn_warm_start import draw_pairs, log_poses  # noqa: E402
 
 import torchsgfp  # noqa: E402
 

@@ -1,6 +1,6 @@
 """Hilbert maps of real and campus-scale logs: held-out AUC, training time, peak memory, storage.
 
-    python experiments/bench_maps.py [--logs intel aces freiburg campus] [--out DIR]
+    python -m experiments.bench_maps [--logs intel aces freiburg campus] [--out DIR]
 
 For each log, under the protocol of the original Hilbert-map work (10% of the scans held out in
 blocks of 40 consecutive scans; ROC AUC on the hit and free points of the held-out scans, labelled
@@ -25,7 +25,7 @@ import sys
 import time
 
 import torch
-from common import data_file, output_dir, write_json
+from experiments.common import data_file, output_dir, write_json
 
 from torchsgfp.maps import HilbertMap, read_carmen, training_points
 from torchsgfp.maps.datasets import intel_log, write_campus_log
@@ -84,7 +84,7 @@ def bench_logs(names=("intel", "aces", "freiburg", "campus"), out: str | None = 
     for name in names:
         path = LOGS[name](out)
         try:
-            done = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", path], capture_output=True,
+            done = subprocess.run([sys.executable, "-m", __spec__.name, "--one", path], capture_output=True,
                                   text=True, timeout=timeout, check=True)
             results[name] = json.loads(done.stdout.strip().splitlines()[-1])
         except (subprocess.SubprocessError, ValueError, IndexError) as exc:

@@ -1,6 +1,6 @@
 """MovingAI grid benchmark: plan the bundled maps' scenarios for a point robot.
 
-    python experiments/bench_movingai.py [--maps ...] [--per-bucket N ...] [--bucket-stride K ...] [--pairs P]
+    python -m experiments.bench_movingai [--maps ...] [--per-bucket N ...] [--bucket-stride K ...] [--pairs P]
                                          [--resolution R] [--options JSON]
 
 Maps: the repository's ``data/movingai/*.map``, read with cells of ``--resolution`` metres (default
@@ -32,7 +32,6 @@ import argparse
 import json
 import os
 import statistics
-import sys
 import time
 
 import numpy as np
@@ -40,8 +39,7 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import data_file, output_dir, run_info, write_json  # noqa: E402
+from experiments.common import data_file, output_dir, run_info, write_json  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.maps.movingai import RESOLUTION, read_movingai_map, read_scenarios  # noqa: E402

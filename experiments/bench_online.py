@@ -5,8 +5,8 @@ AUC on their hit and free points). The batch map is :class:`HilbertMap`'s defaul
 training points; the online map is a :class:`BayesianHilbertMap` fed the training scans in log
 order, one :meth:`~BayesianHilbertMap.update_scan` each, timed per scan (labelling included).
 
-    python experiments/bench_online.py [--out DIR]
-    python experiments/bench_online.py --replan 3 [--out DIR]
+    python -m experiments.bench_online [--out DIR]
+    python -m experiments.bench_online --replan 3 [--out DIR]
 
 ``--replan N`` measures warm replanning instead: the first ``N`` Intel pairs of
 ``explore.py`` driven closed loop, routes and driving on the online map's mean (the 0.2 m disc,
@@ -23,7 +23,7 @@ import time
 
 import torch
 
-from common import git_state, output_dir, write_json
+from experiments.common import git_state, output_dir, write_json
 from torchsgfp.maps import HilbertMap, intel_log, read_carmen, training_points
 from torchsgfp.maps.bayesian import BayesianHilbertMap
 from torchsgfp.maps.evaluation import roc_auc, scan_block_split
@@ -46,7 +46,7 @@ def stream(scans, seed: int, **options) -> tuple[BayesianHilbertMap, list[float]
 def replan_rate(pairs: int, seed: int) -> dict:
     """Replans per CPU and per wall second over the first ``pairs`` Intel pairs of ``explore.py``
     (mean mode), with each episode's reach and collisions with the ground truth."""
-    import explore
+    from experiments import explore
 
     _, world, walls, laser, box, chosen, _ = explore.setup("intel", pairs, seed)
     cpu, wall, per_pair = [], [], []

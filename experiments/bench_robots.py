@@ -11,16 +11,14 @@
 
 Prints a table and writes it all as JSON.
 
-    python experiments/bench_robots.py [--batch 10000] [--repeats 9] [--plan-seeds 10] [--threads 1]
+    python -m experiments.bench_robots [--batch 10000] [--repeats 9] [--plan-seeds 10] [--threads 1]
         [--out runs/bench_robots.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -30,9 +28,8 @@ import torch
 from torchsgfp.arm_offset import via_offset
 from torchsgfp.robots.loader import load_robot
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
-import robot_tasks  # noqa: E402
+from experiments import common  # noqa: E402
+from experiments import robot_tasks  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,6 +1,6 @@
 """What a new process pays for a map's coarse grid and route graph, with a cold and a warm disk cache.
 
-    python experiments/bench_route_cache.py [--maps intel freiburg] [--repeats 2] [--out DIR]
+    python -m experiments.bench_route_cache [--maps intel freiburg] [--repeats 2] [--out DIR]
 
 For each map (trained once into a private cache folder), each repetition runs two fresh processes:
 ``cold`` (the folder holds only the trained map: the grid is rasterised, its route graph built and
@@ -21,7 +21,7 @@ import subprocess
 import sys
 import time
 
-from common import data_file, output_dir, write_json
+from experiments.common import data_file, output_dir, write_json
 
 MAPS = {"intel": None, "freiburg": data_file("carmen", "freiburg-079-corrected.log.gz")}
 
@@ -42,7 +42,7 @@ def child(path: str | None) -> dict:
 
 def run(folder: str, path: str | None) -> dict:
     env = {**os.environ, "TORCHSGFP_CACHE": folder}
-    done = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", path or ""], env=env,
+    done = subprocess.run([sys.executable, "-m", __spec__.name, "--child", path or ""], env=env,
                           capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 

@@ -1,6 +1,6 @@
 """The shipped arms' self-collision and floor verdicts against pybullet with the real meshes.
 
-    python experiments/bench_self_collision.py [--robots panda iiwa ur5] [--uniform 1000]
+    python -m experiments.bench_self_collision [--robots panda iiwa ur5] [--uniform 1000]
                                                [--near 1000] [--floor-near 200] [--seed 0]
                                                [--out runs/bench_self_collision]
 
@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -51,8 +50,7 @@ from pathlib import Path
 import pybullet as pb
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 
 from torchsgfp.robots import load_robot  # noqa: E402
 from torchsgfp.robots.description import read_yaml  # noqa: E402

@@ -86,10 +86,29 @@ def figures(result: dict, stat: str) -> dict:
             "import_torchsgfp_beyond_torch": {c: time_of("import_torchsgfp", c) - time_of("import_torch", c)
                                               for c in clocks},
             "cli_plan_total": {c: time_of("cli_plan", c) for c in clocks}, "plan_itself": plan_s,
-            "picture": {c: time_of("cli_plan", c) - time_of("cli_plan_no_picture", c) for c in clocks},
             "picture_alone": {c: result["plan_alone"]["picture_call"][c][stat] for c in clocks},
-            "cli_plan_beyond_torch_and_plan": overhead, "target_s": TARGET_S,
-            "target_met": {case: {c: o[c] <= TARGET_S for c in clocks} for case, o in overhead.items()}}
+            "picture_by_difference": {c: time_of("cli_plan", c) - time_of("cli_plan_no_picture", c) for c in clocks},
+            "cli_plan_beyond_torch_and_plan": overhead["cli_plan"],
+            "cli_plan_no_picture_beyond_torch_and_plan": overhead["cli_plan_no_picture"],
+            "target_s": TARGET_S, "target_met_cpu": overhead["cli_plan"]["cpu_s"] <= TARGET_S,
+            "target_met_wall": overhead["cli_plan"]["wall_s"] <= TARGET_S}
+
+
+ROWS = (("import_torch", "`import torch`"), ("import_torchsgfp_beyond_torch", "`import torchsgfp` beyond it"),
+        ("cli_plan_total", "`torchsgfp plan` (cached map, with plan.png)"),
+        ("plan_itself", "the plan itself (wall: plan.json's `time_s`)"),
+        ("picture_alone", "plan.png drawn alone"), ("picture_by_difference", "plan.png (command less `--no-picture`)"),
+        ("cli_plan_beyond_torch_and_plan", "**command beyond `import torch` and the plan**"),
+        ("cli_plan_no_picture_beyond_torch_and_plan", "the same with `--no-picture`"))
+
+
+def markdown(summary: dict) -> str:
+    """The breakdown as a table: seconds, least and median over the repetitions, CPU then wall."""
+    lines = ["| seconds | CPU min | CPU median | wall min | wall median |", "| --- | --- | --- | --- | --- |"]
+    for key, label in ROWS:
+        lines.append(f"| {label} | " + " | ".join(f"{summary[stat][key][clock]:.2f}" for clock in ("cpu_s", "wall_s")
+                                                   for stat in ("min", "median")) + " |")
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -134,7 +153,7 @@ def main() -> None:
     summary = {stat: figures(result, stat) for stat in ("min", "median")}
     summary["plan_success"] = runs["cli_plan"]["success"] + runs["cli_plan_no_picture"]["success"] + [
         i["success"] for i in inner]
-    data = {"summary": summary, "cases": result, "reps": args.reps,
+    data = {"markdown": markdown(summary), "summary": summary, "cases": result, "reps": args.reps,
             "timing_note": "interleaved runs; on a shared machine read the CPU figures",
             "load_average_1min": os.getloadavg()[0], "run": run_info(args)}
     write_json(os.path.join(out, "result.json"), data)

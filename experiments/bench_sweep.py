@@ -1,6 +1,6 @@
 """Sweep throughput: 2 Ray workers against 1 on this machine (target: at least 1.8x).
 
-    OMP_NUM_THREADS=1 python experiments/bench_sweep.py [--queries 96] [--batch 1] [--max-iterations 100] [--repeats 2]
+    OMP_NUM_THREADS=1 python -m experiments.bench_sweep [--queries 96] [--batch 1] [--max-iterations 100] [--repeats 2]
 
 One spec, run by :func:`torchsgfp.sweep.run_sweep` on a fresh local Ray instance each time, with 1
 and then 2 workers (one torch thread each), into fresh output folders: ``--queries`` free start/goal
@@ -28,7 +28,7 @@ import glob
 import os
 import tempfile
 
-import common
+from experiments import common
 from torchsgfp.sweep import parse_spec, read_sweep, run_sweep
 
 

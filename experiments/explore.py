@@ -21,7 +21,7 @@ where the robot's surroundings were partly observed when it drove there
 (:func:`~torchsgfp.exploration.partly_observed`). ``paired`` compares the two modes on the pairs
 both reached: the quantile's driven length and simulated time over the mean's.
 
-    python experiments/explore.py [--out DIR] [--pairs 20] [--first 0] [--worlds intel aces] [--k 1.645]
+    python -m experiments.explore [--out DIR] [--pairs 20] [--first 0] [--worlds intel aces] [--k 1.645]
 
 ``--pairs N`` draws the same first N pairs whatever N (``--pairs 10`` and ``--pairs 20 --first 10``
 split a run of 20 over two processes; ``--merge DIR [DIR ...]`` then joins their ``result.json``
@@ -42,7 +42,7 @@ import time
 import torch
 
 import torchsgfp
-from common import data_file, git_state, output_dir, write_json
+from experiments.common import data_file, git_state, output_dir, write_json
 from torchsgfp.exploration import SimulatedLaser, explore
 from torchsgfp.maps import carmen_map, intel_log, read_carmen
 from torchsgfp.maps.raycast import LogOddsGrid, range_noise

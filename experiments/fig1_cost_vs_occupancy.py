@@ -1,6 +1,6 @@
 """Fig. 1 of the paper: planning on a precomputed cost map vs. on an occupancy map.
 
-    python experiments/fig1_cost_vs_occupancy.py [--out runs/fig1_cost_vs_occupancy] [--seed 0]
+    python -m experiments.fig1_cost_vs_occupancy [--out runs/fig1_cost_vs_occupancy] [--seed 0]
                                                  [--seeds 5] [--no-sweep]
 
 STOMP (:func:`~torchsgfp.baselines.plan_stomp`) and the RKHS planner
@@ -28,14 +28,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from fig_common import (
+from experiments.fig_common import (
     COLOURBAR_LABELS,
     MAP_LABELS,
     command_line,

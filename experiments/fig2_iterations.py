@@ -1,6 +1,6 @@
 """Fig. 2 of the paper: our planner's state at several iterations, from a straight-line start.
 
-    python experiments/fig2_iterations.py [--out runs/fig2_iterations] [--seed 0]
+    python -m experiments.fig2_iterations [--out runs/fig2_iterations] [--seed 0]
                                           [--snapshots auto | N [N ...]]
 
 Plans (1, 5) -> (9, 5) on the Fig. 1 world's Hilbert map (:mod:`fig_common`) with
@@ -33,14 +33,12 @@ from __future__ import annotations
 import argparse
 import inspect
 import os
-import sys
 import time
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from fig_common import (
+from experiments.fig_common import (
     command_line,
     downsample,
     draw_world,

@@ -1,6 +1,6 @@
 """Fig. 4 of the paper: max occupancy along the path against iteration, ours and the GP planner.
 
-    OMP_NUM_THREADS=1 python experiments/fig4_convergence.py [--reps 5] [--out runs/fig4_convergence]
+    OMP_NUM_THREADS=1 python -m experiments.fig4_convergence [--reps 5] [--out runs/fig4_convergence]
 
 The Table I query and methods (:mod:`common`), ``--reps`` repetitions each (seeds ``seed, seed +
 1, ...``). What each planner records as it goes (``PlanResult.history``):
@@ -29,7 +29,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 
 CURVES = ("ours_line", "ours_offset", "gp_line", "gp_offset")
 STYLE = {"ours_line": ("tab:green", "-"), "ours_offset": ("tab:green", "--"),

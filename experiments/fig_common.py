@@ -27,7 +27,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: F401  (re-exported for the scripts)
 import torch
 
-from common import output_dir, write_json  # noqa: F401  (shared by every experiment)
+from experiments.common import command_line, output_dir, write_json  # noqa: F401  (shared by every experiment)
 from torchsgfp.maps.base import OccupancyMap
 from torchsgfp.maps.datasets import train_scene
 from torchsgfp.result import PlanResult
@@ -125,11 +125,6 @@ def draw_world(ax, world: Fig1World, map_name: str, cells: int = 300):
     ax.plot(*world.start, "o", color="tab:blue", ms=6)
     ax.plot(*world.goal, "*", color="tab:purple", ms=10)
     return im
-
-
-def command_line() -> str:
-    """How this run was started, for the JSON."""
-    return " ".join(["python"] + sys.argv)
 
 
 def provenance() -> dict:

@@ -1,6 +1,6 @@
 """Sphere sets against the collision meshes of the shipped arms: the shipped descriptions, fresh fits, VAMP's.
 
-    python experiments/fit_spheres.py [--robots panda iiwa ur5] [--out runs/fit_spheres]
+    python -m experiments.fit_spheres [--robots panda iiwa ur5] [--out runs/fit_spheres]
                                       [--tolerances 0.01 0.02] [--samples 20000]
 
 For each arm (:data:`ARMS`: the URDF and its shipped description ``robots/panda.yaml``,
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -27,8 +26,7 @@ import numpy as np
 import torch
 import trimesh
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 
 from torchsgfp.robots.description import read_yaml  # noqa: E402
 from torchsgfp.robots.spheres import fit_spheres, shape_mesh  # noqa: E402

@@ -1,7 +1,7 @@
 """Independent safety judge over every shipped map: plan ``N`` random queries per map with ``plan()``'s
 defaults and judge each success (``tests/judge.py``; maps, robots and judges in ``tests/judge_maps.py``).
 
-    cd experiments && OMP_NUM_THREADS=1 python judge_sweep.py [--n 12] [--arm-n 4] [--seed 0] [--maps NAME ...]
+    OMP_NUM_THREADS=1 python -m experiments.judge_sweep [--n 12] [--arm-n 4] [--seed 0] [--maps NAME ...]
         [--out DIR]
 
 Per map: queries, successes, judge violations (successes the judge calls unsafe), the worst
@@ -21,7 +21,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.join(HERE, ".."), os.path.join(HERE, "..", "tests")]
 
-from common import write_json  # noqa: E402
+from experiments.common import write_json  # noqa: E402
 from judge_maps import CASES, sweep  # noqa: E402
 
 

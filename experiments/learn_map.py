@@ -1,6 +1,6 @@
 """A planner-in-the-loop loss fine-tunes the Intel Hilbert map to a "something blocks the way here" label.
 
-    python experiments/learn_map.py [--out runs/learn_map] [--steps 12]
+    python -m experiments.learn_map [--out runs/learn_map] [--steps 12]
 
 The default query (-2.0, -0.5) -> (12.0, -8.0) runs east along the lab's northern corridor. A user
 marks a box left in that corridor, on the path, at x = 6 m: occupied labels on a 0.8 m square (the
@@ -26,14 +26,12 @@ from __future__ import annotations
 import argparse
 import copy
 import os
-import sys
 import time
 
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.layer import PlanningLayer  # noqa: E402

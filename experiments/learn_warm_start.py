@@ -1,6 +1,6 @@
 """A small network learns to turn the crude route into the planned path; the planner starts from it.
 
-    python experiments/learn_warm_start.py [--out runs/learn_warm_start] [--train 512] [--heldout 64]
+    python -m experiments.learn_warm_start [--out runs/learn_warm_start] [--train 512] [--heldout 64]
 
 1. Random queries: pairs of the log's robot poses (free for the 0.2 m disc, at least
    ``--min-distance`` apart), split into training pairs and held-out pairs that share no pair.
@@ -34,14 +34,12 @@ import argparse
 import math
 import os
 import statistics
-import sys
 import time
 
 import torch
 from torch import nn
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
+from experiments import common  # noqa: E402
 
 import torchsgfp  # noqa: E402
 from torchsgfp.maps import intel_log, read_carmen  # noqa: E402

@@ -9,8 +9,8 @@ with the default. Each safe path is judged on its own, apart from the planner: d
 it passes through unobserved space where the robot's disc meets a cell of the log's observed-space
 grid (its cells as squares) that no beam passed through or ended in.
 
-Run from ``experiments/``: ``python observed_space.py [--n 24] [--logs intel aces freiburg-079]``;
-writes ``observed_space.json``.
+Run from the repository root: ``python -m experiments.observed_space [--n 24] [--logs intel aces freiburg-079]``;
+writes ``experiments/observed_space.json``.
 """
 from __future__ import annotations
 
@@ -80,7 +80,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=24)
     ap.add_argument("--logs", nargs="+", default=list(LOGS), choices=list(LOGS))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="observed_space.json")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "observed_space.json"))
     args = ap.parse_args()
     out = {"n": args.n, "seed": args.seed, "robot_radius_m": RADIUS, "machine": "shared CPU (times indicative only)"}
     for log in args.logs:

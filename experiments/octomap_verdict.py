@@ -1,6 +1,6 @@
 """OctoMaps planned on as the user gave them: the verdict's grid, and random queries judged by voxels.
 
-    python experiments/octomap_verdict.py [--pairs 24] [--seed 0] [--maps geb079 fr_078_tidyup]
+    python -m experiments.octomap_verdict [--pairs 24] [--seed 0] [--maps geb079 fr_078_tidyup]
                                           [--out runs/octomap_verdict]
 
 For each OctoMap of ``data/octomap``: the time to read the file and to build the verdict's grid

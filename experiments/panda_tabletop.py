@@ -1,6 +1,6 @@
 """The Panda reaches over a box on a table, in a 3D Hilbert map trained from simulated depth cameras.
 
-    python experiments/panda_tabletop.py [--out runs/panda_tabletop] [--seed 0] [--offset line|via]
+    python -m experiments.panda_tabletop [--out runs/panda_tabletop] [--seed 0] [--offset line|via]
 
 The task (``robot_tasks.panda_tabletop``): ``scenes/tabletop.json`` scanned by three depth cameras
 (:func:`torchsgfp.maps.scene_hilbert_map` simulates them and trains a 0.05 m Hilbert map, cached), the Panda of
@@ -17,13 +17,11 @@ path and the hand's trace, from two views).
 from __future__ import annotations
 
 import os
-import sys
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
-import robot_tasks  # noqa: E402
+from experiments import common  # noqa: E402
+from experiments import robot_tasks  # noqa: E402
 
 from torchsgfp.arm_offset import via_offset  # noqa: E402
 from torchsgfp.viz3d import plot_arm_plan_3d  # noqa: E402

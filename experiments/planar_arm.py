@@ -1,6 +1,6 @@
 """The planar 3-link arm swings past two obstacles in a 2D Hilbert map of simulated laser scans.
 
-    python experiments/planar_arm.py [--out runs/planar_arm] [--seed 0] [--offset via|line]
+    python -m experiments.planar_arm [--out runs/planar_arm] [--seed 0] [--offset via|line]
 
 The task (``robot_tasks.planar_arm``): ``robots/planar_3link.yaml`` (links 0.6, 0.5, 0.4 m; 29
 discs, 261 body points) at the origin of ``robot_tasks.PLANAR_SCENE`` (a disc and two blocks,
@@ -17,13 +17,11 @@ points of the path, the trace of its last disc).
 from __future__ import annotations
 
 import os
-import sys
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
-import robot_tasks  # noqa: E402
+from experiments import common  # noqa: E402
+from experiments import robot_tasks  # noqa: E402
 
 from torchsgfp.arm_offset import via_offset  # noqa: E402
 from torchsgfp.viz import plot_arm_plan  # noqa: E402

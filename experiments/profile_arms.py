@@ -1,6 +1,6 @@
 """Where an arm plan's time goes: ours on the first pairs of ``bench_arms``' tasks, stage by stage.
 
-    python experiments/profile_arms.py [--pairs 10] [--robots panda iiwa ur5 mobile] [--seed 0]
+    python -m experiments.profile_arms [--pairs 10] [--robots panda iiwa ur5 mobile] [--seed 0]
 
 Plans the first ``--pairs`` start/goal pairs of each robot as ``bench_arms.py`` plans them
 (``plan_ours``: ``via_offset``, then ``plan()`` with ``ARM_OPTIONS`` at ``bench_arms.P_SAFE`` on the
@@ -18,15 +18,12 @@ and the iterations, and per pair its time, iterations and verdict.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
-import sys
 import time
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import bench_arms  # noqa: E402
+from experiments import bench_arms  # noqa: E402
 import torchsgfp  # noqa: E402
 from torchsgfp.arm_offset import ARM_OPTIONS, via_offset  # noqa: E402
 from torchsgfp.result import STAGES as PLAN_STAGES  # noqa: E402

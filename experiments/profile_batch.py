@@ -1,6 +1,6 @@
 """Where a batch's time goes, against single queries: ``plan()`` on random Intel queries, stage by stage.
 
-    cd experiments && OMP_NUM_THREADS=1 python profile_batch.py [--batch 256] [--singles 32] [--seed 0]
+    OMP_NUM_THREADS=1 python -m experiments.profile_batch [--batch 256] [--singles 32] [--seed 0]
 
 Plans ``--batch`` random Intel queries (``bench_gpu.intel_queries``) in one call, and the first
 ``--singles`` of them one call each, reading each call's wall seconds per stage from
@@ -26,9 +26,8 @@ import sys
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_gpu import intel_queries  # noqa: E402
-from common import output_dir, write_json  # noqa: E402
+from experiments.bench_gpu import intel_queries  # noqa: E402
+from experiments.common import output_dir, write_json  # noqa: E402
 import torchsgfp  # noqa: E402
 from torchsgfp.result import STAGES as PLAN_STAGES  # noqa: E402
 

@@ -1,6 +1,6 @@
 """Where a Hilbert map's fit and coarse grid spend their time, on one log (the campus by default).
 
-    OMP_NUM_THREADS=1 python experiments/profile_map_fit.py [--log PATH] [--out DIR] [--top 25]
+    OMP_NUM_THREADS=1 python -m experiments.profile_map_fit [--log PATH] [--out DIR] [--top 25]
 
 Labels the log as :mod:`bench_maps` does (the same held-out split and seed), then runs
 :meth:`torchsgfp.HilbertMap.fit` and :func:`torchsgfp.offset.coarse_grid` (bench_maps' disc) under
@@ -16,8 +16,8 @@ import pstats
 import time
 
 import torch
-from bench_maps import GRID, campus_log
-from common import output_dir
+from experiments.bench_maps import GRID, campus_log
+from experiments.common import output_dir
 
 from torchsgfp.maps import HilbertMap, read_carmen, training_points
 from torchsgfp.maps.evaluation import scan_block_split

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,8 +42,7 @@ from torchsgfp.robots import Robot, load_robot
 from torchsgfp.robots.ik import solve_ik
 from torchsgfp.worlds import Circle, Rectangle, Scene, SceneFile, load_scene
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402  (the lead's experiment helpers: output folder, JSON, provenance)
+from experiments import common  # noqa: E402  (the lead's experiment helpers: output folder, JSON, provenance)
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLETOP_FILE = ROOT / "scenes" / "tabletop.json"

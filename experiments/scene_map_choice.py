@@ -1,7 +1,7 @@
 """Which map ``load_map`` of a scene should give: the scene's exact cost map, or the Hilbert map
 trained on its simulated scans with the exact geometry as its verdict.
 
-    python experiments/scene_map_choice.py [--pairs 20] [--seed 0] [--maps exact hilbert_verdict]
+    python -m experiments.scene_map_choice [--pairs 20] [--seed 0] [--maps exact hilbert_verdict]
                                            [--out runs/scene_map_choice]
 
 On ``scenes/tabletop.json`` with ``robots/panda.yaml``: ``--pairs`` start/goal pairs from

@@ -1,6 +1,6 @@
 """A differential-drive base (an SE(2) footprint) on the Intel Research Lab query.
 
-    python experiments/se2_intel.py [--out runs/se2_intel] [--seed 0]
+    python -m experiments.se2_intel [--out runs/se2_intel] [--seed 0]
 
 The task (``robot_tasks.se2_intel``): ``robots/diff_drive_base.yaml`` (a 0.45 x 0.35 m rectangle,
 centre and outline every 5 cm; configuration ``(x, y, yaw)``) in the bundled Intel lab map
@@ -16,13 +16,11 @@ samples, times, seed, options; ``scene`` is null: the map comes from a real log)
 from __future__ import annotations
 
 import os
-import sys
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import common  # noqa: E402
-import robot_tasks  # noqa: E402
+from experiments import common  # noqa: E402
+from experiments import robot_tasks  # noqa: E402
 
 from torchsgfp.viz import plot_plan  # noqa: E402
 

@@ -1,7 +1,7 @@
 """bench_core's smooth section for another checkout of the library, on this checkout's maps and pairs.
 
     git archive 9a395bb | tar -x -C /tmp/lib-9a395bb
-    cd experiments && OMP_NUM_THREADS=1 python smooth_baseline.py /tmp/lib-9a395bb
+    OMP_NUM_THREADS=1 python -m experiments.smooth_baseline /tmp/lib-9a395bb
 
 Run in its own checkout, an older library trains its own maps (its map cache version), so its figures
 and this checkout's compare two maps as much as two planners. Here the pairs (``bench_core.batch_queries``)
@@ -45,10 +45,9 @@ def main() -> None:
     parser.add_argument("--logs", nargs="+", default=["intel", "aces", "freiburg"])
     parser.add_argument("--batch", type=int, default=64)
     args = parser.parse_args()
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import torchsgfp
-    from bench_core import GOAL, START, batch_queries, clearance_field
-    from bench_maps import LOGS
+    from experiments.bench_core import GOAL, START, batch_queries, clearance_field
+    from experiments.bench_maps import LOGS
     from torchsgfp.smoothness import sign_changes_per_10m, turning_ratio
 
     with tempfile.TemporaryDirectory() as folder:

@@ -1,6 +1,6 @@
 """Summarise a sweep's output per planner: the figures of the paper's Table I (mean ± std over rows).
 
-    python experiments/sweep_summary.py runs/sweep_table1_intel [--json FILE]
+    python -m experiments.sweep_summary runs/sweep_table1_intel [--json FILE]
 
 Reads every shard under the sweep's output folder (``torchsgfp.sweep.read_sweep``) and prints, per
 planner label (in the spec's order), max occupancy, length, samples and wall time (mean ± sample std over its rows,
@@ -13,7 +13,7 @@ import argparse
 import json
 import os
 
-import common
+from experiments import common
 from torchsgfp.sweep import read_sweep
 
 METRICS = (("max_occupancy", "Max. occupancy", "{:.2f} ± {:.2f}"), ("length", "Path length", "{:.2f} ± {:.2f}"),

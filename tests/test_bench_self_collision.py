@@ -1,36 +1,43 @@
-"""experiments/bench_self_collision.py: the pybullet judge of the shipped arms' self-collision."""
+"""experiments/bench_self_collision.py, run as a user runs it: the pybullet judge of the Panda's
+self-collision and floor verdicts, on a few configurations."""
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 import sys
 
 import pytest
-import torch
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import bench_self_collision as bench  # noqa: E402
-
-from torchsgfp.robots import load_robot  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def test_the_judge_sees_the_folded_hand_and_a_link_in_the_floor():
-    robot = load_robot(bench.ARMS["panda"]).double()
-    judge = bench.Judge(bench.ARMS["panda"], robot)
-    try:
-        home = torch.zeros(7, dtype=torch.float64)
-        folded = torch.tensor([2.771, -1.131, 2.638, -3.117, 0.147, 0.507, -0.321], dtype=torch.float64)
-        assert judge.self_distance(home)[0] > 0.01 and judge.floor_distance(home) == bench.REACH_M  # far
-        depth, pairs = judge.self_distance(folded)
-        assert depth < -0.01 and "panda_link2-panda_hand" in pairs
-        down = torch.tensor([0.0, 1.8, 0.0, -0.1, 0.0, 1.0, 0.0], dtype=torch.float64)  # reaching into the floor
-        assert judge.floor_distance(down) < -0.05
-    finally:
-        judge.close()
+def judged(tmp_path, uniform: int, near: int, floor_near: int, seed: int) -> dict:
+    """``python -m experiments.bench_self_collision`` on the Panda alone; its result for the Panda."""
+    pytest.importorskip("pybullet")
+    argv = [sys.executable, "-m", "experiments.bench_self_collision", "--robots", "panda", "--uniform", str(uniform),
+            "--near", str(near), "--floor-near", str(floor_near), "--seed", str(seed), "--out", str(tmp_path)]
+    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=1200,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    with open(tmp_path / "result.json") as fh:
+        return json.load(fh)["arms"]["panda"]
+
+
+def test_the_judge_finds_contacts_and_none_is_called_free(tmp_path):
+    panda = judged(tmp_path, uniform=20, near=12, floor_near=4, seed=1)
+    near, floor = panda["near"], panda["floor_near"]
+    assert near["configurations"] == 12 and floor["configurations"] == 4
+    # near-contact configurations straddle contact: pybullet sees some penetrate, so it sees the meshes
+    assert 1 <= near["pybullet_colliding"] < 12, near
+    assert floor["pybullet_below_floor"] >= 1, floor
+    for name in ("uniform", "near", "floor_near"):
+        assert panda[name]["missed"] == 0 and panda[name]["floor_missed"] == 0, (name, panda[name])
 
 
 @pytest.mark.slow
-def test_no_panda_self_contact_deeper_than_a_millimetre_is_called_free():
-    result = bench.run_arm("panda", uniform=100, near=100, floor_near=20, seed=1)
+def test_no_panda_self_contact_deeper_than_a_millimetre_is_called_free(tmp_path):
+    panda = judged(tmp_path, uniform=100, near=100, floor_near=20, seed=1)
     for name in ("uniform", "near", "floor_near"):
-        assert result[name]["missed"] == 0 and result[name]["floor_missed"] == 0, result[name]
-    assert result["near"]["pybullet_colliding"] >= 20 and result["uniform"]["pybullet_colliding"] >= 5
+        assert panda[name]["missed"] == 0 and panda[name]["floor_missed"] == 0, panda[name]
+    assert panda["near"]["pybullet_colliding"] >= 20 and panda["uniform"]["pybullet_colliding"] >= 5

@@ -25,7 +25,7 @@ TORCHSGFP_TEST_DEVICE="$DEVICE" python3 -m pytest -q -p no:cacheprovider tests/t
 tests=${PIPESTATUS[0]}
 echo "== bench_gpu on $DEVICE: batches $BATCHES"
 # shellcheck disable=SC2086
-(cd experiments && python3 bench_gpu.py --device "$DEVICE" --batches $BATCHES --singles 16 --out "$OUT/bench") 2>&1 | tee "$OUT/bench.log"
+python3 -m experiments.bench_gpu --device "$DEVICE" --batches $BATCHES --singles 16 --out "$OUT/bench" 2>&1 | tee "$OUT/bench.log"
 bench=${PIPESTATUS[0]}
 cp "$OUT/bench/bench_gpu.json" "$OUT/" 2>/dev/null
 echo "tests exit $tests, bench exit $bench"

@@ -4,7 +4,7 @@
 # call. (experiments/scaling.py times single updates instead; this is the end-to-end view.)
 #
 #     torchsgfp sweep experiments/sweeps/scaling.yaml --out runs/sweep_scaling
-#     python experiments/sweep_summary.py runs/sweep_scaling
+#     python -m experiments.sweep_summary runs/sweep_scaling
 #
 # More repetitions on a cluster: raise `seeds` and add `--address HEAD:6379`.
 name: scaling

@@ -1,7 +1,7 @@
 # Table I of the paper as a sweep: the Intel Research Lab query, five methods, five seeds.
 #
 #     torchsgfp sweep experiments/sweeps/table1_intel.yaml --out runs/sweep_table1_intel
-#     python experiments/sweep_summary.py runs/sweep_table1_intel
+#     python -m experiments.sweep_summary runs/sweep_table1_intel
 #
 # The options are experiments/common.py's intel_methods(). For 100 seeds on a cluster, set
 # `seeds: 100` and add `--address HEAD:6379`: the five seeds already planned are kept.

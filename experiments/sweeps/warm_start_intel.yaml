@@ -1,7 +1,7 @@
 # Training data for experiments/learn_warm_start.py, planned as a sweep:
 #
 #     torchsgfp sweep experiments/sweeps/warm_start_intel.yaml --out runs/sweep_warm_start
-#     python experiments/learn_warm_start.py --train-from runs/sweep_warm_start
+#     python -m experiments.learn_warm_start --train-from runs/sweep_warm_start
 #
 # Raise `count` (and add `--address HEAD:6379`) for a larger training set on a cluster.
 name: warm_start_intel
