@@ -34,6 +34,27 @@ map's weights) and a warning says how many rows were masked; ``invalid_rows="kee
 The backward is first order: differentiating it again (``create_graph=True``) raises.
 Under ``torch.no_grad()`` or ``torch.inference_mode()`` the layer still plans and polishes (it
 lifts the mode for its own gradients) and returns plain tensors.
+
+What each ``backward`` mode is the gradient of:
+
+* ``"implicit"``: of the polished output ``y(theta)`` itself (step 3), holding the polish's start
+  (the planner's output) fixed. Exact, but only as far as the polish stays at the same local
+  minimum: the planner's output changes with its inputs, and a polish that lands at another minimum
+  makes ``y`` jump (on some queries within ``1e-5`` m of a goal).
+* ``"smoothed"``: of ``y_K(theta) = sum_k a_k y(theta + sigma eps_k)``, the ``K``-sample estimate of
+  the Gaussian-smoothed output ``E_eps y(theta + sigma eps)``. ``eps_k`` perturbs the start, the goal
+  and a warm start's waypoints (``sigma`` in configuration units: metres for a base) in ``K / 2``
+  antithetic pairs ``+eps, -eps`` drawn from ``seed`` (the same pairs for every row and call, so the
+  forward is a deterministic function of its inputs and finite differences of it use common random
+  numbers); the map's parameters are not perturbed. ``a_k`` is ``1 / (2 n)`` on the ``n`` pairs whose
+  two samples are both ``valid``, 0 on the others (``1 / K`` everywhere with ``invalid_rows="keep"``).
+  The forward returns ``y_K`` and the backward is the average of the samples' implicit gradients:
+  the pathwise estimator, the exact derivative of ``y_K`` wherever no sample changes minimum, and an
+  unbiased estimate of ``grad E_eps y`` wherever ``y`` is continuous (kinks allowed). Where samples
+  jump between minima, ``grad E_eps y`` also has a jump term (the jump times the density of the
+  perturbations at the jump) that this estimate leaves out; a score-function estimate would include
+  it at a variance of order ``Var y / (K sigma^2)`` and without the map's parameters.
+  ``LayerResult.grad_variance`` gets the estimate's variance (over pairs) once backward has run.
 """
 from __future__ import annotations
 
@@ -56,7 +77,7 @@ from .problem import as_queries, finish, offset_waypoints, prepare_query
 from .result import PlanResult
 from .robots.base import Robot
 
-BACKWARDS = ("implicit",)
+BACKWARDS = ("implicit", "smoothed")  # what the backward differentiates: the module notes
 INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
 
 
@@ -72,7 +93,7 @@ class LayerResult:
     length: torch.Tensor  # (B,) polyline length of ``waypoints`` (metres for a mobile base)
     weight: torch.Tensor  # (B, M, D) W*: the planner's weights at the stationary point
     offset_weight: torch.Tensor  # (B, M, D) W0: the offset path's weights
-    path: KernelPath  # the polished path as a module (detached)
+    path: KernelPath | None  # the polished path as a module (detached); None for backward="smoothed"
     energy: torch.Tensor  # (B,) E(W*), detached
     gradient_norm: torch.Tensor  # (B,) largest |grad_W E| at W*
     converged: torch.Tensor  # (B,) bool: gradient_norm <= tolerance and the Hessian positive definite
@@ -84,6 +105,11 @@ class LayerResult:
     status: torch.Tensor  # (B,) long PlanStatus of the polished path (its query's validation, then finish()'s checks)
     planned: PlanResult  # the stochastic planner's result (samples, time, its own path)
     objective: nn.Module | None = None  # E of the module notes for these queries (see energy_function)
+    # backward="smoothed" (module notes): the K perturbed samples of each row, their weights a_k, and the
+    # variance of the smoothed gradient, filled by backward: {"start": (B, D), "goal": (B, D), "warm_start": (B, K', D)}
+    samples: "LayerResult | None" = None  # B K rows, row b's sample k at b K + k; waypoints etc. above are their weighted mean
+    sample_weight: torch.Tensor | None = None  # (B, K) a_k
+    grad_variance: dict | None = None
 
 
 class _Objective(nn.Module):
@@ -193,6 +219,36 @@ class _ImplicitStationary(torch.autograd.Function):
         return (None, None, None, *out)
 
 
+class _SampleGradient(torch.autograd.Function):
+    """Identity on a perturbed input ``x (B K, ...)`` of the smoothed mode; its backward records in
+    ``holder[key]`` the variance ``(B, ...)`` of the smoothed gradient that reaches ``x``'s input.
+
+    The gradient reaching sample ``k`` is ``a_k J_k^T v``; each antithetic pair ``j`` with weight
+    ``s_j = a_2j + a_2j+1 > 0`` gives the estimate ``e_j = (a_2j J_2j + a_2j+1 J_2j+1)^T v / s_j``, and
+    the gradient ``sum_j s_j e_j`` (equal shares ``1 / n``) has variance ``Var_j(e_j) / n`` (NaN for
+    ``n < 2``). ``weight (B, K)``: the ``a_k``, filled in by the forward once the samples are known."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, holder: dict, key: str, weight: torch.Tensor):
+        ctx.holder, ctx.key, ctx.weight = holder, key, weight
+        return x.clone()
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        B, K = ctx.weight.shape
+        share = ctx.weight.view(B, K // 2, 2).sum(-1)  # (B, P)
+        g = grad.reshape(B, K // 2, 2, -1).sum(2)  # (B, P, n): each pair's part of the gradient
+        used = share > 0
+        count = used.sum(-1, keepdim=True)  # (B, 1)
+        estimate = torch.where(used[..., None], g / share.clamp(min=torch.finfo(share.dtype).tiny)[..., None], 0)
+        centre = g.sum(1, keepdim=True)
+        spread = torch.where(used[..., None], estimate - centre, 0).square().sum(1)
+        variance = spread / ((count - 1) * count).to(spread)
+        variance = torch.where(count >= 2, variance, torch.nan)
+        ctx.holder[ctx.key] = variance.view(B, *grad.shape[1:]).detach()
+        return grad, None, None, None
+
+
 class PlanningLayer(nn.Module):
     """Plan ``B`` queries and return a polished path differentiable in its inputs (module notes).
 
@@ -200,7 +256,8 @@ class PlanningLayer(nn.Module):
         occupancy_map: a twice-differentiable map (e.g. :class:`~torchsgfp.HilbertMap`); registered
             as a submodule, so ``layer.parameters()`` are the map's parameters.
         robot: default as in :func:`torchsgfp.plan`.
-        backward: ``"implicit"`` (the only mode): implicit differentiation at the stationary point.
+        backward: ``"implicit"`` (exact, at the polished stationary point) or ``"smoothed"`` (the
+            mean over ``smoothing_samples`` perturbed inputs and its gradient); module notes.
         smoothness: ``lambda`` of ``E`` (and of the stochastic planner).
         ridge: ``rho`` of ``E``, on the planner's weights ``W`` (not on the offset).
         barrier: ``kappa`` of ``E``'s cost (0 for the paper's ``c = p``), from ``p_safe - 0.2``.
@@ -210,16 +267,24 @@ class PlanningLayer(nn.Module):
         tolerance: stationarity test on ``max |grad_W E|``; default ``eps ** (2/3)`` of the dtype.
         invalid_rows: ``"zero"`` (default): outputs of rows that are not ``valid`` carry no gradient,
             with a warning naming how many; ``"keep"``: they carry the implicit gradient anyway.
-        seed, p_safe, offset, plan_options: passed to :func:`torchsgfp.plan` (``plan_options`` as keywords).
+        smoothing_sigma: ``sigma`` of ``backward="smoothed"``, configuration units (metres for a base).
+        smoothing_samples: ``K`` of ``backward="smoothed"``: an even number, ``K / 2`` antithetic pairs.
+        seed, p_safe, offset, plan_options: passed to :func:`torchsgfp.plan` (``plan_options`` as
+            keywords); ``seed`` also draws the smoothed mode's perturbations.
     """
 
     def __init__(self, occupancy_map: OccupancyMap, robot: Robot | None = None, *, backward: str = "implicit",
                  seed: int = 0, p_safe: float = 0.45, smoothness: float = 1e-3, ridge: float = 1.0, barrier: float = 10.0,
                  num_times: int = 512, num_waypoints: int = 256, polish_steps: int = 100,
-                 tolerance: float | None = None, offset: str = "auto", invalid_rows: str = "zero", **plan_options):
+                 tolerance: float | None = None, offset: str = "auto", invalid_rows: str = "zero",
+                 smoothing_sigma: float = 0.05, smoothing_samples: int = 8, **plan_options):
         super().__init__()
         if backward not in BACKWARDS:
             raise InvalidInputError(f"backward must be one of {BACKWARDS}, got {backward!r}")
+        self.smoothing_sigma = validate.real(smoothing_sigma, "smoothing_sigma", gt=0)
+        self.smoothing_samples = validate.integer(smoothing_samples, "smoothing_samples", ge=2)
+        if self.smoothing_samples % 2:
+            raise InvalidInputError(f"smoothing_samples must be even (antithetic pairs), got {smoothing_samples}")
         if not isinstance(occupancy_map, OccupancyMap):
             raise InvalidInputError(f"occupancy_map must be an OccupancyMap, got {type(occupancy_map).__name__}")
         self.occupancy_map, self.robot, self.backward = occupancy_map, robot, backward
@@ -244,12 +309,13 @@ class PlanningLayer(nn.Module):
         waypoints through ``p(t, weight=W)``). Without one the offset is the planner's (``offset``),
         its end points tied to ``start`` and ``goal`` and its interior held fixed.
         """
+        run = self._forward if self.backward == "implicit" else self._smoothed
         if torch.is_inference_mode_enabled():  # plain tensors out, as the mode promises; the polish's autograd inside
             with torch.inference_mode(False), torch.no_grad():
-                return self._forward(usable(start), usable(goal), usable(warm_start))
-        return self._forward(start, goal, warm_start)
+                return run(usable(start), usable(goal), usable(warm_start))
+        return run(start, goal, warm_start)
 
-    def _forward(self, start, goal, warm_start) -> LayerResult:
+    def _forward(self, start, goal, warm_start, mask: bool = True) -> LayerResult:
         m = self.occupancy_map
         query = prepare_query(m, _detached(start), _detached(goal), self.robot, self.p_safe)
         start = as_queries(start, query.dof, "start", query.start).expand_as(query.start)
@@ -276,7 +342,71 @@ class PlanningLayer(nn.Module):
         t = torch.linspace(0, 1, self.num_waypoints, dtype=w.dtype, device=w.device)
         waypoints = torch.func.functional_call(path, {"start": start, "goal": goal, "offset_weight": offset},
                                                (t,), {"weight": w})
-        return self._result(query, planned, objective, waypoints, w, offset, w_star, stats)
+        return self._result(query, planned, objective, waypoints, w, offset, w_star, stats, mask)
+
+    def _smoothed(self, start, goal, warm_start) -> LayerResult:
+        """``backward="smoothed"`` (module notes): :meth:`_forward` on ``K`` perturbed copies of each
+        row, their outputs averaged with weights ``a_k``; the averaged path checked as plan() checks."""
+        m, K, sigma = self.occupancy_map, self.smoothing_samples, self.smoothing_sigma
+        if not isinstance(self.seed, int):
+            raise InvalidInputError(f"backward='smoothed' needs one integer seed, got {self.seed!r}")
+        query = prepare_query(m, _detached(start), _detached(goal), self.robot, self.p_safe)  # raises as plan() does
+        B, D = query.start.shape
+        start = as_queries(start, D, "start", query.start).expand_as(query.start)
+        goal = as_queries(goal, D, "goal", query.goal).expand_as(query.goal)
+        if warm_start is not None and (not isinstance(warm_start, torch.Tensor) or warm_start.ndim != 3
+                                       or warm_start.shape[0] != B or warm_start.shape[2] != D):
+            raise InvalidInputError(f"warm_start waypoints must be (B={B}, K, D={D}), got "
+                                    f"{tuple(warm_start.shape) if isinstance(warm_start, torch.Tensor) else warm_start!r}")
+        generator = torch.Generator().manual_seed(self.seed)
+
+        def pairs(*shape):  # (K, *shape): sample 2j is +eps_j, sample 2j + 1 is -eps_j
+            eps = torch.randn(K // 2, *shape, generator=generator, dtype=torch.float64)
+            return torch.stack([eps, -eps], 1).reshape(K, *shape).to(query.start)
+
+        noise = {"start": pairs(D), "goal": pairs(D)}
+        if warm_start is not None:  # its ends move with the start and goal, its interior on its own
+            noise["warm_start"] = torch.cat([noise["start"][:, None], pairs(warm_start.shape[1] - 2, D),
+                                             noise["goal"][:, None]], 1)
+        holder, weight = {}, torch.empty(B, K, dtype=query.start.dtype, device=query.start.device)
+        moved = {}
+        for key, x in (("start", start), ("goal", goal), ("warm_start", warm_start)):
+            if x is not None:
+                x = (x[:, None] + sigma * noise[key]).flatten(0, 1)  # (B K, ...)
+                moved[key] = _SampleGradient.apply(x, holder, key, weight) if x.requires_grad else x
+        r = self._forward(moved["start"], moved["goal"], moved.get("warm_start"), mask=False)
+        pair_ok = r.valid.view(B, K // 2, 2).all(-1)  # (B, K / 2): both samples valid
+        n = pair_ok.sum(-1, keepdim=True)
+        if self.invalid_rows == "keep":
+            live = torch.ones(B, K, dtype=torch.bool, device=pair_ok.device)
+            weight.fill_(1 / K)
+        else:
+            live = pair_ok.repeat_interleave(2, -1)
+            weight.copy_(torch.where(n > 0, live / (2 * n.clamp(min=1)), 1 / K))
+        if self.invalid_rows == "zero" and torch.is_grad_enabled() and r.waypoints.requires_grad:
+            dropped, bare = int((~live).sum()), int((n == 0).sum())  # one host read per forward
+            if dropped:
+                warnings.warn(f"PlanningLayer (smoothed): {dropped} of {B * K} perturbed samples are not in a valid "
+                              f"pair and carry no weight; {bare} of {B} rows have no valid pair and carry no gradient "
+                              "(invalid_rows='keep' keeps them)", stacklevel=3)
+
+        def mean(x):  # (B K, ...) -> (B, ...): sum_k a_k x_k, nothing of a sample out of ``live`` differentiated
+            x = x.view(B, K, *x.shape[1:])
+            shape = (B, K) + (1,) * (x.ndim - 2)
+            x = torch.where(live.view(shape), x, x.detach())
+            return torch.where(weight.view(shape) > 0, x, 0).mul(weight.view(shape)).sum(1)
+
+        waypoints = mean(r.waypoints)
+        samples, iterations = r.planned.samples.view(B, K), r.planned.iterations.view(B, K)
+        checked = finish(m, query, waypoints.detach(), samples=samples.sum(1), iterations=iterations.amax(1),
+                         map_queries=r.planned.map_queries)
+        return LayerResult(waypoints=waypoints, length=mean(r.length), weight=mean(r.weight),
+                           offset_weight=mean(r.offset_weight), path=None, energy=mean(r.energy).detach(),
+                           gradient_norm=r.gradient_norm.view(B, K).amax(1), converged=r.converged.view(B, K).all(1),
+                           valid=n[:, 0] > 0, polish_steps=r.polish_steps.view(B, K).amax(1),
+                           success=checked.success, max_occupancy=checked.max_occupancy, reason=checked.reason,
+                           status=checked.status, planned=r.planned, samples=r, sample_weight=weight,
+                           grad_variance=holder)
 
     # ------------------------------------------------------------------------------------------ pieces
     def _inputs(self, start, goal, offset):
@@ -338,7 +468,7 @@ class PlanningLayer(nn.Module):
         return w.detach(), dict(energy=energy.detach(), gradient_norm=gnorm, steps=steps,
                                 converged=(gnorm <= tol) & positive)
 
-    def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats) -> LayerResult:
+    def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats, mask=True) -> LayerResult:
         polished = objective.path.like(query.start, query.goal)
         with torch.no_grad():
             polished.offset_weight.copy_(offset.detach())
@@ -348,7 +478,7 @@ class PlanningLayer(nn.Module):
         checked = finish(self.occupancy_map, query, dense, samples=planned.samples, iterations=planned.iterations,
                          map_queries=planned.map_queries, path=polished)
         valid = stats["converged"] & checked.success.to(stats["converged"].device)
-        if self.invalid_rows == "zero" and torch.is_grad_enabled() and waypoints.requires_grad:
+        if mask and self.invalid_rows == "zero" and torch.is_grad_enabled() and waypoints.requires_grad:
             masked = int((~valid).sum())  # one host read per forward, outside any loop
             if masked:
                 warnings.warn(f"PlanningLayer: {masked} of {len(valid)} rows are not valid (not converged, not "
