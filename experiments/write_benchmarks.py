@@ -66,6 +66,8 @@ BENCHMARKS = (
               "cd experiments && OMP_NUM_THREADS=1 python fit_spheres.py"),
     Benchmark("Planning layer", "bench_layer/result.json",
               "cd experiments && OMP_NUM_THREADS=1 python bench_layer.py"),
+    Benchmark("Planning layer: gradients against finite differences", "layer_gradient_study/result.json",
+              "cd experiments && OMP_NUM_THREADS=1 python layer_gradient_study.py"),
     Benchmark("Learned warm starts", "learn_warm_start/result.json",
               "cd experiments && OMP_NUM_THREADS=1 python learn_warm_start.py --seed 0"),
     Benchmark("Learning a map through the layer", "learn_map/result.json",

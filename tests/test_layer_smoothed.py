@@ -27,7 +27,7 @@ def test_smoothed_gradient_is_that_of_the_averaged_forward(map64, query):
     # the forward is the weighted mean of its samples, whose ends average back to the query's
     K = out.sample_weight.shape[1]
     assert out.samples.length.shape == (K,) and bool(out.valid.all()) and bool(out.success.all())
-    assert float(out.length) == pytest.approx(float((out.sample_weight[0] * out.samples.length).sum()), rel=1e-14)
+    assert float(out.length.detach()) == pytest.approx(float((out.sample_weight[0] * out.samples.length.detach()).sum()), rel=1e-14)
     assert not torch.allclose(out.samples.waypoints[0, -1], out.samples.waypoints[1, -1])  # the goal was perturbed
     assert (out.waypoints[0, -1] - goal[0]).abs().max() < 1e-12 and (out.waypoints[0, 0] - start[0]).abs().max() < 1e-12
     out.length.sum().backward()
@@ -74,3 +74,14 @@ def test_backward_modes_are_validated(map64, query):
         PlanningLayer(map64, backward="smoothed", seed=[0, 1])(*query)
     with pytest.raises(InvalidInputError, match="warm_start"):
         PlanningLayer(map64, backward="smoothed")(*query, warm_start=torch.zeros(1, 5, 3, dtype=torch.float64))
+
+
+def test_smoothed_rows_without_a_valid_pair_carry_no_gradient(map64, query):
+    """No polish: no sample converges, so the row has no valid pair; it is counted and gets zeros."""
+    start = query[0].clone().requires_grad_(True)
+    with pytest.warns(UserWarning, match="2 of 2 perturbed samples .* 1 of 1 rows have no valid pair"):
+        out = PlanningLayer(map64, backward="smoothed", smoothing_samples=2, polish_steps=0)(start, query[1])
+    assert not bool(out.valid.any()) and not bool(out.samples.valid.any())
+    out.length.sum().backward()
+    assert start.grad is not None and float(start.grad.abs().max()) == 0.0
+    assert bool(torch.isnan(out.grad_variance["start"]).all())  # one pair: no spread to estimate
