@@ -15,12 +15,15 @@ medians and the share of queries within 10 % (relative error at most 0.1). ``smo
 the smoothed gradient against the plain (implicit-mode) layer's differences, i.e. how well it
 predicts the change of the unsmoothed output. Figures are over the queries whose rows are ``valid``
 in that mode. ``smoothed_relative_std``: the median over queries of ``sqrt(sum grad_variance) / |g|``.
-Writes ``result.json`` (``runs/layer_gradient_study/`` by default).
+Writes ``result.json`` (``runs/layer_gradient_study/`` by default). ``--combine A/result.json
+B/result.json ...`` writes one result from runs on different maps with the same settings (e.g. one
+process a map), measuring nothing.
 """
 from __future__ import annotations
 
 import argparse
 import copy
+import json
 import os
 import statistics
 import sys
@@ -69,7 +72,7 @@ def agreement(grad: torch.Tensor, fd: torch.Tensor, valid: torch.Tensor) -> dict
     cos = (g * f).sum(-1) / (g.norm(dim=-1) * f.norm(dim=-1)).clamp(min=1e-300)
     rel = (g - f).norm(dim=-1) / f.norm(dim=-1).clamp(min=1e-300)
     n = int(valid.sum())
-    return {"queries": n, "median_cosine": statistics.median(cos.tolist()) if n else None,
+    return {"valid_queries": n, "median_cosine": statistics.median(cos.tolist()) if n else None,
             "median_relative_error": statistics.median(rel.tolist()) if n else None,
             "share_within_10pct": float((rel <= AGREE).double().mean()) if n else None,
             "cosine": cos.tolist(), "relative_error": rel.tolist()}
@@ -104,10 +107,33 @@ def study_map(name: str, args) -> tuple[list[dict], dict]:
             row = {"map": name, "mode": label, "step_m": h, **agreement(grads[mode], fd, valid)}
             rows.append(row)
             print(f"{name} {label} step {h:g}: cos {row['median_cosine']}, rel {row['median_relative_error']}, "
-                  f"within 10% {row['share_within_10pct']} of {row['queries']}", flush=True)
+                  f"within 10% {row['share_within_10pct']} of {row['valid_queries']}", flush=True)
     extra["values"] = {k: v.tolist() for k, v in grads.items()}
     extra["queries"] = {"start": start.tolist(), "goal": goal.tolist()}
     return rows, extra
+
+
+SETTINGS = ("queries_per_map", "smoothing_samples", "smoothing_sigma_m", "steps_m", "agreement_threshold", "dtype")
+
+
+def combine(paths: list[str]) -> dict:
+    """One result from the results of runs on different maps (each part's provenance under ``runs``)."""
+    parts = []
+    for path in paths:
+        with open(path, encoding="utf-8") as fh:
+            parts.append(json.load(fh))
+    first = parts[0]
+    for path, part in zip(paths, parts):
+        if any(part[k] != first[k] for k in SETTINGS):
+            raise SystemExit(f"{path}: settings differ from {paths[0]}'s ({', '.join(SETTINGS)})")
+    maps = [name for part in parts for name in part["per_map"]]
+    if len(set(maps)) != len(maps):
+        raise SystemExit(f"a map appears in more than one part: {maps}")
+    return {**{k: first[k] for k in SETTINGS}, "total_s": sum(p["total_s"] for p in parts),
+            "timing_note": first["timing_note"] + "; the maps ran as parallel processes",
+            "agreement": [row for p in parts for row in p["agreement"]],
+            "per_map": {k: v for p in parts for k, v in p["per_map"].items()},
+            "runs": [p["measured"] for p in parts]}
 
 
 def main() -> None:
@@ -121,9 +147,14 @@ def main() -> None:
     parser.add_argument("--min-distance", type=float, default=2.0, help="least start-goal distance, metres")
     parser.add_argument("--chunk", type=int, default=128, help="rows per layer call")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--combine", nargs="+", metavar="RESULT", help="result.json files of runs on other maps")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     out = common.output_dir(args.out, "layer_gradient_study")
+    if args.combine:
+        common.write_json(os.path.join(out, "result.json"), combine(args.combine))
+        print(f"wrote {out}/result.json")
+        return
     t0 = time.perf_counter()
     rows, per_map = [], {}
     for name in args.maps:
