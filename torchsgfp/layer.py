@@ -38,9 +38,11 @@ lifts the mode for its own gradients) and returns plain tensors.
 What each ``backward`` mode is the gradient of:
 
 * ``"implicit"``: of the polished output ``y(theta)`` itself (step 3), holding the polish's start
-  (the planner's output) fixed. Exact, but only as far as the polish stays at the same local
-  minimum: the planner's output changes with its inputs, and a polish that lands at another minimum
-  makes ``y`` jump (on some queries within ``1e-5`` m of a goal).
+  (the planner's output) and the offset's route fixed. Exact, but only while both stay put: without
+  a warm start the offset is the coarse grid's route, whose interior moves a whole grid cell when the
+  start or goal crosses one (and the ridge ties ``W*`` to it), and a polish started elsewhere may
+  land at another minimum; either makes ``y`` jump. A warm start (a network's proposal, or a route
+  held while its ends follow the start and goal) takes out the route's jumps.
 * ``"smoothed"``: of ``y_K(theta) = sum_k a_k y(theta + sigma eps_k)``, the ``K``-sample estimate of
   the Gaussian-smoothed output ``E_eps y(theta + sigma eps)``. ``eps_k`` perturbs the start, the goal
   and a warm start's waypoints (``sigma`` in configuration units: metres for a base) in ``K / 2``
