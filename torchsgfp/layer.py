@@ -88,7 +88,12 @@ class LayerResult:
     """The output of :class:`PlanningLayer` for ``B`` queries.
 
     ``waypoints``, ``length``, ``weight`` and ``offset_weight`` carry autograd (see the module notes
-    for what the gradient is the gradient of); the rest are plain tensors.
+    for what the gradient is the gradient of); the rest are plain tensors. With ``backward="smoothed"``
+    those four are the ``a_k``-weighted means of the samples' (``length``: of their lengths, not the
+    length of the mean path); ``success``, ``max_occupancy``, ``reason`` and ``status`` are the
+    verdict of the mean ``waypoints`` (the checks of :func:`torchsgfp.problem.finish`); ``valid``: the
+    row has a valid pair of samples; ``converged``: all its samples did; ``energy`` the weighted mean,
+    ``gradient_norm`` and ``polish_steps`` the samples' largest; ``planned`` the samples' plans.
     """
 
     waypoints: torch.Tensor  # (B, K, D) polished path at K fixed times linspace(0, 1, K)
