@@ -33,7 +33,8 @@ def test_smoothed_gradient_is_that_of_the_averaged_forward(map64, query):
     out.length.sum().backward()
     analytic = float((g.grad * direction).sum())
     eps = 1e-5
-    plus, minus = layer(start, goal + eps * direction), layer(start, goal - eps * direction)
+    with torch.no_grad():
+        plus, minus = layer(start, goal + eps * direction), layer(start, goal - eps * direction)
     assert (plus.samples.length - out.samples.length).abs().max() < 1e-3  # the same samples, moved a little
     numeric = float(plus.length - minus.length) / (2 * eps)
     assert abs(numeric) > 1e-3
