@@ -66,6 +66,8 @@ BENCHMARKS = (
               "OMP_NUM_THREADS=1 python -m experiments.fit_spheres"),
     Benchmark("Planning layer", "bench_layer/result.json",
               "OMP_NUM_THREADS=1 python -m experiments.bench_layer"),
+    Benchmark("Planning layer: gradients against finite differences", "layer_gradient_study/result.json",
+              "OMP_NUM_THREADS=1 python -m experiments.layer_gradient_study"),
     Benchmark("Learned warm starts", "learn_warm_start/result.json",
               "OMP_NUM_THREADS=1 python -m experiments.learn_warm_start --seed 0"),
     Benchmark("Learning a map through the layer", "learn_map/result.json",
