@@ -281,8 +281,8 @@ class LogJudge:
     densified path is at most ``p_safe``, and every ball (the whole disc) lies in observed cells.
     Observed cells (:func:`observed_cells`, ``cell`` metres) are those a beam passed through or
     ended in. A no-return (a reading at or beyond the sensor's max range, ``read_carmen``'s
-    ``max_range``: the log's no-return code) carries free space along its beam up to that max range,
-    but no end point.
+    ``max_range``: the log's no-return code) carries free space along its beam up to the log's
+    farthest return (the farthest the sensor is seen to reach), but no end point.
     """
 
     def __init__(self, trained_map, scans, p_safe: float = 0.45, cell: float = 0.05):
@@ -310,17 +310,21 @@ def observed_cells(scans, cell: float = 0.05, chunk: int = 1 << 21) -> tuple[np.
     """Cells (side ``cell`` m) that a log's beams (``torchsgfp.read_carmen``'s ``LaserScans``) passed
     through or ended in: ``seen (H, W)`` bool (rows along y) and the grid's lower corner ``(2,)``.
 
-    A beam runs from its sensor origin to its end point (hits) or to ``scans.max_range`` (no-returns);
-    readings <= 0 are skipped. Cells crossed exactly: the beam's first and last cell, and at every
+    A beam runs from its sensor origin to its end point (hits: readings in ``(0, scans.max_range)``)
+    or, for a no-return, as far along it as the log's farthest hit reached; readings <= 0 are
+    skipped. The cells are those of the lattice anchored at the world origin (cell ``k`` spans
+    ``[k, k + 1] * cell``). Cells crossed exactly: the beam's first and last cell, and at every
     crossing of a grid line the two cells that share it there (a beam through a cell corner exactly
     marks only the cells on its two sides).
     """
     origin, angle, rng = _numpy(scans.origin), _numpy(scans.angle), _numpy(scans.range)
     keep = rng > 0
+    hit = rng < scans.max_range
+    farthest = rng[keep & hit].max(initial=0.0)
     origin, angle = origin[keep], angle[keep]
-    length = np.where(_numpy(scans.hit)[keep] > 0, rng[keep], scans.max_range)
+    length = np.where(hit[keep], rng[keep], farthest)
     end = origin + length[:, None] * np.stack([np.cos(angle), np.sin(angle)], -1)
-    lower = np.floor(np.minimum(origin.min(0), end.min(0)) / cell) * cell - cell
+    lower = (np.floor(np.minimum(origin.min(0), end.min(0)) / cell) - 1) * cell
     upper = np.maximum(origin.max(0), end.max(0))
     size = (np.ceil((upper - lower) / cell) + 2).astype(np.int64)  # cells along x, y
     seen = np.zeros(tuple(size[::-1]), dtype=bool)

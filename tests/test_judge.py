@@ -202,11 +202,27 @@ def test_observed_cells_of_a_hand_made_log(tmp_path):
         return 0 <= i < seen.shape[0] and 0 <= j < seen.shape[1] and bool(seen[i, j])
 
     assert at(1.01, 1.01) and at(1.414, 1.414) and at(0.3, -0.3)  # along hit beams (45 degrees), end cells included
-    five = math.radians(5)
-    assert at(50.0, 50.0 * math.tan(math.radians(4))) and at(81.5 * math.cos(five), -81.5 * math.sin(five))  # no-returns
+    four, five = math.radians(4), math.radians(5)
+    # no-returns: free along the beam up to the farthest return of the log (2 m), no end point
+    assert at(1.9 * math.cos(four), 1.9 * math.sin(four)) and at(1.5 * math.cos(five), -1.5 * math.sin(five))
+    assert not at(2.2 * math.cos(four), 2.2 * math.sin(four)) and not at(50.0, 50.0 * math.tan(four))
+    assert not at(84.0, 0.0)  # past the sensor's max range (81.85 m) too
     assert not at(1.5, 1.5) and not at(-0.5, -0.5)  # beyond a hit, behind the sensor
-    assert not at(60.0, 60.0 * math.tan(math.radians(3.5)))  # between two no-return beams, 0.5 m from each ...
-    assert not at(84.0, 0.0)  # ... and past their max range (81.85 m), where a no-return has no end point
+    assert lower.tolist() == pytest.approx([-0.05, -2.05])  # on the lattice of 5 cm cells from the world's origin
+
+
+def test_observed_cells_agree_with_the_intel_map_cell_by_cell(intel_map):
+    # the judge's raycast and the map's observed-space grid, each on the 5 cm lattice from the world's origin
+    seen, lower = judge.observed_cells(torchsgfp.read_carmen(torchsgfp.maps.datasets.intel_log()), 0.05)
+    grid = intel_map.observed
+    assert grid.resolution == 0.05
+    k = np.round((grid.origin.double().numpy() - lower) / 0.05).astype(np.int64)  # the map's first cell in the judge's
+    assert np.allclose(grid.origin.double().numpy(), lower + k * 0.05, atol=1e-9)
+    mine = np.zeros_like(seen)
+    h, w = grid.grid.shape
+    mine[k[1]:k[1] + h, k[0]:k[0] + w] = grid.grid.cpu().numpy() == 0
+    assert int(seen.sum()) > 600_000
+    assert int((seen != mine).sum()) == 0
 
 
 def test_a_straight_line_through_intel_walls_is_judged_unsafe(intel_map, intel_poses):
@@ -239,12 +255,7 @@ def test_random_successes_are_safe(case):
 # ignore list skips whole link pairs whose spheres overlap at home (MoveIt's rule), and real contacts
 # of such pairs go unseen; the fix is the home rule per sphere pair (issue 21, part 4).
 PANDA_SELF_CONTACT = pytest.mark.xfail(strict=True, reason="self-contact on link pairs ignored at home is missed")
-# Unresolved, kept visible (not strict): on 200 Intel and 100 Freiburg plans the judge finds a few
-# discs in cells its own raycast calls unobserved, where the map's observed grid (which agrees with
-# LogOddsGrid.known to 2 cells in 681,459, and reaches no-returns only 25 m against the judge's 82 m)
-# marks them observed, e.g. Intel (5.597, 9.697): one of the two raycasts misses cells.
-OBSERVED_DISAGREE = pytest.mark.xfail(strict=False, reason="the judge's and the map's observed cells disagree")
-SLOW_MARKS = {"tabletop-panda": PANDA_SELF_CONTACT, "intel": OBSERVED_DISAGREE, "freiburg-079": OBSERVED_DISAGREE}
+SLOW_MARKS = {"tabletop-panda": PANDA_SELF_CONTACT}
 
 
 @pytest.mark.slow

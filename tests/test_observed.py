@@ -57,6 +57,23 @@ def test_observed_space_of_a_tiny_log(tmp_path):
     assert not bool(_observed_at(short, _along(math.pi / 4, [1.5]).to(short.grid)))
 
 
+def test_observed_cells_lie_on_the_world_lattice(tmp_path):
+    # ORIGIN (0.512, 0.337) is 0.012 m and 0.037 m into its 5 cm cell: the grid's corner is a whole number of cells
+    grid = observed_space(read_carmen(_log(tmp_path)), cell=0.05)
+    cells = grid.origin.double() / 0.05
+    assert torch.allclose(cells, cells.round(), atol=1e-9)
+    # one cell below the lowest observed cell: the 135-degree no-return ends at x -0.902 (cell -19), y from 0.337 (cell 6)
+    assert grid.origin.tolist() == pytest.approx([-1.0, 0.25])
+
+
+def test_a_negative_reading_observes_nothing_behind_the_sensor(tmp_path):
+    path = tmp_path / "negative.log"
+    path.write_text(FLASER.format(x=ORIGIN[0], y=ORIGIN[1]).replace(" 2.0 ", " -1.0 ") * 20)  # the 90-degree beam
+    grid = observed_space(read_carmen(str(path)), cell=0.05)
+    assert not _observed_at(grid.double(), _along(-math.pi / 2, [0.3, 0.6, 0.9])).any()
+    assert _observed_at(grid.double(), _along(0.0, [0.5])).all()
+
+
 def test_observed_cells_are_every_cell_a_segment_crosses():
     lower = torch.zeros(2, dtype=torch.float64)
     origin = torch.tensor([[0.5, 0.5]], dtype=torch.float64)  # cell (0, 0) of 1 m cells

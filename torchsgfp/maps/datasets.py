@@ -25,9 +25,10 @@ CARMEN_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz", ".gfs", ".gz")
 OCTOMAP_SUFFIXES = (".bt",)
 SCENE_SUFFIXES = (".json",)
 SCENE_OPTIONS = ("dtype", "device", "epsilon")  # load_map's options for a scene (scene_map's)
-CACHE_VERSION = 7  # part of every cache key: bump when training changes for the same options
+CACHE_VERSION = 8  # part of every cache key: bump when training changes for the same options
 # (3: LazyAdam; 4: LazyAdam's packed rows and looked-up bias corrections, which round differently;
-# 5: HilbertMap's schedule of 2 epochs of 32 768 points at peak 0.3; 7: logs' entries hold their observed space)
+# 5: HilbertMap's schedule of 2 epochs of 32 768 points at peak 0.3; 7: logs' entries hold their observed space;
+# 8: observed space on the world-anchored lattice)
 
 #: Defaults of :func:`train_octomap`: 0.16 m sparse features (2 voxels of an 0.08 m OctoMap,
 #: lengthscale 0.32 m) on 300 000 voxel centres, half occupied, 3 epochs of 65 536-point batches.

@@ -41,7 +41,7 @@ def beam_ends(scans: LaserScans, no_return_range: float | None = None) -> torch.
     ``no_return_range`` (default :attr:`LaserScans.usable_range`) along it for a no-return (or its
     reading, if shorter)."""
     reach = scans.usable_range if no_return_range is None else validate.real(no_return_range, "no_return_range", ge=0)
-    length = torch.where(scans.hit, scans.range, scans.range.clamp(max=reach))
+    length = torch.where(scans.hit, scans.range, scans.range.clamp(min=0, max=reach))  # a reading < 0 sees nothing
     return scans.origin + length[:, None] * torch.stack([scans.angle.cos(), scans.angle.sin()], -1)
 
 
@@ -86,7 +86,9 @@ def observed_space(scans: LaserScans, cell: float = OBSERVED_CELL_M, no_return_r
                    dtype: torch.dtype | None = None, device: torch.device | str | None = None) -> OccupancyGrid:
     """The observed space of ``scans`` (module doc) as an :class:`OccupancyGrid` of ``cell``-metre
     cells: 0 where observed, 0.5 (unknown) elsewhere and outside the grid, which covers every beam's
-    origin and observed end plus one cell. ``dtype`` (default torch's) and ``device`` of the grid.
+    origin and observed end plus one cell. The cells are those of the lattice anchored at the world's
+    origin (cell ``(i, j)`` spans ``[i, i + 1] x [j, j + 1]`` times ``cell``), so a log's observed
+    space does not depend on how far its beams reach. ``dtype`` (default torch's) and ``device`` of the grid.
 
     Raises:
         InvalidInputError: ``scans`` hold no beams, or ``cell`` or ``no_return_range`` is not a length.
@@ -95,7 +97,7 @@ def observed_space(scans: LaserScans, cell: float = OBSERVED_CELL_M, no_return_r
     if len(scans.range) == 0:
         raise InvalidInputError("scans hold no beams: there is no observed space")
     end = beam_ends(scans, no_return_range)
-    lower = torch.minimum(scans.origin.amin(0), end.amin(0)) - cell
+    lower = (torch.floor(torch.minimum(scans.origin.amin(0), end.amin(0)) / cell) - 1) * cell  # on the lattice
     upper = torch.maximum(scans.origin.amax(0), end.amax(0)) + cell
     shape = tuple(max(2, math.ceil(float(v))) for v in (upper - lower) / cell)
     seen = observed_cells(scans.origin, end, lower, cell, shape)
