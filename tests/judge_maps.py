@@ -120,7 +120,7 @@ CASES = [
     MapCase("tabletop-iiwa", ("scenes", "tabletop.json"), _arm("kuka_iiwa.yaml"), _scene, arm=True, slow_n=12),
     MapCase("intel", ("data", "carmen", "intel.gfs.log.gz"), _disc, _log),
     MapCase("aces", ("data", "carmen", "aces-corrected.log.gz"), _disc, _log),
-    MapCase("freiburg-079", ("data", "carmen", "freiburg-079-corrected.log.gz"), _disc, _log, slow_n=100),
+    MapCase("freiburg-079", ("data", "carmen", "freiburg-079-corrected.log.gz"), _disc, _log),
 ]
 
 
