@@ -41,7 +41,7 @@ class MapCase:
     judge: Callable[[torchsgfp.OccupancyMap, str, torchsgfp.Robot], object]
     arm: bool = False
     lenient: Callable[[torchsgfp.OccupancyMap, str, torchsgfp.Robot], object] | None = None
-    slow_n: int = 200  # random queries of the slow test (CI): fewer where each costs seconds (arms, big maps)
+    slow_n: int = 200  # random queries of the slow test (CI): fewer on arms, where each costs about 10 CPU seconds
 
     def load(self):
         """``(map, robot, judge)``."""
@@ -113,7 +113,7 @@ CASES = [
     MapCase("room-64-64-8", ("data", "movingai", "room-64-64-8.map"), _point, _grid, lenient=_grid_known),
     MapCase("warehouse-10-20-10-2-1", ("data", "movingai", "warehouse-10-20-10-2-1.map"), _point, _grid,
             lenient=_grid_known),
-    MapCase("geb079", ("data", "octomap", "geb079.bt"), _ball, _octomap, lenient=_octomap_observed, slow_n=100),
+    MapCase("geb079", ("data", "octomap", "geb079.bt"), _ball, _octomap, lenient=_octomap_observed),
     MapCase("fr_078_tidyup", ("data", "octomap", "fr_078_tidyup.bt"), _ball, _octomap, lenient=_octomap_observed),
     MapCase("fig1", ("scenes", "fig1.json"), _disc, _scene),
     MapCase("tabletop-panda", ("scenes", "tabletop.json"), _arm("panda.yaml"), _scene, arm=True, slow_n=12),
