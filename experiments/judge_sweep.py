@@ -19,7 +19,7 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:0] = [os.path.join(HERE, ".."), os.path.join(HERE, "..", "tests")]
+sys.path.insert(0, os.path.join(HERE, "..", "tests"))  # the independent judge lives with the tests
 
 from experiments.common import write_json  # noqa: E402
 from judge_maps import CASES, sweep  # noqa: E402

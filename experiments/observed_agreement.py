@@ -1,7 +1,7 @@
 """Observed space cell by cell: the test judge's raycast (``tests/judge.py``, numpy) against the
 library's observed-space grid (:func:`torchsgfp.maps.observed_space`) on each log of ``data/carmen``.
 
-    cd experiments && OMP_NUM_THREADS=1 python observed_agreement.py [--cell 0.05] [--out DIR]
+    OMP_NUM_THREADS=1 python -m experiments.observed_agreement [--cell 0.05] [--out DIR]
 
 Per log: beams, no-returns, the sensor's max range and the farthest return (m), the offset of the
 two grids' lattices (cells; 0 when both sit on the lattice anchored at the world origin), observed
@@ -15,14 +15,14 @@ import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:0] = [os.path.join(HERE, ".."), os.path.join(HERE, "..", "tests")]
+sys.path.insert(0, os.path.join(HERE, "..", "tests"))  # the independent judge lives with the tests
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import judge  # noqa: E402
 import torchsgfp  # noqa: E402
-from common import write_json  # noqa: E402
+from experiments.common import write_json  # noqa: E402
 from torchsgfp.maps.observed import observed_space  # noqa: E402
 
 LOGS = ("intel.gfs.log.gz", "aces-corrected.log.gz", "freiburg-079-corrected.log.gz")

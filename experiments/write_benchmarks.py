@@ -82,6 +82,8 @@ BENCHMARKS = (
               "OMP_NUM_THREADS=1 python -m experiments.bench_sweep --repeats 2"),
     Benchmark("Safety judged independently, every shipped map", "judge_sweep/result.json",
               "OMP_NUM_THREADS=1 python -m experiments.judge_sweep"),
+    Benchmark("Observed space: the maps' against the judge's, cell by cell", "observed_agreement/result.json",
+              "OMP_NUM_THREADS=1 python -m experiments.observed_agreement"),
     Benchmark("Self-contact against pybullet's meshes", "bench_self_collision/result.json",
               "OMP_NUM_THREADS=1 python -m experiments.bench_self_collision"),
     Benchmark("Start-up: import and CLI", "bench_startup/result.json",
