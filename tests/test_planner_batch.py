@@ -50,34 +50,43 @@ def test_plan_leaves_the_callers_tensors_and_modules_alone(intel_map, queries):
         assert all(torch.equal(after[k], before[k]) for k in before)
 
 
-def _path_at(result, t):
-    with torch.no_grad():
-        return result.path(t)
+def _plans(result):
+    """Per query: its waypoints without the padding its batch adds, success, status, iterations, samples."""
+    keep = torchsgfp.check.distinct_length(result.waypoints).tolist()
+    return [(result.waypoints[b, :k], bool(result.success[b]), int(result.status[b]), int(result.iterations[b]),
+             int(result.samples[b])) for b, k in enumerate(keep)]
 
 
-def test_a_query_plans_the_same_alone_or_anywhere_in_a_batch(intel_map, queries):
-    start, goal = queries
-    t = torch.linspace(0, 1, 200)
-    together = _path_at(plan(intel_map, start, goal, seed=5), t)
-    order = torch.tensor([2, 0, 3, 1])
-    shuffled = _path_at(plan(intel_map, start[order], goal[order], seed=5), t)
-    for i in range(4):
-        alone = plan(intel_map, start[i], goal[i], seed=5)
-        gap_alone = (_path_at(alone, t)[0] - together[i]).norm(dim=-1).max()
-        gap_moved = (shuffled[(order == i).nonzero().item()] - together[i]).norm(dim=-1).max()
-        assert gap_alone < 1e-3 and gap_moved < 1e-3, (i, float(gap_alone), float(gap_moved))
-    other = _path_at(plan(intel_map, start, goal, seed=6), t)
-    assert (other - together).norm(dim=-1).amax() > 1e-3  # the seed matters
+def _same(a, b) -> bool:
+    return torch.equal(a[0], b[0]) and a[1:] == b[1:]
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_a_query_plans_the_same_bit_for_bit_alone_anywhere_in_a_batch(intel_map, dtype):
+    # 20 queries: wider than a vector of float32 (16 lanes of AVX-512), so rows meet the vectorised code
+    # paths; routes long and short, so the batch mixes feature scales and dense checks that need more points
+    start, goal = (q.to(dtype) for q in torchsgfp.sample_queries(
+        intel_map, 20, DiscRobot(0.2), generator=torch.Generator().manual_seed(1)))
+    result = plan(intel_map, start, goal, seed=5)
+    together = _plans(result)
+    assert result.success.sum() >= 18 and len(result.path.feature_maps) > 1
+    assert len({p[0].shape[0] for p in together}) > 1
+    order = torch.randperm(20, generator=torch.Generator().manual_seed(0))
+    shuffled = _plans(plan(intel_map, start[order], goal[order], seed=5))
+    assert all(_same(shuffled[k], together[i]) for k, i in enumerate(order.tolist()))
+    part = _plans(plan(intel_map, start[:6], goal[:6], seed=5))  # rows that need more dense-check points and rows that do not
+    for i in (0, 4, 5, 19):  # alone, after the batches above
+        alone = _plans(plan(intel_map, start[i], goal[i], seed=5))[0]
+        assert _same(alone, together[i]) and (i >= 6 or _same(alone, part[i])), i
+    other = _plans(plan(intel_map, start[:4], goal[:4], seed=6))
+    assert not all(_same(other[i], together[i]) for i in range(4))  # the seed matters
 
 
 def test_per_query_seeds_are_per_query_streams(intel_map, queries):
     start, goal = queries
-    t = torch.linspace(0, 1, 100)
-    mixed = _path_at(plan(intel_map, start[:2], goal[:2], seed=[5, 6]), t)
-    first = _path_at(plan(intel_map, start[:1], goal[:1], seed=5), t)
-    second = _path_at(plan(intel_map, start[1:2], goal[1:2], seed=6), t)
-    assert (mixed[0] - first[0]).norm(dim=-1).max() < 1e-3
-    assert (mixed[1] - second[0]).norm(dim=-1).max() < 1e-3
+    mixed = _plans(plan(intel_map, start[:2], goal[:2], seed=[5, 6]))
+    assert _same(mixed[0], _plans(plan(intel_map, start[:1], goal[:1], seed=5))[0])
+    assert _same(mixed[1], _plans(plan(intel_map, start[1:2], goal[1:2], seed=6))[0])
     with pytest.raises(torchsgfp.InvalidInputError, match="seed"):
         plan(intel_map, start[:2], goal[:2], seed=[1, 2, 3])
     with pytest.raises(torchsgfp.InvalidInputError, match="seed"):
@@ -94,7 +103,7 @@ def test_invalid_queries_in_a_batch_fail_alone(intel_map, queries):
     assert not result.success[3] and "outside the map" in result.reason[3]
     assert (result.iterations[2:] == 0).all()
     alone = plan(intel_map, start[:2], goal[:2])
-    assert torch.allclose(alone.length, result.length[:2], atol=1e-3)
+    assert all(_same(x, y) for x, y in zip(_plans(alone), _plans(result)[:2]))
     with pytest.raises(InvalidQueryError, match="not safe"):  # a single query still raises
         plan(intel_map, WALL, goal[0])
 
@@ -144,8 +153,7 @@ def test_sample_path_reads_each_path_as_the_path_itself_does(intel_map, queries)
     assert lengths.min() < lengths.max()  # the batch mixes lengths: some rows padded
     for b in range(len(start)):
         own = sample_path(path, robot, 0.05, rows=torch.tensor([b]))[0]
-        # to a float32 ulp or two: a group's paths are evaluated in one product, a lone path in its own
-        torch.testing.assert_close(waypoints[b, : own.shape[0]], own, rtol=2.5e-7, atol=1e-6)
+        assert torch.equal(waypoints[b, : own.shape[0]], own)  # bit for bit: a row's arithmetic is its own
         assert torch.equal(waypoints[b, own.shape[0]:], goal[b].expand(waypoints.shape[1] - own.shape[0], -1))
 
 

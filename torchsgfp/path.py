@@ -193,15 +193,15 @@ class KernelPath(nn.Module):
         if isinstance(which, int):
             f = self.feature_maps[which]
             return f.combine(t.unsqueeze(-1), weight[:, :f.num_features], order)
-        if t.ndim == 1:  # shared times: every scale's features once, each path picks its own
-            return self.basis(t, order, rows) @ weight
-        out = weight.new_zeros(*t.shape, weight.shape[-1])
+        out = weight.new_zeros(len(which), t.shape[-1], weight.shape[-1])
         for s, f in enumerate(self.feature_maps):
-            # one host read per scale: own times per path come from the dense checks and offset
-            # fits, not from the iteration loop (whose rows share a scale, passed as ``scale``)
+            # each path's product as a path of its scale alone takes it (batch-invariant); one host read per
+            # scale: these calls come from convergence tests, dense checks and offset fits, not from the
+            # iteration loop (whose rows share a scale, passed as ``scale``)
             mine = torch.nonzero(which == s).flatten()
             if len(mine):
-                out[mine] = f.combine(t[mine].unsqueeze(-1), weight[mine, :f.num_features], order)
+                x = t if t.ndim == 1 else t[mine]
+                out[mine] = f.combine(x.unsqueeze(-1), weight[mine, :f.num_features], order)
         return out
 
     def _boundary_map(self, rows: torch.Tensor | None, scale: int | None = None) -> torch.Tensor:

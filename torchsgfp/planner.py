@@ -21,6 +21,7 @@ from .certify import certify_path
 from .check import WAYPOINT_STEP_M, DenseCheck, dense_check, interpolate, path_length, subdivision
 from .errors import InvalidInputError
 from .features import FeatureMap
+from .invariant import aligned
 from .maps.base import OccupancyMap
 from .maps.compiled import compiled
 from .maps.observed import unknown_view
@@ -155,11 +156,16 @@ def sample_path(path: KernelPath, robot: Robot, step: float, rows: torch.Tensor 
         q = path(grid, rows=rows)  # shared times: the features are evaluated once for all paths
         t = grid.expand(R, -1)
         for _ in range(refinements):
-            segment, frac, _ = subdivision(robot.body_moves(q), step * 0.9)
+            move = robot.body_moves(q)
+            segment, frac, _ = subdivision(move, step * 0.9)
             if segment.shape[1] == t.shape[1]:
                 break
-            t = interpolate(t.unsqueeze(-1), segment, frac).squeeze(-1)
-            q = _path_by_length(path, t, rows)
+            # a row that needs no more points keeps its times and configurations, as it would alone
+            done = (torch.ceil(move / (step * 0.9)) <= 1).all(-1)  # (R,): subdivision's own piece count, 1 each
+            pad = segment.shape[1] - t.shape[1]
+            kept_t, kept_q = torch.nn.functional.pad(t, (0, pad), value=1.0), torch.cat([q, q[:, -1:].expand(-1, pad, -1)], 1)
+            t = torch.where(done.unsqueeze(-1), kept_t, interpolate(t.unsqueeze(-1), segment, frac).squeeze(-1))
+            q = torch.where(done.view(-1, 1, 1), kept_q, _path_by_length(path, t, rows))
         start, goal = (path.start, path.goal) if rows is None else (path.start[rows], path.goal[rows])
         q = torch.where((t == 0).unsqueeze(-1), start.unsqueeze(1), q)
         return torch.where((t == 1).unsqueeze(-1), goal.unsqueeze(1), q)
@@ -586,7 +592,8 @@ class _Loop:
                 q = path(t[witnessed], rows=rows[witnessed], weight=weight[witnessed], scale=scale)
                 penalty = self.witnesses.penalty(self.robot, q, rows[witnessed])
                 grad = grad + torch.autograd.grad(penalty, weight)[0]
-        eta = self.lr((n - self.begun[rows]).to(path.start.dtype)) * live  # each its own schedule; 0 once stopped
+        # each its own schedule (pow on one code path for every row: torchsgfp.invariant); 0 once stopped
+        eta = aligned(self.lr, (n - self.begun[rows]).to(path.start.dtype)) * live
         with torch.no_grad():
             if self.metrics is not None:  # a stuck path's restart steps plainly: a tight doorway may need sharp moves
                 smoothed = self.metrics[scale] @ grad
