@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import functools
 import hashlib
 import json
 import os
@@ -105,6 +106,7 @@ def intel() -> list[dict]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
 def panda_pairs() -> tuple[torch.Tensor, torch.Tensor]:
     """bench_arms' first :data:`PANDA_PAIRS` tabletop Panda pairs (float64)."""
     task = bench_arms.TASKS["panda"]
@@ -212,6 +214,9 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    result = {"git_describe": git("describe", "--always", "--dirty"), "torchsgfp_tree": git("rev-parse", "HEAD:torchsgfp"),
+              "torchsgfp_changed": git("status", "--porcelain", "torchsgfp") not in ("", "unknown"),
+              "torch": torch.__version__, "threads": args.threads}  # before planning: what the plans came from
     sections = {}
     for name in args.sections:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -219,10 +224,7 @@ def main() -> None:
         sections[name] = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "records": records}
         print(f"{name}: {len(records)} plans in {sections[name]['wall_s']:.1f} s "
               f"({sections[name]['cpu_s']:.1f} s CPU)", flush=True)
-    result = {"git_describe": git("describe", "--always", "--dirty"), "torchsgfp_tree": git("rev-parse", "HEAD:torchsgfp"),
-              "torchsgfp_changed": git("status", "--porcelain", "torchsgfp") not in ("", "unknown"),
-              "torch": torch.__version__, "threads": args.threads,
-              "sections": sections}
+    result["sections"] = sections
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as fh:
         json.dump(result, fh, indent=1)
