@@ -29,7 +29,9 @@ and CPU seconds. ``--reference FILE`` then compares, query by query: it
 prints how many plans differ (any fingerprint field, bit for bit) and the largest waypoint
 difference (metres or radians, over the kept waypoints; for waypoint lists of different lengths,
 the Hausdorff distance between them), and exits 1 when any differs or the query sets differ, else 0.
-The committed reference, ``experiments/compare_plans_reference.json``, was written at 50810f5.
+The committed reference, ``experiments/compare_plans_reference.json``, was written by torchsgfp/ at
+50810f5 (one thread, a shared 2-core machine): CPU seconds intel 59, panda_bench 20, panda_defaults 336
+(plan()'s defaults for arms at 50810f5), movingai 27; ``--sections`` runs a part.
 """
 from __future__ import annotations
 
