@@ -20,12 +20,14 @@ meshes as pybullet reads them: the convex hull of each mesh) are put at the same
 
 The pybullet verdict (:meth:`Judge.self_distance`) is the least signed distance
 (``p.getClosestPoints``, negative: penetration depth) over every pair of links with collision
-geometry that the project checks: not adjacent (:func:`torchsgfp.robots.self_collision.adjacent_links`:
-links of one rigid body, or of two bodies one moving joint joins, the URDF's parent-child rule
-through fixed joints) and not in the description's ``self_collision_ignore`` (MoveIt's rule:
-pairs touching at the home configuration, pairs never touching in 20,000 random ones). How often
-pybullet finds an ignored pair penetrating is reported apart, on the uniform set
-(``ignored_pair_contacts``). The project's verdict is ``robot.self_collision(q) > 0``.
+geometry that are not adjacent (:func:`torchsgfp.robots.self_collision.adjacent_links`: links of
+one rigid body, or of two bodies one moving joint joins, the URDF's parent-child rule through fixed
+joints), the pairs of the description's ``self_collision_ignore`` included. A pair whose meshes
+already penetrate at the reference configuration (the middle of the joint limits,
+:func:`torchsgfp.robots.self_collision.reference_configuration`: parts touching there touch by
+design) is judged on its penetration beyond that one: its signed distance less its (negative)
+distance there (``reference_contacts_mm``; none for the shipped arms). The project's verdict is
+``robot.self_collision(q) > 0``.
 Floor: pybullet's least distance from a moving link to the plane, against the lowest point of the
 project's moving spheres (centre z - radius).
 
@@ -56,7 +58,7 @@ import common  # noqa: E402
 
 from torchsgfp.robots import load_robot  # noqa: E402
 from torchsgfp.robots.description import read_yaml  # noqa: E402
-from torchsgfp.robots.self_collision import adjacent_links, random_configurations  # noqa: E402
+from torchsgfp.robots.self_collision import adjacent_links, random_configurations, reference_configuration  # noqa: E402
 from torchsgfp.robots.urdf_model import resolve_mesh  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,8 +74,9 @@ REACH_M = 0.05  # getClosestPoints' search distance: larger gaps read as this
 class Judge:
     """One arm in pybullet (DIRECT), posed like the project's ``robot``, read from ``yaml``.
 
-    ``self_distance(q (D,))``: least signed distance (m) over the judged link pairs, and those pairs
-    closer than :data:`MISS_MM`; ``floor_distance(q)``: least distance of a moving link to z = 0.
+    ``self_distance(q (D,))``: least signed distance (m) over the judged link pairs (beyond their
+    penetration at the reference, ``reference``), and those pairs closer than :data:`MISS_MM`; ``floor_distance(q)``: least
+    distance of a moving link to z = 0.
     """
 
     def __init__(self, yaml: Path, robot):
@@ -96,10 +99,13 @@ class Judge:
                 pb.resetJointState(self.body, joints[n], value, physicsClientId=self.client)
         solid = [link for link, shapes in robot.model.links.items() if shapes and link in robot.link_bodies]
         skip = adjacent_links(robot)
-        allowed = {frozenset(p) for p in robot.self_collision_ignore}
-        candidates = [(a, b) for a, b in combinations(solid, 2) if frozenset((a, b)) not in skip]
-        self.pairs = [p for p in candidates if frozenset(p) not in allowed]
-        self.allowed = [p for p in candidates if frozenset(p) in allowed]
+        self.pairs = [(a, b) for a, b in combinations(solid, 2) if frozenset((a, b)) not in skip]
+        self.reference = {}  # pair -> its (negative) signed distance at the reference, where its meshes penetrate
+        self.pose(reference_configuration(robot))
+        for pair in self.pairs:
+            d = self._distance(*pair)
+            if d < 0:
+                self.reference[pair] = d
         self.moving = [link for link in solid if robot.link_bodies[link] >= 0]
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=self.client)
         self.floor = pb.createMultiBody(0, plane, physicsClientId=self.client)
@@ -108,13 +114,16 @@ class Judge:
         for i, v in zip(self.dofs, q):
             pb.resetJointState(self.body, i, float(v), physicsClientId=self.client)
 
-    def self_distance(self, q, pairs=None) -> tuple[float, list[str]]:
+    def _distance(self, a: str, b: str) -> float:
+        pts = pb.getClosestPoints(self.body, self.body, REACH_M, self.link_index[a], self.link_index[b],
+                                  physicsClientId=self.client)
+        return min((p[8] for p in pts), default=REACH_M)
+
+    def self_distance(self, q) -> tuple[float, list[str]]:
         self.pose(q)
         best, close = REACH_M, []
-        for a, b in self.pairs if pairs is None else pairs:
-            pts = pb.getClosestPoints(self.body, self.body, REACH_M, self.link_index[a], self.link_index[b],
-                                      physicsClientId=self.client)
-            d = min((p[8] for p in pts), default=REACH_M)
+        for a, b in self.pairs:
+            d = self._distance(a, b) - self.reference.get((a, b), 0.0)
             best = min(best, d)
             if d < -MISS_MM / 1000:
                 close.append(f"{a}-{b}")
@@ -172,16 +181,15 @@ def near_contact(distance, free: torch.Tensor, hit: torch.Tensor, count: int, ge
     return torch.stack(out)
 
 
-def judge_set(judge: Judge, robot, q: torch.Tensor, allowed: bool = False) -> dict:
-    """The verdicts of both sides on configurations ``q (N, D)`` float64; with ``allowed``, also how
-    often pybullet finds each pair of the description's ignore list penetrating by over 1 mm."""
+def judge_set(judge: Judge, robot, q: torch.Tensor) -> dict:
+    """The verdicts of both sides on configurations ``q (N, D)`` float64."""
     with torch.no_grad():
         ours = robot.self_collision(q).tolist()
         moving = torch.tensor([robot.link_bodies[s.link] >= 0 for s in robot.spheres])
         centres = robot.sphere_centres(q)[:, moving]
         lowest = (centres[..., 2] - robot.radii[moving]).amin(-1).tolist()
     missed, pairs, alarms, floor_missed, floor_alarm, deepest = 0, {}, [0] * len(ALARM_MM), 0, 0, 0.0
-    colliding, contacts, below = 0, {}, 0
+    colliding, below = 0, 0
     for qi, depth, low in zip(q, ours, lowest):
         d, close = judge.self_distance(qi)
         f = judge.floor_distance(qi)
@@ -196,9 +204,6 @@ def judge_set(judge: Judge, robot, q: torch.Tensor, allowed: bool = False) -> di
             alarms[k] += depth > 0 and d > margin / 1000
         floor_missed += low >= 0 and f < -MISS_MM / 1000
         floor_alarm += low < 0 and f > MISS_MM / 1000
-        if allowed:
-            for p in judge.self_distance(qi, judge.allowed)[1]:
-                contacts[p] = contacts.get(p, 0) + 1
     n = len(ours)
     said = sum(d > 0 for d in ours)
     return {"configurations": n, "pybullet_colliding": colliding, "project_colliding": said,
@@ -206,8 +211,7 @@ def judge_set(judge: Judge, robot, q: torch.Tensor, allowed: bool = False) -> di
             **{f"false_alarm_{m:g}mm": a for m, a in zip(ALARM_MM, alarms)},
             **{f"false_alarm_rate_{m:g}mm": a / max(1, said) for m, a in zip(ALARM_MM, alarms)},
             "pybullet_below_floor": below, "project_below_floor": sum(low < 0 for low in lowest),
-            "floor_missed": floor_missed, "floor_false_alarm": floor_alarm,
-            **({"ignored_pair_contacts": contacts} if allowed else {})}
+            "floor_missed": floor_missed, "floor_false_alarm": floor_alarm}
 
 
 def run_arm(name: str, uniform: int, near: int, floor_near: int, seed: int) -> dict:
@@ -217,10 +221,11 @@ def run_arm(name: str, uniform: int, near: int, floor_near: int, seed: int) -> d
     g = torch.Generator().manual_seed(seed)
     start = time.perf_counter()
     out = {"spheres": robot.num_spheres, "judged_pairs": [f"{a}-{b}" for a, b in judge.pairs],
-           "allowed_pairs": [f"{a}-{b}" for a, b in judge.allowed]}
+           "ignored_pairs": ["-".join(p) for p in robot.self_collision_ignore],
+           "reference_contacts_mm": {f"{a}-{b}": 1000 * d for (a, b), d in judge.reference.items()}}
     try:
         q = random_configurations(robot, uniform, g)
-        out["uniform"] = judge_set(judge, robot, q, allowed=True)
+        out["uniform"] = judge_set(judge, robot, q)
         pool = random_configurations(robot, max(200, uniform), g)
         selfd = torch.tensor([judge.self_distance(x)[0] for x in pool])
         out["near"] = judge_set(judge, robot, near_contact(lambda x: judge.self_distance(x)[0],

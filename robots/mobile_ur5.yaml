@@ -2,18 +2,14 @@
 # were fitted to its collision meshes by `torchsgfp spheres` (sphere_tolerance 0.04 m: no sphere
 # sticks out of its link by more than that); the fit's 62 spheres on the base box were replaced by
 # 16 placed by hand. Centres are in each link's frame, metres.
-# self_collision_ignore: link pairs overlapping at the home configuration or never overlapping
-# in random configurations (recompute after editing spheres).
+# self_collision_ignore: link pairs never overlapping in random configurations (recompute after
+# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.
 type: urdf
 urdf: mobile_ur5.urdf
 workspace_dim: 3
 surface_points: 6
 sphere_tolerance: 0.04
-self_collision_ignore:
-  - [base_footprint, upper_arm_link]
-  - [base_link, upper_arm_link]
-  - [forearm_link, wrist_2_link]
-  - [wrist_1_link, wrist_3_link]
+self_collision_ignore: []
 spheres:
   # base_footprint: placed by hand, a 4 x 4 grid over the 0.6 x 0.5 x 0.3 m box (every point of
   # the box is covered; the spheres stick out by up to 4 cm, and clear the floor by 6 cm)

@@ -1,8 +1,8 @@
 # panda: 342 body spheres fitted to the collision geometry of
 # panda.urdf by `torchsgfp spheres` (sphere_tolerance 0.01 m: no sphere sticks out
 # of its link by more than that). Edit freely: centres are in each link's frame, metres.
-# self_collision_ignore: link pairs overlapping at the home configuration or never overlapping
-# in random configurations (recompute after editing spheres).
+# self_collision_ignore: link pairs never overlapping in random configurations (recompute after
+# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.
 type: urdf
 urdf: franka_panda/panda.urdf
 fixed_joints: {panda_finger_joint1: 0.04}
@@ -13,7 +13,6 @@ sphere_tolerance: 0.01
 self_collision_ignore:
   - [panda_hand, panda_link3]
   - [panda_hand, panda_link4]
-  - [panda_hand, panda_link5]
   - [panda_leftfinger, panda_link3]
   - [panda_leftfinger, panda_link4]
   - [panda_link0, panda_link2]
@@ -29,8 +28,6 @@ self_collision_ignore:
   - [panda_link4, panda_link6]
   - [panda_link4, panda_link7]
   - [panda_link4, panda_rightfinger]
-  - [panda_link5, panda_link7]
-  - [panda_link5, panda_rightfinger]
   - [panda_link6, panda_rightfinger]
 spheres:
   # panda_link0

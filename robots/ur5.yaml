@@ -2,18 +2,15 @@
 # ur5_joint_limited_robot.urdf by `torchsgfp spheres` (sphere_tolerance 0.04 m: no sphere sticks out
 # of its link by more than that). Edit freely: centres are in each link's frame, metres.
 # The URDF is example-robot-data's ur5_joint_limited_robot.urdf (joints within +-pi), copied.
-# self_collision_ignore: link pairs overlapping at the home configuration or never overlapping
-# in random configurations (recompute after editing spheres).
+# self_collision_ignore: link pairs never overlapping in random configurations (recompute after
+# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.
 type: urdf
 urdf: example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf
 base_xyz: [0, 0, 0.052]   # on a 5.2 cm mounting plate: the fitted base spheres clear the floor z = 0 by 1 cm
 workspace_dim: 3
 surface_points: 6
 sphere_tolerance: 0.04
-self_collision_ignore:
-  - [base_link, upper_arm_link]
-  - [forearm_link, wrist_2_link]
-  - [wrist_1_link, wrist_3_link]
+self_collision_ignore: []
 spheres:
   # base_link
   - {link: base_link, centre: [-0.03875, -0.00224, 0.00877], radius: 0.05177}

@@ -11,8 +11,9 @@ import torch
 from torchsgfp.check import densify
 from torchsgfp.problem import self_collision_depth
 from torchsgfp.robots import DiscRobot, load_robot
-from torchsgfp.robots.self_collision import (adjacent_links, candidate_pairs, default_ignore, enabled_pairs,
-                                             pair_depths, random_configurations)
+from torchsgfp.robots.self_collision import (REFERENCE_SLACK, adjacent_links, candidate_pairs, default_ignore,
+                                             enabled_pairs, pair_depths, pair_groups, random_configurations,
+                                             reference_configuration)
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 # the hand folded back onto link 2 (found by random search; pybullet's meshes overlap by 4 cm)
@@ -44,8 +45,8 @@ def mesh_gap(q, link_a, link_b):
         pb.disconnect(client)
 
 
-def test_home_is_free_and_the_folded_hand_collides(panda):
-    home = torch.zeros(panda.dof, dtype=torch.float64)
+def test_the_middle_of_the_limits_is_free_and_the_folded_hand_collides(panda):
+    home = reference_configuration(panda)
     assert panda.self_collision(home).item() == 0.0
     assert panda.self_collision_pairs(home) == []
     folded = torch.tensor(FOLDED, dtype=torch.float64)
@@ -59,18 +60,36 @@ def test_home_is_free_and_the_folded_hand_collides(panda):
     assert all(d1 >= d2 > 0 for (_, _, d1), (_, _, d2) in zip(pairs, pairs[1:]))
 
 
+def test_link5_and_the_hand_touch_at_zero_and_their_contacts_elsewhere_are_seen(panda):
+    # at q = 0 joint 6 is at its stop, the hand folded onto link 5: their collision meshes overlap
+    # by 4.3 cm there, so zero is no free home, and the pair is checked (it was ignored as a whole
+    # when zero was the reference; issue 21)
+    zero = [0.0] * 7
+    assert mesh_gap(zero, "panda_link5", "panda_hand") < -0.04
+    pairs = {frozenset(p[:2]) for p in panda.self_collision_pairs(torch.zeros(7, dtype=torch.float64))}
+    assert frozenset(("panda_link5", "panda_hand")) in pairs
+    g = torch.Generator().manual_seed(5)
+    q = random_configurations(panda, 400, g)
+    seen = [x for x in q if frozenset(("panda_link5", "panda_hand")) in
+            {frozenset(p[:2]) for p in panda.self_collision_pairs(x)}]
+    assert seen and all(mesh_gap(x.tolist(), "panda_link5", "panda_hand") < 0.02 for x in seen[:5])
+
+
 def test_depth_is_the_deepest_sphere_overlap_over_enabled_pairs(panda):
     g = torch.Generator().manual_seed(0)
     lo, hi = panda.joint_limits
     q = lo + (hi - lo) * torch.rand(64, panda.dof, generator=g, dtype=torch.float64)
     centres, radii = panda.sphere_centres(q), panda.radii
+    home = panda.sphere_centres((lo + hi) / 2)  # the reference: the middle of the joint limits
     links = [s.link for s in panda.spheres]
     skip = adjacent_links(panda) | {frozenset(p) for p in panda.self_collision_ignore}
     best = torch.zeros(64, dtype=torch.float64)
     for i in range(len(links)):
         for j in range(i + 1, len(links)):
             if links[i] != links[j] and frozenset((links[i], links[j])) not in skip:
-                overlap = radii[i] + radii[j] - (centres[:, i] - centres[:, j]).norm(dim=-1)
+                at_home = float(radii[i] + radii[j] - (home[i] - home[j]).norm())
+                allowance = at_home + REFERENCE_SLACK if at_home > 0 else 0.0  # the overlap there is allowed
+                overlap = radii[i] + radii[j] - allowance - (centres[:, i] - centres[:, j]).norm(dim=-1)
                 best = torch.maximum(best, overlap)
     torch.testing.assert_close(panda.self_collision(q), best)
     assert (best > 0).any() and (best == 0).any()
@@ -92,7 +111,7 @@ def test_coarse_to_fine_gives_every_pairs_value(panda):
     """The bounding-sphere pruning of penetration changes nothing: the same depth as all the enabled
     pairs at once, and the same gradient."""
     q = random_configurations(panda, 300, torch.Generator().manual_seed(3)).requires_grad_()
-    every = pair_depths(panda, q, enabled_pairs(panda)).amax(-1).clamp(min=0)
+    every = pair_depths(panda, q, enabled_pairs(panda), pair_groups(panda).reach).amax(-1).clamp(min=0)
     pruned = panda.self_collision(q)
     assert torch.equal(pruned, every) and (every > 0).sum() > 20 and (every == 0).sum() > 20
     g1, = torch.autograd.grad(every.sum(), q)
@@ -153,10 +172,10 @@ def test_rigid_robots_have_no_self_collision():
 
 
 @pytest.mark.parametrize("name", ["panda", "kuka_iiwa"])
-def test_fitted_descriptions_are_free_at_home_and_see_the_fold(name):
+def test_fitted_descriptions_are_free_at_the_middle_of_the_limits_and_see_the_fold(name):
     robot = load_robot(ROBOTS / f"{name}.yaml").double()
     assert robot.num_spheres > 100 and robot.self_collision_ignore
-    assert robot.self_collision(torch.zeros(robot.dof, dtype=torch.float64)).item() == 0.0
+    assert robot.self_collision(reference_configuration(robot)).item() == 0.0
     if name == "panda":
         assert robot.self_collision(torch.tensor(FOLDED, dtype=torch.float64)).item() > 0.02
 

@@ -77,8 +77,8 @@ def _yaml(robot: URDFRobot, urdf: Path, out: Path, desc: dict, ignore) -> str:
         f"# {robot.model.name}: {len(robot.spheres)} body spheres fitted to the collision geometry of",
         f"# {urdf.name} by `torchsgfp spheres` (sphere_tolerance {desc['sphere_tolerance']} m: no sphere sticks out",
         "# of its link by more than that). Edit freely: centres are in each link's frame, metres.",
-        "# self_collision_ignore: link pairs overlapping at the home configuration or never overlapping",
-        "# in random configurations (recompute after editing spheres).",
+        "# self_collision_ignore: link pairs never overlapping in random configurations (recompute after",
+        "# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.",
         "type: urdf",
         f"urdf: {os.path.relpath(urdf.resolve(), out.resolve().parent)}",
     ]

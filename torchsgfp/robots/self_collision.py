@@ -2,11 +2,19 @@
 
 A pair of body spheres is *enabled* when their links are in different rigid bodies that no joint
 connects directly (not *adjacent*), and the link pair is not in the robot's ignore list
-(``self_collision_ignore``). The default ignore list (:func:`default_ignore`) follows MoveIt's
-setup assistant: the pairs already overlapping at the home configuration, and the pairs that never
-overlap over many random configurations inside the joint limits. It is computed once per robot
-and shipped in its description file (``robots/*.yaml``); a robot without one computes it on its
-first self-collision query.
+(``self_collision_ignore``). The default ignore list (:func:`default_ignore`) holds the link pairs
+that never overlap over many random configurations inside the joint limits (MoveIt's "never in
+collision"). It is computed once per robot and shipped in its description file
+(``robots/*.yaml``); a robot without one computes it on its first self-collision query.
+
+Parts that touch by design are allowed per sphere pair, not per link pair: an enabled sphere pair
+that already overlaps at the reference configuration (:func:`reference_configuration`, the middle
+of the joint limits) by ``h`` metres (the spheres stick out of their meshes across a narrow gap) is
+allowed that overlap, and no more: its depth is ``r_i + r_j - h - |c_i - c_j|``
+(:func:`allowances`). So the arm is free at the reference, and a contact of the same two links
+anywhere else, or deeper than there, is a collision. (The middle of the limits, not zero: a
+Panda's zero has joint 6 at its stop, the hand folded onto link 5, whose collision meshes overlap
+there by 4.3 cm.)
 
 The robot is any object with ``sphere_centres(q) (..., S, 3)``, ``radii (S,)``, ``spheres``
 (each with a ``link``), ``link_bodies`` (link -> rigid body index), ``model.joints``,
@@ -24,7 +32,7 @@ from itertools import combinations
 import torch
 
 DEFAULT_SAMPLES = 20000  # random configurations of :func:`default_ignore`
-HOME_MARGIN = 0.0  # metres: a pair overlapping by more than this at home is ignored
+REFERENCE_SLACK = 1e-5  # metres added to a sphere pair's allowed overlap: rounding never makes the reference collide
 PAIR_BUDGET = 4_000_000  # sphere pairs x configurations evaluated at once (default_ignore, sweep_penetration)
 SWEEP_ROUNDS = 12  # halvings of a segment sweep_penetration may make to certify it (5 cm -> about 0.01 mm)
 BOUND_SLACK = 1e-4  # metres added to a link's bounding radius: float32 rounding never hides an overlap
@@ -55,26 +63,48 @@ def candidate_pairs(robot, ignore=()) -> torch.Tensor:
     return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2)
 
 
-def pair_depths(robot, q: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
-    """Overlap ``r_i + r_j - |c_i - c_j|`` ``(..., P)`` metres of each sphere pair at ``q (..., D)``."""
+def pair_depths(robot, q: torch.Tensor, pairs: torch.Tensor, reach: torch.Tensor | None = None) -> torch.Tensor:
+    """Overlap ``reach - |c_i - c_j|`` ``(..., P)`` metres of each sphere pair ``pairs (P, 2)`` at
+    ``q (..., D)``; ``reach (P,)`` defaults to ``r_i + r_j`` (the bare overlap)."""
     centres = robot.sphere_centres(q)  # (..., S, 3)
-    return _centre_depths(centres, robot.radii.to(centres), pairs.to(centres.device))
+    pairs = pairs.to(centres.device)
+    if reach is None:
+        radii = robot.radii.to(centres)
+        reach = radii[pairs[:, 0]] + radii[pairs[:, 1]]
+    return _centre_depths(centres, reach.to(centres), pairs)
 
 
-def _centre_depths(centres: torch.Tensor, radii: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
-    """:func:`pair_depths` from sphere ``centres (..., S, 3)`` and ``radii (S,)``: ``(..., P)``."""
+def _centre_depths(centres: torch.Tensor, reach: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+    """:func:`pair_depths` from sphere ``centres (..., S, 3)`` and ``reach (P,)``: ``(..., P)``."""
     i, j = pairs[:, 0], pairs[:, 1]
     # index_select and a sum of squares: about twice as fast as advanced indexing and norm; the clamp
     # keeps the gradient finite where two centres meet
     gap = (centres.index_select(-2, i) - centres.index_select(-2, j)).square().sum(-1)
-    return radii[i] + radii[j] - gap.clamp(min=torch.finfo(gap.dtype).tiny).sqrt()
+    return reach - gap.clamp(min=torch.finfo(gap.dtype).tiny).sqrt()
+
+
+def allowances(robot, pairs: torch.Tensor) -> torch.Tensor:
+    """The overlap ``(P,)`` float64 metres each sphere pair ``pairs (P, 2)`` is allowed: its overlap
+    at :func:`reference_configuration` plus :data:`REFERENCE_SLACK` where it overlaps there, else 0."""
+    with torch.no_grad():  # in float64 (a float32 robot's constants, widened)
+        at = pair_depths(robot, reference_configuration(robot).to(robot.radii.device), pairs).cpu()
+    return torch.where(at > 0, at + REFERENCE_SLACK, torch.zeros_like(at))
+
+
+def pair_reach(robot, pairs: torch.Tensor) -> torch.Tensor:
+    """``r_i + r_j`` less the pair's allowance (:func:`allowances`): ``(P,)`` float64 metres, the
+    centre distance under which an enabled sphere pair collides."""
+    radii = robot.radii.detach().double().cpu()
+    pairs = pairs.cpu()
+    return radii[pairs[:, 0]] + radii[pairs[:, 1]] - allowances(robot, pairs)
 
 
 @dataclass(frozen=True)
 class PairGroups:
     """The enabled sphere pairs grouped by link pair, with one bounding sphere per link.
 
-    ``pairs (P, 2)``: sphere indices, contiguous per link pair; ``groups``: per enabled link pair,
+    ``pairs (P, 2)``: sphere indices, contiguous per link pair; ``reach (P,)`` float64: the centre
+    distance under which each collides (:func:`pair_reach`); ``groups``: per enabled link pair,
     ``(start, stop)`` of its rows in ``pairs``; ``links (G, 2)``: the two bounding spheres of each
     group (indices into ``weights``); ``weights (L, S)`` float64: a link's bounding centre is the mean
     of its sphere centres, ``weights @ centres`` (a point fixed in the link, as they are);
@@ -83,6 +113,7 @@ class PairGroups:
     """
 
     pairs: torch.Tensor
+    reach: torch.Tensor
     groups: list[tuple[int, int]]
     links: torch.Tensor
     weights: torch.Tensor
@@ -117,14 +148,15 @@ def _group(robot, pairs: torch.Tensor) -> PairGroups:
     order = sorted(range(len(key)), key=lambda k: key[k])
     pairs = pairs[torch.tensor(order, dtype=torch.long)] if order else pairs
     key = [key[k] for k in order]
+    reach = pair_reach(robot, pairs)
     groups, heads = [], []
     for k, link_pair in enumerate(key):
         if not heads or heads[-1] != link_pair:
             heads.append(link_pair)
             groups.append([k, k])
         groups[-1][1] = k + 1
-    return PairGroups(pairs, [tuple(g) for g in groups], torch.tensor(heads, dtype=torch.long).reshape(-1, 2),
-                      weights, radii)
+    return PairGroups(pairs, reach, [tuple(g) for g in groups],
+                      torch.tensor(heads, dtype=torch.long).reshape(-1, 2), weights, radii)
 
 
 def enabled_pairs(robot) -> torch.Tensor:
@@ -153,11 +185,11 @@ def penetration(robot, q: torch.Tensor) -> torch.Tensor:
     if not groups.groups:
         return out.reshape(centres.shape[:-2])
     active = _bound_depths(robot, groups, flat.detach()) > 0  # (N, G)
-    pairs, radii = groups.pairs.to(flat.device), robot.radii.to(flat)
+    pairs, reach = groups.pairs.to(flat.device), groups.reach.to(flat)
     for g in active.any(0).nonzero().flatten().tolist():
         start, stop = groups.groups[g]
         for rows in active[:, g].nonzero().flatten().split(max(1, PAIR_BUDGET // (stop - start))):  # bounded memory
-            depth = _centre_depths(flat.index_select(0, rows), radii, pairs[start:stop]).amax(-1)
+            depth = _centre_depths(flat.index_select(0, rows), reach[start:stop], pairs[start:stop]).amax(-1)
             out = out.index_put((rows,), torch.maximum(out.index_select(0, rows), depth))
     return out.reshape(centres.shape[:-2])
 
@@ -184,11 +216,11 @@ def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS
     out = waypoints.new_zeros(B)
     with torch.no_grad():
         flat = waypoints.reshape(-1, D)
-        pairs = _sweep_pairs(robot, flat, B, K) if K else enabled_pairs(robot)[:0]
+        pairs, reach = _sweep_pairs(robot, flat, B, K)
         if pairs.shape[0] == 0:
             return out
         step = max(1, budget // pairs.shape[0])
-        depth = torch.cat([pair_depths(robot, part, pairs) for part in flat.split(step)])  # (B * K, P)
+        depth = torch.cat([pair_depths(robot, part, pairs, reach) for part in flat.split(step)])  # (B * K, P)
         out = depth.amax(-1).view(B, K).amax(-1).clamp(min=0)
         if K == 1:
             return out
@@ -197,7 +229,7 @@ def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS
         a, b = flat[index[:, :-1].reshape(-1)], flat[index[:, 1:].reshape(-1)]
         depth_a, depth_b = depth[index[:, :-1].reshape(-1)], depth[index[:, 1:].reshape(-1)]
         for round_ in range(rounds + 1):
-            bound = torch.cat([_segment_bound(robot, pairs, *part) for part in zip(
+            bound = torch.cat([_segment_bound(robot, pairs, reach, *part) for part in zip(
                 a.split(step), b.split(step), depth_a.split(step), depth_b.split(step))])  # (n,)
             # segments still open: not certified, on a path not already known to collide
             open_ = (bound > 0) & (out[owner] <= 0)
@@ -205,7 +237,7 @@ def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS
                 break
             a, b, depth_a, depth_b, owner = a[open_], b[open_], depth_a[open_], depth_b[open_], owner[open_]
             mid = 0.5 * (a + b)
-            depth_m = torch.cat([pair_depths(robot, part, pairs) for part in mid.split(step)])
+            depth_m = torch.cat([pair_depths(robot, part, pairs, reach) for part in mid.split(step)])
             out = out.scatter_reduce(0, owner, depth_m.amax(-1).clamp(min=0), "amax")
             a, b = torch.cat([a, mid]), torch.cat([mid, b])
             depth_a, depth_b = torch.cat([depth_a, depth_m]), torch.cat([depth_m, depth_b])
@@ -214,15 +246,15 @@ def sweep_penetration(robot, waypoints: torch.Tensor, rounds: int = SWEEP_ROUNDS
         return torch.where(out > 0, out, left)
 
 
-def _sweep_pairs(robot, flat: torch.Tensor, B: int, K: int) -> torch.Tensor:
-    """The enabled pairs ``(P', 2)`` of the link pairs whose bounding spheres (:class:`PairGroups`) may
+def _sweep_pairs(robot, flat: torch.Tensor, B: int, K: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The enabled pairs ``(P', 2)`` and their reach ``(P',)`` (:class:`PairGroups`) of the link pairs whose bounding spheres (:class:`PairGroups`) may
     overlap somewhere on the sweeps of the waypoints ``flat (B * K, D)``: at a waypoint, or on a
     segment by :func:`sweep_penetration`'s bound (a bounding centre, the mean of its link's sphere
     centres, travels at most as far as the farthest of them). Pairs of the other link pairs are
     certified free along every segment and are not evaluated."""
     groups = pair_groups(robot)
-    if not groups.groups:
-        return groups.pairs
+    if not groups.groups or not K:
+        return groups.pairs[:0], groups.reach[:0]
     parts = []
     for part in flat.split(max(1, PAIR_BUDGET // max(1, robot.num_spheres))):
         parts.append(_bound_depths(robot, groups, robot.sphere_centres(part)))
@@ -238,25 +270,26 @@ def _sweep_pairs(robot, flat: torch.Tensor, B: int, K: int) -> torch.Tensor:
         bound = 0.5 * (depth[:, :-1] + depth[:, 1:]).flatten(0, 1) + 0.5 * (travel[:, i] + travel[:, j])
         keep |= (bound > 0).any(0)
     rows = [torch.arange(*groups.groups[g]) for g in keep.nonzero().flatten().tolist()]
-    return groups.pairs[torch.cat(rows)] if rows else groups.pairs[:0]
+    rows = torch.cat(rows) if rows else torch.zeros(0, dtype=torch.long)
+    return groups.pairs[rows], groups.reach[rows]
 
 
-def _segment_bound(robot, pairs: torch.Tensor, a, b, depth_a, depth_b) -> torch.Tensor:
-    """The largest overlap bound of :func:`sweep_penetration` over the pairs of segments ``a -> b``
-    ``(n, D)`` with end depths ``(n, P)``: ``(n,)`` metres."""
+def _segment_bound(robot, pairs: torch.Tensor, reach: torch.Tensor, a, b, depth_a, depth_b) -> torch.Tensor:
+    """The largest overlap bound of :func:`sweep_penetration` over the pairs ``pairs (P, 2)`` (of
+    ``reach (P,)``) of segments ``a -> b`` ``(n, D)`` with end depths ``(n, P)``: ``(n,)`` metres."""
     travel = robot.sphere_travel(a, b)  # (n, S)
     pairs = pairs.to(travel.device)
     both = travel[:, pairs[:, 0]] + travel[:, pairs[:, 1]]  # (n, P): the vector between them moves at most this
-    radii = robot.radii.to(travel)
-    apart = radii[pairs[:, 0]] + radii[pairs[:, 1]] - depth_a + both  # (n, P): their distance along the way, at most
+    apart = reach.to(travel) - depth_a + both  # (n, P): their distance along the way, at most
     relative = torch.minimum(both, robot.pair_travel(a, b, pairs, apart))
     return (0.5 * (depth_a + depth_b + relative)).amax(-1)
 
 
 def colliding_links(robot, q: torch.Tensor) -> list[tuple[str, str, float]]:
     """Link pairs overlapping at one configuration ``q (D,)``: ``(link_a, link_b, depth)``, deepest first."""
-    pairs = enabled_pairs(robot)
-    depth = pair_depths(robot, q.reshape(robot.dof), pairs).detach()
+    groups = pair_groups(robot)
+    pairs = groups.pairs
+    depth = pair_depths(robot, q.reshape(robot.dof), pairs, groups.reach).detach()
     worst: dict[tuple[str, str], float] = {}
     for (i, j), d in zip(pairs.tolist(), depth.tolist()):
         if d > 0:
@@ -271,6 +304,14 @@ def home_configuration(robot) -> torch.Tensor:
     return torch.zeros(robot.dof, dtype=torch.float64).clamp(lo, hi)
 
 
+def reference_configuration(robot) -> torch.Tensor:
+    """``(D,)`` float64: the middle of the joint limits, 0 for an unbounded joint."""
+    lo, hi = robot.joint_limits.double().cpu()
+    bounded = lo.isfinite() & hi.isfinite()
+    zero = torch.zeros_like(lo)
+    return 0.5 * (torch.where(bounded, lo, zero) + torch.where(bounded, hi, zero))
+
+
 def random_configurations(robot, count: int, generator: torch.Generator) -> torch.Tensor:
     """``(count, D)`` float64 uniform in the joint limits; an unbounded revolute joint in
     [-pi, pi], an unbounded prismatic one (a free base's translation) at 0."""
@@ -283,26 +324,26 @@ def random_configurations(robot, count: int, generator: torch.Generator) -> torc
 
 
 def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list[tuple[str, str]]:
-    """MoveIt-style ignore list: link pairs overlapping at home, and pairs never overlapping in
-    ``samples`` random configurations (``torch.Generator`` seeded with ``seed``); sorted."""
+    """MoveIt-style ignore list: the link pairs none of whose sphere pairs overlaps beyond its
+    allowance (:func:`allowances`) in ``samples`` random configurations (``torch.Generator`` seeded
+    with ``seed``); sorted."""
     pairs = candidate_pairs(robot)
+    reach = pair_reach(robot, pairs)
     chunk = max(16, PAIR_BUDGET // max(pairs.shape[0], 1))  # configurations per batch: bounded memory
     links = [(robot.spheres[i].link, robot.spheres[j].link) for i, j in pairs.tolist()]
     with torch.no_grad():
-        home = pair_depths(robot, home_configuration(robot).to(robot.radii), pairs) > HOME_MARGIN
         ever = torch.zeros(pairs.shape[0], dtype=torch.bool)
         g = torch.Generator().manual_seed(seed)
         for start in range(0, samples, chunk):
             q = random_configurations(robot, min(chunk, samples - start), g).to(robot.radii)
-            ever |= (pair_depths(robot, q, pairs) > 0).any(0).cpu()
-    at_home = {frozenset(p) for p, h in zip(links, home.tolist()) if h}
+            ever |= (pair_depths(robot, q, pairs, reach) > 0).any(0).cpu()
     met = {frozenset(p) for p, e in zip(links, ever.tolist()) if e}
     never = {frozenset(p) for p in links} - met
-    return sorted(tuple(sorted(p)) for p in at_home | never)
+    return sorted(tuple(sorted(p)) for p in never)
 
 
 __all__ = [
-    "adjacent_links", "candidate_pairs", "pair_depths", "PairGroups", "pair_groups", "enabled_pairs", "penetration", "sweep_penetration",
+    "adjacent_links", "candidate_pairs", "pair_depths", "allowances", "pair_reach", "PairGroups", "pair_groups", "enabled_pairs", "penetration", "sweep_penetration",
     "colliding_links",
-    "default_ignore", "home_configuration", "random_configurations",
+    "default_ignore", "home_configuration", "reference_configuration", "random_configurations",
 ]
