@@ -2,7 +2,7 @@
 # model.urdf by `torchsgfp spheres` (sphere_tolerance 0.01 m: no sphere sticks out
 # of its link by more than that). Edit freely: centres are in each link's frame, metres.
 # self_collision_ignore: link pairs never overlapping in random configurations (recompute after
-# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.
+# editing spheres); a sphere pair overlapping at the middle of the joint limits may overlap that much.
 type: urdf
 urdf: kuka_iiwa/model.urdf
 base_xyz: [0, 0, 0.02]   # on a 2 cm mounting plate: the fitted base spheres clear the floor z = 0 by 1 cm

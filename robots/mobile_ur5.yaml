@@ -2,14 +2,21 @@
 # were fitted to its collision meshes by `torchsgfp spheres` (sphere_tolerance 0.04 m: no sphere
 # sticks out of its link by more than that); the fit's 62 spheres on the base box were replaced by
 # 16 placed by hand. Centres are in each link's frame, metres.
-# self_collision_ignore: link pairs never overlapping in random configurations (recompute after
-# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.
+# self_collision_ignore: set by hand, not the default rule (never-touching link pairs; sphere pairs
+# touching at the middle of the joint limits allowed that overlap): these 4 cm spheres overlap
+# across the arm's 1.2 cm joint gaps, the overlap changes as the joints turn, and the box's
+# spheres stick out 4 cm under the upper arm, so these link pairs are not checked at all (real
+# contacts of them go unseen; the shipped robots/ur5.yaml has 1 cm spheres and checks them).
 type: urdf
 urdf: mobile_ur5.urdf
 workspace_dim: 3
 surface_points: 6
 sphere_tolerance: 0.04
-self_collision_ignore: []
+self_collision_ignore:
+  - [base_footprint, upper_arm_link]
+  - [base_link, upper_arm_link]
+  - [forearm_link, wrist_2_link]
+  - [wrist_1_link, wrist_3_link]
 spheres:
   # base_footprint: placed by hand, a 4 x 4 grid over the 0.6 x 0.5 x 0.3 m box (every point of
   # the box is covered; the spheres stick out by up to 4 cm, and clear the floor by 6 cm)

@@ -2,7 +2,7 @@
 # panda.urdf by `torchsgfp spheres` (sphere_tolerance 0.01 m: no sphere sticks out
 # of its link by more than that). Edit freely: centres are in each link's frame, metres.
 # self_collision_ignore: link pairs never overlapping in random configurations (recompute after
-# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.
+# editing spheres); a sphere pair overlapping at the middle of the joint limits may overlap that much.
 type: urdf
 urdf: franka_panda/panda.urdf
 fixed_joints: {panda_finger_joint1: 0.04}

@@ -142,10 +142,9 @@ def test_adjacent_and_same_body_links_are_never_paired(panda):
         assert frozenset((links[i], links[j])) not in adjacent
 
 
-@pytest.mark.parametrize(
-    "name",
-    ["ur5", "mobile_ur5", pytest.param("panda", marks=pytest.mark.slow), pytest.param("kuka_iiwa", marks=pytest.mark.slow)],
-)
+# mobile_ur5's list is set by hand (its 4 cm spheres overlap across the arm's joint gaps)
+@pytest.mark.parametrize("name", ["ur5", "panda", "kuka_iiwa"])
+@pytest.mark.slow  # 20,000 configurations of 342-512 spheres
 def test_shipped_ignore_lists_are_the_default_ones(name):
     robot = load_robot(ROBOTS / f"{name}.yaml").double()
     shipped = sorted(tuple(sorted(p)) for p in robot.self_collision_ignore)
@@ -153,18 +152,17 @@ def test_shipped_ignore_lists_are_the_default_ones(name):
 
 
 def test_robot_without_a_list_computes_it_on_first_use():
-    desc = (ROBOTS / "ur5.yaml").read_text()
-    robot = load_robot(ROBOTS / "ur5.yaml").double()
-    bare = type(robot).from_urdf(ROBOTS / "example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf",
-                                 {"spheres": [{"link": s.link, "centre": list(s.centre), "radius": s.radius}
-                                              for s in robot.spheres]}).double()
+    robot = load_robot(ROBOTS / "mobile_ur5.yaml").double()
+    spheres = {"spheres": [{"link": s.link, "centre": list(s.centre), "radius": s.radius} for s in robot.spheres]}
+    bare = type(robot).from_urdf(ROBOTS / "mobile_ur5.urdf", spheres).double()
     assert bare.self_collision_ignore is None
     q = random_configurations(robot, 200, torch.Generator().manual_seed(0))
-    depth = robot.self_collision(q)
+    depth = bare.self_collision(q)
     assert (depth > 0).any()
-    torch.testing.assert_close(bare.self_collision(q), depth)
-    assert sorted(bare.self_collision_ignore) == sorted(robot.self_collision_ignore)
-    assert "self_collision_ignore" in desc
+    default = default_ignore(robot)
+    assert sorted(bare.self_collision_ignore) == default
+    listed = type(robot).from_urdf(ROBOTS / "mobile_ur5.urdf", {**spheres, "self_collision_ignore": default}).double()
+    torch.testing.assert_close(listed.self_collision(q), depth)
 
 
 def test_rigid_robots_have_no_self_collision():

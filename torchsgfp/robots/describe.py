@@ -78,7 +78,7 @@ def _yaml(robot: URDFRobot, urdf: Path, out: Path, desc: dict, ignore) -> str:
         f"# {urdf.name} by `torchsgfp spheres` (sphere_tolerance {desc['sphere_tolerance']} m: no sphere sticks out",
         "# of its link by more than that). Edit freely: centres are in each link's frame, metres.",
         "# self_collision_ignore: link pairs never overlapping in random configurations (recompute after",
-        "# editing spheres); sphere pairs overlapping at home are allowed that overlap, and no more.",
+        "# editing spheres); a sphere pair overlapping at the middle of the joint limits may overlap that much.",
         "type: urdf",
         f"urdf: {os.path.relpath(urdf.resolve(), out.resolve().parent)}",
     ]

@@ -326,20 +326,28 @@ def random_configurations(robot, count: int, generator: torch.Generator) -> torc
 def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list[tuple[str, str]]:
     """MoveIt-style ignore list: the link pairs none of whose sphere pairs overlaps beyond its
     allowance (:func:`allowances`) in ``samples`` random configurations (``torch.Generator`` seeded
-    with ``seed``); sorted."""
-    pairs = candidate_pairs(robot)
-    reach = pair_reach(robot, pairs)
-    chunk = max(16, PAIR_BUDGET // max(pairs.shape[0], 1))  # configurations per batch: bounded memory
-    links = [(robot.spheres[i].link, robot.spheres[j].link) for i, j in pairs.tolist()]
+    with ``seed``); sorted. Coarse to fine, as :func:`penetration`: a link pair's sphere pairs are
+    evaluated only where its bounding spheres overlap, until one overlaps."""
+    groups = _group(robot, candidate_pairs(robot))
+    links = [s.link for s in robot.spheres]
+    met = torch.zeros(len(groups.groups), dtype=torch.bool)
+    chunk = max(16, PAIR_BUDGET // max(robot.num_spheres, 1))  # configurations per batch: bounded memory
+    pairs, reach = groups.pairs.to(robot.radii.device), groups.reach.to(robot.radii)
     with torch.no_grad():
-        ever = torch.zeros(pairs.shape[0], dtype=torch.bool)
         g = torch.Generator().manual_seed(seed)
         for start in range(0, samples, chunk):
             q = random_configurations(robot, min(chunk, samples - start), g).to(robot.radii)
-            ever |= (pair_depths(robot, q, pairs, reach) > 0).any(0).cpu()
-    met = {frozenset(p) for p, e in zip(links, ever.tolist()) if e}
-    never = {frozenset(p) for p in links} - met
-    return sorted(tuple(sorted(p)) for p in never)
+            centres = robot.sphere_centres(q)  # (n, S, 3)
+            active = (_bound_depths(robot, groups, centres) > 0).cpu() & ~met  # (n, G)
+            for k in active.any(0).nonzero().flatten().tolist():
+                lo, hi = groups.groups[k]
+                for rows in active[:, k].nonzero().flatten().split(max(1, PAIR_BUDGET // (hi - lo))):
+                    if bool((_centre_depths(centres[rows.to(centres.device)], reach[lo:hi], pairs[lo:hi]) > 0).any()):
+                        met[k] = True
+                        break
+    never = [tuple(sorted((links[groups.pairs[lo, 0]], links[groups.pairs[lo, 1]])))
+             for (lo, _), m in zip(groups.groups, met.tolist()) if not m]
+    return sorted(never)
 
 
 __all__ = [
