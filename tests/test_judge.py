@@ -234,17 +234,12 @@ def test_random_successes_are_safe(case):
     assert_judged_safe(case, 3 if case.arm else 2, seed=21)
 
 
-# A known defect, kept visible (strict: this fails the day it is fixed, so the mark comes off): among 12
-# random tabletop Panda plans two report success where pybullet's meshes touch by 1.8 cm. The arm's
-# ignore list skips whole link pairs whose spheres overlap at home (MoveIt's rule), and real contacts
-# of such pairs go unseen; the fix is the home rule per sphere pair (issue 21, part 4).
-PANDA_SELF_CONTACT = pytest.mark.xfail(strict=True, reason="self-contact on link pairs ignored at home is missed")
 # Unresolved, kept visible (not strict): on 200 Intel and 100 Freiburg plans the judge finds a few
 # discs in cells its own raycast calls unobserved, where the map's observed grid (which agrees with
 # LogOddsGrid.known to 2 cells in 681,459, and reaches no-returns only 25 m against the judge's 82 m)
 # marks them observed, e.g. Intel (5.597, 9.697): one of the two raycasts misses cells.
 OBSERVED_DISAGREE = pytest.mark.xfail(strict=False, reason="the judge's and the map's observed cells disagree")
-SLOW_MARKS = {"tabletop-panda": PANDA_SELF_CONTACT, "intel": OBSERVED_DISAGREE, "freiburg-079": OBSERVED_DISAGREE}
+SLOW_MARKS = {"intel": OBSERVED_DISAGREE, "freiburg-079": OBSERVED_DISAGREE}
 
 
 @pytest.mark.slow

@@ -342,7 +342,8 @@ def default_ignore(robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list
             for k in active.any(0).nonzero().flatten().tolist():
                 lo, hi = groups.groups[k]
                 for rows in active[:, k].nonzero().flatten().split(max(1, PAIR_BUDGET // (hi - lo))):
-                    if bool((_centre_depths(centres[rows.to(centres.device)], reach[lo:hi], pairs[lo:hi]) > 0).any()):
+                    depth = _centre_depths(centres[rows.to(centres.device)], reach[lo:hi], pairs[lo:hi])
+                    if bool((depth > 0).any()):
                         met[k] = True
                         break
     never = [tuple(sorted((links[groups.pairs[lo, 0]], links[groups.pairs[lo, 1]])))
