@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -52,6 +53,7 @@ from pathlib import Path
 
 import pybullet as pb
 import torch
+import trimesh
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
@@ -69,6 +71,9 @@ ALARM_MM = (1.0, 10.0)  # pybullet clearances beyond which a project collision i
 NEAR_MM = 5.0  # near-contact targets: signed distances uniform in +-this
 BISECT_TOL_MM = 0.05  # bisection stops within this of its target
 REACH_M = 0.05  # getClosestPoints' search distance: larger gaps read as this
+CONVEX_RATIO = 0.95  # a mesh whose volume is under this fraction of its convex hull's is decomposed
+VHACD = {"resolution": 200000, "concavity": 0.0001, "depth": 20, "maxNumVerticesPerCH": 64,
+         "minVolumePerCH": 0.00001}  # pybullet.vhacd's options for that
 
 
 class Judge:
@@ -83,7 +88,8 @@ class Judge:
         desc = read_yaml(yaml)
         self.client = pb.connect(pb.DIRECT)
         rpy = desc.get("base_rpy", (0, 0, 0))
-        self._urdf = collision_only(yaml.parent / desc["urdf"])
+        self._folder = tempfile.mkdtemp()
+        self._urdf = collision_only(yaml.parent / desc["urdf"], self._folder)
         self.body = pb.loadURDF(self._urdf, desc.get("base_xyz", (0, 0, 0)), pb.getQuaternionFromEuler(rpy),
                                 useFixedBase=True, physicsClientId=self.client)
         joints = {}
@@ -140,21 +146,31 @@ class Judge:
 
     def close(self) -> None:
         pb.disconnect(self.client)
-        os.unlink(self._urdf)
+        shutil.rmtree(self._folder)
 
 
-def collision_only(urdf: Path) -> str:
-    """A temporary copy of ``urdf`` without visual elements (the shipped robots have no visual
-    meshes) and with every collision mesh named by its absolute path, as the project resolves it."""
+def collision_only(urdf: Path, folder: str) -> str:
+    """A copy of ``urdf`` in ``folder`` without visual elements (the shipped robots have no visual
+    meshes) and with every collision mesh named by its absolute path, as the project resolves it.
+    pybullet takes a mesh's convex hull; a mesh that is not convex (its volume under
+    :data:`CONVEX_RATIO` of its hull's: the UR5's upper arm and forearm, 69% and 64%) is replaced
+    by its V-HACD decomposition into convex parts (``pybullet.vhacd``, :data:`VHACD`), so the judge
+    sees the mesh, not its hull (the parts still stick out of it by up to 1.5 cm)."""
     tree = ET.parse(urdf)
     for link in tree.getroot().iter("link"):
         for visual in link.findall("visual"):
             link.remove(visual)
-    for mesh in tree.getroot().iter("mesh"):
-        mesh.set("filename", str(resolve_mesh(mesh.get("filename"), urdf).resolve()))
-    fd, path = tempfile.mkstemp(suffix=".urdf")
-    with os.fdopen(fd, "wb") as fh:
-        tree.write(fh)
+    for k, mesh in enumerate(tree.getroot().iter("mesh")):
+        path = resolve_mesh(mesh.get("filename"), urdf).resolve()
+        shape = trimesh.load(path, force="mesh")
+        if shape.volume < CONVEX_RATIO * shape.convex_hull.volume:
+            source, parts = os.path.join(folder, f"{k}.obj"), os.path.join(folder, f"{k}_parts.obj")
+            shape.export(source)
+            pb.vhacd(source, parts, os.path.join(folder, "vhacd.log"), **VHACD)
+            path = parts
+        mesh.set("filename", str(path))
+    path = os.path.join(folder, "collision.urdf")
+    tree.write(path)
     return path
 
 
