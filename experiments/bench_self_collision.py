@@ -7,7 +7,8 @@
 For each shipped arm (:data:`ARMS`: ``robots/panda.yaml``, ``robots/kuka_iiwa.yaml``,
 ``robots/ur5.yaml``) the robot the project loads and the same URDF in pybullet (:class:`Judge`:
 ``p.loadURDF`` at the description's base pose, the description's fixed joints held, the collision
-meshes as pybullet reads them: the convex hull of each mesh) are put at the same configurations:
+meshes as pybullet reads them: the convex hull of each mesh, or of each V-HACD part of a concave
+one, :func:`collision_only`) are put at the same configurations:
 
 * ``uniform``: ``--uniform`` configurations uniform in the joint limits
   (:func:`torchsgfp.robots.self_collision.random_configurations`, seeded);
