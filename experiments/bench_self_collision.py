@@ -153,10 +153,11 @@ class Judge:
 def collision_only(urdf: Path, folder: str) -> str:
     """A copy of ``urdf`` in ``folder`` without visual elements (the shipped robots have no visual
     meshes) and with every collision mesh named by its absolute path, as the project resolves it.
-    pybullet takes a mesh's convex hull; a mesh that is not convex (its volume under
-    :data:`CONVEX_RATIO` of its hull's: the UR5's upper arm and forearm, 69% and 64%) is replaced
-    by its V-HACD decomposition into convex parts (``pybullet.vhacd``, :data:`VHACD`), so the judge
-    sees the mesh, not its hull (the parts still stick out of it by up to 1.5 cm)."""
+    pybullet takes a mesh's convex hull; a closed (watertight) mesh that is not convex (its volume
+    under :data:`CONVEX_RATIO` of its hull's: the UR5's, its upper arm and forearm 69% and 64%) is
+    replaced by its V-HACD decomposition into convex parts (``pybullet.vhacd``, :data:`VHACD`), so
+    the judge sees the mesh, not its hull (the parts still stick out of it by up to 1.5 cm). An open
+    mesh (the Panda's and the iiwa's) has no inside to decompose: pybullet's hull it is."""
     tree = ET.parse(urdf)
     for link in tree.getroot().iter("link"):
         for visual in link.findall("visual"):
@@ -164,7 +165,7 @@ def collision_only(urdf: Path, folder: str) -> str:
     for k, mesh in enumerate(tree.getroot().iter("mesh")):
         path = resolve_mesh(mesh.get("filename"), urdf).resolve()
         shape = trimesh.load(path, force="mesh")
-        if shape.volume < CONVEX_RATIO * shape.convex_hull.volume:
+        if shape.is_watertight and shape.volume < CONVEX_RATIO * shape.convex_hull.volume:
             source, parts = os.path.join(folder, f"{k}.obj"), os.path.join(folder, f"{k}_parts.obj")
             shape.export(source)
             pb.vhacd(source, parts, os.path.join(folder, "vhacd.log"), **VHACD)
