@@ -4,7 +4,7 @@
                                      [--offset via|line] [--seed 0] [--out runs/bench_arms]
 
 Tasks (:data:`TASKS`): the Panda (``robots/panda.yaml``), the KUKA iiwa (``robots/kuka_iiwa.yaml``)
-and the UR5 (``robots/ur5.yaml``, on a 2.3 cm mounting plate) on ``scenes/tabletop.json`` plus the
+and the UR5 (``robots/ur5.yaml``, on a 3.2 cm mounting plate) on ``scenes/tabletop.json`` plus the
 floor it stands on (:func:`tabletop_scene`); the mobile manipulator ``robots/mobile_ur5.yaml`` (a
 box base on a planar joint carrying the UR5: 9 degrees of freedom) on a room with a doorway, a table
 and a shelf (:func:`floor_scene`). The primitives are the ground truth for every planner, with the

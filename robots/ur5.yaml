@@ -8,7 +8,7 @@
 # editing spheres); a sphere pair overlapping at the middle of the joint limits may overlap that much.
 type: urdf
 urdf: example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf
-base_xyz: [0, 0, 0.023]   # on a 2.3 cm mounting plate: the fitted base spheres clear the floor z = 0 by 1 cm
+base_xyz: [0, 0, 0.032]   # on a 3.2 cm mounting plate: the fitted base spheres clear the floor z = 0 by 1.9 cm
 workspace_dim: 3
 surface_points: 6
 sphere_tolerance: 0.01
