@@ -2,8 +2,11 @@
 # were fitted to its collision meshes by `torchsgfp spheres` (sphere_tolerance 0.04 m: no sphere
 # sticks out of its link by more than that); the fit's 62 spheres on the base box were replaced by
 # 16 placed by hand. Centres are in each link's frame, metres.
-# self_collision_ignore: link pairs overlapping at the home configuration or never overlapping
-# in random configurations (recompute after editing spheres).
+# self_collision_ignore: set by hand, not the default rule (never-touching link pairs; sphere pairs
+# touching at the middle of the joint limits allowed that overlap): these 4 cm spheres overlap
+# across the arm's 1.2 cm joint gaps, the overlap changes as the joints turn, and the box's
+# spheres stick out 4 cm under the upper arm, so these link pairs are not checked at all (real
+# contacts of them go unseen; the shipped robots/ur5.yaml has 1 cm spheres and checks them).
 type: urdf
 urdf: mobile_ur5.urdf
 workspace_dim: 3
