@@ -17,8 +17,9 @@ from torchsgfp.records import plan_record
 
 # Intel queries (float32, as sample_queries draws them); X and Z gave the robot's radius as 0.1999999434
 # and 0.2000000477 when it was computed from the query (Y, which gave 0.2000007629, lies outside the
-# space the log observed, so another query stands in for it)
-X = ([9.91208267211914, -4.3236236572265625], [5.493259429931641, -7.312427520751953])
+# space the log observed, so another query stands in for it; X's goal is moved 5 cm in x to where the
+# observed grid, on the world's 5 cm lattice, calls the disc observed)
+X = ([9.91208267211914, -4.3236236572265625], [5.543259620666504, -7.312427520751953])
 Y = ([-2.0, -0.5], [12.0, -8.0])
 Z = ([-6.504491806030273, 2.2929954528808594], [14.128894805908203, 1.24298095703125])
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
