@@ -71,7 +71,7 @@ import torch
 from torch import nn
 
 from . import validate
-from .safety import check_step, path_length
+from .safety import WAYPOINT_STEP_M, path_length
 from .errors import InvalidInputError
 from .grad_mode import own_autograd, usable
 from .linalg import spd_solve
@@ -150,14 +150,6 @@ class _Objective(nn.Module):
                              cost=self.point_cost)
         return energy + 0.5 * self.ridge * weight.square().sum(dim=(1, 2))
 
-    def value_and_grad(self, overrides: dict, weight: torch.Tensor, create_graph: bool = False):
-        """``E (B,)`` and ``grad_W E (B, M, D)`` at ``weight``."""
-        with torch.enable_grad():
-            w = weight if create_graph else weight.detach().requires_grad_(True)
-            energy = torch.func.functional_call(self, overrides, (w,), strict=False)
-            (grad,) = torch.autograd.grad(energy.sum(), w, create_graph=create_graph)
-        return energy, grad
-
     def cost_jet(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The summed body-point cost ``sum_u c(p(x(q, u)))`` at ``q (..., D)`` and its gradient
         ``(..., D)`` and Hessian ``(..., D, D)`` in ``q``, detached. A translating body (``x = q +
@@ -185,14 +177,51 @@ class _Objective(nn.Module):
         return _Along(self, overrides).terms(weight)[2]
 
 
+    def pullback(self, overrides: dict, weight: torch.Tensor, v: torch.Tensor, need: dict) -> dict:
+        """``d(v . grad_W E)/dtheta`` at ``weight (B, M, D)`` for ``v (B, M, D)``: a dict over the
+        ``overrides`` keys whose ``need`` is true (``path.start``, ``path.goal``, ``path.offset_weight``
+        and ``map.<name>``; a map parameter the map does not use gets None), detached.
+
+        With ``u(t) = psi(t) v`` and ``q(t) = xi(t)`` (:class:`_Along`): ``v . grad_W E = 1/T sum_t
+        u . g_c(q) + lambda / T sum_t (psi' v) . xi' + rho v . W``, so its derivative in ``xi(t)`` is
+        ``a = H_c(q) u / T``, in ``xi'(t)`` it is ``b = lambda psi' v / T``, and the line and offset
+        carry these to the start (``(1 - t) a - b``), goal (``t a + b``) and ``W0`` (``psi^T a +
+        psi'^T b``) in closed form; the map's parameters see ``1/T sum_t u . g_c(q)`` at fixed ``q``,
+        by autograd through the map alone (first derivative of its ``q``-gradient)."""
+        along = _Along(self, overrides)
+        B = weight.shape[0]
+        out = {}
+        with torch.no_grad():
+            q, _ = along.configurations(weight)
+            T, D = q.shape[1], q.shape[2]
+            psi, dpsi = (x.expand(B, -1, -1) for x in (along.psi, along.dpsi))
+            u = psi @ v  # (B, T, D)
+            if any(need.get(k) for k in ("path.start", "path.goal", "path.offset_weight")):
+                a = (self.cost_jet(q)[2] @ u.unsqueeze(-1)).squeeze(-1) / T
+                b = self.smoothness / T * (dpsi @ v)
+                t = midpoint_times(T, q).view(1, -1, 1)
+                sa, sb = a.sum(1), b.sum(1)
+                out["path.start"], out["path.goal"] = sa - (t * a).sum(1) - sb, (t * a).sum(1) + sb
+                out["path.offset_weight"] = psi.transpose(1, 2) @ a + dpsi.transpose(1, 2) @ b
+        wanted = [k for k in overrides if k.startswith("map.") and need.get(k)]
+        if wanted:
+            leaves = {k[len("map."):]: overrides[k].detach().requires_grad_(True) for k in wanted}
+            with torch.enable_grad():
+                x = q.detach().requires_grad_(True)
+                occupancy = torch.func.functional_call(self.map, leaves, (self.robot(x),), strict=False)
+                (g,) = torch.autograd.grad(self.point_cost(occupancy).sum(), x, create_graph=True)
+                grads = torch.autograd.grad((g * u).sum() / T, list(leaves.values()), allow_unused=True)
+            out.update(zip(wanted, grads))
+        return out
+
 class _Along:
     """What ``E`` of an :class:`_Objective`'s queries keeps fixed while ``W`` moves, for the polish.
 
     ``xi = line + psi (W0 + W)`` with ``psi (T, M)`` (or ``(B, T, M)`` for paths of several
     scales) the path's features at the fixed times, the boundary correction folded in, and
     ``psi'`` its time derivative: both are evaluated once, as is the part of the Hessian that does
-    not depend on ``W`` (dynamics and ridge). Everything is detached (``overrides`` as in
-    :meth:`_Objective.value_and_grad`); :meth:`rows` selects queries without evaluating anything.
+    not depend on ``W`` (dynamics and ridge). Everything is detached (``overrides``: ``functional_call`` keys of
+    :class:`_Objective` to substitute); :meth:`rows` selects queries without evaluating anything.
     ``rows (R,)`` and ``scale``: those queries alone, all of that feature scale, on its own ``M_s``
     weights (the others are padding with zero features: their only term is the ridge, zero at 0).
     """
@@ -266,12 +295,16 @@ class _Along:
 
 
 class _ImplicitStationary(torch.autograd.Function):
-    """Identity on ``W*`` forward; backward ``dL/dtheta = -v^T d(grad_W E)/dtheta``, ``H v = dL/dW*``."""
+    """Identity on ``W*`` forward; backward ``dL/dtheta = -v^T d(grad_W E)/dtheta``, ``H v = dL/dW*``.
+
+    ``groups``: the polish's ``(rows, M_s)`` per feature scale (``rows`` None: all), ``hessians`` its
+    exact Hessians at ``W*`` on those weights (:meth:`PlanningLayer._polish`), so the backward
+    solves with them rather than assembling them again; a padding weight's Hessian is the ridge."""
 
     @staticmethod
-    def forward(ctx, objective: _Objective, names: tuple, w_star: torch.Tensor, *theta: torch.Tensor):
-        ctx.objective, ctx.names = objective, names
-        ctx.save_for_backward(w_star, *theta)
+    def forward(ctx, objective: _Objective, names: tuple, groups: list, w_star: torch.Tensor, *tensors: torch.Tensor):
+        ctx.objective, ctx.names, ctx.groups = objective, names, groups
+        ctx.save_for_backward(w_star, *tensors)
         return w_star.clone()
 
     @staticmethod
@@ -279,19 +312,19 @@ class _ImplicitStationary(torch.autograd.Function):
         if torch.is_grad_enabled():  # create_graph=True: the engine runs backward with grad mode on
             raise RuntimeError("PlanningLayer's implicit backward is first order: create_graph=True (a second "
                                "derivative through the layer) is not supported")
-        w_star, *theta = ctx.saved_tensors
-        need = ctx.needs_input_grad[3:]
-        leaves = [t.detach().requires_grad_(n) for t, n in zip(theta, need)]
-        overrides = dict(zip(ctx.names, leaves))
-        B = w_star.shape[0]
-        h = ctx.objective.hessian(overrides, w_star)
-        v = spd_solve(h, grad_w.reshape(B, -1, 1)).reshape_as(w_star)  # h: positive definite at a converged minimum
-        with torch.enable_grad():
-            _, g = ctx.objective.value_and_grad(overrides, w_star.detach().requires_grad_(True), create_graph=True)
-            wanted = [leaf for leaf, n in zip(leaves, need) if n]
-            grads = iter(torch.autograd.grad(g, wanted, grad_outputs=-v, allow_unused=True)) if wanted else iter(())
-        out = [next(grads) if n else None for n in need]
-        return (None, None, None, *out)
+        w_star, *tensors = ctx.saved_tensors
+        theta, hessians = tensors[:len(ctx.names)], tensors[len(ctx.names):]
+        need = ctx.needs_input_grad[4:4 + len(theta)]
+        objective = ctx.objective
+        v = grad_w / objective.ridge  # the padding weights': H = ridge I there
+        for (rows, size), h in zip(ctx.groups, hessians):  # h: positive definite at a converged minimum
+            index = slice(None) if rows is None else rows
+            part = grad_w[index, :size]
+            v[index, :size] = spd_solve(h, part.reshape(len(part), -1, 1)).reshape_as(part)
+        overrides = dict(zip(ctx.names, (t.detach() for t in theta)))
+        out = objective.pullback(overrides, w_star.detach(), v, dict(zip(ctx.names, need)))
+        return (None, None, None, None, *[-out[k] if n and out.get(k) is not None else None
+                                          for k, n in zip(ctx.names, need)], *[None] * len(hessians))
 
 
 class _SampleGradient(torch.autograd.Function):
@@ -414,7 +447,7 @@ class PlanningLayer(nn.Module):
         names, theta = self._inputs(start, goal, offset)
         with own_autograd():
             w_star, stats = self._polish(objective, {k: usable(v.detach()) for k, v in zip(names, theta)}, usable(init))
-        w = _ImplicitStationary.apply(objective, names, w_star, *theta)
+        w = _ImplicitStationary.apply(objective, names, stats["groups"], w_star, *theta, *stats["hessians"])
         t = torch.linspace(0, 1, self.num_waypoints, dtype=w.dtype, device=w.device)
         waypoints = torch.func.functional_call(path, {"start": start, "goal": goal, "offset_weight": offset},
                                                (t,), {"weight": w})
@@ -509,6 +542,7 @@ class PlanningLayer(nn.Module):
         energy, gnorm = w.new_zeros(B), w.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=w.device)
         positive = torch.zeros(B, dtype=torch.bool, device=w.device)
+        hessians, kept = [], []  # (rows, M_s) and the exact Hessian at W* per group, for the backward
         groups = [(None, None)] if len(path.feature_maps) == 1 else [
             (torch.nonzero(path.scale == s).flatten(), s) for s in range(len(path.feature_maps))]
         for rows, scale in groups:  # a host read per scale, once per forward
@@ -523,8 +557,11 @@ class PlanningLayer(nn.Module):
             mine, energy[index], grad, hessian = self._newton(along, mine, tol, count)
             w[index, :mine.shape[1]], steps[index] = mine, count
             positive[index] = torch.linalg.cholesky_ex(hessian).info == 0
+            kept.append((rows, mine.shape[1]))
+            hessians.append(hessian)
             gnorm[index] = grad.abs().amax(dim=(1, 2))
-        return w.detach(), dict(energy=energy, gradient_norm=gnorm, steps=steps, converged=(gnorm <= tol) & positive)
+        return w.detach(), dict(energy=energy, gradient_norm=gnorm, steps=steps, converged=(gnorm <= tol) & positive,
+                                  groups=kept, hessians=hessians)
 
     def _newton(self, along: "_Along", w: torch.Tensor, tol: float, steps: torch.Tensor):
         """Levenberg-Marquardt per query from ``w (B, M, D)`` until ``max |grad_W E| <= tol``: ``W``,
@@ -577,7 +614,8 @@ class PlanningLayer(nn.Module):
             polished.offset_weight.copy_(offset.detach())
             polished.weight.copy_(w_star)
             polished.fix_boundary()
-            dense = sample_path(polished, query.robot, check_step(self.occupancy_map))
+            # finish()'s waypoints, read as plan() reads its own (its certificate covers the sweep between)
+            dense = sample_path(polished, query.robot, WAYPOINT_STEP_M, base=self.options.min_waypoints)
         checked = finish(self.occupancy_map, query, dense, samples=planned.samples, iterations=planned.iterations,
                          map_queries=planned.map_queries, path=polished)
         valid = stats["converged"] & checked.success.to(stats["converged"].device)
