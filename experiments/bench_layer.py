@@ -41,7 +41,7 @@ class Clock:
 
 def measure(layer, m, start, goal) -> dict:
     with Clock() as t_plan:
-        torchsgfp.plan(m, start, goal, seed=layer.seed, p_safe=layer.p_safe, smoothness=layer.smoothness)
+        torchsgfp.plan(m, start, goal, seed=layer.seed)  # plan() with its defaults (the layer's options are those)
     saved = []
 
     def pack(t):
