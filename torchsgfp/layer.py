@@ -24,9 +24,11 @@ goal, every parameter of the occupancy map and a warm start. What it differentia
    the tolerance, is returned.
 3. The gradient is that of ``W*`` as an implicit function of ``theta = (start, goal, W0, map
    parameters)``: ``grad_W E(W*, theta) = 0`` gives ``dW*/dtheta = -H^-1 d(grad_W E)/dtheta``. The
-   backward pass solves ``H v = dL/dW*`` and takes one vector-Jacobian product of ``grad_W E`` with
-   ``-v``. Nothing of the polish iterations is stored: backward memory does not depend on how many
-   iterations either stage ran.
+   backward pass solves ``H v = dL/dW*`` with the polish's own exact Hessians at ``W*`` (one per
+   feature-scale group, kept from its last step) and takes one vector-Jacobian product of ``grad_W
+   E`` with ``-v``: in closed form for the start, goal and ``W0`` (:meth:`_Objective.pullback`), by
+   autograd through the map alone for its parameters. Nothing else of the polish iterations is
+   stored: backward memory does not depend on how many iterations either stage ran.
 
 Success follows the project's one rule (:func:`torchsgfp.problem.finish`): the polished path's
 dense check, not the stochastic planner's.
