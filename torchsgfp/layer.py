@@ -179,10 +179,12 @@ class _Objective(nn.Module):
         return _Along(self, overrides).terms(weight)[2]
 
 
-    def pullback(self, overrides: dict, weight: torch.Tensor, v: torch.Tensor, need: dict) -> dict:
+    def pullback(self, overrides: dict, weight: torch.Tensor, v: torch.Tensor, need: dict,
+                 curvature: torch.Tensor) -> dict:
         """``d(v . grad_W E)/dtheta`` at ``weight (B, M, D)`` for ``v (B, M, D)``: a dict over the
         ``overrides`` keys whose ``need`` is true (``path.start``, ``path.goal``, ``path.offset_weight``
-        and ``map.<name>``; a map parameter the map does not use gets None), detached.
+        and ``map.<name>``; a map parameter the map does not use gets None), detached; ``curvature``:
+        ``H_c (B, T, D, D)`` at ``weight`` (:meth:`_Along.terms`).
 
         With ``u(t) = psi(t) v`` and ``q(t) = xi(t)`` (:class:`_Along`): ``v . grad_W E = 1/T sum_t
         u . g_c(q) + lambda / T sum_t (psi' v) . xi' + rho v . W``, so its derivative in ``xi(t)`` is
@@ -199,7 +201,7 @@ class _Objective(nn.Module):
             psi, dpsi = (x.expand(B, -1, -1) for x in (along.psi, along.dpsi))
             u = psi @ v  # (B, T, D)
             if any(need.get(k) for k in ("path.start", "path.goal", "path.offset_weight")):
-                a = (self.cost_jet(q)[2] @ u.unsqueeze(-1)).squeeze(-1) / T
+                a = (curvature @ u.unsqueeze(-1)).squeeze(-1) / T
                 b = self.smoothness / T * (dpsi @ v)
                 t = midpoint_times(T, q).view(1, -1, 1)
                 sa, sb = a.sum(1), b.sum(1)
@@ -271,9 +273,10 @@ class _Along:
         energy = cost.mean(-1) + o.smoothness * (0.5 * velocity.square().sum(-1).mean(-1))
         return energy + 0.5 * o.ridge * weight.square().sum(dim=(1, 2))
 
-    def terms(self, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``E (R,)``, ``grad_W E (R, M, D)`` and the exact ``d^2 E / dW^2 (R, M D, M D)`` (index
-        ``m * D + d``) at ``weight (R, M, D)``, from one :meth:`_Objective.cost_jet` along the path.
+    def terms(self, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``E (R,)``, ``grad_W E (R, M, D)``, the exact ``d^2 E / dW^2 (R, M D, M D)`` (index
+        ``m * D + d``) and ``H_c (R, T, D, D)`` at ``weight (R, M, D)``, from one
+        :meth:`_Objective.cost_jet` along the path.
 
         ``xi`` is linear in ``W`` (``dxi(t)/dW = psi(t)``), so ``grad_W E = 1/T sum_t psi(t) g_c(q_t)
         + lambda / T psi'^T xi' + rho W`` and the obstacle term's Hessian is ``1/T sum_t psi(t)
@@ -293,15 +296,16 @@ class _Along:
             # (a three-operand einsum forms the (B, T, M, M, D, D) product first: ten times slower)
             weighted = (psi[..., :, None, None] * hc[:, :, None]).reshape(R, T, M * D * D)
             obs = (weighted.transpose(1, 2) @ psi).reshape(R, M, D, D, M).permute(0, 1, 2, 4, 3) / T
-            return self._energy(cost, velocity, w), grad, obs.reshape(R, M * D, M * D) + self.fixed
+            return self._energy(cost, velocity, w), grad, obs.reshape(R, M * D, M * D) + self.fixed, hc
 
 
 class _ImplicitStationary(torch.autograd.Function):
     """Identity on ``W*`` forward; backward ``dL/dtheta = -v^T d(grad_W E)/dtheta``, ``H v = dL/dW*``.
 
     ``groups``: the polish's ``(rows, M_s)`` per feature scale (``rows`` None: all), ``hessians`` its
-    exact Hessians at ``W*`` on those weights (:meth:`PlanningLayer._polish`), so the backward
-    solves with them rather than assembling them again; a padding weight's Hessian is the ridge."""
+    exact Hessians at ``W*`` on those weights and ``curvature`` their ``H_c (B, T, D, D)``
+    (:meth:`PlanningLayer._polish`), so the backward evaluates no map for the path's inputs; a padding
+    weight's Hessian is the ridge."""
 
     @staticmethod
     def forward(ctx, objective: _Objective, names: tuple, groups: list, w_star: torch.Tensor, *tensors: torch.Tensor):
@@ -315,7 +319,8 @@ class _ImplicitStationary(torch.autograd.Function):
             raise RuntimeError("PlanningLayer's implicit backward is first order: create_graph=True (a second "
                                "derivative through the layer) is not supported")
         w_star, *tensors = ctx.saved_tensors
-        theta, hessians = tensors[:len(ctx.names)], tensors[len(ctx.names):]
+        n = len(ctx.names)
+        theta, curvature, hessians = tensors[:n], tensors[n], tensors[n + 1:]
         need = ctx.needs_input_grad[4:4 + len(theta)]
         objective = ctx.objective
         v = grad_w / objective.ridge  # the padding weights': H = ridge I there
@@ -324,9 +329,9 @@ class _ImplicitStationary(torch.autograd.Function):
             part = grad_w[index, :size]
             v[index, :size] = spd_solve(h, part.reshape(len(part), -1, 1)).reshape_as(part)
         overrides = dict(zip(ctx.names, (t.detach() for t in theta)))
-        out = objective.pullback(overrides, w_star.detach(), v, dict(zip(ctx.names, need)))
+        out = objective.pullback(overrides, w_star.detach(), v, dict(zip(ctx.names, need)), curvature)
         return (None, None, None, None, *[-out[k] if n and out.get(k) is not None else None
-                                          for k, n in zip(ctx.names, need)], *[None] * len(hessians))
+                                          for k, n in zip(ctx.names, need)], None, *[None] * len(hessians))
 
 
 class _SampleGradient(torch.autograd.Function):
@@ -449,7 +454,8 @@ class PlanningLayer(nn.Module):
         names, theta = self._inputs(start, goal, offset)
         with own_autograd():
             w_star, stats = self._polish(objective, {k: usable(v.detach()) for k, v in zip(names, theta)}, usable(init))
-        w = _ImplicitStationary.apply(objective, names, stats["groups"], w_star, *theta, *stats["hessians"])
+        w = _ImplicitStationary.apply(objective, names, stats["groups"], w_star, *theta, stats["curvature"],
+                                      *stats["hessians"])
         t = torch.linspace(0, 1, self.num_waypoints, dtype=w.dtype, device=w.device)
         waypoints = torch.func.functional_call(path, {"start": start, "goal": goal, "offset_weight": offset},
                                                (t,), {"weight": w})
@@ -544,7 +550,7 @@ class PlanningLayer(nn.Module):
         energy, gnorm = w.new_zeros(B), w.new_zeros(B)
         steps = torch.zeros(B, dtype=torch.long, device=w.device)
         positive = torch.zeros(B, dtype=torch.bool, device=w.device)
-        hessians, kept = [], []  # (rows, M_s) and the exact Hessian at W* per group, for the backward
+        hessians, kept, curvature = [], [], None  # for the backward: (rows, M_s), Hessians, H_c at W*
         groups = [(None, None)] if len(path.feature_maps) == 1 else [
             (torch.nonzero(path.scale == s).flatten(), s) for s in range(len(path.feature_maps))]
         for rows, scale in groups:  # a host read per scale, once per forward
@@ -556,18 +562,21 @@ class PlanningLayer(nn.Module):
             if objective.num_times // COARSE >= MIN_COARSE_TIMES:
                 mine, *_ = self._newton(_Along(objective, fixed, objective.num_times // COARSE, rows, scale), mine,
                                         tol ** (1 / 3), count)
-            mine, energy[index], grad, hessian = self._newton(along, mine, tol, count)
+            mine, energy[index], grad, hessian, bend = self._newton(along, mine, tol, count)
+            curvature = bend.new_empty(B, *bend.shape[1:]) if curvature is None else curvature
+            curvature[index] = bend
             w[index, :mine.shape[1]], steps[index] = mine, count
             positive[index] = torch.linalg.cholesky_ex(hessian).info == 0
             kept.append((rows, mine.shape[1]))
             hessians.append(hessian)
             gnorm[index] = grad.abs().amax(dim=(1, 2))
         return w.detach(), dict(energy=energy, gradient_norm=gnorm, steps=steps, converged=(gnorm <= tol) & positive,
-                                  groups=kept, hessians=hessians)
+                                  groups=kept, hessians=hessians, curvature=curvature)
 
     def _newton(self, along: "_Along", w: torch.Tensor, tol: float, steps: torch.Tensor):
         """Levenberg-Marquardt per query from ``w (B, M, D)`` until ``max |grad_W E| <= tol``: ``W``,
-        ``E (B,)``, ``grad_W E`` and the Hessian there; accepted steps are added to ``steps (B,)``.
+        ``E (B,)``, ``grad_W E``, the Hessian and ``H_c`` (:meth:`_Along.terms`) there; accepted steps are
+        added to ``steps (B,)``.
 
         A step costs one :meth:`_Along.terms` (energy, gradient and exact Hessian) at the trial points
         of the queries still polishing: the energy decides acceptance, and an accepted trial's
@@ -580,7 +589,7 @@ class PlanningLayer(nn.Module):
         slack = 100 * torch.finfo(w.dtype).eps
         damping = torch.full((B,), self.ridge * INITIAL_DAMPING, dtype=w.dtype, device=w.device)
         growth = torch.full_like(damping, 2.0)
-        energy, grad, hessian = along.terms(w)
+        energy, grad, hessian, curvature = along.terms(w)
         w, active, sub = w.clone(), torch.arange(B, device=w.device), along
         for _ in range(self.polish_steps):
             still = grad[active].abs().amax(dim=(1, 2)) > tol
@@ -592,7 +601,7 @@ class PlanningLayer(nn.Module):
                 sub = along.rows(active)
             h, g, mu, e = hessian[active], grad[active], damping[active], energy[active]
             delta = _damped_newton(h, g, mu)
-            e_new, g_new, h_new = sub.terms(w[active] + delta)
+            e_new, g_new, h_new, c_new = sub.terms(w[active] + delta)
             flat = delta.reshape(len(active), -1, 1)
             predicted = -(g.reshape_as(flat) + 0.5 * h @ flat).mT @ flat  # the quadratic model's decrease
             gain = (e - e_new) / predicted.view(-1).clamp(min=torch.finfo(w.dtype).tiny)
@@ -601,6 +610,7 @@ class PlanningLayer(nn.Module):
             w[active] = torch.where(a3, w[active] + delta, w[active])
             grad[active] = torch.where(a3, g_new, g)
             hessian[active] = torch.where(a3, h_new, h)
+            curvature[active] = torch.where(accept.view(-1, 1, 1, 1), c_new, curvature[active])
             energy[active] = torch.where(accept, e_new, e)
             # Nielsen's update: shrink the damping by how well the model predicted the step, grow it
             # geometrically (by 2, 4, 8, ...) over consecutive rejections
@@ -608,7 +618,7 @@ class PlanningLayer(nn.Module):
             damping[active] = torch.where(accept, mu * shrink, mu * growth[active]).clamp(min=self.ridge * 1e-6)
             growth[active] = torch.where(accept, 2.0, growth[active] * 2)
             steps[active] += accept.long()
-        return w, energy, grad, hessian
+        return w, energy, grad, hessian, curvature
 
     def _result(self, query, planned, objective, waypoints, w, offset, w_star, stats, mask=True) -> LayerResult:
         polished = objective.path.like(query.start, query.goal)
