@@ -7,9 +7,10 @@ Random Intel queries (pairs of the log's robot poses, as in ``learn_warm_start.p
 the map's weights, beside ``torchsgfp.plan`` alone on the same batch in the same run (``plan_s``; the
 issue's target: forward plus backward at most 1.5 times it per query), in wall seconds and in this
 process's CPU seconds (``*_cpu``; one thread, so the steadier figure on a shared machine). "Saved for backward" sums the tensors autograd saved during the forward that are still
-alive after it (``torch.autograd.graph.saved_tensors_hooks``; the polish's own graphs are freed); the implicit backward keeps ``W*`` and its
-inputs only, so it does not grow with the number of iterations. "Backward working set" is the
-Hessian the backward solves, ``(M D)^2`` numbers per query. Writes ``result.json``.
+alive after it (``torch.autograd.graph.saved_tensors_hooks``; the polish's own graphs are freed); the implicit backward keeps ``W*``, its
+inputs and the polish's last Hessians (per feature scale) and ``H_c``, so it does not grow with the number
+of iterations. "Backward working set" bounds the Hessian the backward solves, ``(M D)^2`` numbers per
+query at the batch's largest ``M``. Writes ``result.json``.
 """
 from __future__ import annotations
 
