@@ -70,6 +70,8 @@ BENCHMARKS = (
               "OMP_NUM_THREADS=1 python -m experiments.layer_gradient_study"),
     Benchmark("Learned warm starts", "learn_warm_start/result.json",
               "OMP_NUM_THREADS=1 python -m experiments.learn_warm_start --seed 0"),
+    Benchmark("Warm starts learned through the layer, on an unseen map", "learn_through_layer/result.json",
+              "OMP_NUM_THREADS=1 python -m experiments.learn_through_layer --seed 0"),
     Benchmark("Learning a map through the layer", "learn_map/result.json",
               "OMP_NUM_THREADS=1 python -m experiments.learn_map"),
     Benchmark("Online maps", "bench_online/result.json",
