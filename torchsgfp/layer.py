@@ -89,6 +89,7 @@ BACKWARDS = ("implicit", "smoothed")  # what the backward differentiates: the mo
 INITIAL_DAMPING = 1e-3  # Levenberg-Marquardt damping of the first step, times the ridge
 SOFTPLUS_THRESHOLD = 20.0  # torch.nn.functional.softplus's default: linear beyond it
 COARSE, MIN_COARSE_TIMES = 4, 64  # the coarse stage's time grid: every 4th time, when that leaves 64
+MAX_DAMPING = 1e12  # times the ridge: a query rejected step after step stops there (not inf: H + inf I fails Cholesky)
 SHRINK = 0.1  # the most an accepted step shrinks the damping by (Nielsen: 1/3)
 INVALID_ROWS = ("zero", "keep")  # what an invalid row's outputs carry back: nothing, or their gradient
 
@@ -566,7 +567,8 @@ class PlanningLayer(nn.Module):
             # Nielsen's update: shrink the damping by how well the model predicted the step, grow it
             # geometrically (by 2, 4, 8, ...) over consecutive rejections
             shrink = (1 - (2 * gain.clamp(max=1) - 1).pow(3)).clamp(min=SHRINK)
-            damping[active] = torch.where(accept, mu * shrink, mu * growth[active]).clamp(min=self.ridge * 1e-6)
+            damping[active] = torch.where(accept, mu * shrink, mu * growth[active]).clamp(
+                min=self.ridge * 1e-6, max=self.ridge * MAX_DAMPING)
             growth[active] = torch.where(accept, 2.0, growth[active] * 2)
             steps[active] += accept.long()
         return w, energy, grad, hessian
