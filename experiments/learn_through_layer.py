@@ -99,6 +99,15 @@ def train_through_layer(net, layer, routes, start, goal, steps: int, batch: int,
     return curve
 
 
+def moving_mean(values, window: int = 10) -> list[float]:
+    """The mean of each value and the ``window - 1`` before it (fewer at the start; NaNs skipped)."""
+    out = []
+    for i in range(len(values)):
+        part = [v for v in values[max(0, i - window + 1):i + 1] if not math.isnan(v)]
+        out.append(sum(part) / len(part) if part else math.nan)
+    return out
+
+
 def figure(curve, rows, path: str) -> None:
     import matplotlib
 
@@ -107,11 +116,13 @@ def figure(curve, rows, path: str) -> None:
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5))
     steps = [c["step"] for c in curve]
-    ax.plot(steps, [c["loss"] for c in curve], lw=0.8, label="loss")
-    ax.plot(steps, [c["moved"] for c in curve], lw=0.8, label="polish departure |W*|^2 term")
-    ax.plot(steps, [c["planner_samples"] / 100 for c in curve], lw=0.8, label="layer's plan samples / 100")
-    ax.set_xlabel("training step (Intel queries)")
-    ax.set_title("training through the layer")
+    for key, scale, label in (("loss", 1, "loss"), ("moved", 1, "polish departure term"),
+                              ("length_ratio", 1, "length / distance"),
+                              ("planner_samples", 100, "layer's plan samples / 100")):
+        line, = ax.plot(steps, [c[key] / scale for c in curve], lw=0.5, alpha=0.35)
+        ax.plot(steps, moving_mean([c[key] / scale for c in curve]), lw=1.5, color=line.get_color(), label=label)
+    ax.set_xlabel("training step (random Intel queries)")
+    ax.set_title("training through the layer (thick: mean of the last 10 steps)")
     ax.legend()
     d = [r["default"]["samples"] for r in rows]
     top = max(d + [r[k]["samples"] for r in rows for k in KEYS[1:]]) * 1.05
@@ -193,6 +204,9 @@ def main(argv=None) -> dict:
     result = {"heldout_queries": len(rows), "heldout_map": os.path.basename(args.heldout_map), "train_map": "intel",
               **{k: summary(rows, k) for k in KEYS},
               "fell_back": {k: sum(r[k]["fell_back"] for r in rows) for k in KEYS[1:]}}
+    for key in KEYS:
+        result[key]["mean_samples"] = sum(r[key]["samples"] for r in rows) / len(rows)
+        result[key]["zero_sample_queries"] = sum(r[key]["samples"] == 0 for r in rows)
     for key in KEYS[1:]:
         for metric in ("samples", "time_s"):
             d = result["default"][f"median_{metric}"]

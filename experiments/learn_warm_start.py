@@ -21,8 +21,8 @@
    the dense check and the footprint certificate as drawn comes back after 0 iterations; one near
    the answer takes a 5x smaller first step, is tested for convergence after every iteration, gets
    a short budget, and steps plainly: the smoothing metric damps the small local corrections a
-   proposal needs); if that plan is not a success it plans from the route with the default
-   schedule, as the default does. Its time and samples include the route search, the network and
+   proposal needs); if that plan is not a success it falls back to the default's own call
+   (``plan(map, start, goal)``: the same route, options and seed). Its time and samples include the route search, the network and
    any fallback.
 
 Writes ``result.json`` (``heldout_queries``, ``default`` and ``learned``: success rate, median
@@ -198,7 +198,7 @@ def learned_plan(net, occupancy_map, robot, start, goal, seed: int):
                           check_offset=True)
     if bool(warm.success[0]):
         return warm, int(warm.samples[0]), proposal, False
-    r = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed, offset=route)
+    r = torchsgfp.plan(occupancy_map, start, goal, robot, seed=seed)  # the default's own call
     return r, int(warm.samples[0] + r.samples[0]), proposal, True
 
 
