@@ -198,7 +198,7 @@ class _Objective(nn.Module):
         out = {}
         with torch.no_grad():
             q, _ = along.configurations(weight)
-            T, D = q.shape[1], q.shape[2]
+            T = q.shape[1]
             psi, dpsi = (x.expand(B, -1, -1) for x in (along.psi, along.dpsi))
             u = psi @ v  # (B, T, D)
             if any(need.get(k) for k in ("path.start", "path.goal", "path.offset_weight")):
