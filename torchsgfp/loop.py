@@ -39,7 +39,7 @@ TIMES_QUANTUM = 256  # paths read at own times come in groups of multiples of th
 READ_ROWS = 128  # fit_route reads this many rows at a time: (rows, reads, features) stays bounded
 
 
-def _quantised(count: torch.Tensor) -> torch.Tensor:
+def quantised_reads(count: torch.Tensor) -> torch.Tensor:
     """Counts ``(R,)`` (long) rounded up to multiples of :data:`TIMES_QUANTUM`."""
     return (count + TIMES_QUANTUM - 1) // TIMES_QUANTUM * TIMES_QUANTUM
 
@@ -50,7 +50,7 @@ def _by_count(count: torch.Tensor):
         yield n, torch.nonzero(count == n).flatten()
 
 
-def _read_times(reads: torch.Tensor, dtype: torch.dtype):
+def read_times(reads: torch.Tensor, dtype: torch.dtype):
     """``(mine, times (N,))`` for rows needing ``reads (R,)`` (multiples of :data:`TIMES_QUANTUM`) reads:
     the rows ``mine`` (indices into ``reads``, at most :data:`READ_ROWS`) with the same count share
     ``N = count + 1`` evenly spaced times in ``[0, 1]`` (``dtype``), so their features are evaluated once."""
@@ -96,7 +96,7 @@ def _path_by_length(path: KernelPath, t: torch.Tensor, rows: torch.Tensor | None
     to their own end, so a batch's short paths do not pay for its longest; the padding is the goal
     (one host read of the lengths)."""
     rows = torch.arange(path.batch_size, device=t.device) if rows is None else rows
-    length = _quantised((t < 1).sum(-1) + 1).clamp(max=t.shape[1])
+    length = quantised_reads((t < 1).sum(-1) + 1).clamp(max=t.shape[1])
     out = path.goal[rows].unsqueeze(1).expand(-1, t.shape[1], -1).clone()
     for n, mine in _by_count(length):
         out[mine, :n] = path(t[mine, :n], rows=rows[mine])

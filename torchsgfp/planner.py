@@ -19,7 +19,7 @@ from .features import FeatureMap
 from .maps.base import OccupancyMap
 from .maps.compiled import compiled
 from .maps.observed import unknown_view
-from .loop import RESTARTS, STUCK_REFUSALS, STUCK_TESTS, Loop, _quantised, _read_times, compiled_sample_costs
+from .loop import RESTARTS, STUCK_REFUSALS, STUCK_TESTS, Loop, quantised_reads, read_times, compiled_sample_costs
 from .optim import smoothing_metric_inverse
 from .path import KernelPath, time_features
 from .offset import ROUTE_CLEARANCE_M, ROUTE_MARGIN_M, route_free, safe_smooth_route
@@ -52,14 +52,14 @@ def fitted_scales(query: Query, smooth: torch.Tensor, free, cell: float, scale: 
     d = query.robot.workspace_dim
     maps = scaled_time_features(kind[0], kind[1], kind[2], MAX_FEATURE_SCALE + 1, *kind[3:])
     scale = scale.clone()
-    reads = _quantised((2 * path_length(smooth[..., :d]) / cell).ceil().long().clamp(min=smooth.shape[1]))
+    reads = quantised_reads((2 * path_length(smooth[..., :d]) / cell).ceil().long().clamp(min=smooth.shape[1]))
     with torch.no_grad():
         rows = torch.nonzero(~unplanned & free(smooth).all(-1)).flatten()  # a host read, before any iteration
         while len(rows):
             probe = KernelPath(query.start[rows], query.goal[rows], list(maps), scale[rows])
             probe.fit_offset(smooth[rows])
             left = torch.zeros_like(rows, dtype=torch.bool)
-            for mine, times in _read_times(reads[rows], query.start.dtype):
+            for mine, times in read_times(reads[rows], query.start.dtype):
                 left[mine] = ~free(probe(times, rows=mine)).all(-1)
             rows = rows[left & (scale[rows] < MAX_FEATURE_SCALE)]
             scale[rows] += 1
@@ -82,7 +82,7 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
     waypoints = safe_smooth_route(route, free, ROUTE_WINDOW_M, clearance=grid.clearance) if smooth is None else smooth
     path.fit_offset(torch.where(keep, waypoints[:, :1], waypoints))
     # each fitted offset is read at least every half cell of its own route, so that it cannot step over a one-cell wall
-    reads = _quantised((2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).ceil().long()
+    reads = quantised_reads((2 * path_length(waypoints[..., : grid.origin.numel()]) / grid.cell).ceil().long()
                        .clamp(min=waypoints.shape[1]))
     rows = torch.arange(route.shape[0], device=route.device)[~keep[:, 0, 0]]
     for k in range(1, widen + 1):
@@ -90,7 +90,7 @@ def fit_route(path: KernelPath, route: torch.Tensor, free, grid, keep: torch.Ten
             return
         with torch.no_grad():
             left = torch.zeros_like(rows, dtype=torch.bool)
-            for mine, times in _read_times(reads[rows], path.start.dtype):
+            for mine, times in read_times(reads[rows], path.start.dtype):
                 left[mine] = ~free(path(times, rows=rows[mine])).all(-1)
             cut = left & free(waypoints[rows]).all(-1)
         rows = rows[cut]  # host reads per widening, outside any iteration loop
