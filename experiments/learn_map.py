@@ -36,6 +36,7 @@ from experiments import common  # noqa: E402
 import torchsgfp  # noqa: E402
 from torchsgfp.layer import PlanningLayer  # noqa: E402
 from torchsgfp.maps import intel_log, read_carmen, training_points  # noqa: E402
+from torchsgfp.safety import densify  # noqa: E402
 from torchsgfp.viz import draw_map  # noqa: E402
 
 START, GOAL = (-2.0, -0.5), (12.0, -8.0)
@@ -54,7 +55,7 @@ def judge(occupancy_map, robot, labels, waypoints: torch.Tensor) -> dict:
     """The path ``(1, K, 2)`` on the updated data: dense check on the map, clearance to the labels."""
     with torch.no_grad():
         check = torchsgfp.dense_check(occupancy_map, robot, waypoints)
-        body = robot(torchsgfp.check.densify(waypoints, robot, 0.01)).reshape(-1, 2)
+        body = robot(densify(waypoints, robot, 0.01)).reshape(-1, 2)
         clearance = torch.cdist(body, labels).min()
     return {"max_occupancy": float(check.max_occupancy[0]), "safe": bool(check.max_occupancy[0] <= 0.45),
             "length_m": float(torchsgfp.path_length(waypoints)[0]), "clearance_to_labels_m": float(clearance)}

@@ -6,6 +6,7 @@ import torch
 
 import torchsgfp
 from torchsgfp import DiscRobot, InvalidQueryError, OccupancyGrid, plan
+from torchsgfp.safety.dense import distinct_length
 
 WALL = [3.0, -3.0]  # inside the central block of the Intel lab
 OFF_MAP = [100.0, 100.0]
@@ -52,7 +53,7 @@ def test_plan_leaves_the_callers_tensors_and_modules_alone(intel_map, queries):
 
 def _plans(result):
     """Per query: its waypoints without the padding its batch adds, success, status, iterations, samples."""
-    keep = torchsgfp.check.distinct_length(result.waypoints).tolist()
+    keep = distinct_length(result.waypoints).tolist()
     return [(result.waypoints[b, :k], bool(result.success[b]), int(result.status[b]), int(result.iterations[b]),
              int(result.samples[b])) for b, k in enumerate(keep)]
 
